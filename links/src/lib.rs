@@ -1,0 +1,1 @@
+//! Sensor-head links (work in progress, see issue 2).

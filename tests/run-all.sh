@@ -1,0 +1,64 @@
+#!/usr/bin/env bash
+# Runs every check and test of the project on a fresh machine, installing what the tests need:
+# apt packages (socat) when missing, a Python venv under .venv with tests/requirements.txt,
+# cargo-fuzz. Usage: tests/run-all.sh   (from anywhere)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+root=$(pwd)
+
+step() { printf '\n== %s ==\n' "$*"; }
+
+step "system packages"
+need_apt=()
+command -v socat >/dev/null 2>&1 || need_apt+=(socat)
+if [ ${#need_apt[@]} -gt 0 ]; then
+  sudo_cmd=""
+  [ "$(id -u)" -eq 0 ] || sudo_cmd="sudo"
+  $sudo_cmd apt-get update -qq || true
+  DEBIAN_FRONTEND=noninteractive $sudo_cmd apt-get install -y -qq "${need_apt[@]}"
+fi
+
+step "python venv"
+venv="$root/.venv"
+[ -x "$venv/bin/python" ] || python3 -m venv "$venv"
+stamp="$venv/.requirements.sha"
+want=$(sha256sum tests/requirements.txt | cut -d' ' -f1)
+if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
+  "$venv/bin/pip" install -q --upgrade pip
+  "$venv/bin/pip" install -q -r tests/requirements.txt
+  echo "$want" > "$stamp"
+fi
+export PATH="$venv/bin:$PATH"
+
+step "format, lints, docs"
+cargo fmt --all -- --check
+cargo clippy --workspace --all-targets -- -D warnings
+RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps
+
+step "rust tests"
+if command -v cargo-nextest >/dev/null 2>&1; then
+  cargo nextest run --workspace --no-fail-fast
+else
+  cargo test --workspace --no-fail-fast
+fi
+cargo test --workspace --doc
+
+step "benchmarks and fuzz targets build"
+cargo bench --workspace --no-run
+if [ -d links/fuzz ]; then
+  # The fuzz crate is outside the workspace (it needs cfg(fuzzing) and libFuzzer); building it
+  # proves the targets compile, and a short run of each proves they run.
+  cargo build --manifest-path links/fuzz/Cargo.toml --release
+  for t in $(cargo metadata --manifest-path links/fuzz/Cargo.toml --no-deps --format-version 1 \
+      | python3 -c 'import json,sys; print(" ".join(t["name"] for p in json.load(sys.stdin)["packages"] for t in p["targets"] if "bin" in t["kind"]))'); do
+    "links/fuzz/target/release/$t" -runs=20000 -max_len=512 >/dev/null 2>&1 \
+      || { echo "fuzz target $t failed"; exit 1; }
+  done
+fi
+
+step "python tests"
+if compgen -G "tests/test_*.py" >/dev/null; then
+  python -m pytest -q tests
+fi
+
+echo; echo "all checks passed"
