@@ -1,1 +1,18 @@
-//! Sensor-head links (work in progress, see issue 2).
+//! Bytes on wires between the sensor head and the gateway.
+//!
+//! The sensor-head frame protocol is specified in `links/FRAMES.md`; this crate is its
+//! reference implementation. Codecs here do no IO: they turn bytes into values and back, and
+//! count what they reject. Transports only move bytes.
+//!
+//! # Layout
+//! - [`frame`]: the uplink and downlink frames as Rust values, their encoder and constants.
+//! - [`decoder`]: the push/pull frame decoder, its typed errors and counters.
+//! - [`codec`]: the same decoder as a `tokio_util` codec for stream transports.
+
+pub mod codec;
+pub mod decoder;
+pub mod frame;
+mod wire;
+
+pub use decoder::{Decoder, DecoderStats, FrameError};
+pub use frame::{Downlink, Frame, FrameKind, Uplink};
