@@ -899,6 +899,11 @@ mod tests {
     use super::*;
 
     #[test]
+    fn crc_is_ccitt_false() {
+        assert_eq!(CRC16.checksum(b"123456789"), 0x29B1);
+    }
+
+    #[test]
     fn sizes_match_the_document() {
         assert_eq!(UPLINK_FRAME_LEN, 135);
         assert_eq!(DOWNLINK_FRAME_LEN, 33);
