@@ -46,13 +46,19 @@ cargo test --workspace --doc
 step "benchmarks and fuzz targets build"
 cargo bench --workspace --no-run
 if [ -d links/fuzz ]; then
-  # The fuzz crate is outside the workspace (it needs cfg(fuzzing) and libFuzzer); building it
-  # proves the targets compile, and a short run of each proves they run.
-  cargo build --manifest-path links/fuzz/Cargo.toml --release
-  for t in $(cargo metadata --manifest-path links/fuzz/Cargo.toml --no-deps --format-version 1 \
-      | python3 -c 'import json,sys; print(" ".join(t["name"] for p in json.load(sys.stdin)["packages"] for t in p["targets"] if "bin" in t["kind"]))'); do
-    "links/fuzz/target/release/$t" -runs=20000 -max_len=512 >/dev/null 2>&1 \
-      || { echo "fuzz target $t failed"; exit 1; }
+  # cargo-fuzz on the stable toolchain, without a sanitizer (-s none): coverage-guided runs
+  # of every target for a few seconds from its committed seeds prove the targets build and run.
+  command -v cargo-fuzz >/dev/null 2>&1 || cargo install --locked cargo-fuzz
+  (cd links && cargo fuzz build -s none)
+  for t in $(cd links && cargo fuzz list); do
+    corpus=$(mktemp -d)
+    seeds="links/fuzz/seeds/$t"
+    [ -d "$seeds" ] || seeds=""
+    "links/fuzz/target/x86_64-unknown-linux-gnu/release/$t" "$corpus" $seeds \
+      -max_total_time="${FUZZ_SECONDS:-20}" -max_len=1024 >"$corpus.log" 2>&1 \
+      || { tail -40 "$corpus.log"; echo "fuzz target $t failed"; exit 1; }
+    echo "fuzz $t: $(grep -E 'DONE' "$corpus.log" | tail -1)"
+    rm -rf "$corpus" "$corpus.log"
   done
 fi
 

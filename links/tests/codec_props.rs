@@ -29,9 +29,15 @@ fn encode(frame: &Frame) -> Vec<u8> {
 }
 
 fn arb_frame() -> impl Strategy<Value = Frame> {
-    let up = (any::<u8>(), proptest::collection::vec(any::<u8>(), UPLINK_PAYLOAD_LEN))
+    let up = (
+        any::<u8>(),
+        proptest::collection::vec(any::<u8>(), UPLINK_PAYLOAD_LEN),
+    )
         .prop_map(|(seq, p)| frame_from_bytes(FrameKind::Uplink, seq, &p).1);
-    let down = (any::<u8>(), proptest::collection::vec(any::<u8>(), DOWNLINK_PAYLOAD_LEN))
+    let down = (
+        any::<u8>(),
+        proptest::collection::vec(any::<u8>(), DOWNLINK_PAYLOAD_LEN),
+    )
         .prop_map(|(seq, p)| frame_from_bytes(FrameKind::Downlink, seq, &p).1);
     prop_oneof![up, down]
 }

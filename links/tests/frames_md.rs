@@ -27,7 +27,11 @@ fn table_rows(doc: &str, heading_prefix: &str) -> Vec<(usize, String, String)> {
         let Ok(offset) = cells[1].parse::<usize>() else {
             continue;
         };
-        rows.push((offset, cells[2].to_string(), cells[3].trim_matches('`').to_string()));
+        rows.push((
+            offset,
+            cells[2].to_string(),
+            cells[3].trim_matches('`').to_string(),
+        ));
     }
     rows
 }
@@ -255,7 +259,12 @@ fn encode(frame: Frame) -> Vec<u8> {
 fn hex(bytes: &[u8]) -> String {
     bytes
         .chunks(26)
-        .map(|c| c.iter().map(|b| format!("{b:02x}")).collect::<Vec<_>>().join(" "))
+        .map(|c| {
+            c.iter()
+                .map(|b| format!("{b:02x}"))
+                .collect::<Vec<_>>()
+                .join(" ")
+        })
         .collect::<Vec<_>>()
         .join("\n")
 }
@@ -282,7 +291,10 @@ fn check_table(heading: &str, frame: &[u8], fields: &HashMap<&'static str, i64>)
     let mut next = HEADER_LEN;
     let mut seen = 0;
     for (offset, ty, name) in &rows {
-        assert_eq!(*offset, next, "{heading}: {name} should start at byte {next}");
+        assert_eq!(
+            *offset, next,
+            "{heading}: {name} should start at byte {next}"
+        );
         next = offset + type_size(ty);
         if name == "crc" {
             continue;
@@ -297,7 +309,11 @@ fn check_table(heading: &str, frame: &[u8], fields: &HashMap<&'static str, i64>)
         );
         seen += 1;
     }
-    assert_eq!(next, frame.len(), "{heading}: the table must end with the CRC");
+    assert_eq!(
+        next,
+        frame.len(),
+        "{heading}: the table must end with the CRC"
+    );
     assert_eq!(seen, fields.len(), "{heading}: every field is documented");
 }
 
@@ -339,7 +355,9 @@ fn golden_frames_in_the_document_are_byte_exact() {
 #[test]
 fn header_table_states_the_constants() {
     let d = doc();
-    assert!(d.contains(&format!("`len` = {UPLINK_PAYLOAD_LEN}, frame = {UPLINK_FRAME_LEN} bytes")));
+    assert!(d.contains(&format!(
+        "`len` = {UPLINK_PAYLOAD_LEN}, frame = {UPLINK_FRAME_LEN} bytes"
+    )));
     assert!(d.contains(&format!(
         "`len` = {DOWNLINK_PAYLOAD_LEN}, frame = {DOWNLINK_FRAME_LEN} bytes"
     )));
