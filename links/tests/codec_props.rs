@@ -137,6 +137,9 @@ proptest! {
             bytes.extend(encode(&second));
             want.push(Ok(second));
         }
+        // If the missing tail happens to equal the start of the next frame, the bytes ARE the
+        // whole first frame and the next one has lost its sync: no decoder can tell.
+        prop_assume!(bytes[keep..full.len()] != full[keep..]);
         let (out, _) = decode_chunked(&bytes, chunk);
         let n = out.len();
         prop_assert!(n >= want.len());
