@@ -7,6 +7,16 @@
 //! # Layout
 //! - [`math`]: NED/FRD, ZYX Euler, scalar-first Hamilton quaternions (body → NED), kinematics.
 //! - [`filter`]: the [`filter::AttitudeFilter`] trait and its sample types.
+//! - [`sensors`]: the sensor models of thesis §4.2 and their TOML-loadable profiles.
+//! - [`sim`]: the 6-DOF fixed-wing flight simulator, its autopilot and servos, and the
+//!   simulated sensor head ([`sim::head`]) that streams readings tick by tick.
+//! - [`flights`]: the thesis's three flights (and a few more), their generation into sample
+//!   streams, and the evaluation of filters on them (Tables 4.7 / 4.8).
+//! - [`plot`]: PNG figures of estimated vs true attitude and gyro bias.
 
 pub mod filter;
+pub mod flights;
 pub mod math;
+pub mod plot;
+pub mod sensors;
+pub mod sim;
