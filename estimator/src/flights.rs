@@ -689,3 +689,227 @@ pub fn run_filters(
         traces,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use nalgebra::UnitQuaternion;
+
+    use super::*;
+    use crate::filter::FilterStatus;
+
+    /// A "filter" that knows the truth: zero error by construction.
+    struct Oracle {
+        truth: Vec<(u64, UnitQuaternion<f64>)>,
+        q: UnitQuaternion<f64>,
+    }
+
+    impl AttitudeFilter for Oracle {
+        fn name(&self) -> &'static str {
+            "oracle"
+        }
+        fn update_imu(&mut self, s: &ImuSample) {
+            if let Ok(k) = self.truth.binary_search_by_key(&s.t_us, |(t, _)| *t) {
+                self.q = self.truth[k].1;
+            }
+        }
+        fn attitude(&self) -> UnitQuaternion<f64> {
+            self.q
+        }
+        fn status(&self) -> FilterStatus {
+            FilterStatus::default()
+        }
+        fn reset(&mut self) {
+            self.q = UnitQuaternion::identity();
+        }
+    }
+
+    /// Gyro-only dead reckoning from a known initial attitude.
+    struct GyroIntegrator {
+        q0: UnitQuaternion<f64>,
+        q: UnitQuaternion<f64>,
+        last_t_us: Option<u64>,
+        gps_seen: usize,
+        air_seen: usize,
+    }
+
+    impl GyroIntegrator {
+        fn new(q0: UnitQuaternion<f64>) -> Self {
+            Self {
+                q0,
+                q: q0,
+                last_t_us: None,
+                gps_seen: 0,
+                air_seen: 0,
+            }
+        }
+    }
+
+    impl AttitudeFilter for GyroIntegrator {
+        fn name(&self) -> &'static str {
+            "gyro"
+        }
+        fn update_imu(&mut self, s: &ImuSample) {
+            if let Some(t0) = self.last_t_us {
+                let dt = (s.t_us - t0) as f64 * 1e-6;
+                self.q *= UnitQuaternion::from_scaled_axis(s.gyro_rad_s * dt);
+            }
+            self.last_t_us = Some(s.t_us);
+        }
+        fn update_gps(&mut self, _s: &GpsSample) {
+            self.gps_seen += 1;
+        }
+        fn update_air(&mut self, _s: &AirSample) {
+            self.air_seen += 1;
+        }
+        fn attitude(&self) -> UnitQuaternion<f64> {
+            self.q
+        }
+        fn status(&self) -> FilterStatus {
+            FilterStatus::default()
+        }
+        fn reset(&mut self) {
+            self.q = self.q0;
+            self.last_t_us = None;
+            self.gps_seen = 0;
+            self.air_seen = 0;
+        }
+    }
+
+    fn oracle(data: &FlightData) -> Oracle {
+        Oracle {
+            truth: data.truth.iter().map(|t| (t.t_us, t.attitude)).collect(),
+            q: UnitQuaternion::identity(),
+        }
+    }
+
+    #[test]
+    fn the_truth_has_zero_error() {
+        let data = generate(Flight::Three, 2, &SensorProfile::thesis()).unwrap();
+        let stats = evaluate(&data, &mut oracle(&data));
+        assert_eq!(stats.samples, data.imu.len());
+        for i in 0..3 {
+            assert!(stats.rms_deg[i] < 1e-9 && stats.mean_deg[i].abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn a_known_yaw_gyro_bias_gives_the_analytic_error() {
+        // Only a gyro bias of 1 °/s about the local vertical, everything else perfect: on
+        // flight 1 (constant attitude) the integrated yaw error is exactly 1°/s · t and roll
+        // and pitch stay true.
+        let q0 = Simulator::new(SimConfig::default())
+            .unwrap()
+            .truth()
+            .attitude;
+        let b = q0.inverse() * Vector3::new(0.0, 0.0, 1f64.to_radians());
+        let mut profile = SensorProfile::ideal();
+        profile.gyro.bias = [b.x, b.y, b.z];
+        let data = generate(Flight::One, 1, &profile).unwrap();
+        let mut f = GyroIntegrator::new(data.truth[0].attitude);
+        let (stats, trace) = evaluate_with(&data, &mut f, &EvalOptions::default());
+        // Mean of t over 0..60 s is 30, RMS is 60/√3.
+        assert!((stats.mean_deg[2] - 30.0).abs() < 0.05, "{stats:?}");
+        assert!((stats.rms_deg[2] - 60.0 / 3f64.sqrt()).abs() < 0.05);
+        assert!(stats.rms_deg[0] < 1e-6 && stats.rms_deg[1] < 1e-6);
+        assert!((stats.max_abs_deg[2] - 60.0).abs() < 1e-6);
+        assert_eq!(f.gps_seen, 301);
+        assert_eq!(f.air_seen, 3001);
+        assert_eq!(trace.t_s.len(), 3001);
+        let tb = Vector3::from(trace.true_bias_dps[0]);
+        assert!((tb.norm() - 1.0).abs() < 1e-12);
+        // Settling: only 30..60 s counted, mean 45°.
+        let (late, _) = evaluate_with(&data, &mut f, &EvalOptions { settle_s: 30.0 });
+        assert_eq!(late.samples, 1501);
+        assert!((late.mean_deg[2] - 45.0).abs() < 0.05, "{late:?}");
+        // Evaluation resets the filter: a second run gives the same numbers.
+        assert_eq!(evaluate(&data, &mut f), stats);
+    }
+
+    #[test]
+    fn yaw_error_is_wrapped() {
+        let e = euler_error_deg(
+            &Euler::from_degrees(0.0, 0.0, 179.0),
+            &Euler::from_degrees(0.0, 0.0, -179.0),
+        );
+        assert!((e[2] + 2.0).abs() < 1e-9, "{e:?}");
+    }
+
+    #[test]
+    fn tables_aggregate_over_seeds_in_the_thesis_layout() {
+        let profile = SensorProfile::thesis();
+        let options = FlightOptions {
+            duration_s: Some(20.0),
+            ..FlightOptions::default()
+        };
+        let q0 = generate_with(Flight::One, 0, &profile, &options)
+            .unwrap()
+            .truth[0]
+            .attitude;
+        let mut filters: Vec<Box<dyn AttitudeFilter>> = vec![
+            Box::new(GyroIntegrator::new(q0)),
+            Box::new(GyroIntegrator::new(q0)),
+        ];
+        let mut calls = vec![];
+        let report = run_filters(
+            &[Flight::One, Flight::Two],
+            &[1, 2, 3],
+            &profile,
+            &options,
+            &EvalOptions::default(),
+            &mut filters,
+            &mut |p| calls.push(p),
+        )
+        .unwrap();
+        assert_eq!(calls.len(), 12);
+        assert_eq!(
+            calls.last().unwrap(),
+            &Progress {
+                done: 12,
+                total: 12
+            }
+        );
+        let t = &report.table;
+        assert_eq!(t.cells.len(), 2);
+        assert_eq!(t.cells[0].len(), 2);
+        assert_eq!(t.cells[0][0].seeds, 3);
+        // The thesis gyro biases (−2.8, 4.3, −0.7 °/s) drive a dead-reckoning filter off by
+        // tens of degrees in 20 s, and the seeds' coloured bias makes them differ a little.
+        assert!(t.cells[0][0].rms_deg[1].mean > 10.0);
+        assert!(t.cells[0][0].rms_deg[1].std > 0.0);
+        assert_eq!(report.traces.len(), 2);
+        assert_eq!(report.traces[1].len(), 2);
+        let text = t.format(Metric::Rms);
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines.len(), 2 + 2 * 3, "{text}");
+        assert!(lines[0].contains("Table 4.8") && lines[0].contains("3 seed"));
+        assert!(lines[1].contains("gyro") && lines[1].contains("angle"));
+        assert!(lines[2].starts_with('1') && lines[2].contains('φ') && lines[2].contains(" ± "));
+        assert!(lines[5].starts_with('2'));
+        assert!(t.format(Metric::Mean).contains("Table 4.7"));
+        let s = SeedSummary::from_runs(&[
+            ErrorStats {
+                samples: 1,
+                mean_deg: [1.0, 2.0, 3.0],
+                rms_deg: [1.0, 2.0, 3.0],
+                max_abs_deg: [0.0; 3],
+            },
+            ErrorStats {
+                samples: 1,
+                mean_deg: [3.0, 2.0, 1.0],
+                rms_deg: [3.0, 2.0, 1.0],
+                max_abs_deg: [0.0; 3],
+            },
+        ]);
+        assert_eq!(s.mean_deg[0].mean, 2.0);
+        assert!((s.mean_deg[0].std - 2f64.sqrt()).abs() < 1e-12);
+        assert_eq!(s.rms_deg[1].std, 0.0);
+    }
+
+    #[test]
+    fn flight_names_round_trip() {
+        for f in Flight::ALL {
+            assert_eq!(Flight::from_name(f.name()), Some(f));
+        }
+        assert_eq!(Flight::from_name("4"), None);
+    }
+}

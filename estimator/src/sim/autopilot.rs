@@ -4,8 +4,11 @@
 //! - airspeed → throttle (PI about the trim throttle);
 //! - altitude → pitch command (PI, saturated: a large altitude step is a climb or descent at
 //!   the pitch limit), pitch → elevator (PD about the trim elevator);
-//! - course → bank command (PI, saturated), bank → aileron (PD);
-//! - sideslip → rudder (P), which keeps turns coordinated.
+//! - course → bank command (PI, saturated), bank → aileron (PID);
+//! - lateral specific force → rudder (PI), which keeps turns coordinated;
+//! - bank → aileron has a small integral so steady turns reach the commanded bank.
+
+use nalgebra::Vector3;
 
 use super::aircraft::{AirState, RigidBodyState, Trim};
 use super::servo::{ServoCommand, SurfaceLimits};
@@ -73,7 +76,10 @@ pub struct AutopilotGains {
     pub bank_max_rad: f64,
     pub roll_kp: f64,
     pub roll_kd: f64,
-    pub sideslip_kp: f64,
+    pub roll_ki: f64,
+    /// Rudder per lateral specific force in g (the turn-coordinator "ball").
+    pub side_force_kp: f64,
+    pub side_force_ki: f64,
 }
 
 impl Default for AutopilotGains {
@@ -94,7 +100,9 @@ impl Default for AutopilotGains {
             bank_max_rad: 30f64.to_radians(),
             roll_kp: 0.8,
             roll_kd: 0.08,
-            sideslip_kp: 0.5,
+            roll_ki: 0.1,
+            side_force_kp: 0.4,
+            side_force_ki: 0.8,
         }
     }
 }
@@ -108,6 +116,8 @@ pub struct Autopilot {
     airspeed_int: f64,
     altitude_int: f64,
     course_int: f64,
+    roll_int: f64,
+    side_force_int: f64,
 }
 
 impl Autopilot {
@@ -120,6 +130,8 @@ impl Autopilot {
             airspeed_int: 0.0,
             altitude_int: 0.0,
             course_int: 0.0,
+            roll_int: 0.0,
+            side_force_int: 0.0,
         }
     }
 
@@ -134,6 +146,7 @@ impl Autopilot {
         targets: &AutopilotTargets,
         s: &RigidBodyState,
         air: &AirState,
+        specific_force_body_m_s2: &Vector3<f64>,
         dt_s: f64,
     ) -> ServoCommand {
         let g = &self.gains;
@@ -190,10 +203,19 @@ impl Autopilot {
             }
             LateralMode::Bank { bank_rad } => bank_rad,
         };
-        let aileron_rad = g.roll_kp * (bank_cmd - e.roll_rad) - g.roll_kd * rate.x;
+        let roll_err = bank_cmd - e.roll_rad;
+        let aileron_rad = g.roll_kp * roll_err + g.roll_ki * self.roll_int - g.roll_kd * rate.x;
+        if roll_err.abs() < 10f64.to_radians() && aileron_rad.abs() < self.limits.aileron_max_rad {
+            self.roll_int += roll_err * dt_s;
+        }
 
-        // Rudder: null the sideslip (positive δr yaws left, so δr = −k β).
-        let rudder_rad = -g.sideslip_kp * air.beta_rad;
+        // Rudder: centre the ball (null the lateral specific force, f_y = 0: a coordinated
+        // turn). A slip to the right (β > 0) reads f_y < 0 and needs nose right, i.e. δr < 0.
+        let ball = specific_force_body_m_s2.y / GRAVITY_M_S2;
+        let rudder_rad = g.side_force_kp * ball + g.side_force_ki * self.side_force_int;
+        if rudder_rad.abs() < self.limits.rudder_max_rad {
+            self.side_force_int += ball * dt_s;
+        }
 
         self.limits.command_of(&super::aircraft::Surfaces {
             elevator_rad,

@@ -250,7 +250,13 @@ impl Simulator {
     /// overridden would get).
     pub fn autopilot_command(&self, targets: &AutopilotTargets) -> ServoCommand {
         let mut ap = self.autopilot.clone();
-        ap.update(targets, &self.state(), &self.truth.air, TICK_S)
+        ap.update(
+            targets,
+            &self.state(),
+            &self.truth.air,
+            &self.truth.specific_force_body_m_s2,
+            TICK_S,
+        )
     }
 
     /// Advances one tick: the autopilot computes a command for `targets`, `overrides`
@@ -276,9 +282,13 @@ impl Simulator {
         overrides: &ServoOverride,
     ) -> Result<&TruthState, SimError> {
         let state = self.state();
-        let auto = self
-            .autopilot
-            .update(targets, &state, &self.truth.air, TICK_S);
+        let auto = self.autopilot.update(
+            targets,
+            &state,
+            &self.truth.air,
+            &self.truth.specific_force_body_m_s2,
+            TICK_S,
+        );
         let cmd = overrides.apply(auto);
         let h = TICK_S / f64::from(self.cfg.substeps);
         let (mut x, mut surfaces) = (self.x, self.surfaces);
@@ -359,3 +369,6 @@ fn placeholder_truth() -> TruthState {
         command: ServoCommand::default(),
     }
 }
+
+#[cfg(test)]
+mod tests;
