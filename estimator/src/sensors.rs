@@ -944,6 +944,24 @@ mod tests {
     }
 
     #[test]
+    fn committed_profile_file_is_the_thesis_profile() {
+        let text = include_str!("../profiles/thesis.toml");
+        let p = SensorProfile::from_toml_str(text, "profiles/thesis.toml").unwrap();
+        assert_eq!(p, SensorProfile::thesis());
+    }
+
+    #[test]
+    fn analogue_sensor_is_a_profile_without_adc() {
+        let text = SensorProfile::thesis().to_toml_string().replace(
+            "[mag.adc]\nlsb = 0.12\nmin_count = -2048\nmax_count = 2047\nzero_count = 0\n",
+            "",
+        );
+        let p = SensorProfile::from_toml_str(&text, "analogue.toml").unwrap();
+        assert!(p.mag.adc.is_none());
+        assert!(p.accel.adc.is_some());
+    }
+
+    #[test]
     fn unknown_key_is_rejected_with_its_name() {
         let text = SensorProfile::thesis()
             .to_toml_string()

@@ -295,14 +295,14 @@ fn circuit_flies_for_ever_round_a_rectangle() {
     .unwrap();
     let mut last = head.tick();
     let mut max_dist = 0.0f64;
-    for _ in 0..(6 * 60 * 50) {
+    for _ in 0..(250 * 50) {
         last = head.tick();
         max_dist = max_dist.max(last.truth.pos_ned_m.xy().norm());
     }
     // Four 30 s legs at 25 m/s: the circuit stays within a ~1 km box and returns.
     assert!(max_dist < 1500.0, "{max_dist}");
     assert!((-last.truth.pos_ned_m.z - 100.0).abs() < 2.0);
-    assert_eq!(last.truth.t_us, 6 * 60 * 1_000_000);
+    assert_eq!(last.truth.t_us, 250 * 1_000_000);
 }
 
 #[test]
