@@ -323,3 +323,39 @@ fn bad_configuration_is_an_error_not_a_panic() {
     };
     assert!(flights::generate_with(Flight::One, 1, &SensorProfile::thesis(), &options).is_err());
 }
+
+#[test]
+fn gps_finite_differences_give_the_acceleration_the_filters_compensate() {
+    // mEKF-4s/7s (eqs. 4.26, 4.37) difference GPS velocities and altitudes at 5 Hz; with
+    // ideal sensors those differences must match the kinematics of the truth.
+    let data = ideal(Flight::Three);
+    let g = Vector3::new(0.0, 0.0, GRAVITY_M_S2);
+    let fixes = &data.gps_fixes;
+    let mut worst_acc = 0.0f64;
+    let mut worst_vd = 0.0f64;
+    for w in fixes.windows(3) {
+        let (k0, k, k2) = (
+            (w[0].t_us / TICK_US) as usize,
+            (w[1].t_us / TICK_US) as usize,
+            (w[2].t_us / TICK_US) as usize,
+        );
+        let t = &data.truth[k];
+        // The central difference is the mean acceleration over the 0.4 s between the fixes.
+        let acc_gps = (w[2].vel_ned_m_s - w[0].vel_ned_m_s) / 0.4;
+        let a = |t: &TruthState| t.attitude * t.specific_force_body_m_s2 + g;
+        let mut acc_true = Vector3::zeros();
+        let mut vd_true = 0.0;
+        for j in k0..k2 {
+            let (t0, t1) = (&data.truth[j], &data.truth[j + 1]);
+            acc_true += 0.5 * (a(t0) + a(t1)) * TICK_S / 0.4;
+            vd_true += 0.5 * (t0.vel_ned_m_s.z + t1.vel_ned_m_s.z) * TICK_S / 0.4;
+        }
+        // And near the middle it is close to the instantaneous value.
+        assert!((acc_gps - a(t)).norm() < 1.5);
+        worst_acc = worst_acc.max((acc_gps - acc_true).norm());
+        let vd_gps = -(w[2].alt_msl_m - w[0].alt_msl_m) / 0.4;
+        worst_vd = worst_vd.max((vd_gps - vd_true).abs());
+    }
+    assert!(worst_acc < 0.02, "acceleration mismatch {worst_acc} m/s²");
+    assert!(worst_vd < 0.01, "V_D mismatch {worst_vd} m/s");
+}
