@@ -17,7 +17,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use super::environment;
-use super::{ServoOverride, SimError, Simulator, TICK_S, TICK_US, TruthState};
+use super::{AutopilotTargets, ServoOverride, SimError, Simulator, TICK_S, TICK_US, TruthState};
 use crate::filter::{AirSample, GpsSample, ImuSample};
 use crate::flights::{Flight, FlightError, FlightOptions};
 use crate::sensors::{self, SensorProfile, SensorStream, SensorSuite, TriaxialReading};
@@ -173,6 +173,7 @@ pub struct SimulatedHead {
     gps_every: u64,
     ticks: u64,
     alt_resolution_m: f64,
+    profile: SensorProfile,
 }
 
 impl SimulatedHead {
@@ -201,6 +202,7 @@ impl SimulatedHead {
             gps_every: (50.0 / profile.gps.rate_hz).round().max(1.0) as u64,
             ticks: 0,
             alt_resolution_m: profile.gps.altitude_resolution_m,
+            profile: profile.clone(),
         })
     }
 
@@ -212,6 +214,30 @@ impl SimulatedHead {
     /// The scripted flight.
     pub fn flight(&self) -> Flight {
         self.flight
+    }
+
+    /// Switches to another scripted flight from the next tick on (its script is read at the
+    /// current simulated time; the aircraft is not re-trimmed).
+    pub fn set_flight(&mut self, flight: Flight) {
+        self.flight = flight;
+    }
+
+    /// The sensor profile (each converter's `lsb` is the scale the raw counts need).
+    pub fn profile(&self) -> &SensorProfile {
+        &self.profile
+    }
+
+    /// The next tick flying the caller's own autopilot targets (e.g. a guided mode) instead
+    /// of the script, with the caller's overrides.
+    pub fn tick_with_targets(
+        &mut self,
+        targets: &AutopilotTargets,
+        overrides: &ServoOverride,
+    ) -> HeadTick {
+        if self.ticks > 0 {
+            self.sim.step(targets, overrides);
+        }
+        self.read()
     }
 
     /// The next tick with the scripted flight's autopilot and overrides.

@@ -359,3 +359,42 @@ fn gps_finite_differences_give_the_acceleration_the_filters_compensate() {
     assert!(worst_acc < 0.02, "acceleration mismatch {worst_acc} m/s²");
     assert!(worst_vd < 0.01, "V_D mismatch {worst_vd} m/s");
 }
+
+#[test]
+fn head_flies_caller_targets_and_switches_scripts() {
+    let mut head = SimulatedHead::new(
+        Flight::One,
+        4,
+        &SensorProfile::thesis(),
+        &FlightOptions::default(),
+    )
+    .unwrap();
+    let first = head.tick();
+    assert_eq!(first.truth.t_us, 0);
+    assert!(first.gps.is_some() && first.accel.counts.is_some());
+    let lsb = head.profile().accel.adc.unwrap().lsb;
+    assert!((first.accel.value.z - f64::from(first.accel.counts.unwrap()[2]) * lsb).abs() < 1e-12);
+    let guided = AutopilotTargets {
+        lateral: LateralMode::Course {
+            course_rad: 90f64.to_radians(),
+        },
+        ..level()
+    };
+    let mut last = first;
+    for _ in 0..(30 * 50) {
+        last = head.tick_with_targets(&guided, &ServoOverride::NONE);
+    }
+    let course = last.truth.vel_ned_m_s.y.atan2(last.truth.vel_ned_m_s.x);
+    assert!(
+        (course.to_degrees() - 90.0).abs() < 2.0,
+        "{}",
+        course.to_degrees()
+    );
+    head.set_flight(Flight::SustainedTurn);
+    for _ in 0..(10 * 50) {
+        last = head.tick();
+    }
+    assert!(last.truth.euler.roll_rad.to_degrees() > 25.0);
+    assert_eq!(head.flight(), Flight::SustainedTurn);
+    assert_eq!(last.truth.t_us, 40 * 1_000_000);
+}
