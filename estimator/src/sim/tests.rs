@@ -398,3 +398,39 @@ fn head_flies_caller_targets_and_switches_scripts() {
     assert_eq!(head.flight(), Flight::SustainedTurn);
     assert_eq!(last.truth.t_us, 40 * 1_000_000);
 }
+
+#[test]
+fn crosswind_makes_the_aircraft_crab() {
+    // 5 m/s blowing towards the east; course north held: the nose points into the wind by
+    // asin(5/25) and the airspeed stays 25 m/s.
+    let options = FlightOptions {
+        sim: SimConfig {
+            wind_ned_m_s: Vector3::new(0.0, 5.0, 0.0),
+            ..SimConfig::default()
+        },
+        ..FlightOptions::default()
+    };
+    let data = flights::generate_with(Flight::One, 1, &SensorProfile::ideal(), &options).unwrap();
+    let end = data.truth.last().unwrap();
+    assert!((end.air.airspeed_m_s - 25.0).abs() < 0.1, "{:?}", end.air);
+    let course = end.vel_ned_m_s.y.atan2(end.vel_ned_m_s.x);
+    assert!(
+        course.abs() < 0.5f64.to_radians(),
+        "course {}",
+        course.to_degrees()
+    );
+    let crab = -(5.0f64 / 25.0).asin();
+    assert!(
+        (end.euler.yaw_rad - crab).abs() < 1f64.to_radians(),
+        "yaw {}",
+        end.euler.yaw_rad.to_degrees()
+    );
+    assert!((-end.pos_ned_m.z - 100.0).abs() < 1.0);
+}
+
+#[test]
+fn the_simulated_head_can_move_to_another_thread() {
+    fn assert_send<T: Send + 'static>() {}
+    assert_send::<SimulatedHead>();
+    assert_send::<flights::FlightData>();
+}
