@@ -64,5 +64,23 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             plot::gyro_bias_png(&format!("FLIGHT {flight} - GYRO BIAS"), &[trace])?,
         )?;
     }
+    // The same through run_filters, over three seeds, as the Tables 4.7 / 4.8 layout.
+    let q0 = flights::generate(Flight::One, 0, &profile)?.truth[0].attitude;
+    let mut filters: Vec<Box<dyn AttitudeFilter>> = vec![Box::new(DeadReckoning {
+        q0,
+        q: q0,
+        last_t_us: None,
+    })];
+    let report = flights::run_filters(
+        &Flight::THESIS,
+        &[1, 2, 3],
+        &profile,
+        &flights::FlightOptions::default(),
+        &EvalOptions::default(),
+        &mut filters,
+        &mut |_| {},
+    )?;
+    println!("{}", report.table.format(flights::Metric::Mean));
+    println!("{}", report.table.format(flights::Metric::Rms));
     Ok(())
 }
