@@ -58,20 +58,26 @@ pub enum FlightError {
     Options(String),
 }
 
-/// What the aircraft flies.
+/// What the aircraft flies. Serialises as its [`Flight::name`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
 pub enum Flight {
     /// Thesis flight 1: straight and level.
+    #[serde(rename = "1")]
     One,
     /// Thesis flight 2: straight and level, then an elevator doublet at 10 s (phugoid).
+    #[serde(rename = "2")]
     Two,
     /// Thesis flight 3: climb at 10 s, right turn at 25 s, left turn at 30 s, descent.
+    #[serde(rename = "3")]
     Three,
     /// A rectangular circuit for ever (for the gateway's simulated head).
+    #[serde(rename = "circuit")]
     Circuit,
     /// A sustained 30° banked turn from 10 s.
+    #[serde(rename = "turn")]
     SustainedTurn,
     /// A sustained climb from 10 s.
+    #[serde(rename = "climb")]
     SustainedClimb,
 }
 
@@ -909,6 +915,8 @@ mod tests {
     fn flight_names_round_trip() {
         for f in Flight::ALL {
             assert_eq!(Flight::from_name(f.name()), Some(f));
+            let v = toml::Value::try_from(f).unwrap();
+            assert_eq!(v.as_str(), Some(f.name()), "serialises as its name");
         }
         assert_eq!(Flight::from_name("4"), None);
     }
