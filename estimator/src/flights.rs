@@ -436,6 +436,8 @@ pub fn evaluate(data: &FlightData, filter: &mut dyn AttitudeFilter) -> ErrorStat
 /// solution of that tick (when there is one with a fix), the airspeed, and then the IMU
 /// sample; its attitude after the IMU step is compared with the truth of the same tick.
 /// Errors are `estimate − truth` per ZYX Euler angle, each wrapped into (−180°, 180°].
+/// A hand-built `FlightData` whose `truth` or `true_gyro_bias_rad_s` is shorter than `imu`
+/// is evaluated up to the shortest of the three.
 pub fn evaluate_with(
     data: &FlightData,
     filter: &mut dyn AttitudeFilter,
@@ -457,7 +459,13 @@ pub fn evaluate_with(
     let mut max_abs = [0.0f64; 3];
     let mut count = 0usize;
     let mut gps = data.gps.iter().peekable();
-    for (k, imu) in data.imu.iter().enumerate() {
+    let ticks = data
+        .imu
+        .iter()
+        .zip(&data.truth)
+        .zip(&data.true_gyro_bias_rad_s)
+        .enumerate();
+    for (k, ((imu, truth), tb)) in ticks {
         while let Some(g) = gps.next_if(|g| g.t_us <= imu.t_us) {
             filter.update_gps(g);
         }
@@ -465,7 +473,6 @@ pub fn evaluate_with(
             filter.update_air(a);
         }
         filter.update_imu(imu);
-        let truth = &data.truth[k];
         let est = math::quaternion_to_euler(&filter.attitude());
         let t_s = imu.t_us as f64 * 1e-6;
         let e = euler_error_deg(&est, &truth.euler);
@@ -480,7 +487,6 @@ pub fn evaluate_with(
         trace.t_s.push(t_s);
         trace.true_deg.push(truth.euler.to_degrees());
         trace.est_deg.push(est.to_degrees());
-        let tb = data.true_gyro_bias_rad_s[k];
         trace
             .true_bias_dps
             .push([tb.x.to_degrees(), tb.y.to_degrees(), tb.z.to_degrees()]);
@@ -612,7 +618,7 @@ impl ResultsTable {
             for (ai, angle) in ["φ", "θ", "ψ"].iter().enumerate() {
                 let label = if ai == 0 { flight.name() } else { "" };
                 let _ = write!(out, "{label:<8}{angle:<7}");
-                for cell in &self.cells[fi] {
+                for cell in self.cells.get(fi).into_iter().flatten() {
                     let ms = match metric {
                         Metric::Mean => cell.mean_deg[ai],
                         Metric::Rms => cell.rms_deg[ai],
