@@ -292,25 +292,69 @@ impl<const N: usize> QuatEkf<N> {
 
     /// Prediction (eqs. 4.7–4.9): propagates the quaternion with the bias-corrected gyro and
     /// the covariance with `Q = L Q_gyro Lᵀ` (eqs. 4.30, 4.34) scaled to the step.
+    ///
+    /// `F P Fᵀ` is formed by blocks: with `F = [[A, B], [0, I]]` (A the 4×4 quaternion
+    /// transition, B the 4×3 bias coupling), `P_ee' = (A P_ee + B P_be) Aᵀ + (A P_eb + B P_bb) Bᵀ`,
+    /// `P_eb' = A P_eb + B P_bb`, `P_bb' = P_bb`: 308 multiplications instead of the 686 of two
+    /// dense 7×7 products (the same idea as §4.5.1's product ordering).
     pub(crate) fn predict(&mut self, gyro_rad_s: &Vector3<f64>, dt_s: f64, q: &ProcessNoiseSi) {
         let w = gyro_rad_s - self.bias();
-        let f = self.transition(&w, dt_s);
         let e = self.e();
+        let a = quat_transition(&w, dt_s);
         // Q before the state moves: L is evaluated at the prior quaternion, like F.
         let l = xi(&e) * 0.5;
         let qg = Matrix3::from_diagonal(&q.gyro_var) * (dt_s * q.reference_dt_s);
         let q_ee = l * qg * l.transpose();
-        let e_new = quat_transition(&w, dt_s) * e;
-        self.x.fixed_rows_mut::<4>(0).copy_from(&e_new);
-        self.p = f * self.p * f.transpose();
-        let mut top = self.p.fixed_view_mut::<4, 4>(0, 0);
-        top += q_ee;
-        if Self::HAS_BIAS {
+        let p_ee: Matrix4<f64> = self.p.fixed_view::<4, 4>(0, 0).into_owned();
+        let new_ee = if Self::HAS_BIAS {
+            let f = self.transition(&w, dt_s);
+            let b: SMatrix<f64, 4, 3> = f.fixed_view::<4, 3>(0, 4).into_owned();
+            let p_eb: SMatrix<f64, 4, 3> = self.p.fixed_view::<4, 3>(0, 4).into_owned();
+            let p_bb: Matrix3<f64> = self.p.fixed_view::<3, 3>(4, 4).into_owned();
+            let t = a * p_ee + b * p_eb.transpose();
+            let u = a * p_eb + b * p_bb;
+            self.p.fixed_view_mut::<4, 3>(0, 4).copy_from(&u);
+            self.p
+                .fixed_view_mut::<3, 4>(4, 0)
+                .copy_from(&u.transpose());
             let scale = dt_s / q.reference_dt_s;
             for i in 0..3 {
                 self.p[(4 + i, 4 + i)] += q.bias_var[i] * scale;
             }
+            t * a.transpose() + u * b.transpose()
+        } else {
+            a * p_ee * a.transpose()
+        };
+        self.p
+            .fixed_view_mut::<4, 4>(0, 0)
+            .copy_from(&(new_ee + q_ee));
+        let e_new = a * e;
+        self.x.fixed_rows_mut::<4>(0).copy_from(&e_new);
+    }
+
+    /// The dense prediction `F P Fᵀ + Q`, kept to check the block form against.
+    #[cfg(test)]
+    pub(crate) fn predict_dense(
+        &mut self,
+        gyro_rad_s: &Vector3<f64>,
+        dt_s: f64,
+        q: &ProcessNoiseSi,
+    ) {
+        let w = gyro_rad_s - self.bias();
+        let f = self.transition(&w, dt_s);
+        let e = self.e();
+        let l = xi(&e) * 0.5;
+        let qg = Matrix3::from_diagonal(&q.gyro_var) * (dt_s * q.reference_dt_s);
+        self.p = f * self.p * f.transpose();
+        let mut top = self.p.fixed_view_mut::<4, 4>(0, 0);
+        top += l * qg * l.transpose();
+        if Self::HAS_BIAS {
+            for i in 0..3 {
+                self.p[(4 + i, 4 + i)] += q.bias_var[i] * dt_s / q.reference_dt_s;
+            }
         }
+        let e_new = quat_transition(&w, dt_s) * e;
+        self.x.fixed_rows_mut::<4>(0).copy_from(&e_new);
     }
 
     /// One scalar measurement update (eqs. 4.40–4.42) with the innovation `z − h(x)` already
@@ -322,7 +366,13 @@ impl<const N: usize> QuatEkf<N> {
         h: &RowSVector<f64, N>,
         r: f64,
     ) -> bool {
-        let pht: SVector<f64, N> = self.p * h.transpose();
+        // Every measurement here depends on the quaternion only, so `P Hᵀ` needs only P's first
+        // four columns.
+        let pht: SVector<f64, N> = if h.columns_range(4..).iter().all(|v| *v == 0.0) {
+            self.p.fixed_columns::<4>(0) * h.fixed_columns::<4>(0).transpose()
+        } else {
+            self.p * h.transpose()
+        };
         let s = (h * pht)[0] + r;
         if !s.is_finite() || s <= 0.0 || !innovation.is_finite() {
             return false;
@@ -508,6 +558,35 @@ mod tests {
         let e1 = quat_transition(&gyro, dt) * quat_to_wxyz(q.quaternion());
         let want = q * UnitQuaternion::from_scaled_axis(gyro * dt);
         assert!((e1 - quat_to_wxyz(want.quaternion())).norm() < 1e-12);
+    }
+
+    #[test]
+    fn block_prediction_equals_the_dense_one() {
+        let q = Euler::from_degrees(20.0, -30.0, 100.0).to_quaternion();
+        let noise = ProcessNoiseSi {
+            gyro_var: Vector3::new(1e-4, 2e-4, 3e-4),
+            bias_var: Vector3::new(1e-8, 2e-8, 3e-8),
+            reference_dt_s: 0.02,
+        };
+        let mut a = QuatEkf::<7>::new(&q, 1e-3, 1e-4);
+        // A full, correlated covariance.
+        for i in 0..7 {
+            for j in 0..7 {
+                a.p[(i, j)] += 1e-5 * ((i * 7 + j) as f64).sin() * ((j * 7 + i) as f64).sin();
+            }
+        }
+        a.x[5] = 0.01;
+        let mut b = a;
+        let gyro = Vector3::new(0.5, -0.2, 0.9);
+        a.predict(&gyro, 0.01, &noise);
+        b.predict_dense(&gyro, 0.01, &noise);
+        assert!((a.p - b.p).norm() < 1e-15, "{}", (a.p - b.p).norm());
+        assert!((a.x - b.x).norm() < 1e-15);
+        let mut c = QuatEkf::<4>::new(&q, 1e-3, 0.0);
+        let mut d = c;
+        c.predict(&gyro, 0.01, &noise);
+        d.predict_dense(&gyro, 0.01, &noise);
+        assert!((c.p - d.p).norm() < 1e-15);
     }
 
     #[test]
