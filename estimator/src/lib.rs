@@ -10,8 +10,18 @@
 //! - [`filters`]: the thesis's four filters (NLCF, EKF-7s, mEKF-4s, mEKF-7s), their settings
 //!   and the registry [`filters::by_name`] / [`filters::NAMES`].
 //! - [`csv`]: the input and output CSV formats of the `estimator` command, parsed without IO.
+//! - [`sensors`]: the sensor models of thesis §4.2 and their TOML-loadable profiles.
+//! - [`sim`]: the 6-DOF fixed-wing flight simulator, its autopilot and servos, and the
+//!   simulated sensor head ([`sim::head`]) that streams readings tick by tick.
+//! - [`flights`]: the thesis's three flights (and a few more), their generation into sample
+//!   streams, and the evaluation of filters on them (Tables 4.7 / 4.8).
+//! - [`plot`]: PNG figures of estimated vs true attitude and gyro bias.
 
 pub mod csv;
 pub mod filter;
 pub mod filters;
+pub mod flights;
 pub mod math;
+pub mod plot;
+pub mod sensors;
+pub mod sim;
