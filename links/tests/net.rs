@@ -1,0 +1,288 @@
+//! UDP and TCP transports on 127.0.0.1 with port 0: data both ways, peers coming and going,
+//! reconnection reported once per loss.
+
+use std::net::SocketAddr;
+use std::time::Duration;
+
+use bytes::Bytes;
+use links::transport::{
+    self, CancellationToken, EndpointConfig, LinkEvent, LinkHandle, LinkOptions,
+};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::{TcpListener, TcpStream, UdpSocket};
+use tokio::time::timeout;
+
+const WAIT: Duration = Duration::from_secs(20);
+
+fn options() -> LinkOptions {
+    LinkOptions {
+        backoff_initial: Duration::from_millis(10),
+        backoff_max: Duration::from_millis(100),
+        ..LinkOptions::default()
+    }
+}
+
+async fn next(link: &mut LinkHandle) -> LinkEvent {
+    timeout(WAIT, link.rx.recv())
+        .await
+        .expect("timed out waiting for a link event")
+        .expect("link ended")
+}
+
+async fn listening(link: &mut LinkHandle) -> SocketAddr {
+    match next(link).await {
+        LinkEvent::Listening { local_addr } => local_addr,
+        other => panic!("expected Listening, got {other:?}"),
+    }
+}
+
+async fn connected(link: &mut LinkHandle) -> Option<SocketAddr> {
+    match next(link).await {
+        LinkEvent::Connected(info) => info.peer_addr,
+        other => panic!("expected Connected, got {other:?}"),
+    }
+}
+
+async fn disconnected(link: &mut LinkHandle) {
+    match next(link).await {
+        LinkEvent::Disconnected { .. } => {}
+        other => panic!("expected Disconnected, got {other:?}"),
+    }
+}
+
+async fn data(link: &mut LinkHandle, want: &[u8]) {
+    let mut got = Vec::new();
+    while got.len() < want.len() {
+        match next(link).await {
+            LinkEvent::Data(b) => got.extend_from_slice(&b),
+            other => panic!("expected data, got {other:?}"),
+        }
+    }
+    assert_eq!(got, want);
+}
+
+async fn wait_until(what: &str, mut cond: impl FnMut() -> bool) {
+    timeout(WAIT, async {
+        while !cond() {
+            tokio::time::sleep(Duration::from_millis(2)).await;
+        }
+    })
+    .await
+    .unwrap_or_else(|_| panic!("timed out waiting for {what}"));
+}
+
+fn ep(s: &str) -> EndpointConfig {
+    s.parse().unwrap()
+}
+
+#[tokio::test]
+async fn udp_client_and_listener_exchange_datagrams() {
+    let shutdown = CancellationToken::new();
+    let mut server = transport::spawn(ep("udp-listen:127.0.0.1:0"), &options(), shutdown.clone());
+    let addr = listening(&mut server).await;
+    assert_ne!(addr.port(), 0);
+
+    // Nobody to reply to yet: dropped and counted.
+    server.tx.send(Bytes::from_static(b"early")).await.unwrap();
+    wait_until("early bytes counted", || {
+        server.stats.snapshot().bytes_tx_dropped == 5
+    })
+    .await;
+
+    let mut client = transport::spawn(ep(&format!("udp:{addr}")), &options(), shutdown.clone());
+    assert_eq!(connected(&mut client).await, Some(addr));
+    client
+        .tx
+        .send(Bytes::from_static(b"hello head"))
+        .await
+        .unwrap();
+    let peer = connected(&mut server).await.expect("peer address");
+    data(&mut server, b"hello head").await;
+    server
+        .tx
+        .send(Bytes::from_static(b"hello gateway"))
+        .await
+        .unwrap();
+    data(&mut client, b"hello gateway").await;
+
+    // A second peer takes over the replies.
+    let other = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    other.send_to(b"me now", addr).await.unwrap();
+    let new_peer = connected(&mut server).await.unwrap();
+    assert_ne!(new_peer, peer);
+    assert_eq!(new_peer, other.local_addr().unwrap());
+    data(&mut server, b"me now").await;
+    server.tx.send(Bytes::from_static(b"to you")).await.unwrap();
+    let mut buf = [0u8; 16];
+    let (n, from) = timeout(WAIT, other.recv_from(&mut buf))
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!((&buf[..n], from), (&b"to you"[..], addr));
+
+    shutdown.cancel();
+    server.task.await.unwrap();
+    client.task.await.unwrap();
+}
+
+#[tokio::test]
+async fn udp_client_survives_an_absent_peer() {
+    // A port with nobody on it: ICMP "port unreachable" comes back as errors.
+    let probe = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let addr = probe.local_addr().unwrap();
+    drop(probe);
+    let shutdown = CancellationToken::new();
+    let mut client = transport::spawn(ep(&format!("udp:{addr}")), &options(), shutdown.clone());
+    connected(&mut client).await;
+    for _ in 0..5 {
+        client
+            .tx
+            .send(Bytes::from_static(b"anyone?"))
+            .await
+            .unwrap();
+    }
+    wait_until("transient errors counted", || {
+        client.stats.snapshot().transient_errors >= 1
+    })
+    .await;
+    // The peer starts: traffic flows on the same link, which never went down.
+    let peer = UdpSocket::bind(addr).await.unwrap();
+    client.tx.send(Bytes::from_static(b"now?")).await.unwrap();
+    let mut buf = [0u8; 16];
+    let (n, from) = timeout(WAIT, peer.recv_from(&mut buf))
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!(&buf[..n], b"now?");
+    peer.send_to(b"yes", from).await.unwrap();
+    data(&mut client, b"yes").await;
+    assert_eq!(client.stats.snapshot().disconnects, 0);
+    shutdown.cancel();
+    client.task.await.unwrap();
+}
+
+#[tokio::test]
+async fn tcp_client_reconnects_and_reports_each_loss_once() {
+    let probe = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = probe.local_addr().unwrap();
+    drop(probe);
+    let shutdown = CancellationToken::new();
+    let mut client = transport::spawn(ep(&format!("tcp:{addr}")), &options(), shutdown.clone());
+
+    // Refused while the server is down: one report, many silent attempts.
+    disconnected(&mut client).await;
+    wait_until("several refused attempts", || {
+        client.stats.snapshot().open_attempts_failed >= 3
+    })
+    .await;
+    assert!(client.rx.is_empty());
+    // Bytes handed over while down are dropped, not queued for later.
+    client.tx.send(Bytes::from_static(b"stale")).await.unwrap();
+    wait_until("stale bytes dropped", || {
+        client.stats.snapshot().bytes_tx_dropped == 5
+    })
+    .await;
+
+    let listener = TcpListener::bind(addr).await.unwrap();
+    let (mut server, _) = timeout(WAIT, listener.accept()).await.unwrap().unwrap();
+    assert_eq!(connected(&mut client).await, Some(addr));
+    client
+        .tx
+        .send(Bytes::from_static(b"frame-1"))
+        .await
+        .unwrap();
+    let mut buf = [0u8; 7];
+    timeout(WAIT, server.read_exact(&mut buf))
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!(&buf, b"frame-1");
+    server.write_all(b"downlink").await.unwrap();
+    data(&mut client, b"downlink").await;
+
+    // The server closes: one Disconnected, then back on the next accept.
+    drop(server);
+    disconnected(&mut client).await;
+    let (mut server, _) = timeout(WAIT, listener.accept()).await.unwrap().unwrap();
+    connected(&mut client).await;
+    server.write_all(b"again").await.unwrap();
+    data(&mut client, b"again").await;
+    let s = client.stats.snapshot();
+    assert_eq!((s.connects, s.disconnects), (2, 2), "{s:?}");
+    shutdown.cancel();
+    client.task.await.unwrap();
+}
+
+#[tokio::test]
+async fn tcp_listener_takes_one_head_at_a_time_newest_wins() {
+    let shutdown = CancellationToken::new();
+    let mut server = transport::spawn(ep("tcp-listen:127.0.0.1:0"), &options(), shutdown.clone());
+    let addr = listening(&mut server).await;
+
+    let mut first = TcpStream::connect(addr).await.unwrap();
+    assert_eq!(
+        connected(&mut server).await,
+        Some(first.local_addr().unwrap())
+    );
+    first.write_all(b"from first").await.unwrap();
+    data(&mut server, b"from first").await;
+    server
+        .tx
+        .send(Bytes::from_static(b"to first"))
+        .await
+        .unwrap();
+    let mut buf = [0u8; 8];
+    timeout(WAIT, first.read_exact(&mut buf))
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!(&buf, b"to first");
+
+    // A second head connection replaces the first, which is closed.
+    let mut second = TcpStream::connect(addr).await.unwrap();
+    assert_eq!(
+        connected(&mut server).await,
+        Some(second.local_addr().unwrap())
+    );
+    let mut rest = Vec::new();
+    let n = timeout(WAIT, first.read_to_end(&mut rest))
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!(n, 0, "the replaced connection is closed");
+    server
+        .tx
+        .send(Bytes::from_static(b"to second"))
+        .await
+        .unwrap();
+    let mut buf = [0u8; 9];
+    timeout(WAIT, second.read_exact(&mut buf))
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!(&buf, b"to second");
+
+    // The head goes away: reported once; the listener stays and takes the next one.
+    drop(second);
+    disconnected(&mut server).await;
+    let mut third = TcpStream::connect(addr).await.unwrap();
+    connected(&mut server).await;
+    third.write_all(b"third").await.unwrap();
+    data(&mut server, b"third").await;
+    let s = server.stats.snapshot();
+    assert_eq!((s.connects, s.disconnects), (3, 1), "{s:?}");
+    shutdown.cancel();
+    server.task.await.unwrap();
+}
+
+#[tokio::test]
+async fn dropping_rx_stops_the_link() {
+    let shutdown = CancellationToken::new();
+    let mut server = transport::spawn(ep("udp-listen:127.0.0.1:0"), &options(), shutdown.clone());
+    let addr = listening(&mut server).await;
+    let sender = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    drop(server.rx);
+    // The task notices when it next has something to deliver.
+    sender.send_to(b"x", addr).await.unwrap();
+    timeout(WAIT, server.task).await.unwrap().unwrap();
+}
