@@ -870,6 +870,61 @@ impl GpsSolution {
     pub fn has_fix(&self) -> bool {
         self.fix_quality.is_fix() && self.lat_deg.is_some() && self.lon_deg.is_some()
     }
+
+    /// The uplink frame's GPS block ([`crate::frame::GpsSolution`]), as the head fills it:
+    /// latitude and longitude in 1e-7 °, altitude in mm, speed in cm/s, course in 0.01 °
+    /// (all rounded and saturated to their field), `gga_valid` when there is a position fix,
+    /// `vtg_valid` when both speed and course are known. Missing values are zero.
+    pub fn to_frame(&self, new_this_cycle: bool) -> crate::frame::GpsSolution {
+        fn round_sat<T: TryFrom<i64> + Default>(v: f64, lo: i64, hi: i64) -> T {
+            if v.is_finite() {
+                T::try_from((v.round() as i64).clamp(lo, hi)).unwrap_or_default()
+            } else {
+                T::default()
+            }
+        }
+        let e7 = |deg: Option<f64>| -> i32 {
+            round_sat(
+                deg.unwrap_or(0.0) * 1e7,
+                i64::from(i32::MIN),
+                i64::from(i32::MAX),
+            )
+        };
+        let vtg_valid = self.speed_over_ground_m_s.is_some() && self.course_deg.is_some();
+        crate::frame::GpsSolution {
+            utc_ms: self.utc_time.map(UtcTime::ms_of_day),
+            lat_e7: e7(self.lat_deg),
+            lon_e7: e7(self.lon_deg),
+            alt_msl_mm: round_sat(
+                f64::from(self.alt_msl_m.unwrap_or(0.0)) * 1000.0,
+                i64::from(i32::MIN),
+                i64::from(i32::MAX),
+            ),
+            fix_quality: self.fix_quality.as_u8(),
+            new_this_cycle,
+            gga_valid: self.has_fix(),
+            vtg_valid,
+            satellites: self.satellites.unwrap_or(0),
+            hdop_x100: self
+                .hdop
+                .map(|h| round_sat(f64::from(h) * 100.0, 0, i64::from(u16::MAX))),
+            sog_cm_s: round_sat(
+                f64::from(self.speed_over_ground_m_s.unwrap_or(0.0)) * 100.0,
+                0,
+                i64::from(u16::MAX),
+            ),
+            // Round first, then wrap: 359.999° is 0.00°, not 360.00°.
+            course_cdeg: {
+                let cdeg = f64::from(self.course_deg.unwrap_or(0.0)) * 100.0;
+                let cdeg = if cdeg.is_finite() {
+                    cdeg.round() as i64
+                } else {
+                    0
+                };
+                cdeg.rem_euclid(36_000) as u16
+            },
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -1694,6 +1749,42 @@ mod tests {
         let (sol, new) = agg.sample_for_cycle().unwrap();
         assert!(new);
         assert_eq!(sol.epoch, 2);
+    }
+
+    #[test]
+    fn solution_fills_the_frame_gps_block() {
+        let input = sentences(&[vtg(10.0), gga_at("092725.00")]);
+        let mut agg = GpsAggregator::new();
+        let sol = input.iter().filter_map(|s| agg.push(s)).next().unwrap();
+        let f = sol.to_frame(true);
+        assert_eq!(f.utc_ms, Some(((9 * 60 + 27) * 60 + 25) * 1000));
+        assert_eq!(f.lat_e7, 472_852_332); // 47° 17.11399'
+        assert_eq!(f.lon_e7, 85_652_650); // 8° 33.91590'
+        assert_eq!(f.alt_msl_mm, 499_600);
+        assert_eq!(
+            (f.fix_quality, f.satellites, f.hdop_x100),
+            (1, 8, Some(101))
+        );
+        assert_eq!(f.sog_cm_s, 514); // 10 kn
+        assert_eq!(f.course_cdeg, 9000);
+        assert!(f.new_this_cycle && f.gga_valid && f.vtg_valid);
+        let empty = GpsSolution::default().to_frame(false);
+        assert!(!empty.gga_valid && !empty.vtg_valid && !empty.new_this_cycle);
+        assert_eq!(
+            (empty.lat_e7, empty.utc_ms, empty.hdop_x100),
+            (0, None, None)
+        );
+        let wild = GpsSolution {
+            speed_over_ground_m_s: Some(1e9),
+            course_deg: Some(359.999),
+            alt_msl_m: Some(f32::NAN),
+            ..GpsSolution::default()
+        }
+        .to_frame(false);
+        assert_eq!(
+            (wild.sog_cm_s, wild.course_cdeg, wild.alt_msl_mm),
+            (u16::MAX, 0, 0)
+        );
     }
 
     #[test]

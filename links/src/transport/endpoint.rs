@@ -128,13 +128,13 @@ impl TryFrom<u8> for SpiMode {
 pub struct SpiConfig {
     /// Device path, e.g. `/dev/spidev0.0`.
     pub path: PathBuf,
-    /// Clock speed, Hz (default 50 000, the prototype's clock).
+    /// Clock speed, Hz (default 100 000; see [`SpiConfig::DEFAULT_CLOCK_HZ`]).
     #[serde(default = "SpiConfig::default_clock_hz")]
     pub clock_hz: u32,
     /// Clock polarity and phase (default mode 0).
     #[serde(default)]
     pub mode: SpiMode,
-    /// Bytes per transfer, each way (default 120; 1 to 4096).
+    /// Bytes per transfer, each way (default the uplink frame size; 1 to 4096).
     #[serde(default = "SpiConfig::default_transfer_bytes")]
     pub transfer_bytes: usize,
     /// Transfers per second (default 50, the head's cycle; 1 to 1000).
@@ -146,11 +146,12 @@ pub struct SpiConfig {
 }
 
 impl SpiConfig {
-    /// Default clock: 50 kHz, the prototype's.
-    pub const DEFAULT_CLOCK_HZ: u32 = 50_000;
-    /// Default transfer size: 120 bytes, which fits the 125 bytes a 50 kHz clock moves in a
-    /// 20 ms cycle.
-    pub const DEFAULT_TRANSFER_BYTES: usize = 120;
+    /// Default clock: 100 kHz. The prototype's 50 kHz moves only 125 bytes per 20 ms cycle,
+    /// less than one uplink frame (`links/FRAMES.md`, "Byte budget").
+    pub const DEFAULT_CLOCK_HZ: u32 = 100_000;
+    /// Default transfer size: one uplink frame ([`crate::frame::UPLINK_FRAME_LEN`], 135
+    /// bytes), as `links/FRAMES.md` specifies.
+    pub const DEFAULT_TRANSFER_BYTES: usize = crate::frame::UPLINK_FRAME_LEN;
     /// Default pacing: 50 transfers per second.
     pub const DEFAULT_RATE_HZ: u32 = 50;
     /// Fastest clock accepted, Hz.
@@ -566,6 +567,7 @@ mod tests {
         assert_eq!(
             spi,
             EndpointConfig::Spi(SpiConfig {
+                clock_hz: 50_000,
                 transfer_bytes: 128,
                 ..SpiConfig::new("/dev/spidev0.0")
             })
@@ -663,14 +665,23 @@ mod tests {
     fn spi_timing_helpers() {
         let c = SpiConfig::new("/dev/spidev0.0");
         assert_eq!(c.period(), Duration::from_millis(20));
-        // 120 bytes * 8 bits / 50 kHz = 19.2 ms.
-        assert_eq!(c.transfer_time(), Duration::from_micros(19_200));
+        // 135 bytes * 8 bits / 100 kHz = 10.8 ms.
+        assert_eq!(c.transfer_bytes, 135);
+        assert_eq!(c.transfer_time(), Duration::from_micros(10_800));
         assert!(c.fits_period());
-        let c = SpiConfig {
-            transfer_bytes: 128,
-            ..c
+        let prototype = SpiConfig {
+            clock_hz: 50_000,
+            ..c.clone()
         };
-        assert!(!c.fits_period(), "128 bytes need 20.48 ms at 50 kHz");
+        assert!(!prototype.fits_period(), "135 bytes need 21.6 ms at 50 kHz");
+        let small = SpiConfig {
+            transfer_bytes: 125,
+            ..prototype
+        };
+        assert!(
+            small.fits_period(),
+            "125 bytes take exactly 20 ms at 50 kHz"
+        );
     }
 
     #[derive(Deserialize)]

@@ -31,7 +31,7 @@
 //!
 //! [`EndpointConfig`] parses from and prints back to strings such as `serial:/dev/ttyUSB0:115200`,
 //! `udp:127.0.0.1:14600`, `udp-listen:0.0.0.0:14600`, `tcp:127.0.0.1:5000`,
-//! `tcp-listen:0.0.0.0:5000` and `spi:/dev/spidev0.0?hz=50000&mode=0&size=120`; in a TOML
+//! `tcp-listen:0.0.0.0:5000` and `spi:/dev/spidev0.0?hz=100000&mode=0&size=135`; in a TOML
 //! config either that string or a table with a `kind` key is accepted.
 
 mod endpoint;
