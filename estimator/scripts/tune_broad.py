@@ -18,14 +18,14 @@ import broad_eval as be  # noqa: E402
 DEG2 = (3.141592653589793 / 180) ** 2
 
 GRIDS = {
-    'nlcf': dict(k_p_rad_s=[0.1, 0.3, 1.0, 3.0], k_i_per_s=[0.0, 0.003, 0.01, 0.03],
+    'nlcf': dict(k_p_rad_s=[0.1, 0.3, 1.0], k_i_per_s=[0.0, 0.003, 0.03],
                  mag_weight=[0.1, 0.3, 1.0]),
-    'ekf7s': dict(accel_var=[0.1, 0.3, 1.0, 3.0], heading_var=[0.003, 0.01, 0.03, 0.1],
-                  gyro_var=[1e-6, 1e-5, 1e-4], bias_var=[1e-12, 1e-10, 1e-8]),
-    'mekf4s': dict(accel_var=[0.1, 0.3, 1.0, 3.0], mag_var=[1.0, 4.0, 16.0, 64.0],
-                   gyro_var=[1e-6, 1e-5, 1e-4, 1e-3]),
-    'mekf7s': dict(accel_var=[0.1, 0.3, 1.0, 3.0], mag_var=[1.0, 4.0, 16.0, 64.0],
-                   gyro_var=[1e-6, 1e-5, 1e-4], bias_var=[1e-12, 1e-10, 1e-8]),
+    'ekf7s': dict(accel_var=[0.1, 0.3, 1.0], heading_var=[0.003, 0.03],
+                  gyro_var=[1e-6, 1e-5, 1e-4], bias_var=[1e-12, 1e-10]),
+    'mekf4s': dict(accel_var=[0.1, 0.3, 1.0], mag_var=[4.0, 16.0, 64.0],
+                   gyro_var=[1e-5, 1e-4, 1e-3]),
+    'mekf7s': dict(accel_var=[0.1, 0.3, 1.0], mag_var=[4.0, 16.0, 64.0],
+                   gyro_var=[1e-6, 1e-5, 1e-4], bias_var=[1e-12, 1e-10]),
 }
 
 

@@ -4,6 +4,8 @@
 //! - `estimator run --filter NAME --input IMU.csv[.gz] --output OUT.csv[.gz]`: one filter over
 //!   a CSV file (formats in `estimator::csv`).
 //! - `estimator settings [--preset NAME]`: prints the settings as TOML, to copy and edit.
+//! - `estimator flights [--seeds N] [--json FILE] [--plots DIR]`: every filter on the thesis's
+//!   three simulated flights, mean and RMS error tables in the layout of Tables 4.7 / 4.8.
 
 use std::fs::File;
 use std::io::{BufRead, BufReader, BufWriter, Read, Write};
@@ -37,6 +39,34 @@ enum Command {
         #[arg(long, default_value = "thesis")]
         preset: String,
     },
+    /// Runs every filter on the thesis's three simulated flights over N seeds and prints the
+    /// mean and RMS error tables (layout of Tables 4.7 and 4.8, mean ± std over the seeds).
+    Flights(FlightsArgs),
+}
+
+#[derive(clap::Args)]
+struct FlightsArgs {
+    /// Number of seeds (sensor-noise realisations); seeds 1..=N.
+    #[arg(long, default_value_t = 10)]
+    seeds: u64,
+    /// Also write the tables as JSON.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Write PNG figures (attitude per flight, gyro bias per flight) of the first seed here.
+    #[arg(long)]
+    plots: Option<PathBuf>,
+    /// Filter settings: a preset name (thesis, broad) or a TOML file.
+    #[arg(long, default_value = "thesis")]
+    settings: String,
+    /// Sensor profile TOML (default: the thesis's, Tables 4.1–4.4).
+    #[arg(long)]
+    profile: Option<PathBuf>,
+    /// Errors before this time are not counted, s (the filters still run).
+    #[arg(long, default_value_t = 0.0)]
+    settle_s: f64,
+    /// Only these filters (comma-separated names; default all).
+    #[arg(long, value_delimiter = ',')]
+    filters: Vec<String>,
 }
 
 #[derive(clap::Args)]
@@ -74,7 +104,101 @@ fn main() -> Result<()> {
             print!("{}", toml::to_string_pretty(&s)?);
             Ok(())
         }
+        Command::Flights(args) => flights_cmd(&args),
     }
+}
+
+fn flights_cmd(args: &FlightsArgs) -> Result<()> {
+    use estimator::flights::{self, EvalOptions, Flight, FlightOptions, Metric};
+    use estimator::sensors::SensorProfile;
+
+    if args.seeds == 0 {
+        bail!("--seeds must be at least 1");
+    }
+    let mut settings = load_settings(&args.settings)?;
+    // The filters know the site's declination, as an AHRS is told where it flies; the
+    // simulated truth is referred to true north.
+    let options = FlightOptions::default();
+    let field = options.sim.site.mag_ned_ut;
+    let declination_rad = field.y.atan2(field.x);
+    settings.set_declination(declination_rad);
+    eprintln!(
+        "magnetic declination {:.2}° (site field N {:.2}, E {:.2}, D {:.2} µT)",
+        declination_rad.to_degrees(),
+        field.x,
+        field.y,
+        field.z
+    );
+    let profile = match &args.profile {
+        None => SensorProfile::thesis(),
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading profile {}", path.display()))?;
+            SensorProfile::from_toml_str(&text, &path.display().to_string())?
+        }
+    };
+    let names: Vec<&str> = if args.filters.is_empty() {
+        filters::NAMES.to_vec()
+    } else {
+        args.filters.iter().map(String::as_str).collect()
+    };
+    let mut filters = names
+        .iter()
+        .map(|n| filters::by_name(n, &settings))
+        .collect::<Result<Vec<_>, _>>()?;
+    let seeds: Vec<u64> = (1..=args.seeds).collect();
+    let total = (Flight::THESIS.len() * seeds.len() * filters.len()) as u64;
+    let bar = indicatif::ProgressBar::new(total);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{spinner} flights {bar:30} {pos}/{len} runs, {elapsed} (eta {eta})",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let report = flights::run_filters(
+        &Flight::THESIS,
+        &seeds,
+        &profile,
+        &options,
+        &EvalOptions {
+            settle_s: args.settle_s,
+        },
+        &mut filters,
+        &mut |p| bar.set_position(p.done as u64),
+    )?;
+    bar.finish_and_clear();
+    println!("{}", report.table.format(Metric::Mean));
+    println!("{}", report.table.format(Metric::Rms));
+    if let Some(path) = &args.json {
+        let json = serde_json::to_string_pretty(&report.table)?;
+        std::fs::write(path, json).with_context(|| format!("writing {}", path.display()))?;
+    }
+    if let Some(dir) = &args.plots {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        for (flight, traces) in report.table.flights.iter().zip(&report.traces) {
+            let png =
+                estimator::plot::attitude_png(&format!("FLIGHT {flight} - ATTITUDE"), traces)?;
+            let path = dir.join(format!("flight{flight}_attitude.png"));
+            std::fs::write(&path, png).with_context(|| format!("writing {}", path.display()))?;
+            // Biases only of the filters that estimate them.
+            let biased: Vec<_> = traces
+                .iter()
+                .filter(|t| t.filter != "mekf4s")
+                .cloned()
+                .collect();
+            if !biased.is_empty() {
+                let png = estimator::plot::gyro_bias_png(
+                    &format!("FLIGHT {flight} - GYRO BIAS"),
+                    &biased,
+                )?;
+                let path = dir.join(format!("flight{flight}_gyro_bias.png"));
+                std::fs::write(&path, png)
+                    .with_context(|| format!("writing {}", path.display()))?;
+            }
+        }
+        eprintln!("figures in {}", dir.display());
+    }
+    Ok(())
 }
 
 /// A preset name or a TOML file.

@@ -1,5 +1,6 @@
 //! Golden outputs: every filter on a short fixed input (`tests/data/golden_input.csv`, a
-//! synthetic 10 s flight at 50 Hz with magnetometer and 5 Hz GPS) must reproduce
+//! synthetic 10 s flight at 50 Hz with magnetometer and 5 Hz GPS, sensor noise about the
+//! thesis profile's) must reproduce
 //! `tests/data/golden_<filter>.csv` to 1e-8, so an accidental change to any filter shows.
 //! After an intended change: `UPDATE_GOLDEN=1 cargo test -p estimator --test golden`, then
 //! review the diff.
@@ -25,7 +26,7 @@ fn generate_input() -> String {
     let mut s = String::from(
         "t_s,gyr_x_rad_s,gyr_y_rad_s,gyr_z_rad_s,acc_x_m_s2,acc_y_m_s2,acc_z_m_s2,mag_x_uT,mag_y_uT,mag_z_uT,gps_speed_m_s,gps_course_rad,gps_alt_m\n",
     );
-    for (imu, gps, _) in moving_trajectory(50.0, 10.0, &SensorNoise::SMALL, 11) {
+    for (imu, gps, _) in moving_trajectory(50.0, 10.0, &SensorNoise::THESIS, 11) {
         let m = imu.mag_ut.unwrap();
         let g = gps
             .map(|g| {
@@ -111,7 +112,7 @@ fn golden_input_is_a_real_flight_the_filters_track() {
     // The golden outputs are only worth guarding if they are good: after 1 s of settling the
     // GPS-compensated filters track the synthetic truth within 2°, the others (which see the
     // ±0.8 m/s² speed changes as tilt) within 10°.
-    let truth = moving_trajectory(50.0, 10.0, &SensorNoise::SMALL, 11);
+    let truth = moving_trajectory(50.0, 10.0, &SensorNoise::THESIS, 11);
     let input = std::fs::read_to_string(data_dir().join("golden_input.csv")).unwrap();
     for name in NAMES {
         let rows = parse_rows(&run_filter(name, &input));

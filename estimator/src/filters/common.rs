@@ -29,22 +29,26 @@ pub(crate) fn finite3(v: &Vector3<f64>) -> bool {
 }
 
 /// The attitude (body → NED) whose down axis is `-accel` and whose north axis is the part of
-/// `mag` orthogonal to down (Gram–Schmidt, thesis eq. 4.14). Without a usable magnetometer the
-/// body x axis's horizontal projection is taken as north, i.e. yaw 0. `None` when the
-/// accelerometer does not define down.
+/// `mag` orthogonal to down (Gram–Schmidt, thesis eq. 4.14) turned by the magnetic
+/// declination (east positive). Without a usable magnetometer the body x axis's horizontal
+/// projection is taken as north, i.e. yaw 0. `None` when the accelerometer does not define
+/// down.
 pub(crate) fn attitude_from_vectors(
     accel_m_s2: &Vector3<f64>,
     mag: Option<&Vector3<f64>>,
+    declination_rad: f64,
 ) -> Option<UnitQuaternion<f64>> {
-    let c = measured_dcm(accel_m_s2, mag)?;
+    let c = measured_dcm(accel_m_s2, mag, declination_rad)?;
     Some(UnitQuaternion::from_matrix(&c))
 }
 
 /// The measured DCM (body → NED) of eq. 4.14 with its missing normalisations added: rows are
-/// north, east and down expressed in body axes.
+/// north, east and down expressed in body axes; with a magnetometer, magnetic north is turned
+/// into true north by `declination_rad` (east positive: true heading = magnetic + declination).
 pub(crate) fn measured_dcm(
     accel_m_s2: &Vector3<f64>,
     mag: Option<&Vector3<f64>>,
+    declination_rad: f64,
 ) -> Option<Matrix3<f64>> {
     let n = accel_m_s2.norm();
     if !finite3(accel_m_s2) || n <= MIN_ACCEL_NORM_M_S2 {
@@ -56,12 +60,20 @@ pub(crate) fn measured_dcm(
         let hn = h.norm();
         (hn > 1e-6 * v.norm().max(1e-300)).then(|| h / hn)
     };
-    let north = mag
+    let mag_north = mag
         .filter(|m| finite3(m) && m.norm() > 0.0)
-        .and_then(horizontal)
-        .or_else(|| horizontal(&Vector3::x()))
-        .or_else(|| horizontal(&Vector3::y()))?;
-    let east = down.cross(&north);
+        .and_then(horizontal);
+    let (north, east) = match mag_north {
+        Some(mn) => {
+            let me = down.cross(&mn);
+            let (sd, cd) = declination_rad.sin_cos();
+            (mn * cd - me * sd, mn * sd + me * cd)
+        }
+        None => {
+            let n = horizontal(&Vector3::x()).or_else(|| horizontal(&Vector3::y()))?;
+            (n, down.cross(&n))
+        }
+    };
     Some(Matrix3::from_rows(&[
         north.transpose(),
         east.transpose(),
@@ -595,11 +607,16 @@ mod tests {
         let f = q.inverse() * Vector3::new(0.0, 0.0, -GRAVITY_M_S2);
         let field = Vector3::new(21.0, 0.0, 40.0);
         let m = q.inverse() * field;
-        let est = attitude_from_vectors(&f, Some(&m)).unwrap();
+        let est = attitude_from_vectors(&f, Some(&m), 0.0).unwrap();
         assert!(est.angle_to(&q) < 1e-9);
-        let c = measured_dcm(&f, None).unwrap();
+        // A field 20° east of north with declination +20° gives the same attitude.
+        let decl = 20f64.to_radians();
+        let field_d = nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), decl) * field;
+        let est = attitude_from_vectors(&f, Some(&(q.inverse() * field_d)), decl).unwrap();
+        assert!(est.angle_to(&q) < 1e-9);
+        let c = measured_dcm(&f, None, 0.0).unwrap();
         assert!((c * c.transpose() - Matrix3::identity()).norm() < 1e-12);
         assert!((c.determinant() - 1.0).abs() < 1e-12);
-        assert!(measured_dcm(&Vector3::zeros(), None).is_none());
+        assert!(measured_dcm(&Vector3::zeros(), None, 0.0).is_none());
     }
 }

@@ -6,7 +6,7 @@ use nalgebra::{UnitQuaternion, Vector3};
 use super::Ekf7sSettings;
 use super::common::{
     QuatEkf, attitude_from_vectors, finite3, gravity_specific_force, heading_from_field, pitch_of,
-    step_dt_s, tilt_from_specific_force, yaw_of,
+    roll_of, step_dt_s, yaw_of,
 };
 use crate::filter::{AttitudeFilter, FilterStatus, ImuSample};
 use crate::math::{GRAVITY_M_S2, wrap_pi};
@@ -14,7 +14,7 @@ use crate::math::{GRAVITY_M_S2, wrap_pi};
 /// EKF-7s: state `[e0, e1, e2, e3, b_p, b_q, b_r]`, input the gyro, measurements the three
 /// accelerometer axes as the projection of gravity (eq. 4.19 with the sign of specific force:
 /// `h = Cᵀ [0, 0, −g]`) and the magnetic heading, with constant Q and R. The heading is the
-/// tilt-compensated one of eqs. 4.27–4.28 at the accelerometer's roll and pitch: the printed
+/// tilt-compensated one of eqs. 4.27–4.28 at the filter's roll and pitch: the printed
 /// eq. 4.17, `atan(H_y/H_x)`, holds only for a level sensor and would be wrong for sensors
 /// mounted in any other axes (see `estimator/README.md`).
 #[derive(Debug, Clone)]
@@ -38,7 +38,9 @@ impl Ekf7s {
 
     fn init(&mut self, sample: &ImuSample) {
         let mag = sample.mag_ut.as_ref().filter(|m| finite3(m));
-        if let Some(q) = attitude_from_vectors(&sample.accel_m_s2, mag) {
+        if let Some(q) =
+            attitude_from_vectors(&sample.accel_m_s2, mag, self.settings.mag_declination_rad)
+        {
             let a = (0.5 * self.settings.init_attitude_std_rad).sin();
             let b = self.settings.init_bias_std_rad_s;
             self.ekf = QuatEkf::new(&q, a * a, b * b);
@@ -88,19 +90,20 @@ impl AttitudeFilter for Ekf7s {
                 .update_scalar(innov, &row, self.settings.accel_var_m2_s4[i]);
         }
 
-        // Magnetic heading, tilt-compensated with the accelerometer's roll and pitch so the
-        // measurement does not depend on the state it corrects.
+        // Magnetic heading, tilt-compensated at the filter's own roll and pitch, linearised
+        // with that dependence (see `Mekf::heading_update`).
         let mut mag_used = false;
         if let Some(m) = sample.mag_ut.as_ref().filter(|m| finite3(m)) {
             let e = self.ekf.e();
-            let (roll_m, pitch_m, _) = tilt_from_specific_force(&sample.accel_m_s2);
-            let limit = self.settings.max_pitch_for_heading_rad;
-            if pitch_m.abs() < limit && pitch_of(&e).0.abs() < limit {
-                if let Some(hd) = heading_from_field(m, roll_m, pitch_m) {
-                    let (psi, g) = yaw_of(&e);
+            let (roll, g_roll) = roll_of(&e);
+            let (pitch, g_pitch) = pitch_of(&e);
+            if pitch.abs() < self.settings.max_pitch_for_heading_rad {
+                if let Some(hd) = heading_from_field(m, roll, pitch) {
+                    let (psi, g_psi) = yaw_of(&e);
+                    let row = g_psi - g_roll * hd.d_tilt[0] - g_pitch * hd.d_tilt[1];
                     mag_used = self.ekf.update_scalar(
-                        wrap_pi(hd.psi_rad - psi),
-                        &QuatEkf::<7>::widen(&g),
+                        wrap_pi(hd.psi_rad + self.settings.mag_declination_rad - psi),
+                        &QuatEkf::<7>::widen(&row),
                         self.settings.heading_var_rad2,
                     );
                 }

@@ -27,8 +27,8 @@ struct GpsCompensation {
     prev_fix: Option<(u64, f64)>,
     /// Previous NED velocity with its variance and time; `z` NaN when unknown.
     prev_v: Option<(u64, Vector3<f64>, Vector3<f64>)>,
-    /// Latest NED acceleration, its variance and time.
-    accel: Option<(u64, Vector3<f64>, Vector3<f64>)>,
+    /// Latest NED acceleration, its variance, time, and the interval it was differenced over.
+    accel: Option<(u64, Vector3<f64>, Vector3<f64>, f64)>,
     /// Latest speed over ground, m/s.
     speed_m_s: f64,
 }
@@ -58,23 +58,38 @@ impl GpsCompensation {
         if let Some((t0, v0, var0)) = self.prev_v.filter(|(t0, _, _)| fresh(*t0)) {
             let dt = (t - t0) as f64 * 1e-6;
             let mut a = (v - v0) / dt;
-            let mut a_var = (v_var + var0) / (dt * dt);
+            let mut a_var = if s.gps_accel_var_m2_s4 > 0.0 {
+                Vector3::repeat(s.gps_accel_var_m2_s4)
+            } else {
+                (v_var + var0) / (dt * dt)
+            };
             if !s.gps_vertical || !a.z.is_finite() {
                 a.z = 0.0;
                 a_var.z = 0.0;
             }
-            self.accel = Some((t, a, a_var));
+            self.accel = Some((t, a, a_var, dt));
         }
         self.prev_fix = Some((t, gps.alt_msl_m));
         self.prev_v = Some((t, v, v_var));
         self.speed_m_s = gps.speed_over_ground_m_s;
     }
 
-    /// The NED kinematic acceleration and its variance when compensation applies at `t_us`.
-    fn active(&self, t_us: u64, s: &MekfSettings) -> Option<(Vector3<f64>, Vector3<f64>)> {
-        let (t, a, var) = self.accel?;
+    /// The NED kinematic acceleration and its variance when compensation applies at `t_us`,
+    /// for an IMU step of `imu_dt_s`. One GPS acceleration is held over the `T_GPS / dt` IMU
+    /// steps until the next solution, so its error is the same in all of them; its variance is
+    /// multiplied by that count so that, over one GPS interval, it carries the information of
+    /// one measurement and not of `T_GPS / dt` independent ones.
+    fn active(
+        &self,
+        t_us: u64,
+        imu_dt_s: f64,
+        s: &MekfSettings,
+    ) -> Option<(Vector3<f64>, Vector3<f64>)> {
+        let (t, a, var, interval_s) = self.accel?;
         let age_s = t_us.saturating_sub(t) as f64 * 1e-6;
-        (self.speed_m_s > s.gps_min_speed_m_s && age_s <= s.gps_timeout_s).then_some((a, var))
+        let held_steps = (interval_s / imu_dt_s.max(1e-6)).max(1.0);
+        (self.speed_m_s > s.gps_min_speed_m_s && age_s <= s.gps_timeout_s)
+            .then_some((a, var * held_steps))
     }
 }
 
@@ -131,7 +146,9 @@ impl<const N: usize> Mekf<N> {
 
     fn init(&mut self, sample: &ImuSample) {
         let mag = sample.mag_ut.as_ref().filter(|m| finite3(m));
-        if let Some(q) = attitude_from_vectors(&sample.accel_m_s2, mag) {
+        if let Some(q) =
+            attitude_from_vectors(&sample.accel_m_s2, mag, self.settings.mag_declination_rad)
+        {
             let a = (0.5 * self.settings.init_attitude_std_rad).sin();
             let b = self.settings.init_bias_std_rad_s;
             self.ekf = QuatEkf::new(&q, a * a, b * b);
@@ -149,9 +166,9 @@ impl<const N: usize> Mekf<N> {
     /// Roll and pitch measured from the (compensated) accelerometer, with their variances
     /// (eqs. 4.23–4.24, 4.31, 4.38), and whether GPS compensation was applied. `None` when the
     /// accelerometer defines no tilt or the Euler angles are too near their singularity.
-    fn tilt_measurement(&self, sample: &ImuSample) -> (Option<TiltMeasurement>, bool) {
+    fn tilt_measurement(&self, sample: &ImuSample, dt_s: f64) -> (Option<TiltMeasurement>, bool) {
         let s = &self.settings;
-        let comp = self.gps.active(sample.t_us, s);
+        let comp = self.gps.active(sample.t_us, dt_s, s);
         let c_t = self
             .ekf
             .attitude()
@@ -212,27 +229,38 @@ impl<const N: usize> Mekf<N> {
         used
     }
 
-    /// Heading update from the magnetometer, tilt-compensated with the *measured* roll and
-    /// pitch, so the measurement does not depend on the state it corrects; its variance is the
-    /// field's through eq. 4.39 plus the tilt angles' through ∂ψ/∂[φ, θ].
-    fn heading_update(&mut self, m_ut: &Vector3<f64>, tilt: &TiltMeasurement) -> bool {
+    /// Heading update from the magnetometer, tilt-compensated (eqs. 4.27–4.28) at the
+    /// filter's own roll and pitch, as the thesis does. Because that measurement depends on
+    /// the state it corrects, the update linearises `ψ(x) − ψ_m(m; φ(x), θ(x))` as a whole: the
+    /// row is `∂ψ/∂e − ∂ψ_m/∂φ ∂φ/∂e − ∂ψ_m/∂θ ∂θ/∂e` (without the last two terms a small tilt
+    /// error feeds back through the heading and the filter can diverge). R is the field's
+    /// variance through eq. 4.39.
+    fn heading_update(&mut self, m_ut: &Vector3<f64>) -> bool {
         let n = m_ut.norm();
         if !n.is_finite() || n <= 0.0 {
             return false;
         }
         let m = m_ut / n;
         let r_psi = Vector3::from(self.settings.mag_var_ut2) / (n * n);
-        let Some(hd) = heading_from_field(&m, tilt.roll_rad, tilt.pitch_rad) else {
+        let e = self.ekf.e();
+        let (roll, g_roll) = roll_of(&e);
+        let (pitch, g_pitch) = pitch_of(&e);
+        if pitch.abs() > self.settings.max_pitch_rad {
+            return false;
+        }
+        let Some(hd) = heading_from_field(&m, roll, pitch) else {
             return false;
         };
         // Eq. 4.39: {[(M_ψ M_H12) R_ψ] M_H12ᵀ} M_ψᵀ with M_ψ M_H12 formed first.
         let scaled = hd.d_field.component_mul(&r_psi.transpose());
-        let var = (scaled * hd.d_field.transpose())[0]
-            + hd.d_tilt[0] * hd.d_tilt[0] * tilt.roll_var
-            + hd.d_tilt[1] * hd.d_tilt[1] * tilt.pitch_var;
-        let (psi, g) = yaw_of(&self.ekf.e());
-        self.ekf
-            .update_scalar(wrap_pi(hd.psi_rad - psi), &QuatEkf::<N>::widen(&g), var)
+        let var = (scaled * hd.d_field.transpose())[0];
+        let (psi, g_psi) = yaw_of(&e);
+        let row = g_psi - g_roll * hd.d_tilt[0] - g_pitch * hd.d_tilt[1];
+        self.ekf.update_scalar(
+            wrap_pi(hd.psi_rad + self.settings.mag_declination_rad - psi),
+            &QuatEkf::<N>::widen(&row),
+            var,
+        )
     }
 }
 
@@ -266,11 +294,11 @@ impl<const N: usize> AttitudeFilter for Mekf<N> {
         self.last_t_us = Some(sample.t_us);
         self.ekf
             .predict(&sample.gyro_rad_s, dt, &self.settings.process.si());
-        let (tilt, compensated) = self.tilt_measurement(sample);
+        let (tilt, compensated) = self.tilt_measurement(sample, dt);
         let accel_used = tilt.is_some_and(|t| self.tilt_update(&t));
-        let mag_used = match (sample.mag_ut.as_ref().filter(|m| finite3(m)), tilt) {
-            (Some(m), Some(t)) => self.heading_update(m, &t),
-            _ => false,
+        let mag_used = match sample.mag_ut.as_ref().filter(|m| finite3(m)) {
+            Some(m) => self.heading_update(m),
+            None => false,
         };
         // Unit-norm pseudo-measurement: z = 1, h = |e|², ∂h/∂e = 2eᵀ.
         let e = self.ekf.e();
@@ -313,7 +341,10 @@ mod tests {
 
     #[test]
     fn gps_velocity_and_acceleration_follow_eqs_4_35_to_4_37() {
-        let s = MekfSettings::default();
+        let s = MekfSettings {
+            gps_accel_var_m2_s4: 0.0,
+            ..MekfSettings::default()
+        };
         let mut g = GpsCompensation::default();
         // Heading east at 20 m/s, then 21 m/s; climbing 1 m per 0.2 s.
         let fix = |t_us, v, alt| GpsSample {
@@ -323,17 +354,20 @@ mod tests {
             alt_msl_m: alt,
         };
         g.update(&fix(0, 20.0, 100.0), &s);
-        assert!(g.active(0, &s).is_none());
+        assert!(g.active(0, 0.2, &s).is_none());
         g.update(&fix(200_000, 20.0, 101.0), &s);
         g.update(&fix(400_000, 21.0, 102.5), &s);
-        let (a, var) = g.active(400_000, &s).unwrap();
+        let (a, var) = g.active(400_000, 0.2, &s).unwrap();
         assert!((a - Vector3::new(0.0, 5.0, -12.5)).norm() < 1e-9, "{a}");
         assert!((var.x - 2.0 * 1.6e-3 / 0.04).abs() < 1e-12);
+        // Held over ten 20 ms IMU steps: ten times the variance.
+        let (_, var10) = g.active(400_000, 0.02, &s).unwrap();
+        assert!((var10.x - 10.0 * var.x).abs() < 1e-9);
         // Too slow: no compensation.
         g.update(&fix(600_000, 1.0, 102.5), &s);
-        assert!(g.active(600_000, &s).is_none());
+        assert!(g.active(600_000, 0.2, &s).is_none());
         // Stale.
         g.update(&fix(800_000, 20.0, 102.5), &s);
-        assert!(g.active(800_000 + 2_000_000, &s).is_none());
+        assert!(g.active(800_000 + 2_000_000, 0.2, &s).is_none());
     }
 }

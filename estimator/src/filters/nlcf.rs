@@ -38,7 +38,8 @@ impl Nlcf {
     /// whether the magnetometer took part. Zero when the accelerometer is unusable.
     pub(crate) fn correction(&self, sample: &ImuSample) -> (Vector3<f64>, bool, bool) {
         let mag = sample.mag_ut.as_ref().filter(|m| finite3(m));
-        let Some(c) = measured_dcm(&sample.accel_m_s2, mag) else {
+        let Some(c) = measured_dcm(&sample.accel_m_s2, mag, self.settings.mag_declination_rad)
+        else {
             return (Vector3::zeros(), false, false);
         };
         let c_hat_t = self.q.inverse().to_rotation_matrix().into_inner();
@@ -70,7 +71,9 @@ impl AttitudeFilter for Nlcf {
         }
         if !self.status.initialised {
             let mag = sample.mag_ut.as_ref().filter(|m| finite3(m));
-            if let Some(q) = attitude_from_vectors(&sample.accel_m_s2, mag) {
+            if let Some(q) =
+                attitude_from_vectors(&sample.accel_m_s2, mag, self.settings.mag_declination_rad)
+            {
                 self.q = q;
                 self.bias = Vector3::zeros();
                 self.last_t_us = Some(sample.t_us);

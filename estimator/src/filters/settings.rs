@@ -76,6 +76,8 @@ pub struct NlcfSettings {
     pub k_i_per_s: f64,
     /// Correction weight of the magnetometer-derived axes (X, Y) relative to gravity's (Z).
     pub mag_weight: f64,
+    /// Magnetic declination, rad, east positive (true heading = magnetic + declination).
+    pub mag_declination_rad: f64,
 }
 
 impl Default for NlcfSettings {
@@ -84,6 +86,7 @@ impl Default for NlcfSettings {
             k_p_rad_s: 1.0,
             k_i_per_s: 0.1,
             mag_weight: 1.0,
+            mag_declination_rad: 0.0,
         }
     }
 }
@@ -104,6 +107,8 @@ pub struct Ekf7sSettings {
     pub init_bias_std_rad_s: f64,
     /// Above this |pitch|, rad, the Euler heading is singular and is not used.
     pub max_pitch_for_heading_rad: f64,
+    /// Magnetic declination, rad, east positive (true heading = magnetic + declination).
+    pub mag_declination_rad: f64,
 }
 
 /// Accelerometer variance of Table 4.3 (read as 10⁻⁹ g²: the thesis prints "ng²") plus the
@@ -131,6 +136,7 @@ impl Default for Ekf7sSettings {
             init_attitude_std_rad: 10f64.to_radians(),
             init_bias_std_rad_s: 5f64.to_radians(),
             max_pitch_for_heading_rad: 75f64.to_radians(),
+            mag_declination_rad: 0.0,
         }
     }
 }
@@ -147,7 +153,12 @@ pub struct MekfSettings {
     pub mag_var_ut2: [f64; 3],
     /// GPS horizontal velocity variance (Table 4.2), (m/s)².
     pub gps_velocity_var_m2_s2: f64,
-    /// GPS (GGA) altitude variance, m².
+    /// Variance of the GPS-derived acceleration per NED axis, (m/s²)² (Table 4.2: 3.2 × 10⁻³).
+    /// `0` derives it from the velocity and altitude variances and the actual interval
+    /// between solutions (`2σ²_V/T²`, `(2σ²_VD + …)/T²`), which is what first-order propagation
+    /// of eq. 4.26 gives (0.08 (m/s²)² at 200 ms, see `estimator/README.md`).
+    pub gps_accel_var_m2_s4: f64,
+    /// GPS (GGA) altitude variance, m² (used when `gps_accel_var_m2_s4` is 0).
     pub gps_alt_var_m2: f64,
     /// Compensation only above this GPS speed, m/s (the DSP's 10 km/h, §5.5.1).
     pub gps_min_speed_m_s: f64,
@@ -164,6 +175,8 @@ pub struct MekfSettings {
     /// Above this |pitch|, rad, the Euler measurements (4.24, 4.28) are singular and are not
     /// used.
     pub max_pitch_rad: f64,
+    /// Magnetic declination, rad, east positive (true heading = magnetic + declination).
+    pub mag_declination_rad: f64,
 }
 
 impl Default for MekfSettings {
@@ -173,7 +186,8 @@ impl Default for MekfSettings {
             accel_var_m2_s4: thesis_accel_var_m2_s4(),
             mag_var_ut2: thesis_mag_var_ut2(),
             gps_velocity_var_m2_s2: 1.6e-3,
-            gps_alt_var_m2: 0.01,
+            gps_accel_var_m2_s4: 0.0,
+            gps_alt_var_m2: 0.1 * 0.1 / 12.0,
             gps_min_speed_m_s: 10.0 / 3.6,
             gps_vertical: true,
             gps_timeout_s: 1.0,
@@ -181,6 +195,7 @@ impl Default for MekfSettings {
             init_attitude_std_rad: 10f64.to_radians(),
             init_bias_std_rad_s: 5f64.to_radians(),
             max_pitch_rad: 75f64.to_radians(),
+            mag_declination_rad: 0.0,
         }
     }
 }
@@ -213,7 +228,17 @@ impl FilterSettings {
         Self {
             nlcf: NlcfSettings::default(),
             ekf7s: Ekf7sSettings::default(),
-            mekf4s: MekfSettings::default(),
+            // Without bias states the gyro noise must also cover the uncorrected bias: Table
+            // 4.3's variances would make mEKF-4s integrate the 4 °/s biases of Table 4.4 for
+            // minutes; it gets Fig. 5.14's gyro variances (its bias variances are unused).
+            // It also keeps Table 4.2's GPS acceleration variance: with the variance first-order
+            // propagation gives (0.08 (m/s²)²) it trusts the accelerometers too little to
+            // hold the gyro bias back (see `estimator/README.md`).
+            mekf4s: MekfSettings {
+                process: ProcessNoise::thesis_fig_5_14(),
+                gps_accel_var_m2_s4: 3.2e-3,
+                ..MekfSettings::default()
+            },
             mekf7s: MekfSettings::default(),
             mekf_tuned_process: ProcessNoise::thesis_fig_5_14(),
         }
@@ -229,6 +254,7 @@ impl FilterSettings {
             k_p_rad_s: 0.5,
             k_i_per_s: 0.01,
             mag_weight: 1.0,
+            mag_declination_rad: 0.0,
         };
         s.ekf7s.accel_var_m2_s4 = [1.0; 3];
         s.ekf7s.heading_var_rad2 = 0.05;
@@ -237,6 +263,14 @@ impl FilterSettings {
         s.mekf7s.accel_var_m2_s4 = [1.0; 3];
         s.mekf7s.mag_var_ut2 = [4.0; 3];
         s
+    }
+
+    /// Sets the magnetic declination of every filter, rad, east positive.
+    pub fn set_declination(&mut self, declination_rad: f64) {
+        self.nlcf.mag_declination_rad = declination_rad;
+        self.ekf7s.mag_declination_rad = declination_rad;
+        self.mekf4s.mag_declination_rad = declination_rad;
+        self.mekf7s.mag_declination_rad = declination_rad;
     }
 
     /// A named preset: `thesis` or `broad`.

@@ -40,6 +40,13 @@ pub struct SensorNoise {
 }
 
 impl SensorNoise {
+    /// About what the thesis's profile gives and its filter settings assume (Table 4.3 gyro
+    /// noise, accelerometer and magnetometer quantisation).
+    pub const THESIS: Self = Self {
+        gyro_rad_s: 1.1e-4,
+        accel_m_s2: 0.011,
+        mag_ut: 0.04,
+    };
     pub const SMALL: Self = Self {
         gyro_rad_s: 0.002,
         accel_m_s2: 0.02,
