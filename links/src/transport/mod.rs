@@ -10,8 +10,10 @@
 //! - [`LinkHandle::tx`] takes [`Bytes`] to write. Bytes handed over while the endpoint is down
 //!   are dropped and counted in [`LinkStats`] (a stale actuator command is worse than none).
 //!
-//! Any codec sits on top: push the `Data` bytes into the frame decoder or the
-//! [`NmeaParser`](crate::nmea::NmeaParser), and call its `reset` on `Disconnected`.
+//! Any codec sits on top: push the `Data` bytes into the frame [`Decoder`](crate::Decoder)
+//! (which resynchronises by itself after a loss) or the
+//! [`NmeaParser`](crate::nmea::NmeaParser) (call its `reset` on `Disconnected` so that halves
+//! of two sentences are not joined).
 //!
 //! # Supervision
 //!
