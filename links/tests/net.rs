@@ -286,3 +286,38 @@ async fn dropping_rx_stops_the_link() {
     sender.send_to(b"x", addr).await.unwrap();
     timeout(WAIT, server.task).await.unwrap().unwrap();
 }
+
+#[tokio::test]
+async fn a_peer_that_stops_reading_is_dropped_after_the_write_timeout() {
+    let shutdown = CancellationToken::new();
+    let opts = LinkOptions {
+        write_timeout: Duration::from_millis(100),
+        ..options()
+    };
+    let mut server = transport::spawn(ep("tcp-listen:127.0.0.1:0"), &opts, shutdown.clone());
+    let addr = listening(&mut server).await;
+    // Connected but never reads: the kernel buffers fill, then the write stalls.
+    let _stuck = TcpStream::connect(addr).await.unwrap();
+    connected(&mut server).await;
+    let tx = server.tx.clone();
+    let feeder = tokio::spawn(async move {
+        let chunk = Bytes::from(vec![0x55u8; 1 << 20]);
+        for _ in 0..256 {
+            if tx.send(chunk.clone()).await.is_err() {
+                break;
+            }
+        }
+    });
+    match next(&mut server).await {
+        LinkEvent::Disconnected { error } => {
+            assert!(error.to_string().contains("write"), "{error}");
+        }
+        other => panic!("expected Disconnected, got {other:?}"),
+    }
+    // The listener is still there for the next head.
+    let _next = TcpStream::connect(addr).await.unwrap();
+    connected(&mut server).await;
+    shutdown.cancel();
+    server.task.await.unwrap();
+    feeder.abort();
+}

@@ -158,6 +158,9 @@ pub struct LinkOptions {
     pub backoff_initial: Duration,
     /// Cap of the doubling reopen delay (default 2 s).
     pub backoff_max: Duration,
+    /// A write to a stream (serial, TCP) that has not completed after this long means the
+    /// other side stopped reading: the connection is treated as lost (default 2 s).
+    pub write_timeout: Duration,
 }
 
 impl Default for LinkOptions {
@@ -167,6 +170,7 @@ impl Default for LinkOptions {
             read_buffer_bytes: 4096,
             backoff_initial: Duration::from_millis(100),
             backoff_max: Duration::from_secs(2),
+            write_timeout: Duration::from_secs(2),
         }
     }
 }
@@ -308,6 +312,7 @@ struct LinkCtx {
     reported: Reported,
     backoff: Backoff,
     read_buffer_bytes: usize,
+    write_timeout: Duration,
 }
 
 impl LinkCtx {
@@ -330,6 +335,7 @@ impl LinkCtx {
             reported: Reported::Nothing,
             backoff: Backoff::new(options.backoff_initial, options.backoff_max),
             read_buffer_bytes: options.read_buffer_bytes.max(1),
+            write_timeout: options.write_timeout.max(Duration::from_millis(1)),
         };
         (ctx, HandleParts { rx, tx, stats })
     }
@@ -490,10 +496,7 @@ where
                 }
             },
             bytes = ctx.next_outgoing() => {
-                let written = match stream.write_all(&bytes).await {
-                    Ok(()) => stream.flush().await,
-                    Err(e) => Err(e),
-                };
+                let written = write_with_timeout(stream, &bytes, ctx.write_timeout).await;
                 match written {
                     Ok(()) => ctx.count_tx(bytes.len()),
                     Err(source) => {
@@ -504,6 +507,26 @@ where
             }
             () = shutdown.cancelled() => return SessionEnd::Stop,
         }
+    }
+}
+
+/// Writes and flushes all of `bytes`, failing with `TimedOut` if that takes longer than
+/// `limit` (a peer that stopped reading would otherwise stall the link's reads too).
+async fn write_with_timeout<S: AsyncWrite + Unpin>(
+    stream: &mut S,
+    bytes: &[u8],
+    limit: Duration,
+) -> io::Result<()> {
+    let write = async {
+        stream.write_all(bytes).await?;
+        stream.flush().await
+    };
+    match tokio::time::timeout(limit, write).await {
+        Ok(result) => result,
+        Err(_) => Err(io::Error::new(
+            io::ErrorKind::TimedOut,
+            format!("write did not complete within {limit:?}"),
+        )),
     }
 }
 

@@ -10,12 +10,12 @@
 use std::net::SocketAddr;
 
 use bytes::BytesMut;
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::io::AsyncReadExt;
 use tokio::net::{TcpListener, TcpStream};
 
 use super::{
     ConnectionInfo, LinkCtx, TcpConfig, TcpListenConfig, TransportError, is_transient,
-    supervise_stream,
+    supervise_stream, write_with_timeout,
 };
 
 pub(super) async fn run_client(cfg: TcpConfig, ctx: LinkCtx) {
@@ -116,7 +116,7 @@ pub(super) async fn run_server(cfg: TcpListenConfig, mut ctx: LinkCtx) {
                 Err(source) => Some(TransportError::Read { endpoint: ctx.endpoint(), source }),
             },
             bytes = ctx.next_outgoing() => match current.as_mut() {
-                Some((stream, _)) => match stream.write_all(&bytes).await {
+                Some((stream, _)) => match write_with_timeout(stream, &bytes, ctx.write_timeout).await {
                     Ok(()) => {
                         ctx.count_tx(bytes.len());
                         None
