@@ -529,9 +529,8 @@ fn hex_val(b: u8) -> Option<u8> {
 ///
 /// # Errors
 ///
-/// Every [`NmeaError`] but `Truncated` and `TooLong`-by-streaming (a `line` longer than
-/// [`MAX_SENTENCE_LEN`] gives `TooLong` too). [`NmeaError::Ignored`] for valid sentences of
-/// other types.
+/// The [`NmeaError`] naming what is wrong (every variant but `Truncated`, which only a byte
+/// stream can show); [`NmeaError::Ignored`] for a valid sentence of another type.
 pub fn parse_sentence(line: &[u8]) -> Result<Sentence, NmeaError> {
     let line = line.strip_suffix(b"\n").unwrap_or(line);
     let line = line.strip_suffix(b"\r").unwrap_or(line);
