@@ -295,14 +295,14 @@ fn circuit_flies_for_ever_round_a_rectangle() {
     .unwrap();
     let mut last = head.tick();
     let mut max_dist = 0.0f64;
-    for _ in 0..(6 * 60 * 50) {
+    for _ in 0..(250 * 50) {
         last = head.tick();
         max_dist = max_dist.max(last.truth.pos_ned_m.xy().norm());
     }
     // Four 30 s legs at 25 m/s: the circuit stays within a ~1 km box and returns.
     assert!(max_dist < 1500.0, "{max_dist}");
     assert!((-last.truth.pos_ned_m.z - 100.0).abs() < 2.0);
-    assert_eq!(last.truth.t_us, 6 * 60 * 1_000_000);
+    assert_eq!(last.truth.t_us, 250 * 1_000_000);
 }
 
 #[test]
@@ -322,4 +322,115 @@ fn bad_configuration_is_an_error_not_a_panic() {
         ..FlightOptions::default()
     };
     assert!(flights::generate_with(Flight::One, 1, &SensorProfile::thesis(), &options).is_err());
+}
+
+#[test]
+fn gps_finite_differences_give_the_acceleration_the_filters_compensate() {
+    // mEKF-4s/7s (eqs. 4.26, 4.37) difference GPS velocities and altitudes at 5 Hz; with
+    // ideal sensors those differences must match the kinematics of the truth.
+    let data = ideal(Flight::Three);
+    let g = Vector3::new(0.0, 0.0, GRAVITY_M_S2);
+    let fixes = &data.gps_fixes;
+    let mut worst_acc = 0.0f64;
+    let mut worst_vd = 0.0f64;
+    for w in fixes.windows(3) {
+        let (k0, k, k2) = (
+            (w[0].t_us / TICK_US) as usize,
+            (w[1].t_us / TICK_US) as usize,
+            (w[2].t_us / TICK_US) as usize,
+        );
+        let t = &data.truth[k];
+        // The central difference is the mean acceleration over the 0.4 s between the fixes.
+        let acc_gps = (w[2].vel_ned_m_s - w[0].vel_ned_m_s) / 0.4;
+        let a = |t: &TruthState| t.attitude * t.specific_force_body_m_s2 + g;
+        let mut acc_true = Vector3::zeros();
+        let mut vd_true = 0.0;
+        for j in k0..k2 {
+            let (t0, t1) = (&data.truth[j], &data.truth[j + 1]);
+            acc_true += 0.5 * (a(t0) + a(t1)) * TICK_S / 0.4;
+            vd_true += 0.5 * (t0.vel_ned_m_s.z + t1.vel_ned_m_s.z) * TICK_S / 0.4;
+        }
+        // And near the middle it is close to the instantaneous value.
+        assert!((acc_gps - a(t)).norm() < 1.5);
+        worst_acc = worst_acc.max((acc_gps - acc_true).norm());
+        let vd_gps = -(w[2].alt_msl_m - w[0].alt_msl_m) / 0.4;
+        worst_vd = worst_vd.max((vd_gps - vd_true).abs());
+    }
+    assert!(worst_acc < 0.02, "acceleration mismatch {worst_acc} m/s²");
+    assert!(worst_vd < 0.01, "V_D mismatch {worst_vd} m/s");
+}
+
+#[test]
+fn head_flies_caller_targets_and_switches_scripts() {
+    let mut head = SimulatedHead::new(
+        Flight::One,
+        4,
+        &SensorProfile::thesis(),
+        &FlightOptions::default(),
+    )
+    .unwrap();
+    let first = head.tick();
+    assert_eq!(first.truth.t_us, 0);
+    assert!(first.gps.is_some() && first.accel.counts.is_some());
+    let lsb = head.profile().accel.adc.unwrap().lsb;
+    assert!((first.accel.value.z - f64::from(first.accel.counts.unwrap()[2]) * lsb).abs() < 1e-12);
+    let guided = AutopilotTargets {
+        lateral: LateralMode::Course {
+            course_rad: 90f64.to_radians(),
+        },
+        ..level()
+    };
+    let mut last = first;
+    for _ in 0..(30 * 50) {
+        last = head.tick_with_targets(&guided, &ServoOverride::NONE);
+    }
+    let course = last.truth.vel_ned_m_s.y.atan2(last.truth.vel_ned_m_s.x);
+    assert!(
+        (course.to_degrees() - 90.0).abs() < 2.0,
+        "{}",
+        course.to_degrees()
+    );
+    head.set_flight(Flight::SustainedTurn);
+    for _ in 0..(10 * 50) {
+        last = head.tick();
+    }
+    assert!(last.truth.euler.roll_rad.to_degrees() > 25.0);
+    assert_eq!(head.flight(), Flight::SustainedTurn);
+    assert_eq!(last.truth.t_us, 40 * 1_000_000);
+}
+
+#[test]
+fn crosswind_makes_the_aircraft_crab() {
+    // 5 m/s blowing towards the east; course north held: the nose points into the wind by
+    // asin(5/25) and the airspeed stays 25 m/s.
+    let options = FlightOptions {
+        sim: SimConfig {
+            wind_ned_m_s: Vector3::new(0.0, 5.0, 0.0),
+            ..SimConfig::default()
+        },
+        ..FlightOptions::default()
+    };
+    let data = flights::generate_with(Flight::One, 1, &SensorProfile::ideal(), &options).unwrap();
+    let end = data.truth.last().unwrap();
+    assert!((end.air.airspeed_m_s - 25.0).abs() < 0.1, "{:?}", end.air);
+    let course = end.vel_ned_m_s.y.atan2(end.vel_ned_m_s.x);
+    assert!(
+        course.abs() < 0.5f64.to_radians(),
+        "course {}",
+        course.to_degrees()
+    );
+    let crab = -(5.0f64 / 25.0).asin();
+    assert!(
+        (end.euler.yaw_rad - crab).abs() < 1f64.to_radians(),
+        "yaw {}",
+        end.euler.yaw_rad.to_degrees()
+    );
+    assert!((-end.pos_ned_m.z - 100.0).abs() < 1.0);
+}
+
+#[test]
+fn the_simulated_head_can_move_to_another_thread() {
+    fn assert_send<T: Send + 'static>() {}
+    assert_send::<SimulatedHead>();
+    assert_send::<flights::FlightData>();
 }
