@@ -253,6 +253,30 @@ pub struct LinkHandle {
 /// # Panics
 ///
 /// Panics if called outside a tokio runtime (like `tokio::spawn`).
+///
+/// # Example
+///
+/// ```
+/// # #[tokio::main(flavor = "current_thread")]
+/// # async fn main() {
+/// use links::transport::{self, CancellationToken, LinkEvent, LinkOptions};
+///
+/// let shutdown = CancellationToken::new();
+/// let options = LinkOptions::default();
+/// let mut server = transport::spawn("udp-listen:127.0.0.1:0".parse().unwrap(), &options, shutdown.clone());
+/// let Some(LinkEvent::Listening { local_addr }) = server.rx.recv().await else { panic!() };
+///
+/// let client_ep = format!("udp:{local_addr}").parse().unwrap();
+/// let mut client = transport::spawn(client_ep, &options, shutdown.clone());
+/// assert!(matches!(client.rx.recv().await, Some(LinkEvent::Connected(_))));
+/// client.tx.send(bytes::Bytes::from_static(b"$GPGGA...")).await.unwrap();
+///
+/// assert!(matches!(server.rx.recv().await, Some(LinkEvent::Connected(_)))); // the new peer
+/// let Some(LinkEvent::Data(bytes)) = server.rx.recv().await else { panic!() };
+/// assert_eq!(&bytes[..], b"$GPGGA...");
+/// shutdown.cancel();
+/// # }
+/// ```
 pub fn spawn(
     endpoint: EndpointConfig,
     options: &LinkOptions,
