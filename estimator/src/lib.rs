@@ -7,6 +7,9 @@
 //! # Layout
 //! - [`math`]: NED/FRD, ZYX Euler, scalar-first Hamilton quaternions (body → NED), kinematics.
 //! - [`filter`]: the [`filter::AttitudeFilter`] trait and its sample types.
+//! - [`robust`]: the robust filter (error-state Kalman filter with bias, velocity-based
+//!   gravity reference, magnetic disturbance rejection), `estimator::robust::RobustFilter`.
 
 pub mod filter;
 pub mod math;
+pub mod robust;

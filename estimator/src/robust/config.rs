@@ -1,0 +1,187 @@
+//! The robust filter's settings: physical noise figures and detector thresholds, one set for
+//! every recording.
+
+use thiserror::Error;
+
+/// Settings of [`super::RobustFilter`]. Every field is a physical quantity in the unit its name
+/// says; [`RobustConfig::default`] is the one set used for every BROAD trial.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RobustConfig {
+    /// White gyro noise density, rad/s/√Hz (BROAD's myon IMU measures ≈1.0e-4 at rest).
+    pub gyro_noise_rad_s_rt_hz: f64,
+    /// Relative gyro scale and misalignment uncertainty (e.g. 0.005 = 0.5 %): adds attitude
+    /// process noise proportional to the rotation rate.
+    pub gyro_scale_uncertainty: f64,
+    /// Gyro bias random walk, rad/s/√s.
+    pub gyro_bias_walk_rad_s_rt_s: f64,
+    /// Initial gyro bias standard deviation, rad/s.
+    pub gyro_bias_initial_rad_s: f64,
+    /// White accelerometer noise density, m/s²/√Hz.
+    pub accel_noise_m_s2_rt_hz: f64,
+    /// Typical horizontal speed of the IMU while it moves without a velocity sensor, m/s:
+    /// the "velocity stays bounded" pseudo-measurement that makes gravity observable.
+    pub motion_speed_m_s: f64,
+    /// Correlation time of that speed, s: the pseudo-measurement counts as one independent
+    /// measurement per this interval.
+    pub motion_speed_corr_s: f64,
+    /// Speed bound while the rest detector says "at rest", m/s.
+    pub rest_speed_m_s: f64,
+    /// Rest detection: low-passed rotation rate below this, rad/s.
+    pub rest_gyro_rad_s: f64,
+    /// Rest detection: accelerometer deviation from its low-passed value below this, m/s².
+    pub rest_accel_m_s2: f64,
+    /// Rest detection: the conditions must hold this long, s.
+    pub rest_min_s: f64,
+    /// Rest detection: low-pass time constant of the detector's signals, s.
+    pub rest_filter_s: f64,
+    /// Heading error of the magnetometer in an undisturbed field (local inhomogeneity,
+    /// residual calibration), rad, one standard deviation.
+    pub mag_heading_sigma_rad: f64,
+    /// Correlation time of that heading error, s.
+    pub mag_heading_corr_s: f64,
+    /// Magnetic disturbance: relative field-norm deviation from the learned reference.
+    pub mag_norm_tolerance: f64,
+    /// Magnetic disturbance: dip-angle deviation from the learned reference, rad.
+    pub mag_dip_tolerance_rad: f64,
+    /// The field must be undisturbed this long before heading updates resume, s.
+    pub mag_min_undisturbed_s: f64,
+    /// A disturbed but steady field becomes the new reference after this long, s.
+    pub mag_new_reference_s: f64,
+    /// Time constant of the reference's slow adaptation while undisturbed, s.
+    pub mag_reference_filter_s: f64,
+    /// Initial tilt (roll/pitch) standard deviation, rad.
+    pub initial_tilt_rad: f64,
+    /// Initial heading standard deviation, rad.
+    pub initial_heading_rad: f64,
+    /// A gap between samples longer than this resets the filter, s.
+    pub max_gap_s: f64,
+}
+
+impl Default for RobustConfig {
+    fn default() -> Self {
+        Self {
+            gyro_noise_rad_s_rt_hz: 1.5e-4,
+            gyro_scale_uncertainty: 0.005,
+            gyro_bias_walk_rad_s_rt_s: 2.0e-5,
+            gyro_bias_initial_rad_s: 0.02,
+            accel_noise_m_s2_rt_hz: 3.0e-3,
+            motion_speed_m_s: 0.5,
+            motion_speed_corr_s: 1.0,
+            rest_speed_m_s: 0.01,
+            rest_gyro_rad_s: 2.0_f64.to_radians(),
+            rest_accel_m_s2: 0.5,
+            rest_min_s: 1.5,
+            rest_filter_s: 0.5,
+            mag_heading_sigma_rad: 3.0_f64.to_radians(),
+            mag_heading_corr_s: 10.0,
+            mag_norm_tolerance: 0.1,
+            mag_dip_tolerance_rad: 10.0_f64.to_radians(),
+            mag_min_undisturbed_s: 0.5,
+            mag_new_reference_s: 60.0,
+            mag_reference_filter_s: 30.0,
+            initial_tilt_rad: 10.0_f64.to_radians(),
+            initial_heading_rad: 30.0_f64.to_radians(),
+            max_gap_s: 0.5,
+        }
+    }
+}
+
+/// A setting that cannot work.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum RobustConfigError {
+    /// A setting that must be a finite, strictly positive number is not.
+    #[error("robust filter setting `{name}` must be finite and > 0, got {value}")]
+    NotPositive {
+        /// The field's name.
+        name: &'static str,
+        /// The value given.
+        value: f64,
+    },
+    /// A relative tolerance outside (0, 1).
+    #[error("robust filter setting `{name}` must be in (0, 1), got {value}")]
+    NotFraction {
+        /// The field's name.
+        name: &'static str,
+        /// The value given.
+        value: f64,
+    },
+}
+
+impl RobustConfig {
+    /// Checks every setting.
+    ///
+    /// # Errors
+    /// [`RobustConfigError`] naming the first setting that is not finite and positive, or a
+    /// relative tolerance outside (0, 1).
+    pub fn validate(&self) -> Result<(), RobustConfigError> {
+        let positive = [
+            ("gyro_noise_rad_s_rt_hz", self.gyro_noise_rad_s_rt_hz),
+            ("gyro_bias_walk_rad_s_rt_s", self.gyro_bias_walk_rad_s_rt_s),
+            ("gyro_bias_initial_rad_s", self.gyro_bias_initial_rad_s),
+            ("accel_noise_m_s2_rt_hz", self.accel_noise_m_s2_rt_hz),
+            ("motion_speed_m_s", self.motion_speed_m_s),
+            ("motion_speed_corr_s", self.motion_speed_corr_s),
+            ("rest_speed_m_s", self.rest_speed_m_s),
+            ("rest_gyro_rad_s", self.rest_gyro_rad_s),
+            ("rest_accel_m_s2", self.rest_accel_m_s2),
+            ("rest_min_s", self.rest_min_s),
+            ("rest_filter_s", self.rest_filter_s),
+            ("mag_heading_sigma_rad", self.mag_heading_sigma_rad),
+            ("mag_heading_corr_s", self.mag_heading_corr_s),
+            ("mag_dip_tolerance_rad", self.mag_dip_tolerance_rad),
+            ("mag_min_undisturbed_s", self.mag_min_undisturbed_s),
+            ("mag_new_reference_s", self.mag_new_reference_s),
+            ("mag_reference_filter_s", self.mag_reference_filter_s),
+            ("initial_tilt_rad", self.initial_tilt_rad),
+            ("initial_heading_rad", self.initial_heading_rad),
+            ("max_gap_s", self.max_gap_s),
+        ];
+        for (name, value) in positive {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(RobustConfigError::NotPositive { name, value });
+            }
+        }
+        let fractions = [
+            ("gyro_scale_uncertainty", self.gyro_scale_uncertainty),
+            ("mag_norm_tolerance", self.mag_norm_tolerance),
+        ];
+        for (name, value) in fractions {
+            if !(value.is_finite() && value > 0.0 && value < 1.0) {
+                return Err(RobustConfigError::NotFraction { name, value });
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_is_valid_and_bad_values_are_named() {
+        assert_eq!(RobustConfig::default().validate(), Ok(()));
+        let bad = RobustConfig {
+            motion_speed_m_s: f64::NAN,
+            ..RobustConfig::default()
+        };
+        assert!(matches!(
+            bad.validate(),
+            Err(RobustConfigError::NotPositive {
+                name: "motion_speed_m_s",
+                ..
+            })
+        ));
+        let bad = RobustConfig {
+            mag_norm_tolerance: 1.5,
+            ..RobustConfig::default()
+        };
+        assert!(matches!(
+            bad.validate(),
+            Err(RobustConfigError::NotFraction {
+                name: "mag_norm_tolerance",
+                ..
+            })
+        ));
+    }
+}

@@ -1,0 +1,471 @@
+//! The robust attitude filter: a multiplicative error-state Kalman filter with gyro bias and
+//! horizontal velocity, built to survive what broke the thesis's prototype (multi-g motion,
+//! vibration, shocks, magnets).
+//!
+//! # Design
+//! - **State**: attitude `q` (body → NED), gyro bias `b` (body, rad/s) and the horizontal
+//!   velocity `v` (NED north/east, m/s) integrated from the accelerometer. The error state is
+//!   8-D: `δθ` in the *earth* frame (so roll/pitch errors are `δθ_x,y` and the heading error is
+//!   `δθ_z`), `δb`, `δv`.
+//! - **Gravity reference without trusting single accelerometer samples**: the accelerometer
+//!   is not a direct measurement of "down". It is integrated, rotated into NED, into the
+//!   horizontal velocity; a tilt error makes that velocity grow as `g·δθ·t`. The filter then
+//!   observes the velocity: while moving, a *bounded-speed* pseudo-measurement (`v ≈ 0 ± 0.5
+//!   m/s`, counted as one independent measurement per correlation time); at rest, a
+//!   zero-velocity update; in flight, GPS velocity. Multi-g accelerations that average out
+//!   over a second do not tilt the estimate, and a tap is just a short velocity blip. This is
+//!   the error-state form of "low-pass the accelerometer in an almost-inertial frame".
+//! - **Heading** comes from the magnetometer only, as a scalar measurement of `δθ_z` (the
+//!   horizontal direction of the field rotated into NED), so a disturbed field can never tilt
+//!   the estimate. Heading updates stop while the field's norm or dip leave their learned
+//!   reference ([`detectors`]); the grown heading variance then makes the filter re-acquire
+//!   quickly when the field is clean again.
+//! - **Gyro bias** is estimated during motion through the attitude/bias cross-covariance and,
+//!   much faster, at rest, where the gyro itself measures the bias.
+//!
+//! # Layout
+//! - [`RobustFilter`]: the filter ([`crate::filter::AttitudeFilter`]).
+//! - [`RobustConfig`], [`RobustConfigError`]: its settings.
+//! - [`NisStats`]: running normalised-innovation statistics, for consistency checks.
+//! - `detectors`: rest and magnetic-disturbance detection.
+
+mod config;
+mod detectors;
+
+pub use config::{RobustConfig, RobustConfigError};
+
+use crate::filter::{AirSample, AttitudeFilter, FilterStatus, GpsSample, ImuSample};
+use crate::math::skew;
+use detectors::{MagDetector, MagDetectorSettings, RestDetector};
+use nalgebra::{SMatrix, SVector, UnitQuaternion, Vector2, Vector3};
+
+/// Error-state dimension: δθ (3, earth frame), δb (3, body), δv (2, north/east).
+const N: usize = 8;
+const TH: usize = 0;
+const BI: usize = 3;
+const VE: usize = 6;
+
+type Cov = SMatrix<f64, N, N>;
+type ErrVec = SVector<f64, N>;
+
+/// GPS velocity is used while the last fix is younger than this, µs.
+const GPS_FRESH_US: u64 = 2_000_000;
+/// Airspeed is used while the last sample is younger than this, µs.
+const AIR_FRESH_US: u64 = 1_000_000;
+
+/// Running sums of normalised innovation squared (NIS) for one measurement type.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct NisSum {
+    /// Number of scalar innovations.
+    pub count: u64,
+    /// Sum of `y² / S` over them.
+    pub sum: f64,
+}
+
+impl NisSum {
+    fn add(&mut self, nis: f64) {
+        self.count += 1;
+        self.sum += nis;
+    }
+
+    /// The mean NIS (1.0 for a consistent scalar measurement), or `None` before any.
+    pub fn mean(&self) -> Option<f64> {
+        (self.count > 0).then(|| self.sum / self.count as f64)
+    }
+}
+
+/// Normalised innovation statistics per measurement type, since the last reset.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct NisStats {
+    /// Magnetometer heading.
+    pub heading: NisSum,
+    /// Velocity: bounded-speed pseudo-measurement while moving.
+    pub motion_velocity: NisSum,
+    /// Velocity: zero-velocity update at rest.
+    pub rest_velocity: NisSum,
+    /// Gyro bias at rest.
+    pub rest_bias: NisSum,
+    /// GPS velocity.
+    pub gps_velocity: NisSum,
+}
+
+/// The robust attitude filter (see the [module docs](self)).
+#[derive(Debug, Clone)]
+pub struct RobustFilter {
+    config: RobustConfig,
+    mag_settings: MagDetectorSettings,
+    q: UnitQuaternion<f64>,
+    bias_rad_s: Vector3<f64>,
+    vel_m_s: Vector2<f64>,
+    p: Cov,
+    last_t_us: Option<u64>,
+    initialised: bool,
+    rest: RestDetector,
+    mag: MagDetector,
+    at_rest: bool,
+    status: FilterStatus,
+    nis: NisStats,
+    gps: Option<GpsSample>,
+    air: Option<AirSample>,
+}
+
+impl RobustFilter {
+    /// A filter with the given settings.
+    ///
+    /// # Errors
+    /// [`RobustConfigError`] if a setting is invalid (see [`RobustConfig::validate`]).
+    pub fn new(config: RobustConfig) -> Result<Self, RobustConfigError> {
+        config.validate()?;
+        let mag_settings = MagDetectorSettings {
+            norm_tolerance: config.mag_norm_tolerance,
+            dip_tolerance_rad: config.mag_dip_tolerance_rad,
+            min_undisturbed_s: config.mag_min_undisturbed_s,
+            new_reference_s: config.mag_new_reference_s,
+            reference_filter_s: config.mag_reference_filter_s,
+        };
+        Ok(Self {
+            config,
+            mag_settings,
+            q: UnitQuaternion::identity(),
+            bias_rad_s: Vector3::zeros(),
+            vel_m_s: Vector2::zeros(),
+            p: Cov::zeros(),
+            last_t_us: None,
+            initialised: false,
+            rest: RestDetector::new(),
+            mag: MagDetector::new(),
+            at_rest: false,
+            status: FilterStatus::default(),
+            nis: NisStats::default(),
+            gps: None,
+            air: None,
+        })
+    }
+
+    /// A filter with [`RobustConfig::default`].
+    pub fn with_defaults() -> Self {
+        match Self::new(RobustConfig::default()) {
+            Ok(f) => f,
+            // The defaults are checked by a unit test; this arm cannot be reached.
+            Err(e) => unreachable!("default robust config invalid: {e}"),
+        }
+    }
+
+    /// The settings in use.
+    pub fn config(&self) -> &RobustConfig {
+        &self.config
+    }
+
+    /// Whether the rest detector currently says "at rest".
+    pub fn at_rest(&self) -> bool {
+        self.at_rest
+    }
+
+    /// The estimated horizontal velocity (north, east), m/s.
+    pub fn velocity_ne_m_s(&self) -> Vector2<f64> {
+        self.vel_m_s
+    }
+
+    /// The 1-σ attitude uncertainty in the earth frame `[roll-ish x, pitch-ish y, heading]`,
+    /// rad.
+    pub fn attitude_sigma_rad(&self) -> Vector3<f64> {
+        Vector3::new(
+            self.p[(TH, TH)].max(0.0).sqrt(),
+            self.p[(TH + 1, TH + 1)].max(0.0).sqrt(),
+            self.p[(TH + 2, TH + 2)].max(0.0).sqrt(),
+        )
+    }
+
+    /// Normalised innovation statistics since construction or the last
+    /// [`RobustFilter::clear_nis`].
+    pub fn nis(&self) -> &NisStats {
+        &self.nis
+    }
+
+    /// Clears the NIS statistics (e.g. after the convergence phase).
+    pub fn clear_nis(&mut self) {
+        self.nis = NisStats::default();
+    }
+
+    fn initialise(&mut self, sample: &ImuSample) {
+        // Tilt: the rotation taking the measured specific force onto NED "up" (−z).
+        let up_ned = Vector3::new(0.0, 0.0, -1.0);
+        let tilt = UnitQuaternion::rotation_between(&sample.accel_m_s2, &up_ned)
+            .unwrap_or_else(|| UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 1e-9));
+        let mut q = tilt;
+        if let Some(m) = sample.mag_ut {
+            let m_e = tilt * m;
+            if m_e.xy().norm() > 1e-6 {
+                let yaw = m_e.y.atan2(m_e.x);
+                q = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), -yaw) * tilt;
+            }
+        }
+        self.q = q;
+        self.bias_rad_s = Vector3::zeros();
+        self.vel_m_s = Vector2::zeros();
+        let c = &self.config;
+        let mut p = Cov::zeros();
+        for i in 0..2 {
+            p[(TH + i, TH + i)] = c.initial_tilt_rad.powi(2);
+            p[(VE + i, VE + i)] = c.motion_speed_m_s.powi(2);
+        }
+        p[(TH + 2, TH + 2)] = c.initial_heading_rad.powi(2);
+        for i in 0..3 {
+            p[(BI + i, BI + i)] = c.gyro_bias_initial_rad_s.powi(2);
+        }
+        self.p = p;
+        self.initialised = true;
+    }
+
+    /// Covariance and state prediction over `dt_s` with the corrected rate and the specific
+    /// force in NED.
+    fn predict(&mut self, dt_s: f64, omega_rad_s: &Vector3<f64>, f_ned: &Vector3<f64>, gps: bool) {
+        let c = &self.config;
+        let r = self.q.to_rotation_matrix().into_inner();
+        // Transition: δθ' = δθ − R δb dt ; δv' = δv + [δθ]× f dt (tilt columns only unless GPS
+        // makes heading observable from horizontal acceleration).
+        let a = -r * dt_s; // ∂δθ'/∂δb
+        let sk = -skew(f_ned) * dt_s; // ∂δv'/∂δθ (rows x, y)
+        let mut g = SMatrix::<f64, 2, 3>::zeros();
+        for i in 0..2 {
+            g[(i, 0)] = sk[(i, 0)];
+            g[(i, 1)] = sk[(i, 1)];
+            if gps {
+                g[(i, 2)] = sk[(i, 2)];
+            }
+        }
+        // P' = F P Fᵀ + Q with F = I + sparse blocks, written out by blocks.
+        let p = self.p;
+        let ptt = p.fixed_view::<3, 3>(TH, TH).into_owned();
+        let ptb = p.fixed_view::<3, 3>(TH, BI).into_owned();
+        let ptv = p.fixed_view::<3, 2>(TH, VE).into_owned();
+        let pbb = p.fixed_view::<3, 3>(BI, BI).into_owned();
+        let pbv = p.fixed_view::<3, 2>(BI, VE).into_owned();
+        let pvv = p.fixed_view::<2, 2>(VE, VE).into_owned();
+        // Rows of F applied on the left: θ' = θ + A b ; v' = v + G θ.
+        let tt1 = ptt + a * ptb.transpose(); // (F P) θθ before right-multiplication
+        let tb1 = ptb + a * pbb;
+        let tv1 = ptv + a * pbv;
+        let vt1 = ptv.transpose() + g * ptt;
+        let vv1 = pvv + g * ptv;
+        // Right-multiply by Fᵀ: column θ gets + (column b) Aᵀ, column v gets + (column θ) Gᵀ.
+        let ntt = tt1 + tb1 * a.transpose();
+        let ntb = tb1;
+        let ntv = tv1 + tt1 * g.transpose();
+        let nbb = pbb;
+        let nbv = pbv + ptb.transpose() * g.transpose();
+        let nvv = vv1 + vt1 * g.transpose();
+        let mut np = Cov::zeros();
+        np.fixed_view_mut::<3, 3>(TH, TH).copy_from(&ntt);
+        np.fixed_view_mut::<3, 3>(TH, BI).copy_from(&ntb);
+        np.fixed_view_mut::<3, 3>(BI, TH)
+            .copy_from(&ntb.transpose());
+        np.fixed_view_mut::<3, 2>(TH, VE).copy_from(&ntv);
+        np.fixed_view_mut::<2, 3>(VE, TH)
+            .copy_from(&ntv.transpose());
+        np.fixed_view_mut::<3, 3>(BI, BI).copy_from(&nbb);
+        np.fixed_view_mut::<3, 2>(BI, VE).copy_from(&nbv);
+        np.fixed_view_mut::<2, 3>(VE, BI)
+            .copy_from(&nbv.transpose());
+        np.fixed_view_mut::<2, 2>(VE, VE).copy_from(&nvv);
+        // Process noise.
+        let w = omega_rad_s.norm();
+        let q_theta =
+            (c.gyro_noise_rad_s_rt_hz.powi(2) + (c.gyro_scale_uncertainty * w).powi(2)) * dt_s;
+        let q_bias = c.gyro_bias_walk_rad_s_rt_s.powi(2) * dt_s;
+        let q_vel = c.accel_noise_m_s2_rt_hz.powi(2) * dt_s;
+        for i in 0..3 {
+            np[(TH + i, TH + i)] += q_theta;
+            np[(BI + i, BI + i)] += q_bias;
+        }
+        for i in 0..2 {
+            np[(VE + i, VE + i)] += q_vel;
+        }
+        self.p = np;
+
+        // State.
+        self.vel_m_s += f_ned.xy() * dt_s;
+        self.q *= UnitQuaternion::from_scaled_axis(omega_rad_s * dt_s);
+    }
+
+    /// One scalar measurement of error-state component `j`: innovation `y` (already
+    /// corrected by the error `dx` accumulated this step), variance `r`. Returns the NIS.
+    fn update_component(&mut self, dx: &mut ErrVec, j: usize, y: f64, r: f64) -> f64 {
+        let y = y - dx[j];
+        let s = self.p[(j, j)] + r;
+        if !(s.is_finite() && s > 0.0) {
+            return 0.0;
+        }
+        let k: ErrVec = self.p.column(j) / s;
+        *dx += k * y;
+        let row = self.p.row(j).into_owned();
+        self.p -= k * row;
+        y * y / s
+    }
+
+    /// Applies the accumulated error estimate to the nominal state.
+    fn inject(&mut self, dx: &ErrVec) {
+        let dtheta = Vector3::new(dx[TH], dx[TH + 1], dx[TH + 2]);
+        self.q = UnitQuaternion::from_scaled_axis(dtheta) * self.q;
+        self.bias_rad_s += Vector3::new(dx[BI], dx[BI + 1], dx[BI + 2]);
+        self.vel_m_s += Vector2::new(dx[VE], dx[VE + 1]);
+        // Keep P symmetric against round-off.
+        self.p = (self.p + self.p.transpose()) * 0.5;
+    }
+
+    fn step(&mut self, sample: &ImuSample, dt_s: f64) {
+        let c = self.config;
+        let gps_fresh = self
+            .gps
+            .is_some_and(|g| sample.t_us.saturating_sub(g.t_us) < GPS_FRESH_US);
+        let omega = sample.gyro_rad_s - self.bias_rad_s;
+        let f_ned = self.q * sample.accel_m_s2;
+        self.predict(dt_s, &omega, &f_ned, gps_fresh);
+
+        self.at_rest = self.rest.update(
+            dt_s,
+            &(sample.gyro_rad_s - self.bias_rad_s),
+            &sample.accel_m_s2,
+            c.rest_filter_s,
+            c.rest_gyro_rad_s,
+            c.rest_accel_m_s2,
+            c.rest_min_s,
+        );
+
+        let mut dx = ErrVec::zeros();
+        // Velocity.
+        if self.at_rest {
+            let r = c.rest_speed_m_s.powi(2);
+            for i in 0..2 {
+                let nis = self.update_component(&mut dx, VE + i, -self.vel_m_s[i], r);
+                self.nis.rest_velocity.add(nis);
+            }
+            let r_b = c.gyro_noise_rad_s_rt_hz.powi(2) / dt_s;
+            for i in 0..3 {
+                let y = sample.gyro_rad_s[i] - self.bias_rad_s[i];
+                let nis = self.update_component(&mut dx, BI + i, y, r_b);
+                self.nis.rest_bias.add(nis);
+            }
+        } else if !gps_fresh {
+            let r = c.motion_speed_m_s.powi(2) * c.motion_speed_corr_s / dt_s;
+            for i in 0..2 {
+                let nis = self.update_component(&mut dx, VE + i, -self.vel_m_s[i], r);
+                self.nis.motion_velocity.add(nis);
+            }
+        }
+        self.status.accel_used = true;
+
+        // Heading.
+        self.status.mag_used = false;
+        if let Some(m) = sample.mag_ut {
+            let norm = m.norm();
+            let m_e = self.q * m;
+            let horiz = m_e.xy().norm();
+            if norm > 1e-3 && horiz > 0.05 * norm {
+                let dip = m_e.z.atan2(horiz);
+                if self.mag.update(&self.mag_settings, dt_s, norm, dip) {
+                    let y = -m_e.y.atan2(m_e.x);
+                    let r = c.mag_heading_sigma_rad.powi(2) * c.mag_heading_corr_s / dt_s;
+                    let nis = self.update_component(&mut dx, TH + 2, y, r);
+                    self.nis.heading.add(nis);
+                    self.status.mag_used = true;
+                }
+            }
+        }
+        self.inject(&dx);
+    }
+}
+
+impl AttitudeFilter for RobustFilter {
+    fn name(&self) -> &'static str {
+        "robust"
+    }
+
+    fn update_imu(&mut self, sample: &ImuSample) {
+        let finite = sample.gyro_rad_s.iter().all(|v| v.is_finite())
+            && sample.accel_m_s2.iter().all(|v| v.is_finite())
+            && sample.accel_m_s2.norm() > 1e-6;
+        let sample = ImuSample {
+            mag_ut: sample
+                .mag_ut
+                .filter(|m| m.iter().all(|v| v.is_finite()) && m.norm() > 1e-6),
+            ..*sample
+        };
+        if !finite {
+            return;
+        }
+        let Some(last) = self.last_t_us else {
+            self.last_t_us = Some(sample.t_us);
+            self.initialise(&sample);
+            self.update_status();
+            return;
+        };
+        if sample.t_us <= last {
+            return;
+        }
+        let dt_s = (sample.t_us - last) as f64 * 1e-6;
+        self.last_t_us = Some(sample.t_us);
+        if dt_s > self.config.max_gap_s {
+            self.initialise(&sample);
+            self.update_status();
+            return;
+        }
+        self.step(&sample, dt_s);
+        self.update_status();
+    }
+
+    fn update_gps(&mut self, sample: &GpsSample) {
+        if !(sample.speed_over_ground_m_s.is_finite() && sample.course_rad.is_finite()) {
+            return;
+        }
+        self.gps = Some(*sample);
+        if !self.initialised {
+            return;
+        }
+        let (s, c) = sample.course_rad.sin_cos();
+        let v = Vector2::new(c, s) * sample.speed_over_ground_m_s;
+        let r = 0.3f64.powi(2);
+        let mut dx = ErrVec::zeros();
+        for i in 0..2 {
+            let nis = self.update_component(&mut dx, VE + i, v[i] - self.vel_m_s[i], r);
+            self.nis.gps_velocity.add(nis);
+        }
+        self.inject(&dx);
+        self.status.gps_compensation = true;
+    }
+
+    fn update_air(&mut self, sample: &AirSample) {
+        if sample.airspeed_m_s.is_finite() && sample.airspeed_m_s >= 0.0 {
+            self.air = Some(*sample);
+        }
+        let _ = AIR_FRESH_US;
+    }
+
+    fn attitude(&self) -> UnitQuaternion<f64> {
+        self.q
+    }
+
+    fn gyro_bias_rad_s(&self) -> Vector3<f64> {
+        self.bias_rad_s
+    }
+
+    fn status(&self) -> FilterStatus {
+        self.status
+    }
+
+    fn reset(&mut self) {
+        if let Ok(fresh) = Self::new(self.config) {
+            *self = fresh;
+        }
+    }
+}
+
+impl RobustFilter {
+    fn update_status(&mut self) {
+        let finite =
+            self.q.coords.iter().all(|v| v.is_finite()) && self.p.iter().all(|v| v.is_finite());
+        let bounded = (0..N).all(|i| self.p[(i, i)] >= 0.0 && self.p[(i, i)] < 1e6);
+        self.status.initialised = self.initialised;
+        self.status.healthy = self.initialised && finite && bounded;
+    }
+}
