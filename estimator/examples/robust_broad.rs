@@ -41,6 +41,7 @@ fn set_field(c: &mut RobustConfig, key: &str, value: f64) -> Result<(), String> 
         "initial_tilt_rad" => &mut c.initial_tilt_rad,
         "initial_heading_rad" => &mut c.initial_heading_rad,
         "max_gap_s" => &mut c.max_gap_s,
+        "output_lead_s" => &mut c.output_lead_s,
         _ => return Err(format!("unknown setting `{key}`")),
     };
     *slot = value;
@@ -91,9 +92,14 @@ fn run() -> Result<(), String> {
     let (data, out) = (Path::new(&args[0]), Path::new(&args[1]));
     let mut config = RobustConfig::default();
     let mut no_mag = false;
+    let mut debug = false;
     for kv in &args[2..] {
         if kv == "6d" {
             no_mag = true;
+            continue;
+        }
+        if kv == "debug" {
+            debug = true;
             continue;
         }
         let (k, v) = kv
@@ -124,6 +130,15 @@ fn run() -> Result<(), String> {
         let file = File::create(&path).map_err(|e| format!("{}: {e}", path.display()))?;
         let mut w = BufWriter::new(file);
         writeln!(w, "t_s,qw,qx,qy,qz").map_err(|e| e.to_string())?;
+        let mut dbg = if debug {
+            let p = out.join(format!("{trial}.debug.csv"));
+            let f = File::create(&p).map_err(|e| format!("{}: {e}", p.display()))?;
+            let mut w = BufWriter::new(f);
+            writeln!(w, "t_s,bx,by,bz,vn,ve,rest,mag_used,sx,sy,sz").map_err(|e| e.to_string())?;
+            Some(w)
+        } else {
+            None
+        };
         let started = std::time::Instant::now();
         for (t_s, s) in &samples {
             let s = if no_mag {
@@ -135,6 +150,26 @@ fn run() -> Result<(), String> {
             let q = filter.attitude();
             writeln!(w, "{t_s},{:.9},{:.9},{:.9},{:.9}", q.w, q.i, q.j, q.k)
                 .map_err(|e| e.to_string())?;
+            if let Some(d) = dbg.as_mut() {
+                let b = filter.gyro_bias_rad_s();
+                let v = filter.velocity_ne_m_s();
+                let sg = filter.attitude_sigma_rad();
+                writeln!(
+                    d,
+                    "{t_s},{},{},{},{},{},{},{},{},{},{}",
+                    b.x,
+                    b.y,
+                    b.z,
+                    v.x,
+                    v.y,
+                    u8::from(filter.at_rest()),
+                    u8::from(filter.status().mag_used),
+                    sg.x,
+                    sg.y,
+                    sg.z
+                )
+                .map_err(|e| e.to_string())?;
+            }
         }
         let nis = filter.nis();
         eprintln!(

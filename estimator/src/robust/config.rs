@@ -55,17 +55,21 @@ pub struct RobustConfig {
     pub initial_heading_rad: f64,
     /// A gap between samples longer than this resets the filter, s.
     pub max_gap_s: f64,
+    /// Latency compensation, s: [`super::RobustFilter::attitude`] is predicted this far ahead
+    /// with the last bias-corrected rate (0 = the filter's own time). Causal: a prediction
+    /// from past samples, for a sensor whose output lags the motion by a known group delay.
+    pub output_lead_s: f64,
 }
 
 impl Default for RobustConfig {
     fn default() -> Self {
         Self {
             gyro_noise_rad_s_rt_hz: 1.5e-4,
-            gyro_scale_uncertainty: 0.005,
+            gyro_scale_uncertainty: 0.002,
             gyro_bias_walk_rad_s_rt_s: 2.0e-5,
             gyro_bias_initial_rad_s: 0.02,
             accel_noise_m_s2_rt_hz: 3.0e-3,
-            motion_speed_m_s: 0.5,
+            motion_speed_m_s: 0.3,
             motion_speed_corr_s: 1.0,
             rest_speed_m_s: 0.01,
             rest_gyro_rad_s: 2.0_f64.to_radians(),
@@ -73,7 +77,7 @@ impl Default for RobustConfig {
             rest_min_s: 1.5,
             rest_filter_s: 0.5,
             mag_heading_sigma_rad: 3.0_f64.to_radians(),
-            mag_heading_corr_s: 10.0,
+            mag_heading_corr_s: 30.0,
             mag_norm_tolerance: 0.1,
             mag_dip_tolerance_rad: 10.0_f64.to_radians(),
             mag_min_undisturbed_s: 0.5,
@@ -82,6 +86,7 @@ impl Default for RobustConfig {
             initial_tilt_rad: 10.0_f64.to_radians(),
             initial_heading_rad: 30.0_f64.to_radians(),
             max_gap_s: 0.5,
+            output_lead_s: 0.0,
         }
     }
 }
@@ -96,6 +101,18 @@ pub enum RobustConfigError {
         name: &'static str,
         /// The value given.
         value: f64,
+    },
+    /// A setting outside its allowed range.
+    #[error("robust filter setting `{name}` must be in [{min}, {max}], got {value}")]
+    OutOfRange {
+        /// The field's name.
+        name: &'static str,
+        /// The value given.
+        value: f64,
+        /// Smallest allowed value.
+        min: f64,
+        /// Largest allowed value.
+        max: f64,
     },
     /// A relative tolerance outside (0, 1).
     #[error("robust filter setting `{name}` must be in (0, 1), got {value}")]
@@ -140,6 +157,14 @@ impl RobustConfig {
             if !(value.is_finite() && value > 0.0) {
                 return Err(RobustConfigError::NotPositive { name, value });
             }
+        }
+        if !(self.output_lead_s.is_finite() && (0.0..=0.1).contains(&self.output_lead_s)) {
+            return Err(RobustConfigError::OutOfRange {
+                name: "output_lead_s",
+                value: self.output_lead_s,
+                min: 0.0,
+                max: 0.1,
+            });
         }
         let fractions = [
             ("gyro_scale_uncertainty", self.gyro_scale_uncertainty),

@@ -107,6 +107,7 @@ pub struct RobustFilter {
     nis: NisStats,
     gps: Option<GpsSample>,
     air: Option<AirSample>,
+    last_omega_rad_s: Vector3<f64>,
 }
 
 impl RobustFilter {
@@ -139,6 +140,7 @@ impl RobustFilter {
             nis: NisStats::default(),
             gps: None,
             air: None,
+            last_omega_rad_s: Vector3::zeros(),
         })
     }
 
@@ -185,6 +187,41 @@ impl RobustFilter {
     /// Clears the NIS statistics (e.g. after the convergence phase).
     pub fn clear_nis(&mut self) {
         self.nis = NisStats::default();
+    }
+
+    /// Starts (or restarts) the filter at a given attitude with the given 1-σ tilt and heading
+    /// uncertainties (rad), e.g. from a stored attitude; the next IMU sample continues from
+    /// here instead of initialising from the accelerometer and magnetometer.
+    pub fn set_attitude(
+        &mut self,
+        t_us: u64,
+        attitude: UnitQuaternion<f64>,
+        tilt_sigma_rad: f64,
+        heading_sigma_rad: f64,
+    ) {
+        self.q = attitude;
+        self.initialised = true;
+        self.last_t_us = Some(t_us);
+        for i in 0..N {
+            for j in 0..N {
+                if i != j && (i < BI || j < BI) {
+                    self.p[(i, j)] = 0.0;
+                }
+            }
+        }
+        for i in 0..2 {
+            self.p[(TH + i, TH + i)] = tilt_sigma_rad.powi(2);
+        }
+        self.p[(TH + 2, TH + 2)] = heading_sigma_rad.powi(2);
+        for i in 0..3 {
+            if self.p[(BI + i, BI + i)] <= 0.0 {
+                self.p[(BI + i, BI + i)] = self.config.gyro_bias_initial_rad_s.powi(2);
+            }
+        }
+        for i in 0..2 {
+            self.p[(VE + i, VE + i)] = self.config.motion_speed_m_s.powi(2);
+        }
+        self.update_status();
     }
 
     fn initialise(&mut self, sample: &ImuSample) {
@@ -319,6 +356,7 @@ impl RobustFilter {
             .gps
             .is_some_and(|g| sample.t_us.saturating_sub(g.t_us) < GPS_FRESH_US);
         let omega = sample.gyro_rad_s - self.bias_rad_s;
+        self.last_omega_rad_s = omega;
         let f_ned = self.q * sample.accel_m_s2;
         self.predict(dt_s, &omega, &f_ned, gps_fresh);
 
@@ -442,7 +480,14 @@ impl AttitudeFilter for RobustFilter {
     }
 
     fn attitude(&self) -> UnitQuaternion<f64> {
-        self.q
+        if self.config.output_lead_s > 0.0 {
+            self.q
+                * UnitQuaternion::from_scaled_axis(
+                    self.last_omega_rad_s * self.config.output_lead_s,
+                )
+        } else {
+            self.q
+        }
     }
 
     fn gyro_bias_rad_s(&self) -> Vector3<f64> {
