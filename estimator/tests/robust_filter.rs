@@ -1,0 +1,283 @@
+//! Behaviour of the robust filter on synthetic data: convergence, bias recovery, magnetic
+//! disturbance rejection and covariance consistency (normalised innovations).
+
+use estimator::filter::{AttitudeFilter, ImuSample};
+use estimator::math::{Euler, GRAVITY_M_S2};
+use estimator::robust::{RobustConfig, RobustFilter};
+use nalgebra::{UnitQuaternion, Vector3};
+
+/// Deterministic Gaussian noise (SplitMix64 + Box–Muller), so the tests are reproducible
+/// without a random-number crate.
+struct Noise(u64);
+
+impl Noise {
+    fn uniform(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        ((z >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+    }
+    fn gauss(&mut self) -> f64 {
+        let (u1, u2) = (self.uniform(), self.uniform());
+        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    }
+    fn vec3(&mut self, sigma: f64) -> Vector3<f64> {
+        Vector3::new(self.gauss(), self.gauss(), self.gauss()) * sigma
+    }
+}
+
+const DT_S: f64 = 0.0035;
+const DT_US: u64 = 3500;
+
+/// Earth field in NED, µT (north and down, dip ≈ 68°).
+fn field_ned() -> Vector3<f64> {
+    Vector3::new(18.0, 0.0, 45.0)
+}
+
+struct Truth {
+    q: UnitQuaternion<f64>,
+}
+
+/// A body that rotates about its own origin (no translation), sampled like BROAD's IMU.
+struct Sim {
+    truth: Truth,
+    noise: Noise,
+    bias_rad_s: Vector3<f64>,
+    gyro_sigma_rad_s: f64,
+    accel_sigma_m_s2: f64,
+    mag_sigma_ut: f64,
+    heading_noise_rad: f64,
+    t_us: u64,
+}
+
+impl Sim {
+    fn new(q0: UnitQuaternion<f64>, seed: u64) -> Self {
+        Self {
+            truth: Truth { q: q0 },
+            noise: Noise(seed),
+            bias_rad_s: Vector3::zeros(),
+            gyro_sigma_rad_s: 1.0e-4 / DT_S.sqrt(),
+            accel_sigma_m_s2: 3.0e-3 / DT_S.sqrt(),
+            mag_sigma_ut: 0.2,
+            heading_noise_rad: 0.0,
+            t_us: 0,
+        }
+    }
+
+    /// Advances by one sample with body rate `w_rad_s` and returns the measurement.
+    fn step(&mut self, w_rad_s: Vector3<f64>, mag_extra_ut: Vector3<f64>) -> ImuSample {
+        self.truth.q *= UnitQuaternion::from_scaled_axis(w_rad_s * DT_S);
+        self.t_us += DT_US;
+        let q = self.truth.q;
+        let f_ned = Vector3::new(0.0, 0.0, -GRAVITY_M_S2);
+        let head = UnitQuaternion::from_axis_angle(
+            &Vector3::z_axis(),
+            self.heading_noise_rad * self.noise.gauss(),
+        );
+        let m_ned = head * field_ned();
+        ImuSample {
+            t_us: self.t_us,
+            gyro_rad_s: w_rad_s + self.bias_rad_s + self.noise.vec3(self.gyro_sigma_rad_s),
+            accel_m_s2: q.inverse() * f_ned + self.noise.vec3(self.accel_sigma_m_s2),
+            mag_ut: Some(q.inverse() * m_ned + mag_extra_ut + self.noise.vec3(self.mag_sigma_ut)),
+        }
+    }
+}
+
+fn tilt_and_heading_error_deg(
+    est: &UnitQuaternion<f64>,
+    truth: &UnitQuaternion<f64>,
+) -> (f64, f64) {
+    // Error in the earth frame, split into heading (about vertical) and the rest.
+    let e = est * truth.inverse();
+    let (w, z) = (e.w.abs(), if e.w < 0.0 { -e.k } else { e.k });
+    let heading = 2.0 * (z / w).atan();
+    let incl = 2.0 * (w * w + z * z).sqrt().clamp(0.0, 1.0).acos();
+    (incl.to_degrees(), heading.to_degrees().abs())
+}
+
+fn wobble(t_s: f64) -> Vector3<f64> {
+    Vector3::new(
+        0.8 * (0.9 * t_s).sin(),
+        0.6 * (0.7 * t_s + 1.0).sin(),
+        0.5 * (0.45 * t_s + 2.0).sin(),
+    )
+}
+
+#[test]
+fn converges_from_30_degrees_on_static_data() {
+    let q_true = Euler::from_degrees(5.0, -3.0, 40.0).to_quaternion();
+    let mut sim = Sim::new(q_true, 1);
+    let mut f = RobustFilter::with_defaults();
+    // 30° off in total: 20° roll, −15° pitch, 15° heading.
+    let q_wrong = q_true * Euler::from_degrees(20.0, -15.0, 15.0).to_quaternion();
+    let (i0, h0) = tilt_and_heading_error_deg(&q_wrong, &q_true);
+    assert!(q_wrong.angle_to(&q_true).to_degrees() > 29.0, "{i0} {h0}");
+    f.set_attitude(0, q_wrong, 30f64.to_radians(), 30f64.to_radians());
+    let mut tilt_at_5s = f64::NAN;
+    for k in 0..(60.0 / DT_S) as usize {
+        let s = sim.step(Vector3::zeros(), Vector3::zeros());
+        f.update_imu(&s);
+        if k == (5.0 / DT_S) as usize {
+            tilt_at_5s = tilt_and_heading_error_deg(&f.attitude(), &sim.truth.q).0;
+        }
+    }
+    let (incl, head) = tilt_and_heading_error_deg(&f.attitude(), &sim.truth.q);
+    assert!(tilt_at_5s < 1.0, "tilt after 5 s: {tilt_at_5s}°");
+    assert!(incl < 0.2, "inclination after 60 s: {incl}°");
+    assert!(head < 1.0, "heading after 60 s: {head}°");
+    assert!(f.status().healthy && f.at_rest());
+}
+
+#[test]
+fn recovers_gyro_bias_during_motion_and_faster_at_rest() {
+    let bias = Vector3::new(0.01, -0.02, 0.015);
+    // Motion only: bias is observable through gravity and the field as the body turns.
+    let mut sim = Sim::new(Euler::from_degrees(0.0, 0.0, 10.0).to_quaternion(), 2);
+    sim.bias_rad_s = bias;
+    let mut f = RobustFilter::with_defaults();
+    let mut worst_late_deg = 0.0f64;
+    for k in 0..(300.0 / DT_S) as usize {
+        let t = k as f64 * DT_S;
+        let s = sim.step(wobble(t), Vector3::zeros());
+        f.update_imu(&s);
+        assert!(!f.at_rest(), "rest detected while turning at t = {t}");
+        if t > 200.0 {
+            let e = f.attitude().angle_to(&sim.truth.q).to_degrees();
+            worst_late_deg = worst_late_deg.max(e);
+        }
+    }
+    let err = (f.gyro_bias_rad_s() - bias).norm();
+    assert!(
+        err < 2.0e-3,
+        "bias error after 300 s of motion: {err} rad/s"
+    );
+    assert!(
+        worst_late_deg < 1.5,
+        "attitude error late in motion: {worst_late_deg}°"
+    );
+
+    // At rest the gyro measures its bias directly: much faster.
+    let mut sim = Sim::new(UnitQuaternion::identity(), 3);
+    sim.bias_rad_s = bias;
+    let mut f = RobustFilter::with_defaults();
+    for _ in 0..(10.0 / DT_S) as usize {
+        let s = sim.step(Vector3::zeros(), Vector3::zeros());
+        f.update_imu(&s);
+    }
+    let err = (f.gyro_bias_rad_s() - bias).norm();
+    assert!(err < 2.0e-4, "bias error after 10 s at rest: {err} rad/s");
+}
+
+#[test]
+fn attached_magnet_does_not_drag_heading() {
+    let mut sim = Sim::new(UnitQuaternion::identity(), 4);
+    let mut f = RobustFilter::with_defaults();
+    for _ in 0..(30.0 / DT_S) as usize {
+        f.update_imu(&sim.step(Vector3::zeros(), Vector3::zeros()));
+    }
+    // A magnet fixed to the body: a hard-iron offset as large as the earth field.
+    let magnet = Vector3::new(30.0, -25.0, 10.0);
+    let mut worst = 0.0f64;
+    for k in 0..(60.0 / DT_S) as usize {
+        let t = k as f64 * DT_S;
+        f.update_imu(&sim.step(wobble(t), magnet));
+        let (_, h) = tilt_and_heading_error_deg(&f.attitude(), &sim.truth.q);
+        worst = worst.max(h);
+    }
+    assert!(
+        worst < 2.0,
+        "heading dragged {worst}° by an attached magnet"
+    );
+    // Magnet removed: heading updates come back.
+    let mut used = false;
+    for k in 0..(10.0 / DT_S) as usize {
+        f.update_imu(&sim.step(wobble(k as f64 * DT_S), Vector3::zeros()));
+        used |= f.status().mag_used;
+    }
+    assert!(used, "heading updates must resume once the field is clean");
+}
+
+/// The filter's innovations must be as large as its covariance says: with the measurement
+/// models matched to the generator (white heading noise, one independent heading measurement
+/// per sample, exact zero velocity), the mean NIS of every scalar measurement is ≈ 1.
+#[test]
+fn normalised_innovations_are_consistent() {
+    let heading_noise_rad = 2f64.to_radians();
+    let config = RobustConfig {
+        gyro_noise_rad_s_rt_hz: 1.0e-4,
+        gyro_scale_uncertainty: 1e-9,
+        mag_heading_sigma_rad: heading_noise_rad,
+        mag_heading_corr_s: DT_S,
+        // The body rotates about its own origin: its true velocity is exactly zero, so the
+        // speed bounds are (nearly) exact measurements.
+        motion_speed_m_s: 1e-5,
+        motion_speed_corr_s: DT_S,
+        rest_speed_m_s: 1e-5,
+        ..RobustConfig::default()
+    };
+    // At rest, then turning.
+    for (seed, moving) in [(5u64, false), (6, true)] {
+        let mut sim = Sim::new(Euler::from_degrees(3.0, -2.0, 30.0).to_quaternion(), seed);
+        sim.heading_noise_rad = heading_noise_rad;
+        sim.mag_sigma_ut = 0.0;
+        sim.bias_rad_s = Vector3::new(0.003, -0.002, 0.004);
+        let mut f = RobustFilter::new(config).expect("valid config");
+        let n = (200.0 / DT_S) as usize;
+        for k in 0..n {
+            let t = k as f64 * DT_S;
+            let w = if moving {
+                wobble(t) * 0.5
+            } else {
+                Vector3::zeros()
+            };
+            f.update_imu(&sim.step(w, Vector3::zeros()));
+            if k == (20.0 / DT_S) as usize {
+                f.clear_nis();
+            }
+        }
+        let nis = *f.nis();
+        eprintln!("moving={moving}: {nis:?}");
+        let heading = nis.heading.mean().expect("heading updates");
+        assert!(
+            (0.9..1.1).contains(&heading),
+            "moving={moving}: heading NIS {heading}"
+        );
+        let velocity = if moving {
+            nis.motion_velocity.mean().expect("velocity updates")
+        } else {
+            nis.rest_velocity.mean().expect("zero-velocity updates")
+        };
+        assert!(
+            (0.8..1.2).contains(&velocity),
+            "moving={moving}: velocity NIS {velocity}"
+        );
+        if !moving {
+            let bias = nis.rest_bias.mean().expect("rest bias updates");
+            assert!((0.9..1.1).contains(&bias), "rest bias NIS {bias}");
+        }
+    }
+}
+
+#[test]
+fn bad_samples_are_ignored_and_reset_restarts() {
+    let mut sim = Sim::new(UnitQuaternion::identity(), 7);
+    let mut f = RobustFilter::with_defaults();
+    for _ in 0..1000 {
+        f.update_imu(&sim.step(Vector3::zeros(), Vector3::zeros()));
+    }
+    let q = f.attitude();
+    let mut bad = sim.step(Vector3::zeros(), Vector3::zeros());
+    bad.gyro_rad_s.x = f64::NAN;
+    f.update_imu(&bad);
+    assert_eq!(f.attitude(), q);
+    let mut no_mag = sim.step(Vector3::zeros(), Vector3::zeros());
+    no_mag.mag_ut = Some(Vector3::new(f64::NAN, 0.0, 0.0));
+    f.update_imu(&no_mag);
+    assert!(f.status().healthy && !f.status().mag_used);
+    f.reset();
+    assert!(!f.status().initialised);
+    assert_eq!(f.name(), "robust");
+}
