@@ -12,6 +12,11 @@ pub struct RobustConfig {
     /// Relative gyro scale and misalignment uncertainty (e.g. 0.005 = 0.5 %): adds attitude
     /// process noise proportional to the rotation rate.
     pub gyro_scale_uncertainty: f64,
+    /// Initial standard deviation of each gyro scale-factor error (estimated online; 0.01 =
+    /// 1 %).
+    pub gyro_scale_initial: f64,
+    /// Random walk of the gyro scale-factor errors, 1/√s.
+    pub gyro_scale_walk_rt_s: f64,
     /// Gyro bias random walk, rad/s/√s.
     pub gyro_bias_walk_rad_s_rt_s: f64,
     /// Initial gyro bias standard deviation, rad/s.
@@ -24,6 +29,12 @@ pub struct RobustConfig {
     /// Correlation time of that speed, s: the pseudo-measurement counts as one independent
     /// measurement per this interval.
     pub motion_speed_corr_s: f64,
+    /// Typical horizontal distance of the IMU from where it started, m, without a position
+    /// sensor (a hand-held or bench-mounted IMU stays within reach): the "position stays
+    /// bounded" pseudo-measurement. A very large value switches it off.
+    pub motion_range_m: f64,
+    /// Correlation time of that distance, s.
+    pub motion_range_corr_s: f64,
     /// Speed bound while the rest detector says "at rest", m/s.
     pub rest_speed_m_s: f64,
     /// Rest detection: low-passed rotation rate below this, rad/s.
@@ -39,6 +50,9 @@ pub struct RobustConfig {
     pub mag_heading_sigma_rad: f64,
     /// Correlation time of that heading error, s.
     pub mag_heading_corr_s: f64,
+    /// Heading innovation gate, in standard deviations of the expected heading error
+    /// (estimate plus field error); a larger innovation is treated as a disturbance.
+    pub mag_gate_sigmas: f64,
     /// Magnetic disturbance: relative field-norm deviation from the learned reference.
     pub mag_norm_tolerance: f64,
     /// Magnetic disturbance: dip-angle deviation from the learned reference, rad.
@@ -66,11 +80,15 @@ impl Default for RobustConfig {
         Self {
             gyro_noise_rad_s_rt_hz: 1.5e-4,
             gyro_scale_uncertainty: 0.002,
+            gyro_scale_initial: 0.003,
+            gyro_scale_walk_rt_s: 1.0e-5,
             gyro_bias_walk_rad_s_rt_s: 2.0e-5,
             gyro_bias_initial_rad_s: 0.02,
             accel_noise_m_s2_rt_hz: 3.0e-3,
             motion_speed_m_s: 0.3,
             motion_speed_corr_s: 1.0,
+            motion_range_m: 0.5,
+            motion_range_corr_s: 2.0,
             rest_speed_m_s: 0.01,
             rest_gyro_rad_s: 2.0_f64.to_radians(),
             rest_accel_m_s2: 0.5,
@@ -78,6 +96,7 @@ impl Default for RobustConfig {
             rest_filter_s: 0.5,
             mag_heading_sigma_rad: 3.0_f64.to_radians(),
             mag_heading_corr_s: 30.0,
+            mag_gate_sigmas: 3.0,
             mag_norm_tolerance: 0.1,
             mag_dip_tolerance_rad: 10.0_f64.to_radians(),
             mag_min_undisturbed_s: 0.5,
@@ -133,11 +152,15 @@ impl RobustConfig {
     pub fn validate(&self) -> Result<(), RobustConfigError> {
         let positive = [
             ("gyro_noise_rad_s_rt_hz", self.gyro_noise_rad_s_rt_hz),
+            ("gyro_scale_initial", self.gyro_scale_initial),
+            ("gyro_scale_walk_rt_s", self.gyro_scale_walk_rt_s),
             ("gyro_bias_walk_rad_s_rt_s", self.gyro_bias_walk_rad_s_rt_s),
             ("gyro_bias_initial_rad_s", self.gyro_bias_initial_rad_s),
             ("accel_noise_m_s2_rt_hz", self.accel_noise_m_s2_rt_hz),
             ("motion_speed_m_s", self.motion_speed_m_s),
             ("motion_speed_corr_s", self.motion_speed_corr_s),
+            ("motion_range_m", self.motion_range_m),
+            ("motion_range_corr_s", self.motion_range_corr_s),
             ("rest_speed_m_s", self.rest_speed_m_s),
             ("rest_gyro_rad_s", self.rest_gyro_rad_s),
             ("rest_accel_m_s2", self.rest_accel_m_s2),
@@ -146,6 +169,7 @@ impl RobustConfig {
             ("mag_heading_sigma_rad", self.mag_heading_sigma_rad),
             ("mag_heading_corr_s", self.mag_heading_corr_s),
             ("mag_dip_tolerance_rad", self.mag_dip_tolerance_rad),
+            ("mag_gate_sigmas", self.mag_gate_sigmas),
             ("mag_min_undisturbed_s", self.mag_min_undisturbed_s),
             ("mag_new_reference_s", self.mag_new_reference_s),
             ("mag_reference_filter_s", self.mag_reference_filter_s),

@@ -39,11 +39,16 @@ use crate::math::skew;
 use detectors::{MagDetector, MagDetectorSettings, RestDetector};
 use nalgebra::{SMatrix, SVector, UnitQuaternion, Vector2, Vector3};
 
-/// Error-state dimension: δθ (3, earth frame), δb (3, body), δv (2, north/east).
-const N: usize = 8;
+/// Error-state dimension: δθ (3, earth frame), δb (3, body), δs (3, gyro scale factors),
+/// δv (2, north/east), δp (2, north/east).
+const N: usize = 13;
 const TH: usize = 0;
 const BI: usize = 3;
-const VE: usize = 6;
+const SC: usize = 6;
+/// The gyro-error block: bias and scale.
+const NG: usize = 6;
+const VE: usize = 9;
+const PO: usize = 11;
 
 type Cov = SMatrix<f64, N, N>;
 type ErrVec = SVector<f64, N>;
@@ -81,6 +86,8 @@ pub struct NisStats {
     pub heading: NisSum,
     /// Velocity: bounded-speed pseudo-measurement while moving.
     pub motion_velocity: NisSum,
+    /// Position: bounded-range pseudo-measurement.
+    pub motion_position: NisSum,
     /// Velocity: zero-velocity update at rest.
     pub rest_velocity: NisSum,
     /// Gyro bias at rest.
@@ -96,7 +103,9 @@ pub struct RobustFilter {
     mag_settings: MagDetectorSettings,
     q: UnitQuaternion<f64>,
     bias_rad_s: Vector3<f64>,
+    scale: Vector3<f64>,
     vel_m_s: Vector2<f64>,
+    pos_m: Vector2<f64>,
     p: Cov,
     last_t_us: Option<u64>,
     initialised: bool,
@@ -129,7 +138,9 @@ impl RobustFilter {
             mag_settings,
             q: UnitQuaternion::identity(),
             bias_rad_s: Vector3::zeros(),
+            scale: Vector3::zeros(),
             vel_m_s: Vector2::zeros(),
+            pos_m: Vector2::zeros(),
             p: Cov::zeros(),
             last_t_us: None,
             initialised: false,
@@ -216,10 +227,12 @@ impl RobustFilter {
         for i in 0..3 {
             if self.p[(BI + i, BI + i)] <= 0.0 {
                 self.p[(BI + i, BI + i)] = self.config.gyro_bias_initial_rad_s.powi(2);
+                self.p[(SC + i, SC + i)] = self.config.gyro_scale_initial.powi(2);
             }
         }
         for i in 0..2 {
             self.p[(VE + i, VE + i)] = self.config.motion_speed_m_s.powi(2);
+            self.p[(PO + i, PO + i)] = self.config.motion_range_m.powi(2);
         }
         self.update_status();
     }
@@ -239,29 +252,47 @@ impl RobustFilter {
         }
         self.q = q;
         self.bias_rad_s = Vector3::zeros();
+        self.scale = Vector3::zeros();
         self.vel_m_s = Vector2::zeros();
+        self.pos_m = Vector2::zeros();
         let c = &self.config;
         let mut p = Cov::zeros();
         for i in 0..2 {
             p[(TH + i, TH + i)] = c.initial_tilt_rad.powi(2);
             p[(VE + i, VE + i)] = c.motion_speed_m_s.powi(2);
+            p[(PO + i, PO + i)] = c.motion_range_m.powi(2);
         }
         p[(TH + 2, TH + 2)] = c.initial_heading_rad.powi(2);
         for i in 0..3 {
             p[(BI + i, BI + i)] = c.gyro_bias_initial_rad_s.powi(2);
+            p[(SC + i, SC + i)] = c.gyro_scale_initial.powi(2);
         }
         self.p = p;
         self.initialised = true;
     }
 
-    /// Covariance and state prediction over `dt_s` with the corrected rate and the specific
-    /// force in NED.
-    fn predict(&mut self, dt_s: f64, omega_rad_s: &Vector3<f64>, f_ned: &Vector3<f64>, gps: bool) {
+    /// Covariance and state prediction over `dt_s` with the raw rate, the corrected rate and
+    /// the specific force in NED.
+    fn predict(
+        &mut self,
+        dt_s: f64,
+        gyro_raw_rad_s: &Vector3<f64>,
+        omega_rad_s: &Vector3<f64>,
+        f_ned: &Vector3<f64>,
+        gps: bool,
+    ) {
         let c = &self.config;
         let r = self.q.to_rotation_matrix().into_inner();
-        // Transition: δθ' = δθ − R δb dt ; δv' = δv + [δθ]× f dt (tilt columns only unless GPS
-        // makes heading observable from horizontal acceleration).
-        let a = -r * dt_s; // ∂δθ'/∂δb
+        // Transition: δθ' = δθ − R (δb + diag(ω_raw) δs) dt ; δv' = δv + [δθ]× f dt (tilt
+        // columns only unless GPS makes heading observable from horizontal acceleration).
+        let mut a = SMatrix::<f64, 3, NG>::zeros(); // ∂δθ'/∂(δb, δs)
+        let rdt = -r * dt_s;
+        a.fixed_view_mut::<3, 3>(0, 0).copy_from(&rdt);
+        for j in 0..3 {
+            for i in 0..3 {
+                a[(i, 3 + j)] = rdt[(i, j)] * gyro_raw_rad_s[j];
+            }
+        }
         let sk = -skew(f_ned) * dt_s; // ∂δv'/∂δθ (rows x, y)
         let mut g = SMatrix::<f64, 2, 3>::zeros();
         for i in 0..2 {
@@ -274,53 +305,79 @@ impl RobustFilter {
         // P' = F P Fᵀ + Q with F = I + sparse blocks, written out by blocks.
         let p = self.p;
         let ptt = p.fixed_view::<3, 3>(TH, TH).into_owned();
-        let ptb = p.fixed_view::<3, 3>(TH, BI).into_owned();
+        let ptb = p.fixed_view::<3, NG>(TH, BI).into_owned();
         let ptv = p.fixed_view::<3, 2>(TH, VE).into_owned();
-        let pbb = p.fixed_view::<3, 3>(BI, BI).into_owned();
-        let pbv = p.fixed_view::<3, 2>(BI, VE).into_owned();
+        let pbb = p.fixed_view::<NG, NG>(BI, BI).into_owned();
+        let pbv = p.fixed_view::<NG, 2>(BI, VE).into_owned();
         let pvv = p.fixed_view::<2, 2>(VE, VE).into_owned();
         // Rows of F applied on the left: θ' = θ + A b ; v' = v + G θ.
-        let tt1 = ptt + a * ptb.transpose(); // (F P) θθ before right-multiplication
+        let tt1 = ptt + a * ptb.transpose();
         let tb1 = ptb + a * pbb;
         let tv1 = ptv + a * pbv;
         let vt1 = ptv.transpose() + g * ptt;
         let vv1 = pvv + g * ptv;
         // Right-multiply by Fᵀ: column θ gets + (column b) Aᵀ, column v gets + (column θ) Gᵀ.
         let ntt = tt1 + tb1 * a.transpose();
-        let ntb = tb1;
         let ntv = tv1 + tt1 * g.transpose();
-        let nbb = pbb;
         let nbv = pbv + ptb.transpose() * g.transpose();
         let nvv = vv1 + vt1 * g.transpose();
-        let mut np = Cov::zeros();
+        let mut np = p;
         np.fixed_view_mut::<3, 3>(TH, TH).copy_from(&ntt);
-        np.fixed_view_mut::<3, 3>(TH, BI).copy_from(&ntb);
-        np.fixed_view_mut::<3, 3>(BI, TH)
-            .copy_from(&ntb.transpose());
+        np.fixed_view_mut::<3, NG>(TH, BI).copy_from(&tb1);
+        np.fixed_view_mut::<NG, 3>(BI, TH)
+            .copy_from(&tb1.transpose());
         np.fixed_view_mut::<3, 2>(TH, VE).copy_from(&ntv);
         np.fixed_view_mut::<2, 3>(VE, TH)
             .copy_from(&ntv.transpose());
-        np.fixed_view_mut::<3, 3>(BI, BI).copy_from(&nbb);
-        np.fixed_view_mut::<3, 2>(BI, VE).copy_from(&nbv);
-        np.fixed_view_mut::<2, 3>(VE, BI)
+        np.fixed_view_mut::<NG, 2>(BI, VE).copy_from(&nbv);
+        np.fixed_view_mut::<2, NG>(VE, BI)
             .copy_from(&nbv.transpose());
         np.fixed_view_mut::<2, 2>(VE, VE).copy_from(&nvv);
+        // Position rows see F only from the right: (P Fᵀ)_p,θ = P_pθ + P_pb Aᵀ and
+        // (P Fᵀ)_p,v = P_pv + P_pθ Gᵀ.
+        let ppt = p.fixed_view::<2, 3>(PO, TH).into_owned();
+        let ppb = p.fixed_view::<2, NG>(PO, BI).into_owned();
+        let ppv = p.fixed_view::<2, 2>(PO, VE).into_owned();
+        let npt = ppt + ppb * a.transpose();
+        let npv = ppv + ppt * g.transpose();
+        np.fixed_view_mut::<2, 3>(PO, TH).copy_from(&npt);
+        np.fixed_view_mut::<3, 2>(TH, PO)
+            .copy_from(&npt.transpose());
+        np.fixed_view_mut::<2, 2>(PO, VE).copy_from(&npv);
+        np.fixed_view_mut::<2, 2>(VE, PO)
+            .copy_from(&npv.transpose());
         // Process noise.
         let w = omega_rad_s.norm();
         let q_theta =
             (c.gyro_noise_rad_s_rt_hz.powi(2) + (c.gyro_scale_uncertainty * w).powi(2)) * dt_s;
         let q_bias = c.gyro_bias_walk_rad_s_rt_s.powi(2) * dt_s;
+        let q_scale = c.gyro_scale_walk_rt_s.powi(2) * dt_s;
         let q_vel = c.accel_noise_m_s2_rt_hz.powi(2) * dt_s;
         for i in 0..3 {
             np[(TH + i, TH + i)] += q_theta;
             np[(BI + i, BI + i)] += q_bias;
+            np[(SC + i, SC + i)] += q_scale;
         }
         for i in 0..2 {
             np[(VE + i, VE + i)] += q_vel;
         }
+        // Position: δp' = δp + δv dt, applied as a row then a column operation.
+        for i in 0..2 {
+            for j in 0..N {
+                let v = np[(VE + i, j)];
+                np[(PO + i, j)] += v * dt_s;
+            }
+        }
+        for i in 0..2 {
+            for j in 0..N {
+                let v = np[(j, VE + i)];
+                np[(j, PO + i)] += v * dt_s;
+            }
+        }
         self.p = np;
 
         // State.
+        self.pos_m += (self.vel_m_s + 0.5 * f_ned.xy() * dt_s) * dt_s;
         self.vel_m_s += f_ned.xy() * dt_s;
         self.q *= UnitQuaternion::from_scaled_axis(omega_rad_s * dt_s);
     }
@@ -345,9 +402,21 @@ impl RobustFilter {
         let dtheta = Vector3::new(dx[TH], dx[TH + 1], dx[TH + 2]);
         self.q = UnitQuaternion::from_scaled_axis(dtheta) * self.q;
         self.bias_rad_s += Vector3::new(dx[BI], dx[BI + 1], dx[BI + 2]);
+        self.scale += Vector3::new(dx[SC], dx[SC + 1], dx[SC + 2]);
         self.vel_m_s += Vector2::new(dx[VE], dx[VE + 1]);
+        self.pos_m += Vector2::new(dx[PO], dx[PO + 1]);
         // Keep P symmetric against round-off.
         self.p = (self.p + self.p.transpose()) * 0.5;
+    }
+
+    /// The gyro reading corrected for bias and scale factor.
+    fn corrected_rate(&self, gyro_rad_s: &Vector3<f64>) -> Vector3<f64> {
+        gyro_rad_s - gyro_rad_s.component_mul(&self.scale) - self.bias_rad_s
+    }
+
+    /// The estimated relative gyro scale-factor errors (0.01 = the gyro reads 1 % high).
+    pub fn gyro_scale_error(&self) -> Vector3<f64> {
+        self.scale
     }
 
     fn step(&mut self, sample: &ImuSample, dt_s: f64) {
@@ -355,14 +424,14 @@ impl RobustFilter {
         let gps_fresh = self
             .gps
             .is_some_and(|g| sample.t_us.saturating_sub(g.t_us) < GPS_FRESH_US);
-        let omega = sample.gyro_rad_s - self.bias_rad_s;
+        let omega = self.corrected_rate(&sample.gyro_rad_s);
         self.last_omega_rad_s = omega;
         let f_ned = self.q * sample.accel_m_s2;
-        self.predict(dt_s, &omega, &f_ned, gps_fresh);
+        self.predict(dt_s, &sample.gyro_rad_s, &omega, &f_ned, gps_fresh);
 
         self.at_rest = self.rest.update(
             dt_s,
-            &(sample.gyro_rad_s - self.bias_rad_s),
+            &omega,
             &sample.accel_m_s2,
             c.rest_filter_s,
             c.rest_gyro_rad_s,
@@ -391,6 +460,13 @@ impl RobustFilter {
                 self.nis.motion_velocity.add(nis);
             }
         }
+        if !gps_fresh {
+            let r = c.motion_range_m.powi(2) * c.motion_range_corr_s / dt_s;
+            for i in 0..2 {
+                let nis = self.update_component(&mut dx, PO + i, -self.pos_m[i], r);
+                self.nis.motion_position.add(nis);
+            }
+        }
         self.status.accel_used = true;
 
         // Heading.
@@ -403,10 +479,20 @@ impl RobustFilter {
                 let dip = m_e.z.atan2(horiz);
                 if self.mag.update(&self.mag_settings, dt_s, norm, dip) {
                     let y = -m_e.y.atan2(m_e.x);
-                    let r = c.mag_heading_sigma_rad.powi(2) * c.mag_heading_corr_s / dt_s;
-                    let nis = self.update_component(&mut dx, TH + 2, y, r);
-                    self.nis.heading.add(nis);
-                    self.status.mag_used = true;
+                    // Innovation gate against the heading error the model expects (estimate
+                    // plus field error); while gated the heading variance grows by the field
+                    // error's own rate, so a real heading drift is re-acquired later.
+                    let expected =
+                        (self.p[(TH + 2, TH + 2)] + c.mag_heading_sigma_rad.powi(2)).sqrt();
+                    if (y - dx[TH + 2]).abs() <= c.mag_gate_sigmas * expected {
+                        let r = c.mag_heading_sigma_rad.powi(2) * c.mag_heading_corr_s / dt_s;
+                        let nis = self.update_component(&mut dx, TH + 2, y, r);
+                        self.nis.heading.add(nis);
+                        self.status.mag_used = true;
+                    } else {
+                        self.p[(TH + 2, TH + 2)] +=
+                            c.mag_heading_sigma_rad.powi(2) / c.mag_heading_corr_s * dt_s;
+                    }
                 }
             }
         }
