@@ -28,8 +28,6 @@ fn set_field(c: &mut RobustConfig, key: &str, value: f64) -> Result<(), String> 
         "accel_noise_m_s2_rt_hz" => &mut c.accel_noise_m_s2_rt_hz,
         "motion_speed_m_s" => &mut c.motion_speed_m_s,
         "motion_speed_corr_s" => &mut c.motion_speed_corr_s,
-        "motion_range_m" => &mut c.motion_range_m,
-        "motion_range_corr_s" => &mut c.motion_range_corr_s,
         "rest_speed_m_s" => &mut c.rest_speed_m_s,
         "rest_gyro_rad_s" => &mut c.rest_gyro_rad_s,
         "rest_accel_m_s2" => &mut c.rest_accel_m_s2,

@@ -29,12 +29,6 @@ pub struct RobustConfig {
     /// Correlation time of that speed, s: the pseudo-measurement counts as one independent
     /// measurement per this interval.
     pub motion_speed_corr_s: f64,
-    /// Typical horizontal distance of the IMU from where it started, m, without a position
-    /// sensor (a hand-held or bench-mounted IMU stays within reach): the "position stays
-    /// bounded" pseudo-measurement. A very large value switches it off.
-    pub motion_range_m: f64,
-    /// Correlation time of that distance, s.
-    pub motion_range_corr_s: f64,
     /// Speed bound while the rest detector says "at rest", m/s.
     pub rest_speed_m_s: f64,
     /// Rest detection: low-passed rotation rate below this, rad/s.
@@ -79,16 +73,14 @@ impl Default for RobustConfig {
     fn default() -> Self {
         Self {
             gyro_noise_rad_s_rt_hz: 1.5e-4,
-            gyro_scale_uncertainty: 0.002,
+            gyro_scale_uncertainty: 0.001,
             gyro_scale_initial: 0.003,
             gyro_scale_walk_rt_s: 1.0e-5,
             gyro_bias_walk_rad_s_rt_s: 2.0e-5,
             gyro_bias_initial_rad_s: 0.02,
             accel_noise_m_s2_rt_hz: 3.0e-3,
-            motion_speed_m_s: 0.3,
+            motion_speed_m_s: 0.15,
             motion_speed_corr_s: 1.0,
-            motion_range_m: 0.5,
-            motion_range_corr_s: 2.0,
             rest_speed_m_s: 0.01,
             rest_gyro_rad_s: 2.0_f64.to_radians(),
             rest_accel_m_s2: 0.5,
@@ -159,8 +151,6 @@ impl RobustConfig {
             ("accel_noise_m_s2_rt_hz", self.accel_noise_m_s2_rt_hz),
             ("motion_speed_m_s", self.motion_speed_m_s),
             ("motion_speed_corr_s", self.motion_speed_corr_s),
-            ("motion_range_m", self.motion_range_m),
-            ("motion_range_corr_s", self.motion_range_corr_s),
             ("rest_speed_m_s", self.rest_speed_m_s),
             ("rest_gyro_rad_s", self.rest_gyro_rad_s),
             ("rest_accel_m_s2", self.rest_accel_m_s2),

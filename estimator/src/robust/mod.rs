@@ -40,15 +40,14 @@ use detectors::{MagDetector, MagDetectorSettings, RestDetector};
 use nalgebra::{SMatrix, SVector, UnitQuaternion, Vector2, Vector3};
 
 /// Error-state dimension: δθ (3, earth frame), δb (3, body), δs (3, gyro scale factors),
-/// δv (2, north/east), δp (2, north/east).
-const N: usize = 13;
+/// δv (2, north/east).
+const N: usize = 11;
 const TH: usize = 0;
 const BI: usize = 3;
 const SC: usize = 6;
 /// The gyro-error block: bias and scale.
 const NG: usize = 6;
 const VE: usize = 9;
-const PO: usize = 11;
 
 type Cov = SMatrix<f64, N, N>;
 type ErrVec = SVector<f64, N>;
@@ -86,8 +85,6 @@ pub struct NisStats {
     pub heading: NisSum,
     /// Velocity: bounded-speed pseudo-measurement while moving.
     pub motion_velocity: NisSum,
-    /// Position: bounded-range pseudo-measurement.
-    pub motion_position: NisSum,
     /// Velocity: zero-velocity update at rest.
     pub rest_velocity: NisSum,
     /// Gyro bias at rest.
@@ -105,7 +102,6 @@ pub struct RobustFilter {
     bias_rad_s: Vector3<f64>,
     scale: Vector3<f64>,
     vel_m_s: Vector2<f64>,
-    pos_m: Vector2<f64>,
     p: Cov,
     last_t_us: Option<u64>,
     initialised: bool,
@@ -140,7 +136,6 @@ impl RobustFilter {
             bias_rad_s: Vector3::zeros(),
             scale: Vector3::zeros(),
             vel_m_s: Vector2::zeros(),
-            pos_m: Vector2::zeros(),
             p: Cov::zeros(),
             last_t_us: None,
             initialised: false,
@@ -232,7 +227,6 @@ impl RobustFilter {
         }
         for i in 0..2 {
             self.p[(VE + i, VE + i)] = self.config.motion_speed_m_s.powi(2);
-            self.p[(PO + i, PO + i)] = self.config.motion_range_m.powi(2);
         }
         self.update_status();
     }
@@ -254,13 +248,11 @@ impl RobustFilter {
         self.bias_rad_s = Vector3::zeros();
         self.scale = Vector3::zeros();
         self.vel_m_s = Vector2::zeros();
-        self.pos_m = Vector2::zeros();
         let c = &self.config;
         let mut p = Cov::zeros();
         for i in 0..2 {
             p[(TH + i, TH + i)] = c.initial_tilt_rad.powi(2);
             p[(VE + i, VE + i)] = c.motion_speed_m_s.powi(2);
-            p[(PO + i, PO + i)] = c.motion_range_m.powi(2);
         }
         p[(TH + 2, TH + 2)] = c.initial_heading_rad.powi(2);
         for i in 0..3 {
@@ -333,19 +325,6 @@ impl RobustFilter {
         np.fixed_view_mut::<2, NG>(VE, BI)
             .copy_from(&nbv.transpose());
         np.fixed_view_mut::<2, 2>(VE, VE).copy_from(&nvv);
-        // Position rows see F only from the right: (P Fᵀ)_p,θ = P_pθ + P_pb Aᵀ and
-        // (P Fᵀ)_p,v = P_pv + P_pθ Gᵀ.
-        let ppt = p.fixed_view::<2, 3>(PO, TH).into_owned();
-        let ppb = p.fixed_view::<2, NG>(PO, BI).into_owned();
-        let ppv = p.fixed_view::<2, 2>(PO, VE).into_owned();
-        let npt = ppt + ppb * a.transpose();
-        let npv = ppv + ppt * g.transpose();
-        np.fixed_view_mut::<2, 3>(PO, TH).copy_from(&npt);
-        np.fixed_view_mut::<3, 2>(TH, PO)
-            .copy_from(&npt.transpose());
-        np.fixed_view_mut::<2, 2>(PO, VE).copy_from(&npv);
-        np.fixed_view_mut::<2, 2>(VE, PO)
-            .copy_from(&npv.transpose());
         // Process noise.
         let w = omega_rad_s.norm();
         let q_theta =
@@ -361,23 +340,9 @@ impl RobustFilter {
         for i in 0..2 {
             np[(VE + i, VE + i)] += q_vel;
         }
-        // Position: δp' = δp + δv dt, applied as a row then a column operation.
-        for i in 0..2 {
-            for j in 0..N {
-                let v = np[(VE + i, j)];
-                np[(PO + i, j)] += v * dt_s;
-            }
-        }
-        for i in 0..2 {
-            for j in 0..N {
-                let v = np[(j, VE + i)];
-                np[(j, PO + i)] += v * dt_s;
-            }
-        }
         self.p = np;
 
         // State.
-        self.pos_m += (self.vel_m_s + 0.5 * f_ned.xy() * dt_s) * dt_s;
         self.vel_m_s += f_ned.xy() * dt_s;
         self.q *= UnitQuaternion::from_scaled_axis(omega_rad_s * dt_s);
     }
@@ -404,7 +369,6 @@ impl RobustFilter {
         self.bias_rad_s += Vector3::new(dx[BI], dx[BI + 1], dx[BI + 2]);
         self.scale += Vector3::new(dx[SC], dx[SC + 1], dx[SC + 2]);
         self.vel_m_s += Vector2::new(dx[VE], dx[VE + 1]);
-        self.pos_m += Vector2::new(dx[PO], dx[PO + 1]);
         // Keep P symmetric against round-off.
         self.p = (self.p + self.p.transpose()) * 0.5;
     }
@@ -458,13 +422,6 @@ impl RobustFilter {
             for i in 0..2 {
                 let nis = self.update_component(&mut dx, VE + i, -self.vel_m_s[i], r);
                 self.nis.motion_velocity.add(nis);
-            }
-        }
-        if !gps_fresh {
-            let r = c.motion_range_m.powi(2) * c.motion_range_corr_s / dt_s;
-            for i in 0..2 {
-                let nis = self.update_component(&mut dx, PO + i, -self.pos_m[i], r);
-                self.nis.motion_position.add(nis);
             }
         }
         self.status.accel_used = true;
