@@ -7,9 +7,19 @@
 //! # Layout
 //! - [`math`]: NED/FRD, ZYX Euler, scalar-first Hamilton quaternions (body → NED), kinematics.
 //! - [`filter`]: the [`filter::AttitudeFilter`] trait and its sample types.
-//! - [`robust`]: the robust filter (error-state Kalman filter with bias, velocity-based
-//!   gravity reference, magnetic disturbance rejection), `estimator::robust::RobustFilter`.
+//! - [`sensors`]: the sensor models of thesis §4.2 and their TOML-loadable profiles.
+//! - [`sim`]: the 6-DOF fixed-wing flight simulator, its autopilot and servos, and the
+//!   simulated sensor head ([`sim::head`]) that streams readings tick by tick.
+//! - [`flights`]: the thesis's three flights (and a few more), their generation into sample
+//!   streams, and the evaluation of filters on them (Tables 4.7 / 4.8).
+//! - [`plot`]: PNG figures of estimated vs true attitude and gyro bias.
+//! - [`robust`]: the robust filter (error-state Kalman filter with bias, scale and velocity,
+//!   magnetic disturbance rejection), `estimator::robust::RobustFilter`.
 
 pub mod filter;
+pub mod flights;
 pub mod math;
+pub mod plot;
 pub mod robust;
+pub mod sensors;
+pub mod sim;
