@@ -23,6 +23,12 @@ pub struct RobustConfig {
     pub gyro_bias_initial_rad_s: f64,
     /// White accelerometer noise density, m/s²/√Hz.
     pub accel_noise_m_s2_rt_hz: f64,
+    /// Time constant of the vibration estimate (white part of the accelerometer signal,
+    /// which widens the velocity process noise), s.
+    pub vibration_filter_s: f64,
+    /// Accelerometer full-scale range, m/s² (a sample at ≥ 98 % of it counts as clipped, and
+    /// the accelerometer is then trusted less for a second); 0 = unknown, never clipped.
+    pub accel_range_m_s2: f64,
     /// Typical horizontal speed of the IMU while it moves without a velocity sensor, m/s:
     /// the "velocity stays bounded" pseudo-measurement that makes gravity observable.
     pub motion_speed_m_s: f64,
@@ -44,6 +50,9 @@ pub struct RobustConfig {
     pub mag_heading_sigma_rad: f64,
     /// Correlation time of that heading error, s.
     pub mag_heading_corr_s: f64,
+    /// Magnetic declination, rad (east of true north positive): the heading is true heading.
+    /// 0 makes it magnetic heading (BROAD's truth is aligned to magnetic north).
+    pub mag_declination_rad: f64,
     /// Heading innovation gate, in standard deviations of the expected heading error
     /// (estimate plus field error); a larger innovation is treated as a disturbance.
     pub mag_gate_sigmas: f64,
@@ -57,6 +66,16 @@ pub struct RobustConfig {
     pub mag_new_reference_s: f64,
     /// Time constant of the reference's slow adaptation while undisturbed, s.
     pub mag_reference_filter_s: f64,
+    /// GPS velocity noise (VTG speed and course), m/s, one standard deviation per fix.
+    pub gps_velocity_sigma_m_s: f64,
+    /// Without GPS, an airspeed above this means "flying": the air-velocity vector replaces
+    /// the bounded-speed pseudo-measurement, m/s.
+    pub min_airspeed_m_s: f64,
+    /// How far the air-velocity vector may be from the ground velocity (wind changes,
+    /// sideslip, angle of attack), m/s.
+    pub air_velocity_sigma_m_s: f64,
+    /// Correlation time of that difference, s.
+    pub air_velocity_corr_s: f64,
     /// Initial tilt (roll/pitch) standard deviation, rad.
     pub initial_tilt_rad: f64,
     /// Initial heading standard deviation, rad.
@@ -79,6 +98,8 @@ impl Default for RobustConfig {
             gyro_bias_walk_rad_s_rt_s: 2.0e-5,
             gyro_bias_initial_rad_s: 0.02,
             accel_noise_m_s2_rt_hz: 3.0e-3,
+            vibration_filter_s: 1.0,
+            accel_range_m_s2: 0.0,
             motion_speed_m_s: 0.15,
             motion_speed_corr_s: 1.0,
             rest_speed_m_s: 0.01,
@@ -88,12 +109,17 @@ impl Default for RobustConfig {
             rest_filter_s: 0.5,
             mag_heading_sigma_rad: 3.0_f64.to_radians(),
             mag_heading_corr_s: 30.0,
+            mag_declination_rad: 0.0,
             mag_gate_sigmas: 3.0,
             mag_norm_tolerance: 0.1,
             mag_dip_tolerance_rad: 10.0_f64.to_radians(),
             mag_min_undisturbed_s: 0.5,
             mag_new_reference_s: 60.0,
             mag_reference_filter_s: 30.0,
+            gps_velocity_sigma_m_s: 0.3,
+            min_airspeed_m_s: 8.0,
+            air_velocity_sigma_m_s: 1.0,
+            air_velocity_corr_s: 5.0,
             initial_tilt_rad: 10.0_f64.to_radians(),
             initial_heading_rad: 30.0_f64.to_radians(),
             max_gap_s: 0.5,
@@ -136,6 +162,23 @@ pub enum RobustConfigError {
 }
 
 impl RobustConfig {
+    /// Settings for the thesis's sensor head (ADXL345 / ITG-3200 / HMC5883L at 50 Hz, Tables
+    /// 4.1–4.4): large gyro bias (up to ≈4.3 °/s) and scale errors (≈2 %), noisier sensors,
+    /// and the declination of Pampulha in 2013 (−22.4°), since its flights are scored against
+    /// true heading. Everything else as [`RobustConfig::default`].
+    pub fn thesis_head() -> Self {
+        Self {
+            gyro_noise_rad_s_rt_hz: 3.0e-4,
+            gyro_bias_initial_rad_s: 0.1,
+            gyro_scale_initial: 0.03,
+            gyro_bias_walk_rad_s_rt_s: 5.0e-5,
+            accel_noise_m_s2_rt_hz: 0.03,
+            mag_declination_rad: (-7.32f64).atan2(17.78),
+            accel_range_m_s2: 2.0 * 9.80665,
+            ..Self::default()
+        }
+    }
+
     /// Checks every setting.
     ///
     /// # Errors
@@ -149,6 +192,7 @@ impl RobustConfig {
             ("gyro_bias_walk_rad_s_rt_s", self.gyro_bias_walk_rad_s_rt_s),
             ("gyro_bias_initial_rad_s", self.gyro_bias_initial_rad_s),
             ("accel_noise_m_s2_rt_hz", self.accel_noise_m_s2_rt_hz),
+            ("vibration_filter_s", self.vibration_filter_s),
             ("motion_speed_m_s", self.motion_speed_m_s),
             ("motion_speed_corr_s", self.motion_speed_corr_s),
             ("rest_speed_m_s", self.rest_speed_m_s),
@@ -163,6 +207,10 @@ impl RobustConfig {
             ("mag_min_undisturbed_s", self.mag_min_undisturbed_s),
             ("mag_new_reference_s", self.mag_new_reference_s),
             ("mag_reference_filter_s", self.mag_reference_filter_s),
+            ("gps_velocity_sigma_m_s", self.gps_velocity_sigma_m_s),
+            ("min_airspeed_m_s", self.min_airspeed_m_s),
+            ("air_velocity_sigma_m_s", self.air_velocity_sigma_m_s),
+            ("air_velocity_corr_s", self.air_velocity_corr_s),
             ("initial_tilt_rad", self.initial_tilt_rad),
             ("initial_heading_rad", self.initial_heading_rad),
             ("max_gap_s", self.max_gap_s),
@@ -171,6 +219,24 @@ impl RobustConfig {
             if !(value.is_finite() && value > 0.0) {
                 return Err(RobustConfigError::NotPositive { name, value });
             }
+        }
+        if !(self.accel_range_m_s2.is_finite() && self.accel_range_m_s2 >= 0.0) {
+            return Err(RobustConfigError::OutOfRange {
+                name: "accel_range_m_s2",
+                value: self.accel_range_m_s2,
+                min: 0.0,
+                max: f64::INFINITY,
+            });
+        }
+        if !(self.mag_declination_rad.is_finite()
+            && self.mag_declination_rad.abs() <= std::f64::consts::PI)
+        {
+            return Err(RobustConfigError::OutOfRange {
+                name: "mag_declination_rad",
+                value: self.mag_declination_rad,
+                min: -std::f64::consts::PI,
+                max: std::f64::consts::PI,
+            });
         }
         if !(self.output_lead_s.is_finite() && (0.0..=0.1).contains(&self.output_lead_s)) {
             return Err(RobustConfigError::OutOfRange {

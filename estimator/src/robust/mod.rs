@@ -113,6 +113,15 @@ pub struct RobustFilter {
     gps: Option<GpsSample>,
     air: Option<AirSample>,
     last_omega_rad_s: Vector3<f64>,
+    /// The previous accelerometer sample, m/s².
+    last_accel_m_s2: Option<Vector3<f64>>,
+    /// Low-passed per-axis variance of the accelerometer's sample-to-sample change / 2: the
+    /// white (vibration) part of its signal, (m/s²)².
+    accel_white_var: f64,
+    /// Low-passed per-axis variance of the sample-to-sample change / 2, (m/s²)².
+    accel_diff_var: f64,
+    /// Seconds left during which the accelerometer counts as clipped.
+    clipped_s: f64,
 }
 
 impl RobustFilter {
@@ -147,6 +156,10 @@ impl RobustFilter {
             gps: None,
             air: None,
             last_omega_rad_s: Vector3::zeros(),
+            last_accel_m_s2: None,
+            accel_white_var: 0.0,
+            accel_diff_var: 0.0,
+            clipped_s: 0.0,
         })
     }
 
@@ -240,7 +253,7 @@ impl RobustFilter {
         if let Some(m) = sample.mag_ut {
             let m_e = tilt * m;
             if m_e.xy().norm() > 1e-6 {
-                let yaw = m_e.y.atan2(m_e.x);
+                let yaw = m_e.y.atan2(m_e.x) - self.config.mag_declination_rad;
                 q = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), -yaw) * tilt;
             }
         }
@@ -331,7 +344,16 @@ impl RobustFilter {
             (c.gyro_noise_rad_s_rt_hz.powi(2) + (c.gyro_scale_uncertainty * w).powi(2)) * dt_s;
         let q_bias = c.gyro_bias_walk_rad_s_rt_s.powi(2) * dt_s;
         let q_scale = c.gyro_scale_walk_rt_s.powi(2) * dt_s;
-        let q_vel = c.accel_noise_m_s2_rt_hz.powi(2) * dt_s;
+        // Velocity noise: the accelerometer's own noise, plus its measured white part
+        // (vibration: per-sample variance σ² is a density² of σ²·dt), plus, while it clips,
+        // as much as a full g would bring.
+        let clip = if self.clipped_s > 0.0 {
+            9.81f64.powi(2)
+        } else {
+            0.0
+        };
+        let q_vel =
+            (c.accel_noise_m_s2_rt_hz.powi(2) + (self.accel_white_var + clip) * dt_s) * dt_s;
         for i in 0..3 {
             np[(TH + i, TH + i)] += q_theta;
             np[(BI + i, BI + i)] += q_bias;
@@ -362,6 +384,35 @@ impl RobustFilter {
         y * y / s
     }
 
+    /// A velocity measurement (GPS, or the airspeed vector): an ordinary Kalman update, except
+    /// that a jump the covariance cannot explain (the first fix, the end of an outage, a
+    /// switch of reference) re-seats the velocity instead of being read as a tilt error.
+    fn velocity_reference(&mut self, v_ne_m_s: &Vector2<f64>, r: f64, gps: bool) {
+        let y = v_ne_m_s - self.vel_m_s;
+        let s_max = (0..2)
+            .map(|i| y[i] * y[i] / (self.p[(VE + i, VE + i)] + r))
+            .fold(0.0, f64::max);
+        if s_max > 25.0 {
+            self.vel_m_s = *v_ne_m_s;
+            for i in 0..2 {
+                for j in 0..N {
+                    self.p[(VE + i, j)] = 0.0;
+                    self.p[(j, VE + i)] = 0.0;
+                }
+                self.p[(VE + i, VE + i)] = r;
+            }
+            return;
+        }
+        let mut dx = ErrVec::zeros();
+        for i in 0..2 {
+            let nis = self.update_component(&mut dx, VE + i, y[i], r);
+            if gps {
+                self.nis.gps_velocity.add(nis);
+            }
+        }
+        self.inject(&dx);
+    }
+
     /// Applies the accumulated error estimate to the nominal state.
     fn inject(&mut self, dx: &ErrVec) {
         let dtheta = Vector3::new(dx[TH], dx[TH + 1], dx[TH + 2]);
@@ -371,6 +422,42 @@ impl RobustFilter {
         self.vel_m_s += Vector2::new(dx[VE], dx[VE + 1]);
         // Keep P symmetric against round-off.
         self.p = (self.p + self.p.transpose()) * 0.5;
+    }
+
+    /// Tracks the white part of the accelerometer signal (vibration) and clipping.
+    fn watch_accel(&mut self, accel_m_s2: &Vector3<f64>, dt_s: f64) {
+        let c = &self.config;
+        if let Some(prev) = self.last_accel_m_s2 {
+            let d2 = (accel_m_s2 - prev).norm_squared() / 6.0;
+            let k = detectors::lowpass_gain(dt_s, c.vibration_filter_s);
+            self.accel_diff_var += (d2 - self.accel_diff_var) * k;
+            // What the sensor's own noise explains (with a margin of 2) is not vibration.
+            let own = c.accel_noise_m_s2_rt_hz.powi(2) / dt_s;
+            self.accel_white_var = (self.accel_diff_var - 2.0 * own).max(0.0);
+        }
+        self.last_accel_m_s2 = Some(*accel_m_s2);
+        let clipped = c.accel_range_m_s2 > 0.0
+            && accel_m_s2
+                .iter()
+                .any(|v| v.abs() >= 0.98 * c.accel_range_m_s2);
+        if clipped {
+            self.clipped_s = 1.0;
+        } else {
+            self.clipped_s = (self.clipped_s - dt_s).max(0.0);
+        }
+    }
+
+    /// The horizontal air-velocity vector (NED north/east) from a fresh airspeed sample, when
+    /// the aircraft is flying.
+    fn air_velocity_ne(&self, t_us: u64) -> Option<Vector2<f64>> {
+        let air = self.air?;
+        if t_us.saturating_sub(air.t_us) > AIR_FRESH_US
+            || air.airspeed_m_s < self.config.min_airspeed_m_s
+        {
+            return None;
+        }
+        let v = self.q * Vector3::new(air.airspeed_m_s, 0.0, 0.0);
+        Some(v.xy())
     }
 
     /// The gyro reading corrected for bias and scale factor.
@@ -390,10 +477,13 @@ impl RobustFilter {
             .is_some_and(|g| sample.t_us.saturating_sub(g.t_us) < GPS_FRESH_US);
         let omega = self.corrected_rate(&sample.gyro_rad_s);
         self.last_omega_rad_s = omega;
+        self.watch_accel(&sample.accel_m_s2, dt_s);
         let f_ned = self.q * sample.accel_m_s2;
         self.predict(dt_s, &sample.gyro_rad_s, &omega, &f_ned, gps_fresh);
 
-        self.at_rest = self.rest.update(
+        let flying = self.air_velocity_ne(sample.t_us).is_some()
+            || (gps_fresh && self.gps.is_some_and(|g| g.speed_over_ground_m_s > 2.0));
+        let still = self.rest.update(
             dt_s,
             &omega,
             &sample.accel_m_s2,
@@ -402,6 +492,8 @@ impl RobustFilter {
             c.rest_accel_m_s2,
             c.rest_min_s,
         );
+        // Steady flight looks like rest to an IMU; a moving vehicle is never "at rest".
+        self.at_rest = still && !flying;
 
         let mut dx = ErrVec::zeros();
         // Velocity.
@@ -417,7 +509,17 @@ impl RobustFilter {
                 let nis = self.update_component(&mut dx, BI + i, y, r_b);
                 self.nis.rest_bias.add(nis);
             }
-        } else if !gps_fresh {
+        } else if gps_fresh {
+            // GPS velocity arrives through update_gps.
+        } else if let Some(v_air) = self.air_velocity_ne(sample.t_us) {
+            // No GPS but flying: the air-velocity vector (airspeed along the body x axis)
+            // stands in for the ground velocity; the wind makes it off by a nearly constant
+            // amount, which the velocity state absorbs without tilting the attitude.
+            self.inject(&dx);
+            dx = ErrVec::zeros();
+            let r = c.air_velocity_sigma_m_s.powi(2) * c.air_velocity_corr_s / dt_s;
+            self.velocity_reference(&v_air, r, false);
+        } else {
             let r = c.motion_speed_m_s.powi(2) * c.motion_speed_corr_s / dt_s;
             for i in 0..2 {
                 let nis = self.update_component(&mut dx, VE + i, -self.vel_m_s[i], r);
@@ -435,7 +537,7 @@ impl RobustFilter {
             if norm > 1e-3 && horiz > 0.05 * norm {
                 let dip = m_e.z.atan2(horiz);
                 if self.mag.update(&self.mag_settings, dt_s, norm, dip) {
-                    let y = -m_e.y.atan2(m_e.x);
+                    let y = crate::math::wrap_pi(c.mag_declination_rad - m_e.y.atan2(m_e.x));
                     // Innovation gate against the heading error the model expects (estimate
                     // plus field error); while gated the heading variance grows by the field
                     // error's own rate, so a real heading drift is re-acquired later.
@@ -505,13 +607,8 @@ impl AttitudeFilter for RobustFilter {
         }
         let (s, c) = sample.course_rad.sin_cos();
         let v = Vector2::new(c, s) * sample.speed_over_ground_m_s;
-        let r = 0.3f64.powi(2);
-        let mut dx = ErrVec::zeros();
-        for i in 0..2 {
-            let nis = self.update_component(&mut dx, VE + i, v[i] - self.vel_m_s[i], r);
-            self.nis.gps_velocity.add(nis);
-        }
-        self.inject(&dx);
+        let r = self.config.gps_velocity_sigma_m_s.powi(2);
+        self.velocity_reference(&v, r, true);
         self.status.gps_compensation = true;
     }
 
@@ -519,7 +616,6 @@ impl AttitudeFilter for RobustFilter {
         if sample.airspeed_m_s.is_finite() && sample.airspeed_m_s >= 0.0 {
             self.air = Some(*sample);
         }
-        let _ = AIR_FRESH_US;
     }
 
     fn attitude(&self) -> UnitQuaternion<f64> {

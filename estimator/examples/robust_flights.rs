@@ -1,0 +1,112 @@
+//! The robust filter on the simulated flights (thesis flights 1–3, sustained turn and climb),
+//! clean and with the disturbances that broke the prototype: RMS error per angle, degrees,
+//! mean over seeds.
+//!
+//! ```text
+//! cargo run -p estimator --release --example robust_flights [-- SEEDS]
+//! ```
+
+use estimator::flights::{
+    self, Disturbances, EvalOptions, Flight, FlightOptions, MagnetDisturbance, TimeWindow,
+    Vibration,
+};
+use estimator::robust::{RobustConfig, RobustFilter};
+use estimator::sensors::SensorProfile;
+use nalgebra::{Matrix3, Vector3};
+use std::process::ExitCode;
+
+fn scenarios() -> Vec<(&'static str, Disturbances)> {
+    vec![
+        ("clean", Disturbances::default()),
+        (
+            "vibration 3 g",
+            Disturbances {
+                vibration: Some(Vibration {
+                    accel_rms_m_s2: 3.0 * 9.81,
+                    gyro_rms_rad_s: 0.05,
+                    window: None,
+                }),
+                ..Disturbances::default()
+            },
+        ),
+        (
+            "magnet 20-40 s",
+            Disturbances {
+                magnet: Some(MagnetDisturbance {
+                    hard_iron_ut: Vector3::new(25.0, -15.0, 10.0),
+                    soft_iron: Matrix3::new(1.1, 0.05, 0.0, 0.05, 0.95, 0.0, 0.0, 0.0, 1.0),
+                    window: Some(TimeWindow {
+                        start_s: 20.0,
+                        end_s: 40.0,
+                    }),
+                }),
+                ..Disturbances::default()
+            },
+        ),
+        (
+            "GPS outage 20-40 s",
+            Disturbances {
+                gps_outage: Some(TimeWindow {
+                    start_s: 20.0,
+                    end_s: 40.0,
+                }),
+                ..Disturbances::default()
+            },
+        ),
+    ]
+}
+
+fn run() -> Result<(), String> {
+    let seeds: u64 = match std::env::args().nth(1) {
+        Some(s) => s.parse().map_err(|e| format!("SEEDS: {e}"))?,
+        None => 3,
+    };
+    let profile = SensorProfile::thesis();
+    let flights_list = [
+        Flight::One,
+        Flight::Two,
+        Flight::Three,
+        Flight::SustainedTurn,
+        Flight::SustainedClimb,
+    ];
+    println!(
+        "robust filter, RMS error (roll, pitch, yaw) in degrees, mean of {seeds} seeds, after 10 s settling"
+    );
+    println!("| scenario | flight | roll | pitch | yaw |");
+    println!("|---|---|---|---|---|");
+    for (name, dist) in scenarios() {
+        for flight in flights_list {
+            let mut sum = [0.0; 3];
+            for seed in 0..seeds {
+                let options = FlightOptions {
+                    disturbances: dist,
+                    ..FlightOptions::default()
+                };
+                let data = flights::generate_with(flight, seed + 1, &profile, &options)
+                    .map_err(|e| format!("{flight} seed {seed}: {e}"))?;
+                let mut filter =
+                    RobustFilter::new(RobustConfig::thesis_head()).map_err(|e| e.to_string())?;
+                let (stats, _) =
+                    flights::evaluate_with(&data, &mut filter, &EvalOptions { settle_s: 10.0 });
+                for (acc, rms) in sum.iter_mut().zip(stats.rms_deg) {
+                    *acc += rms / seeds as f64;
+                }
+            }
+            println!(
+                "| {name} | {flight} | {:.2} | {:.2} | {:.2} |",
+                sum[0], sum[1], sum[2]
+            );
+        }
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    match run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("robust_flights: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
