@@ -26,6 +26,8 @@ fn set_field(c: &mut RobustConfig, key: &str, value: f64) -> Result<(), String> 
         "gyro_bias_walk_rad_s_rt_s" => &mut c.gyro_bias_walk_rad_s_rt_s,
         "gyro_bias_initial_rad_s" => &mut c.gyro_bias_initial_rad_s,
         "accel_noise_m_s2_rt_hz" => &mut c.accel_noise_m_s2_rt_hz,
+        "accel_bias_initial_m_s2" => &mut c.accel_bias_initial_m_s2,
+        "accel_bias_walk_m_s2_rt_s" => &mut c.accel_bias_walk_m_s2_rt_s,
         "vibration_filter_s" => &mut c.vibration_filter_s,
         "accel_range_m_s2" => &mut c.accel_range_m_s2,
         "motion_speed_m_s" => &mut c.motion_speed_m_s,

@@ -23,6 +23,11 @@ pub struct RobustConfig {
     pub gyro_bias_initial_rad_s: f64,
     /// White accelerometer noise density, m/s²/√Hz.
     pub accel_noise_m_s2_rt_hz: f64,
+    /// Initial standard deviation of the accelerometer bias (estimated online, observable
+    /// as the body turns), m/s².
+    pub accel_bias_initial_m_s2: f64,
+    /// Random walk of the accelerometer bias, m/s²/√s.
+    pub accel_bias_walk_m_s2_rt_s: f64,
     /// Time constant of the vibration estimate (white part of the accelerometer signal,
     /// which widens the velocity process noise), s.
     pub vibration_filter_s: f64,
@@ -98,6 +103,8 @@ impl Default for RobustConfig {
             gyro_bias_walk_rad_s_rt_s: 2.0e-5,
             gyro_bias_initial_rad_s: 0.02,
             accel_noise_m_s2_rt_hz: 3.0e-3,
+            accel_bias_initial_m_s2: 0.005,
+            accel_bias_walk_m_s2_rt_s: 1.0e-4,
             vibration_filter_s: 1.0,
             accel_range_m_s2: 0.0,
             motion_speed_m_s: 0.15,
@@ -175,6 +182,7 @@ impl RobustConfig {
             accel_noise_m_s2_rt_hz: 0.03,
             mag_declination_rad: (-7.32f64).atan2(17.78),
             accel_range_m_s2: 2.0 * 9.80665,
+            accel_bias_initial_m_s2: 0.4,
             ..Self::default()
         }
     }
@@ -192,6 +200,8 @@ impl RobustConfig {
             ("gyro_bias_walk_rad_s_rt_s", self.gyro_bias_walk_rad_s_rt_s),
             ("gyro_bias_initial_rad_s", self.gyro_bias_initial_rad_s),
             ("accel_noise_m_s2_rt_hz", self.accel_noise_m_s2_rt_hz),
+            ("accel_bias_initial_m_s2", self.accel_bias_initial_m_s2),
+            ("accel_bias_walk_m_s2_rt_s", self.accel_bias_walk_m_s2_rt_s),
             ("vibration_filter_s", self.vibration_filter_s),
             ("motion_speed_m_s", self.motion_speed_m_s),
             ("motion_speed_corr_s", self.motion_speed_corr_s),

@@ -40,14 +40,15 @@ use detectors::{MagDetector, MagDetectorSettings, RestDetector};
 use nalgebra::{SMatrix, SVector, UnitQuaternion, Vector2, Vector3};
 
 /// Error-state dimension: δθ (3, earth frame), δb (3, body), δs (3, gyro scale factors),
-/// δv (2, north/east).
-const N: usize = 11;
+/// δa (3, accelerometer bias, body), δv (2, north/east).
+const N: usize = 14;
 const TH: usize = 0;
 const BI: usize = 3;
 const SC: usize = 6;
 /// The gyro-error block: bias and scale.
 const NG: usize = 6;
-const VE: usize = 9;
+const BA: usize = 9;
+const VE: usize = 12;
 
 type Cov = SMatrix<f64, N, N>;
 type ErrVec = SVector<f64, N>;
@@ -101,6 +102,7 @@ pub struct RobustFilter {
     q: UnitQuaternion<f64>,
     bias_rad_s: Vector3<f64>,
     scale: Vector3<f64>,
+    accel_bias_m_s2: Vector3<f64>,
     vel_m_s: Vector2<f64>,
     p: Cov,
     last_t_us: Option<u64>,
@@ -144,6 +146,7 @@ impl RobustFilter {
             q: UnitQuaternion::identity(),
             bias_rad_s: Vector3::zeros(),
             scale: Vector3::zeros(),
+            accel_bias_m_s2: Vector3::zeros(),
             vel_m_s: Vector2::zeros(),
             p: Cov::zeros(),
             last_t_us: None,
@@ -236,6 +239,7 @@ impl RobustFilter {
             if self.p[(BI + i, BI + i)] <= 0.0 {
                 self.p[(BI + i, BI + i)] = self.config.gyro_bias_initial_rad_s.powi(2);
                 self.p[(SC + i, SC + i)] = self.config.gyro_scale_initial.powi(2);
+                self.p[(BA + i, BA + i)] = self.config.accel_bias_initial_m_s2.powi(2);
             }
         }
         for i in 0..2 {
@@ -260,6 +264,7 @@ impl RobustFilter {
         self.q = q;
         self.bias_rad_s = Vector3::zeros();
         self.scale = Vector3::zeros();
+        self.accel_bias_m_s2 = Vector3::zeros();
         self.vel_m_s = Vector2::zeros();
         let c = &self.config;
         let mut p = Cov::zeros();
@@ -271,6 +276,7 @@ impl RobustFilter {
         for i in 0..3 {
             p[(BI + i, BI + i)] = c.gyro_bias_initial_rad_s.powi(2);
             p[(SC + i, SC + i)] = c.gyro_scale_initial.powi(2);
+            p[(BA + i, BA + i)] = c.accel_bias_initial_m_s2.powi(2);
         }
         self.p = p;
         self.initialised = true;
@@ -307,37 +313,40 @@ impl RobustFilter {
                 g[(i, 2)] = sk[(i, 2)];
             }
         }
-        // P' = F P Fᵀ + Q with F = I + sparse blocks, written out by blocks.
+        // ∂δv'/∂δa = −R dt (rows x, y).
+        let mut h = SMatrix::<f64, 2, 3>::zeros();
+        for i in 0..2 {
+            for j in 0..3 {
+                h[(i, j)] = rdt[(i, j)];
+            }
+        }
+        // P' = F P Fᵀ with F = I + E, E nonzero only in the θ rows (A on the gyro block) and
+        // the v rows (G on θ, H on δa): P' = P + M + Mᵀ + M Eᵀ with M = E P (5 rows).
         let p = self.p;
-        let ptt = p.fixed_view::<3, 3>(TH, TH).into_owned();
-        let ptb = p.fixed_view::<3, NG>(TH, BI).into_owned();
-        let ptv = p.fixed_view::<3, 2>(TH, VE).into_owned();
-        let pbb = p.fixed_view::<NG, NG>(BI, BI).into_owned();
-        let pbv = p.fixed_view::<NG, 2>(BI, VE).into_owned();
-        let pvv = p.fixed_view::<2, 2>(VE, VE).into_owned();
-        // Rows of F applied on the left: θ' = θ + A b ; v' = v + G θ.
-        let tt1 = ptt + a * ptb.transpose();
-        let tb1 = ptb + a * pbb;
-        let tv1 = ptv + a * pbv;
-        let vt1 = ptv.transpose() + g * ptt;
-        let vv1 = pvv + g * ptv;
-        // Right-multiply by Fᵀ: column θ gets + (column b) Aᵀ, column v gets + (column θ) Gᵀ.
-        let ntt = tt1 + tb1 * a.transpose();
-        let ntv = tv1 + tt1 * g.transpose();
-        let nbv = pbv + ptb.transpose() * g.transpose();
-        let nvv = vv1 + vt1 * g.transpose();
+        let mut m = SMatrix::<f64, 5, N>::zeros();
+        let m_theta = a * p.fixed_view::<NG, N>(BI, 0);
+        let m_vel = g * p.fixed_view::<3, N>(TH, 0) + h * p.fixed_view::<3, N>(BA, 0);
+        m.fixed_view_mut::<3, N>(0, 0).copy_from(&m_theta);
+        m.fixed_view_mut::<2, N>(3, 0).copy_from(&m_vel);
+        // M Eᵀ: columns θ = M_gyro Aᵀ, columns v = M_θ Gᵀ + M_a Hᵀ (5×5, rows θ, v).
+        let me_theta = m.fixed_view::<5, NG>(0, BI) * a.transpose();
+        let me_vel = m.fixed_view::<5, 3>(0, TH) * g.transpose()
+            + m.fixed_view::<5, 3>(0, BA) * h.transpose();
         let mut np = p;
-        np.fixed_view_mut::<3, 3>(TH, TH).copy_from(&ntt);
-        np.fixed_view_mut::<3, NG>(TH, BI).copy_from(&tb1);
-        np.fixed_view_mut::<NG, 3>(BI, TH)
-            .copy_from(&tb1.transpose());
-        np.fixed_view_mut::<3, 2>(TH, VE).copy_from(&ntv);
-        np.fixed_view_mut::<2, 3>(VE, TH)
-            .copy_from(&ntv.transpose());
-        np.fixed_view_mut::<NG, 2>(BI, VE).copy_from(&nbv);
-        np.fixed_view_mut::<2, NG>(VE, BI)
-            .copy_from(&nbv.transpose());
-        np.fixed_view_mut::<2, 2>(VE, VE).copy_from(&nvv);
+        for (row, pi) in [TH, TH + 1, TH + 2, VE, VE + 1].into_iter().enumerate() {
+            for j in 0..N {
+                np[(pi, j)] += m[(row, j)];
+                np[(j, pi)] += m[(row, j)];
+            }
+        }
+        for (row, pi) in [TH, TH + 1, TH + 2, VE, VE + 1].into_iter().enumerate() {
+            for k in 0..3 {
+                np[(pi, TH + k)] += me_theta[(row, k)];
+            }
+            for k in 0..2 {
+                np[(pi, VE + k)] += me_vel[(row, k)];
+            }
+        }
         // Process noise.
         let w = omega_rad_s.norm();
         let q_theta =
@@ -354,10 +363,12 @@ impl RobustFilter {
         };
         let q_vel =
             (c.accel_noise_m_s2_rt_hz.powi(2) + (self.accel_white_var + clip) * dt_s) * dt_s;
+        let q_accel_bias = c.accel_bias_walk_m_s2_rt_s.powi(2) * dt_s;
         for i in 0..3 {
             np[(TH + i, TH + i)] += q_theta;
             np[(BI + i, BI + i)] += q_bias;
             np[(SC + i, SC + i)] += q_scale;
+            np[(BA + i, BA + i)] += q_accel_bias;
         }
         for i in 0..2 {
             np[(VE + i, VE + i)] += q_vel;
@@ -419,6 +430,7 @@ impl RobustFilter {
         self.q = UnitQuaternion::from_scaled_axis(dtheta) * self.q;
         self.bias_rad_s += Vector3::new(dx[BI], dx[BI + 1], dx[BI + 2]);
         self.scale += Vector3::new(dx[SC], dx[SC + 1], dx[SC + 2]);
+        self.accel_bias_m_s2 += Vector3::new(dx[BA], dx[BA + 1], dx[BA + 2]);
         self.vel_m_s += Vector2::new(dx[VE], dx[VE + 1]);
         // Keep P symmetric against round-off.
         self.p = (self.p + self.p.transpose()) * 0.5;
@@ -465,6 +477,11 @@ impl RobustFilter {
         gyro_rad_s - gyro_rad_s.component_mul(&self.scale) - self.bias_rad_s
     }
 
+    /// The estimated accelerometer bias, body axes, m/s².
+    pub fn accel_bias_m_s2(&self) -> Vector3<f64> {
+        self.accel_bias_m_s2
+    }
+
     /// The estimated relative gyro scale-factor errors (0.01 = the gyro reads 1 % high).
     pub fn gyro_scale_error(&self) -> Vector3<f64> {
         self.scale
@@ -478,7 +495,7 @@ impl RobustFilter {
         let omega = self.corrected_rate(&sample.gyro_rad_s);
         self.last_omega_rad_s = omega;
         self.watch_accel(&sample.accel_m_s2, dt_s);
-        let f_ned = self.q * sample.accel_m_s2;
+        let f_ned = self.q * (sample.accel_m_s2 - self.accel_bias_m_s2);
         self.predict(dt_s, &sample.gyro_rad_s, &omega, &f_ned, gps_fresh);
 
         let flying = self.air_velocity_ne(sample.t_us).is_some()
