@@ -91,6 +91,13 @@ fn read_imu(path: &Path) -> Result<Vec<(f64, ImuSample)>, String> {
     Ok(out)
 }
 
+/// CPU time this thread has run, ns (Linux `schedstat`; not affected by other processes
+/// sharing the cores, unlike wall time), or `None` elsewhere.
+fn thread_cpu_ns() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    s.split_whitespace().next()?.parse().ok()
+}
+
 fn run() -> Result<(), String> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     if args.len() < 2 {
@@ -100,6 +107,7 @@ fn run() -> Result<(), String> {
     let mut config = RobustConfig::default();
     let mut no_mag = false;
     let mut debug = false;
+    let mut timing_only = false;
     for kv in &args[2..] {
         if kv == "6d" {
             no_mag = true;
@@ -107,6 +115,10 @@ fn run() -> Result<(), String> {
         }
         if kv == "debug" {
             debug = true;
+            continue;
+        }
+        if kv == "timing" {
+            timing_only = true;
             continue;
         }
         let (k, v) = kv
@@ -129,6 +141,32 @@ fn run() -> Result<(), String> {
     trials.sort();
     if trials.is_empty() {
         return Err(format!("no <trial>.imu.csv.gz in {}", data.display()));
+    }
+    if timing_only {
+        // Step cost on the real data: every trial three times, no output.
+        let mut all = Vec::new();
+        for trial in &trials {
+            all.push(read_imu(&data.join(format!("{trial}.imu.csv.gz")))?);
+        }
+        let (mut steps, mut cpu_ns) = (0u64, 0u64);
+        let mut sink = 0.0;
+        for _ in 0..3 {
+            for samples in &all {
+                let mut filter = RobustFilter::new(config).map_err(|e| e.to_string())?;
+                let start = thread_cpu_ns().ok_or("no /proc/thread-self/schedstat")?;
+                for (_, s) in samples {
+                    filter.update_imu(s);
+                    sink += filter.attitude().w;
+                }
+                cpu_ns += thread_cpu_ns().ok_or("no schedstat")? - start;
+                steps += samples.len() as u64;
+            }
+        }
+        println!(
+            "{steps} steps, {:.3} µs CPU per step (update_imu + attitude), checksum {sink:.3}",
+            cpu_ns as f64 / steps as f64 * 1e-3
+        );
+        return Ok(());
     }
     for trial in &trials {
         let samples = read_imu(&data.join(format!("{trial}.imu.csv.gz")))?;

@@ -7,7 +7,13 @@ use nalgebra::Vector3;
 
 /// First-order low-pass gain for a step `dt_s` and time constant `tau_s`.
 pub(crate) fn lowpass_gain(dt_s: f64, tau_s: f64) -> f64 {
-    1.0 - (-dt_s / tau_s).exp()
+    let x = dt_s / tau_s;
+    if x < 0.02 {
+        // 1 − e^(−x) by its series: exact to < 1e-8 relative here, and no exp() per sample.
+        x * (1.0 - x * (0.5 - x * (1.0 / 6.0 - x / 24.0)))
+    } else {
+        1.0 - (-x).exp()
+    }
 }
 
 /// Rest detection from the gyro and the accelerometer.
@@ -175,6 +181,15 @@ mod tests {
             min_undisturbed_s: 0.5,
             new_reference_s: 20.0,
             reference_filter_s: 30.0,
+        }
+    }
+
+    #[test]
+    fn lowpass_gain_matches_exp() {
+        for x in [1e-6, 1e-4, 0.005, 0.0199, 0.02, 0.3, 3.0] {
+            let exact = 1.0 - (-x as f64).exp();
+            let g = lowpass_gain(x, 1.0);
+            assert!((g - exact).abs() <= 1e-8 * exact, "x = {x}: {g} vs {exact}");
         }
     }
 

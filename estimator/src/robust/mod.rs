@@ -124,6 +124,7 @@ pub struct RobustFilter {
     accel_diff_var: f64,
     /// Seconds left during which the accelerometer counts as clipped.
     clipped_s: f64,
+    steps_since_symmetrised: u32,
 }
 
 impl RobustFilter {
@@ -163,6 +164,7 @@ impl RobustFilter {
             accel_white_var: 0.0,
             accel_diff_var: 0.0,
             clipped_s: 0.0,
+            steps_since_symmetrised: 0,
         })
     }
 
@@ -322,7 +324,7 @@ impl RobustFilter {
         }
         // P' = F P Fᵀ with F = I + E, E nonzero only in the θ rows (A on the gyro block) and
         // the v rows (G on θ, H on δa): P' = P + M + Mᵀ + M Eᵀ with M = E P (5 rows).
-        let p = self.p;
+        let p = &self.p;
         let mut m = SMatrix::<f64, 5, N>::zeros();
         let m_theta = a * p.fixed_view::<NG, N>(BI, 0);
         let m_vel = g * p.fixed_view::<3, N>(TH, 0) + h * p.fixed_view::<3, N>(BA, 0);
@@ -332,7 +334,7 @@ impl RobustFilter {
         let me_theta = m.fixed_view::<5, NG>(0, BI) * a.transpose();
         let me_vel = m.fixed_view::<5, 3>(0, TH) * g.transpose()
             + m.fixed_view::<5, 3>(0, BA) * h.transpose();
-        let mut np = p;
+        let np = &mut self.p;
         for (row, pi) in [TH, TH + 1, TH + 2, VE, VE + 1].into_iter().enumerate() {
             for j in 0..N {
                 np[(pi, j)] += m[(row, j)];
@@ -373,7 +375,6 @@ impl RobustFilter {
         for i in 0..2 {
             np[(VE + i, VE + i)] += q_vel;
         }
-        self.p = np;
 
         // State.
         self.vel_m_s += f_ned.xy() * dt_s;
@@ -388,10 +389,10 @@ impl RobustFilter {
         if !(s.is_finite() && s > 0.0) {
             return 0.0;
         }
-        let k: ErrVec = self.p.column(j) / s;
-        *dx += k * y;
-        let row = self.p.row(j).into_owned();
-        self.p -= k * row;
+        let col: ErrVec = self.p.column(j).into_owned();
+        dx.axpy(y / s, &col, 1.0);
+        // P −= c cᵀ / s (P is symmetric, so row j = column j).
+        self.p.ger(-1.0 / s, &col, &col, 1.0);
         y * y / s
     }
 
@@ -432,8 +433,18 @@ impl RobustFilter {
         self.scale += Vector3::new(dx[SC], dx[SC + 1], dx[SC + 2]);
         self.accel_bias_m_s2 += Vector3::new(dx[BA], dx[BA + 1], dx[BA + 2]);
         self.vel_m_s += Vector2::new(dx[VE], dx[VE + 1]);
-        // Keep P symmetric against round-off.
-        self.p = (self.p + self.p.transpose()) * 0.5;
+        // Keep P symmetric against round-off, now and then.
+        self.steps_since_symmetrised += 1;
+        if self.steps_since_symmetrised >= 64 {
+            self.steps_since_symmetrised = 0;
+            for i in 0..N {
+                for j in (i + 1)..N {
+                    let v = 0.5 * (self.p[(i, j)] + self.p[(j, i)]);
+                    self.p[(i, j)] = v;
+                    self.p[(j, i)] = v;
+                }
+            }
+        }
     }
 
     /// Tracks the white part of the accelerometer signal (vibration) and clipping.
