@@ -186,8 +186,8 @@ mod tests {
 
     #[test]
     fn lowpass_gain_matches_exp() {
-        for x in [1e-6, 1e-4, 0.005, 0.0199, 0.02, 0.3, 3.0] {
-            let exact = 1.0 - (-x as f64).exp();
+        for x in [1e-6f64, 1e-4, 0.005, 0.0199, 0.02, 0.3, 3.0] {
+            let exact = 1.0 - (-x).exp();
             let g = lowpass_gain(x, 1.0);
             assert!((g - exact).abs() <= 1e-8 * exact, "x = {x}: {g} vs {exact}");
         }
