@@ -47,6 +47,7 @@ fn set_field(c: &mut RobustConfig, key: &str, value: f64) -> Result<(), String> 
         "mag_reference_filter_s" => &mut c.mag_reference_filter_s,
         "initial_tilt_rad" => &mut c.initial_tilt_rad,
         "initial_heading_rad" => &mut c.initial_heading_rad,
+        "align_s" => &mut c.align_s,
         "max_gap_s" => &mut c.max_gap_s,
         "output_lead_s" => &mut c.output_lead_s,
         _ => return Err(format!("unknown setting `{key}`")),

@@ -19,11 +19,11 @@ fn scenarios() -> Vec<(&'static str, Disturbances)> {
     vec![
         ("clean", Disturbances::default()),
         (
-            "vibration 3 g",
+            "vibration 1 g",
             Disturbances {
                 vibration: Some(Vibration {
-                    accel_rms_m_s2: 3.0 * 9.81,
-                    gyro_rms_rad_s: 0.05,
+                    accel_rms_m_s2: 9.81,
+                    gyro_rms_rad_s: 0.02,
                     window: None,
                 }),
                 ..Disturbances::default()

@@ -85,6 +85,9 @@ pub struct RobustConfig {
     pub initial_tilt_rad: f64,
     /// Initial heading standard deviation, rad.
     pub initial_heading_rad: f64,
+    /// Coarse alignment at start: the accelerometer and magnetometer are averaged over this
+    /// long before filtering begins (the output meanwhile is the attitude of the averages), s.
+    pub align_s: f64,
     /// A gap between samples longer than this resets the filter, s.
     pub max_gap_s: f64,
     /// Latency compensation, s: [`super::RobustFilter::attitude`] is predicted this far ahead
@@ -117,7 +120,7 @@ impl Default for RobustConfig {
             mag_heading_sigma_rad: 3.0_f64.to_radians(),
             mag_heading_corr_s: 30.0,
             mag_declination_rad: 0.0,
-            mag_gate_sigmas: 3.0,
+            mag_gate_sigmas: 5.0,
             mag_norm_tolerance: 0.1,
             mag_dip_tolerance_rad: 10.0_f64.to_radians(),
             mag_min_undisturbed_s: 0.5,
@@ -129,6 +132,7 @@ impl Default for RobustConfig {
             air_velocity_corr_s: 5.0,
             initial_tilt_rad: 10.0_f64.to_radians(),
             initial_heading_rad: 30.0_f64.to_radians(),
+            align_s: 0.5,
             max_gap_s: 0.5,
             output_lead_s: 0.0,
         }
@@ -223,6 +227,7 @@ impl RobustConfig {
             ("air_velocity_corr_s", self.air_velocity_corr_s),
             ("initial_tilt_rad", self.initial_tilt_rad),
             ("initial_heading_rad", self.initial_heading_rad),
+            ("align_s", self.align_s),
             ("max_gap_s", self.max_gap_s),
         ];
         for (name, value) in positive {

@@ -125,6 +125,44 @@ pub struct RobustFilter {
     /// Seconds left during which the accelerometer counts as clipped.
     clipped_s: f64,
     steps_since_symmetrised: u32,
+    align: Alignment,
+}
+
+/// Coarse alignment: the first samples' accelerometer and magnetometer are averaged before
+/// the filter starts, so one vibrating first sample cannot start it upside down.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Alignment {
+    active: bool,
+    t0_us: u64,
+    accel_sum: Vector3<f64>,
+    mag_sum: Vector3<f64>,
+    mag_n: u32,
+}
+
+impl Alignment {
+    fn start(sample: &ImuSample) -> Self {
+        Self {
+            active: true,
+            t0_us: sample.t_us,
+            accel_sum: sample.accel_m_s2,
+            mag_sum: sample.mag_ut.unwrap_or_else(Vector3::zeros),
+            mag_n: u32::from(sample.mag_ut.is_some()),
+        }
+    }
+
+    /// Adds a sample; returns the mean sample so far.
+    fn add(&mut self, sample: &ImuSample) -> ImuSample {
+        self.accel_sum += sample.accel_m_s2;
+        if let Some(m) = sample.mag_ut {
+            self.mag_sum += m;
+            self.mag_n += 1;
+        }
+        ImuSample {
+            accel_m_s2: self.accel_sum,
+            mag_ut: (self.mag_n > 0).then_some(self.mag_sum / f64::from(self.mag_n)),
+            ..*sample
+        }
+    }
 }
 
 impl RobustFilter {
@@ -165,6 +203,13 @@ impl RobustFilter {
             accel_diff_var: 0.0,
             clipped_s: 0.0,
             steps_since_symmetrised: 0,
+            align: Alignment {
+                active: false,
+                t0_us: 0,
+                accel_sum: Vector3::zeros(),
+                mag_sum: Vector3::zeros(),
+                mag_n: 0,
+            },
         })
     }
 
@@ -607,6 +652,7 @@ impl AttitudeFilter for RobustFilter {
         }
         let Some(last) = self.last_t_us else {
             self.last_t_us = Some(sample.t_us);
+            self.align = Alignment::start(&sample);
             self.initialise(&sample);
             self.update_status();
             return;
@@ -616,7 +662,16 @@ impl AttitudeFilter for RobustFilter {
         }
         let dt_s = (sample.t_us - last) as f64 * 1e-6;
         self.last_t_us = Some(sample.t_us);
+        if self.align.active {
+            let mean = self.align.add(&sample);
+            self.initialise(&mean);
+            let aligned_s = (sample.t_us - self.align.t0_us) as f64 * 1e-6;
+            self.align.active = aligned_s < self.config.align_s;
+            self.update_status();
+            return;
+        }
         if dt_s > self.config.max_gap_s {
+            self.align = Alignment::start(&sample);
             self.initialise(&sample);
             self.update_status();
             return;
