@@ -281,3 +281,20 @@ fn bad_samples_are_ignored_and_reset_restarts() {
     assert!(!f.status().initialised);
     assert_eq!(f.name(), "robust");
 }
+
+/// In flight (GPS and airspeed at 25 m/s) the filter must neither call steady flight "rest"
+/// nor read the aircraft's speed as a tilt: on the thesis's flight 3 (climb, turns, descent)
+/// with the thesis's sensors every angle stays within a few degrees.
+#[test]
+fn flies_thesis_flight_3_with_gps_and_airspeed() {
+    use estimator::flights::{self, EvalOptions, Flight};
+    use estimator::sensors::SensorProfile;
+    let data = flights::generate(Flight::Three, 11, &SensorProfile::thesis()).expect("flight");
+    let mut f = RobustFilter::new(RobustConfig::thesis_head()).expect("config");
+    let (stats, _) = flights::evaluate_with(&data, &mut f, &EvalOptions { settle_s: 10.0 });
+    for (axis, rms) in ["roll", "pitch", "yaw"].iter().zip(stats.rms_deg) {
+        assert!(rms < 3.5, "{axis} RMS {rms}° on flight 3");
+    }
+    assert!(!f.at_rest(), "steady flight must not count as rest");
+    assert!(f.status().healthy);
+}
