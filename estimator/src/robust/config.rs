@@ -59,7 +59,9 @@ pub struct RobustConfig {
     /// 0 makes it magnetic heading (BROAD's truth is aligned to magnetic north).
     pub mag_declination_rad: f64,
     /// Heading innovation gate, in standard deviations of the expected heading error
-    /// (estimate plus field error); a larger innovation is treated as a disturbance.
+    /// (estimate plus field error); a larger innovation is treated as a disturbance. 0 = off
+    /// (the default: on BROAD it changes nothing, and a heading that has drifted beyond the
+    /// gate, e.g. under heavy vibration, is re-acquired only slowly).
     pub mag_gate_sigmas: f64,
     /// Magnetic disturbance: relative field-norm deviation from the learned reference.
     pub mag_norm_tolerance: f64,
@@ -120,7 +122,7 @@ impl Default for RobustConfig {
             mag_heading_sigma_rad: 3.0_f64.to_radians(),
             mag_heading_corr_s: 30.0,
             mag_declination_rad: 0.0,
-            mag_gate_sigmas: 5.0,
+            mag_gate_sigmas: 0.0,
             mag_norm_tolerance: 0.1,
             mag_dip_tolerance_rad: 10.0_f64.to_radians(),
             mag_min_undisturbed_s: 0.5,
@@ -217,7 +219,6 @@ impl RobustConfig {
             ("mag_heading_sigma_rad", self.mag_heading_sigma_rad),
             ("mag_heading_corr_s", self.mag_heading_corr_s),
             ("mag_dip_tolerance_rad", self.mag_dip_tolerance_rad),
-            ("mag_gate_sigmas", self.mag_gate_sigmas),
             ("mag_min_undisturbed_s", self.mag_min_undisturbed_s),
             ("mag_new_reference_s", self.mag_new_reference_s),
             ("mag_reference_filter_s", self.mag_reference_filter_s),
@@ -234,6 +235,14 @@ impl RobustConfig {
             if !(value.is_finite() && value > 0.0) {
                 return Err(RobustConfigError::NotPositive { name, value });
             }
+        }
+        if !(self.mag_gate_sigmas.is_finite() && self.mag_gate_sigmas >= 0.0) {
+            return Err(RobustConfigError::OutOfRange {
+                name: "mag_gate_sigmas",
+                value: self.mag_gate_sigmas,
+                min: 0.0,
+                max: f64::INFINITY,
+            });
         }
         if !(self.accel_range_m_s2.is_finite() && self.accel_range_m_s2 >= 0.0) {
             return Err(RobustConfigError::OutOfRange {

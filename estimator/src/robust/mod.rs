@@ -124,6 +124,8 @@ pub struct RobustFilter {
     accel_diff_var: f64,
     /// Seconds left during which the accelerometer counts as clipped.
     clipped_s: f64,
+    /// Low-passed specific force in NED (time constant `vibration_filter_s` / 2), m/s².
+    f_ned_lp: Vector3<f64>,
     steps_since_symmetrised: u32,
     align: Alignment,
 }
@@ -202,6 +204,7 @@ impl RobustFilter {
             accel_white_var: 0.0,
             accel_diff_var: 0.0,
             clipped_s: 0.0,
+            f_ned_lp: Vector3::new(0.0, 0.0, -crate::math::GRAVITY_M_S2),
             steps_since_symmetrised: 0,
             align: Alignment {
                 active: false,
@@ -351,7 +354,9 @@ impl RobustFilter {
                 a[(i, 3 + j)] = rdt[(i, j)] * gyro_raw_rad_s[j];
             }
         }
-        let sk = -skew(f_ned) * dt_s; // ∂δv'/∂δθ (rows x, y)
+        // ∂δv'/∂δθ (rows x, y), from the low-passed specific force: vibration is no
+        // manoeuvre, and must not make heading look observable.
+        let sk = -skew(&self.f_ned_lp) * dt_s;
         let mut g = SMatrix::<f64, 2, 3>::zeros();
         for i in 0..2 {
             g[(i, 0)] = sk[(i, 0)];
@@ -552,6 +557,8 @@ impl RobustFilter {
         self.last_omega_rad_s = omega;
         self.watch_accel(&sample.accel_m_s2, dt_s);
         let f_ned = self.q * (sample.accel_m_s2 - self.accel_bias_m_s2);
+        let k_f = detectors::lowpass_gain(dt_s, 0.5 * c.vibration_filter_s);
+        self.f_ned_lp += (f_ned - self.f_ned_lp) * k_f;
         self.predict(dt_s, &sample.gyro_rad_s, &omega, &f_ned, gps_fresh);
 
         let flying = self.air_velocity_ne(sample.t_us).is_some()
@@ -616,7 +623,9 @@ impl RobustFilter {
                     // error's own rate, so a real heading drift is re-acquired later.
                     let expected =
                         (self.p[(TH + 2, TH + 2)] + c.mag_heading_sigma_rad.powi(2)).sqrt();
-                    if (y - dx[TH + 2]).abs() <= c.mag_gate_sigmas * expected {
+                    if c.mag_gate_sigmas == 0.0
+                        || (y - dx[TH + 2]).abs() <= c.mag_gate_sigmas * expected
+                    {
                         let r = c.mag_heading_sigma_rad.powi(2) * c.mag_heading_corr_s / dt_s;
                         let nis = self.update_component(&mut dx, TH + 2, y, r);
                         self.nis.heading.add(nis);
