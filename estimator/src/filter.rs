@@ -49,7 +49,8 @@ pub struct FilterStatus {
     pub initialised: bool,
     /// The estimate is usable (initialised, finite, covariance bounded).
     pub healthy: bool,
-    /// The last accelerometer (gravity) correction was applied.
+    /// The last accelerometer (gravity) correction was applied (for the robust filter: the
+    /// accelerometer is not clipping).
     pub accel_used: bool,
     /// The last magnetometer (heading) correction was applied.
     pub mag_used: bool,

@@ -92,7 +92,7 @@ pub struct RobustConfig {
     pub align_s: f64,
     /// A gap between samples longer than this resets the filter, s.
     pub max_gap_s: f64,
-    /// Latency compensation, s: [`super::RobustFilter::attitude`] is predicted this far ahead
+    /// Latency compensation, s: [`crate::filter::AttitudeFilter::attitude`] is predicted this far ahead
     /// with the last bias-corrected rate (0 = the filter's own time). Causal: a prediction
     /// from past samples, for a sensor whose output lags the motion by a known group delay.
     pub output_lead_s: f64,

@@ -1,25 +1,28 @@
 //! The robust attitude filter: a multiplicative error-state Kalman filter with gyro bias and
-//! horizontal velocity, built to survive what broke the thesis's prototype (multi-g motion,
-//! vibration, shocks, magnets).
+//! scale, accelerometer bias and horizontal velocity, built to survive what broke the
+//! thesis's prototype (multi-g motion, vibration, shocks, magnets). Design and BROAD results:
+//! `estimator/ROBUST.md`.
 //!
 //! # Design
-//! - **State**: attitude `q` (body → NED), gyro bias `b` (body, rad/s) and the horizontal
-//!   velocity `v` (NED north/east, m/s) integrated from the accelerometer. The error state is
-//!   8-D: `δθ` in the *earth* frame (so roll/pitch errors are `δθ_x,y` and the heading error is
-//!   `δθ_z`), `δb`, `δv`.
+//! - **State**: attitude `q` (body → NED), gyro bias `b` and scale-factor errors `s` (body),
+//!   accelerometer bias `a` (body) and the horizontal velocity `v` (NED north/east, m/s)
+//!   integrated from the accelerometer. The error state is 14-D, with `δθ` in the *earth*
+//!   frame (roll/pitch errors are `δθ_x,y`, the heading error is `δθ_z`).
 //! - **Gravity reference without trusting single accelerometer samples**: the accelerometer
-//!   is not a direct measurement of "down". It is integrated, rotated into NED, into the
-//!   horizontal velocity; a tilt error makes that velocity grow as `g·δθ·t`. The filter then
-//!   observes the velocity: while moving, a *bounded-speed* pseudo-measurement (`v ≈ 0 ± 0.5
-//!   m/s`, counted as one independent measurement per correlation time); at rest, a
-//!   zero-velocity update; in flight, GPS velocity. Multi-g accelerations that average out
-//!   over a second do not tilt the estimate, and a tap is just a short velocity blip. This is
-//!   the error-state form of "low-pass the accelerometer in an almost-inertial frame".
+//!   is not a direct measurement of "down". Its specific force, rotated into NED, is
+//!   integrated into the horizontal velocity; a tilt error makes that velocity grow as
+//!   `g·δθ·t`. The filter then observes the velocity: while moving, a *bounded-speed*
+//!   pseudo-measurement (`v ≈ 0 ± 0.15 m/s`, counted as one independent measurement per
+//!   correlation time); at rest, a zero-velocity update; in flight, GPS velocity, or the
+//!   air-velocity vector during an outage. Multi-g accelerations that average out over a
+//!   second do not tilt the estimate, and a tap is just a short velocity blip. This is the
+//!   error-state form of "low-pass the accelerometer in an almost-inertial frame". Vibration
+//!   and clipping widen the velocity process noise.
 //! - **Heading** comes from the magnetometer only, as a scalar measurement of `δθ_z` (the
-//!   horizontal direction of the field rotated into NED), so a disturbed field can never tilt
-//!   the estimate. Heading updates stop while the field's norm or dip leave their learned
-//!   reference ([`detectors`]); the grown heading variance then makes the filter re-acquire
-//!   quickly when the field is clean again.
+//!   horizontal direction of the field rotated into NED, minus the declination), so a
+//!   disturbed field can never tilt the estimate. Heading updates stop while the field's norm
+//!   or dip leave their learned reference (module `detectors`); the grown heading variance
+//!   then makes the filter re-acquire quickly when the field is clean again.
 //! - **Gyro bias** is estimated during motion through the attitude/bias cross-covariance and,
 //!   much faster, at rest, where the gyro itself measures the bias.
 //!
@@ -606,7 +609,7 @@ impl RobustFilter {
                 self.nis.motion_velocity.add(nis);
             }
         }
-        self.status.accel_used = true;
+        self.status.accel_used = self.clipped_s == 0.0;
 
         // Heading.
         self.status.mag_used = false;
