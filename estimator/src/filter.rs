@@ -49,8 +49,7 @@ pub struct FilterStatus {
     pub initialised: bool,
     /// The estimate is usable (initialised, finite, covariance bounded).
     pub healthy: bool,
-    /// The last accelerometer (gravity) correction was applied (for the robust filter: the
-    /// accelerometer is not clipping).
+    /// The last accelerometer (gravity) correction was applied.
     pub accel_used: bool,
     /// The last magnetometer (heading) correction was applied.
     pub mag_used: bool,
