@@ -298,3 +298,32 @@ fn flies_thesis_flight_3_with_gps_and_airspeed() {
     assert!(!f.at_rest(), "steady flight must not count as rest");
     assert!(f.status().healthy);
 }
+
+/// A gyro that reads 0.8 % low on x (as BROAD's does in some trials): the scale-factor state
+/// finds it while the body turns, and the heading stays put instead of drifting.
+#[test]
+fn estimates_gyro_scale_factor_while_turning() {
+    let mut sim = Sim::new(UnitQuaternion::identity(), 12);
+    let mut f = RobustFilter::with_defaults();
+    let scale = Vector3::new(-0.008, 0.0, 0.0);
+    for k in 0..(240.0 / DT_S) as usize {
+        let t = k as f64 * DT_S;
+        let w = wobble(t) * 3.0;
+        let mut s = sim.step(w, Vector3::zeros());
+        s.gyro_rad_s += w.component_mul(&scale);
+        f.update_imu(&s);
+    }
+    let est = f.gyro_scale_error();
+    assert!(
+        (est.x - scale.x).abs() < 0.002,
+        "x scale estimate {} for {}",
+        est.x,
+        scale.x
+    );
+    assert!(est.y.abs() < 0.002 && est.z.abs() < 0.002, "{est:?}");
+    let (incl, head) = tilt_and_heading_error_deg(&f.attitude(), &sim.truth.q);
+    assert!(
+        incl < 0.5 && head < 1.0,
+        "inclination {incl}°, heading {head}°"
+    );
+}
