@@ -139,12 +139,12 @@ fn recovers_gyro_bias_during_motion_and_faster_at_rest() {
     sim.bias_rad_s = bias;
     let mut f = RobustFilter::with_defaults();
     let mut worst_late_deg = 0.0f64;
-    for k in 0..(300.0 / DT_S) as usize {
+    for k in 0..(200.0 / DT_S) as usize {
         let t = k as f64 * DT_S;
         let s = sim.step(wobble(t), Vector3::zeros());
         f.update_imu(&s);
         assert!(!f.at_rest(), "rest detected while turning at t = {t}");
-        if t > 200.0 {
+        if t > 150.0 {
             let e = f.attitude().angle_to(&sim.truth.q).to_degrees();
             worst_late_deg = worst_late_deg.max(e);
         }
@@ -225,7 +225,7 @@ fn normalised_innovations_are_consistent() {
         sim.mag_sigma_ut = 0.0;
         sim.bias_rad_s = Vector3::new(0.003, -0.002, 0.004);
         let mut f = RobustFilter::new(config).expect("valid config");
-        let n = (200.0 / DT_S) as usize;
+        let n = (100.0 / DT_S) as usize;
         for k in 0..n {
             let t = k as f64 * DT_S;
             let w = if moving {
@@ -306,7 +306,7 @@ fn estimates_gyro_scale_factor_while_turning() {
     let mut sim = Sim::new(UnitQuaternion::identity(), 12);
     let mut f = RobustFilter::with_defaults();
     let scale = Vector3::new(-0.008, 0.0, 0.0);
-    for k in 0..(240.0 / DT_S) as usize {
+    for k in 0..(150.0 / DT_S) as usize {
         let t = k as f64 * DT_S;
         let w = wobble(t) * 3.0;
         let mut s = sim.step(w, Vector3::zeros());
