@@ -6,7 +6,9 @@
 //! python3 ../shared/tools/broad_eval.py DATA_DIR OUT_DIR
 //! ```
 //! `field=value` overrides one [`RobustConfig`] setting (same names as the struct), for
-//! sensitivity checks; the defaults are what ROBUST.md reports.
+//! sensitivity checks; the defaults are what ROBUST.md reports. Flags: `6d` drops the
+//! magnetometer; `debug` also writes `<trial>.debug.csv` (bias, velocity, rest, mag use,
+//! attitude σ); `timing` writes nothing and prints the CPU time per step instead.
 
 use estimator::filter::{AttitudeFilter, ImuSample};
 use estimator::robust::{RobustConfig, RobustFilter};
