@@ -16,6 +16,8 @@
 //! - [`flights`]: the thesis's three flights (and a few more), their generation into sample
 //!   streams, and the evaluation of filters on them (Tables 4.7 / 4.8).
 //! - [`plot`]: PNG figures of estimated vs true attitude and gyro bias.
+//! - [`robust`]: the robust filter (error-state Kalman filter with bias, scale and velocity,
+//!   magnetic disturbance rejection), `estimator::robust::RobustFilter`.
 
 pub mod csv;
 pub mod filter;
@@ -23,5 +25,6 @@ pub mod filters;
 pub mod flights;
 pub mod math;
 pub mod plot;
+pub mod robust;
 pub mod sensors;
 pub mod sim;

@@ -1,0 +1,750 @@
+//! The robust attitude filter: a multiplicative error-state Kalman filter with gyro bias and
+//! scale, accelerometer bias and horizontal velocity, built to survive what broke the
+//! thesis's prototype (multi-g motion, vibration, shocks, magnets). Design and BROAD results:
+//! `estimator/ROBUST.md`.
+//!
+//! # Design
+//! - **State**: attitude `q` (body → NED), gyro bias `b` and scale-factor errors `s` (body),
+//!   accelerometer bias `a` (body) and the horizontal velocity `v` (NED north/east, m/s)
+//!   integrated from the accelerometer. The error state is 14-D, with `δθ` in the *earth*
+//!   frame (roll/pitch errors are `δθ_x,y`, the heading error is `δθ_z`).
+//! - **Gravity reference without trusting single accelerometer samples**: the accelerometer
+//!   is not a direct measurement of "down". Its specific force, rotated into NED, is
+//!   integrated into the horizontal velocity; a tilt error makes that velocity grow as
+//!   `g·δθ·t`. The filter then observes the velocity: while moving, a *bounded-speed*
+//!   pseudo-measurement (`v ≈ 0 ± 0.15 m/s`, counted as one independent measurement per
+//!   correlation time); at rest, a zero-velocity update; in flight, GPS velocity, or the
+//!   air-velocity vector during an outage. Multi-g accelerations that average out over a
+//!   second do not tilt the estimate, and a tap is just a short velocity blip. This is the
+//!   error-state form of "low-pass the accelerometer in an almost-inertial frame". Vibration
+//!   and clipping widen the velocity process noise.
+//! - **Heading** comes from the magnetometer only, as a scalar measurement of `δθ_z` (the
+//!   horizontal direction of the field rotated into NED, minus the declination), so a
+//!   disturbed field can never tilt the estimate. Heading updates stop while the field's norm
+//!   or dip leave their learned reference (module `detectors`); the grown heading variance
+//!   then makes the filter re-acquire quickly when the field is clean again.
+//! - **Gyro bias** is estimated during motion through the attitude/bias cross-covariance and,
+//!   much faster, at rest, where the gyro itself measures the bias.
+//!
+//! # Layout
+//! - [`RobustFilter`]: the filter ([`crate::filter::AttitudeFilter`]).
+//! - [`RobustConfig`], [`RobustConfigError`]: its settings.
+//! - [`NisStats`]: running normalised-innovation statistics, for consistency checks.
+//! - `detectors`: rest and magnetic-disturbance detection.
+
+mod config;
+mod detectors;
+
+pub use config::{RobustConfig, RobustConfigError};
+
+use crate::filter::{AirSample, AttitudeFilter, FilterStatus, GpsSample, ImuSample};
+use crate::math::skew;
+use detectors::{MagDetector, MagDetectorSettings, RestDetector};
+use nalgebra::{SMatrix, SVector, UnitQuaternion, Vector2, Vector3};
+
+/// Error-state dimension: δθ (3, earth frame), δb (3, body), δs (3, gyro scale factors),
+/// δa (3, accelerometer bias, body), δv (2, north/east).
+const N: usize = 14;
+const TH: usize = 0;
+const BI: usize = 3;
+const SC: usize = 6;
+/// The gyro-error block: bias and scale.
+const NG: usize = 6;
+const BA: usize = 9;
+const VE: usize = 12;
+
+type Cov = SMatrix<f64, N, N>;
+type ErrVec = SVector<f64, N>;
+
+/// GPS velocity is used while the last fix is younger than this, µs.
+const GPS_FRESH_US: u64 = 2_000_000;
+/// Airspeed is used while the last sample is younger than this, µs.
+const AIR_FRESH_US: u64 = 1_000_000;
+
+/// Running sums of normalised innovation squared (NIS) for one measurement type.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct NisSum {
+    /// Number of scalar innovations.
+    pub count: u64,
+    /// Sum of `y² / S` over them.
+    pub sum: f64,
+}
+
+impl NisSum {
+    fn add(&mut self, nis: f64) {
+        self.count += 1;
+        self.sum += nis;
+    }
+
+    /// The mean NIS (1.0 for a consistent scalar measurement), or `None` before any.
+    pub fn mean(&self) -> Option<f64> {
+        (self.count > 0).then(|| self.sum / self.count as f64)
+    }
+}
+
+/// Normalised innovation statistics per measurement type, since the last reset.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct NisStats {
+    /// Magnetometer heading.
+    pub heading: NisSum,
+    /// Velocity: bounded-speed pseudo-measurement while moving.
+    pub motion_velocity: NisSum,
+    /// Velocity: zero-velocity update at rest.
+    pub rest_velocity: NisSum,
+    /// Gyro bias at rest.
+    pub rest_bias: NisSum,
+    /// GPS velocity.
+    pub gps_velocity: NisSum,
+}
+
+/// The robust attitude filter (see the [module docs](self)).
+#[derive(Debug, Clone)]
+pub struct RobustFilter {
+    config: RobustConfig,
+    mag_settings: MagDetectorSettings,
+    q: UnitQuaternion<f64>,
+    bias_rad_s: Vector3<f64>,
+    scale: Vector3<f64>,
+    accel_bias_m_s2: Vector3<f64>,
+    vel_m_s: Vector2<f64>,
+    p: Cov,
+    last_t_us: Option<u64>,
+    initialised: bool,
+    rest: RestDetector,
+    mag: MagDetector,
+    at_rest: bool,
+    status: FilterStatus,
+    nis: NisStats,
+    gps: Option<GpsSample>,
+    air: Option<AirSample>,
+    last_omega_rad_s: Vector3<f64>,
+    /// The previous accelerometer sample, m/s².
+    last_accel_m_s2: Option<Vector3<f64>>,
+    /// Low-passed per-axis variance of the accelerometer's sample-to-sample change / 2: the
+    /// white (vibration) part of its signal, (m/s²)².
+    accel_white_var: f64,
+    /// Low-passed per-axis variance of the sample-to-sample change / 2, (m/s²)².
+    accel_diff_var: f64,
+    /// Seconds left during which the accelerometer counts as clipped.
+    clipped_s: f64,
+    /// Low-passed specific force in NED (time constant `vibration_filter_s` / 2), m/s².
+    f_ned_lp: Vector3<f64>,
+    steps_since_symmetrised: u32,
+    align: Alignment,
+}
+
+/// Coarse alignment: the first samples' accelerometer and magnetometer are averaged before
+/// the filter starts, so one vibrating first sample cannot start it upside down.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Alignment {
+    active: bool,
+    t0_us: u64,
+    accel_sum: Vector3<f64>,
+    mag_sum: Vector3<f64>,
+    mag_n: u32,
+}
+
+impl Alignment {
+    fn start(sample: &ImuSample) -> Self {
+        Self {
+            active: true,
+            t0_us: sample.t_us,
+            accel_sum: sample.accel_m_s2,
+            mag_sum: sample.mag_ut.unwrap_or_else(Vector3::zeros),
+            mag_n: u32::from(sample.mag_ut.is_some()),
+        }
+    }
+
+    /// Adds a sample; returns the mean sample so far.
+    fn add(&mut self, sample: &ImuSample) -> ImuSample {
+        self.accel_sum += sample.accel_m_s2;
+        if let Some(m) = sample.mag_ut {
+            self.mag_sum += m;
+            self.mag_n += 1;
+        }
+        ImuSample {
+            accel_m_s2: self.accel_sum,
+            mag_ut: (self.mag_n > 0).then_some(self.mag_sum / f64::from(self.mag_n)),
+            ..*sample
+        }
+    }
+}
+
+impl RobustFilter {
+    /// A filter with the given settings.
+    ///
+    /// # Errors
+    /// [`RobustConfigError`] if a setting is invalid (see [`RobustConfig::validate`]).
+    pub fn new(config: RobustConfig) -> Result<Self, RobustConfigError> {
+        config.validate()?;
+        let mag_settings = MagDetectorSettings {
+            norm_tolerance: config.mag_norm_tolerance,
+            dip_tolerance_rad: config.mag_dip_tolerance_rad,
+            min_undisturbed_s: config.mag_min_undisturbed_s,
+            new_reference_s: config.mag_new_reference_s,
+            reference_filter_s: config.mag_reference_filter_s,
+        };
+        Ok(Self {
+            config,
+            mag_settings,
+            q: UnitQuaternion::identity(),
+            bias_rad_s: Vector3::zeros(),
+            scale: Vector3::zeros(),
+            accel_bias_m_s2: Vector3::zeros(),
+            vel_m_s: Vector2::zeros(),
+            p: Cov::zeros(),
+            last_t_us: None,
+            initialised: false,
+            rest: RestDetector::new(),
+            mag: MagDetector::new(),
+            at_rest: false,
+            status: FilterStatus::default(),
+            nis: NisStats::default(),
+            gps: None,
+            air: None,
+            last_omega_rad_s: Vector3::zeros(),
+            last_accel_m_s2: None,
+            accel_white_var: 0.0,
+            accel_diff_var: 0.0,
+            clipped_s: 0.0,
+            f_ned_lp: Vector3::new(0.0, 0.0, -crate::math::GRAVITY_M_S2),
+            steps_since_symmetrised: 0,
+            align: Alignment {
+                active: false,
+                t0_us: 0,
+                accel_sum: Vector3::zeros(),
+                mag_sum: Vector3::zeros(),
+                mag_n: 0,
+            },
+        })
+    }
+
+    /// A filter with [`RobustConfig::default`].
+    pub fn with_defaults() -> Self {
+        match Self::new(RobustConfig::default()) {
+            Ok(f) => f,
+            // The defaults are checked by a unit test; this arm cannot be reached.
+            Err(e) => unreachable!("default robust config invalid: {e}"),
+        }
+    }
+
+    /// The settings in use.
+    pub fn config(&self) -> &RobustConfig {
+        &self.config
+    }
+
+    /// Whether the rest detector currently says "at rest".
+    pub fn at_rest(&self) -> bool {
+        self.at_rest
+    }
+
+    /// The estimated horizontal velocity (north, east), m/s.
+    pub fn velocity_ne_m_s(&self) -> Vector2<f64> {
+        self.vel_m_s
+    }
+
+    /// The 1-σ attitude uncertainty in the earth frame `[roll-ish x, pitch-ish y, heading]`,
+    /// rad.
+    pub fn attitude_sigma_rad(&self) -> Vector3<f64> {
+        Vector3::new(
+            self.p[(TH, TH)].max(0.0).sqrt(),
+            self.p[(TH + 1, TH + 1)].max(0.0).sqrt(),
+            self.p[(TH + 2, TH + 2)].max(0.0).sqrt(),
+        )
+    }
+
+    /// Normalised innovation statistics since construction or the last
+    /// [`RobustFilter::clear_nis`].
+    pub fn nis(&self) -> &NisStats {
+        &self.nis
+    }
+
+    /// Clears the NIS statistics (e.g. after the convergence phase).
+    pub fn clear_nis(&mut self) {
+        self.nis = NisStats::default();
+    }
+
+    /// Starts (or restarts) the filter at a given attitude with the given 1-σ tilt and heading
+    /// uncertainties (rad), e.g. from a stored attitude; the next IMU sample continues from
+    /// here instead of initialising from the accelerometer and magnetometer.
+    pub fn set_attitude(
+        &mut self,
+        t_us: u64,
+        attitude: UnitQuaternion<f64>,
+        tilt_sigma_rad: f64,
+        heading_sigma_rad: f64,
+    ) {
+        self.q = attitude;
+        self.initialised = true;
+        self.last_t_us = Some(t_us);
+        for i in 0..N {
+            for j in 0..N {
+                if i != j && (i < BI || j < BI) {
+                    self.p[(i, j)] = 0.0;
+                }
+            }
+        }
+        for i in 0..2 {
+            self.p[(TH + i, TH + i)] = tilt_sigma_rad.powi(2);
+        }
+        self.p[(TH + 2, TH + 2)] = heading_sigma_rad.powi(2);
+        for i in 0..3 {
+            if self.p[(BI + i, BI + i)] <= 0.0 {
+                self.p[(BI + i, BI + i)] = self.config.gyro_bias_initial_rad_s.powi(2);
+                self.p[(SC + i, SC + i)] = self.config.gyro_scale_initial.powi(2);
+                self.p[(BA + i, BA + i)] = self.config.accel_bias_initial_m_s2.powi(2);
+            }
+        }
+        for i in 0..2 {
+            self.p[(VE + i, VE + i)] = self.config.motion_speed_m_s.powi(2);
+        }
+        self.update_status();
+    }
+
+    fn initialise(&mut self, sample: &ImuSample) {
+        // Tilt: the rotation taking the measured specific force onto NED "up" (−z).
+        let up_ned = Vector3::new(0.0, 0.0, -1.0);
+        let tilt = UnitQuaternion::rotation_between(&sample.accel_m_s2, &up_ned)
+            .unwrap_or_else(|| UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 1e-9));
+        let mut q = tilt;
+        if let Some(m) = sample.mag_ut {
+            let m_e = tilt * m;
+            if m_e.xy().norm() > 1e-6 {
+                let yaw = m_e.y.atan2(m_e.x) - self.config.mag_declination_rad;
+                q = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), -yaw) * tilt;
+            }
+        }
+        self.q = q;
+        self.bias_rad_s = Vector3::zeros();
+        self.scale = Vector3::zeros();
+        self.accel_bias_m_s2 = Vector3::zeros();
+        self.vel_m_s = Vector2::zeros();
+        let c = &self.config;
+        let mut p = Cov::zeros();
+        for i in 0..2 {
+            p[(TH + i, TH + i)] = c.initial_tilt_rad.powi(2);
+            p[(VE + i, VE + i)] = c.motion_speed_m_s.powi(2);
+        }
+        p[(TH + 2, TH + 2)] = c.initial_heading_rad.powi(2);
+        for i in 0..3 {
+            p[(BI + i, BI + i)] = c.gyro_bias_initial_rad_s.powi(2);
+            p[(SC + i, SC + i)] = c.gyro_scale_initial.powi(2);
+            p[(BA + i, BA + i)] = c.accel_bias_initial_m_s2.powi(2);
+        }
+        self.p = p;
+        self.initialised = true;
+    }
+
+    /// Covariance and state prediction over `dt_s` with the raw rate, the corrected rate and
+    /// the specific force in NED.
+    fn predict(
+        &mut self,
+        dt_s: f64,
+        gyro_raw_rad_s: &Vector3<f64>,
+        omega_rad_s: &Vector3<f64>,
+        f_ned: &Vector3<f64>,
+        gps: bool,
+    ) {
+        let c = &self.config;
+        let r = self.q.to_rotation_matrix().into_inner();
+        // Transition: δθ' = δθ − R (δb + diag(ω_raw) δs) dt ; δv' = δv + [δθ]× f dt (tilt
+        // columns only unless GPS makes heading observable from horizontal acceleration).
+        let mut a = SMatrix::<f64, 3, NG>::zeros(); // ∂δθ'/∂(δb, δs)
+        let rdt = -r * dt_s;
+        a.fixed_view_mut::<3, 3>(0, 0).copy_from(&rdt);
+        for j in 0..3 {
+            for i in 0..3 {
+                a[(i, 3 + j)] = rdt[(i, j)] * gyro_raw_rad_s[j];
+            }
+        }
+        // ∂δv'/∂δθ (rows x, y), from the low-passed specific force: vibration is no
+        // manoeuvre, and must not make heading look observable.
+        let sk = -skew(&self.f_ned_lp) * dt_s;
+        let mut g = SMatrix::<f64, 2, 3>::zeros();
+        for i in 0..2 {
+            g[(i, 0)] = sk[(i, 0)];
+            g[(i, 1)] = sk[(i, 1)];
+            if gps {
+                g[(i, 2)] = sk[(i, 2)];
+            }
+        }
+        // ∂δv'/∂δa = −R dt (rows x, y).
+        let mut h = SMatrix::<f64, 2, 3>::zeros();
+        for i in 0..2 {
+            for j in 0..3 {
+                h[(i, j)] = rdt[(i, j)];
+            }
+        }
+        // P' = F P Fᵀ with F = I + E, E nonzero only in the θ rows (A on the gyro block) and
+        // the v rows (G on θ, H on δa): P' = P + M + Mᵀ + M Eᵀ with M = E P (5 rows).
+        let p = &self.p;
+        let mut m = SMatrix::<f64, 5, N>::zeros();
+        let m_theta = a * p.fixed_view::<NG, N>(BI, 0);
+        let m_vel = g * p.fixed_view::<3, N>(TH, 0) + h * p.fixed_view::<3, N>(BA, 0);
+        m.fixed_view_mut::<3, N>(0, 0).copy_from(&m_theta);
+        m.fixed_view_mut::<2, N>(3, 0).copy_from(&m_vel);
+        // M Eᵀ: columns θ = M_gyro Aᵀ, columns v = M_θ Gᵀ + M_a Hᵀ (5×5, rows θ, v).
+        let me_theta = m.fixed_view::<5, NG>(0, BI) * a.transpose();
+        let me_vel = m.fixed_view::<5, 3>(0, TH) * g.transpose()
+            + m.fixed_view::<5, 3>(0, BA) * h.transpose();
+        let np = &mut self.p;
+        for (row, pi) in [TH, TH + 1, TH + 2, VE, VE + 1].into_iter().enumerate() {
+            for j in 0..N {
+                np[(pi, j)] += m[(row, j)];
+                np[(j, pi)] += m[(row, j)];
+            }
+        }
+        for (row, pi) in [TH, TH + 1, TH + 2, VE, VE + 1].into_iter().enumerate() {
+            for k in 0..3 {
+                np[(pi, TH + k)] += me_theta[(row, k)];
+            }
+            for k in 0..2 {
+                np[(pi, VE + k)] += me_vel[(row, k)];
+            }
+        }
+        // Process noise.
+        let w = omega_rad_s.norm();
+        let q_theta =
+            (c.gyro_noise_rad_s_rt_hz.powi(2) + (c.gyro_scale_uncertainty * w).powi(2)) * dt_s;
+        let q_bias = c.gyro_bias_walk_rad_s_rt_s.powi(2) * dt_s;
+        let q_scale = c.gyro_scale_walk_rt_s.powi(2) * dt_s;
+        // Velocity noise: the accelerometer's own noise, plus its measured white part
+        // (vibration: per-sample variance σ² is a density² of σ²·dt), plus, while it clips,
+        // as much as a full g would bring.
+        let clip = if self.clipped_s > 0.0 {
+            9.81f64.powi(2)
+        } else {
+            0.0
+        };
+        let q_vel =
+            (c.accel_noise_m_s2_rt_hz.powi(2) + (self.accel_white_var + clip) * dt_s) * dt_s;
+        let q_accel_bias = c.accel_bias_walk_m_s2_rt_s.powi(2) * dt_s;
+        for i in 0..3 {
+            np[(TH + i, TH + i)] += q_theta;
+            np[(BI + i, BI + i)] += q_bias;
+            np[(SC + i, SC + i)] += q_scale;
+            np[(BA + i, BA + i)] += q_accel_bias;
+        }
+        for i in 0..2 {
+            np[(VE + i, VE + i)] += q_vel;
+        }
+
+        // State.
+        self.vel_m_s += f_ned.xy() * dt_s;
+        self.q *= UnitQuaternion::from_scaled_axis(omega_rad_s * dt_s);
+    }
+
+    /// One scalar measurement of error-state component `j`: innovation `y` (already
+    /// corrected by the error `dx` accumulated this step), variance `r`. Returns the NIS.
+    fn update_component(&mut self, dx: &mut ErrVec, j: usize, y: f64, r: f64) -> f64 {
+        let y = y - dx[j];
+        let s = self.p[(j, j)] + r;
+        if !(s.is_finite() && s > 0.0) {
+            return 0.0;
+        }
+        let col: ErrVec = self.p.column(j).into_owned();
+        dx.axpy(y / s, &col, 1.0);
+        // P −= c cᵀ / s (P is symmetric, so row j = column j).
+        self.p.ger(-1.0 / s, &col, &col, 1.0);
+        y * y / s
+    }
+
+    /// A velocity measurement (GPS, or the airspeed vector): an ordinary Kalman update, except
+    /// that a jump the covariance cannot explain (the first fix, the end of an outage, a
+    /// switch of reference) re-seats the velocity instead of being read as a tilt error.
+    fn velocity_reference(&mut self, v_ne_m_s: &Vector2<f64>, r: f64, gps: bool) {
+        let y = v_ne_m_s - self.vel_m_s;
+        let s_max = (0..2)
+            .map(|i| y[i] * y[i] / (self.p[(VE + i, VE + i)] + r))
+            .fold(0.0, f64::max);
+        if s_max > 25.0 {
+            self.vel_m_s = *v_ne_m_s;
+            for i in 0..2 {
+                for j in 0..N {
+                    self.p[(VE + i, j)] = 0.0;
+                    self.p[(j, VE + i)] = 0.0;
+                }
+                self.p[(VE + i, VE + i)] = r;
+            }
+            return;
+        }
+        let mut dx = ErrVec::zeros();
+        for i in 0..2 {
+            let nis = self.update_component(&mut dx, VE + i, y[i], r);
+            if gps {
+                self.nis.gps_velocity.add(nis);
+            }
+        }
+        self.inject(&dx);
+    }
+
+    /// Applies the accumulated error estimate to the nominal state.
+    fn inject(&mut self, dx: &ErrVec) {
+        let dtheta = Vector3::new(dx[TH], dx[TH + 1], dx[TH + 2]);
+        self.q = UnitQuaternion::from_scaled_axis(dtheta) * self.q;
+        self.bias_rad_s += Vector3::new(dx[BI], dx[BI + 1], dx[BI + 2]);
+        self.scale += Vector3::new(dx[SC], dx[SC + 1], dx[SC + 2]);
+        self.accel_bias_m_s2 += Vector3::new(dx[BA], dx[BA + 1], dx[BA + 2]);
+        self.vel_m_s += Vector2::new(dx[VE], dx[VE + 1]);
+        // Keep P symmetric against round-off, now and then.
+        self.steps_since_symmetrised += 1;
+        if self.steps_since_symmetrised >= 64 {
+            self.steps_since_symmetrised = 0;
+            for i in 0..N {
+                for j in (i + 1)..N {
+                    let v = 0.5 * (self.p[(i, j)] + self.p[(j, i)]);
+                    self.p[(i, j)] = v;
+                    self.p[(j, i)] = v;
+                }
+            }
+        }
+    }
+
+    /// Tracks the white part of the accelerometer signal (vibration) and clipping.
+    fn watch_accel(&mut self, accel_m_s2: &Vector3<f64>, dt_s: f64) {
+        let c = &self.config;
+        if let Some(prev) = self.last_accel_m_s2 {
+            let d2 = (accel_m_s2 - prev).norm_squared() / 6.0;
+            let k = detectors::lowpass_gain(dt_s, c.vibration_filter_s);
+            self.accel_diff_var += (d2 - self.accel_diff_var) * k;
+            // What the sensor's own noise explains (with a margin of 2) is not vibration.
+            let own = c.accel_noise_m_s2_rt_hz.powi(2) / dt_s;
+            self.accel_white_var = (self.accel_diff_var - 2.0 * own).max(0.0);
+        }
+        self.last_accel_m_s2 = Some(*accel_m_s2);
+        let clipped = c.accel_range_m_s2 > 0.0
+            && accel_m_s2
+                .iter()
+                .any(|v| v.abs() >= 0.98 * c.accel_range_m_s2);
+        if clipped {
+            self.clipped_s = 1.0;
+        } else {
+            self.clipped_s = (self.clipped_s - dt_s).max(0.0);
+        }
+    }
+
+    /// The horizontal air-velocity vector (NED north/east) from a fresh airspeed sample, when
+    /// the aircraft is flying.
+    fn air_velocity_ne(&self, t_us: u64) -> Option<Vector2<f64>> {
+        let air = self.air?;
+        if t_us.saturating_sub(air.t_us) > AIR_FRESH_US
+            || air.airspeed_m_s < self.config.min_airspeed_m_s
+        {
+            return None;
+        }
+        let v = self.q * Vector3::new(air.airspeed_m_s, 0.0, 0.0);
+        Some(v.xy())
+    }
+
+    /// The gyro reading corrected for bias and scale factor.
+    fn corrected_rate(&self, gyro_rad_s: &Vector3<f64>) -> Vector3<f64> {
+        gyro_rad_s - gyro_rad_s.component_mul(&self.scale) - self.bias_rad_s
+    }
+
+    /// The estimated accelerometer bias, body axes, m/s².
+    pub fn accel_bias_m_s2(&self) -> Vector3<f64> {
+        self.accel_bias_m_s2
+    }
+
+    /// The estimated relative gyro scale-factor errors (0.01 = the gyro reads 1 % high).
+    pub fn gyro_scale_error(&self) -> Vector3<f64> {
+        self.scale
+    }
+
+    fn step(&mut self, sample: &ImuSample, dt_s: f64) {
+        let c = self.config;
+        let gps_fresh = self
+            .gps
+            .is_some_and(|g| sample.t_us.saturating_sub(g.t_us) < GPS_FRESH_US);
+        let omega = self.corrected_rate(&sample.gyro_rad_s);
+        self.last_omega_rad_s = omega;
+        self.watch_accel(&sample.accel_m_s2, dt_s);
+        let f_ned = self.q * (sample.accel_m_s2 - self.accel_bias_m_s2);
+        let k_f = detectors::lowpass_gain(dt_s, 0.5 * c.vibration_filter_s);
+        self.f_ned_lp += (f_ned - self.f_ned_lp) * k_f;
+        self.predict(dt_s, &sample.gyro_rad_s, &omega, &f_ned, gps_fresh);
+
+        let flying = self.air_velocity_ne(sample.t_us).is_some()
+            || (gps_fresh && self.gps.is_some_and(|g| g.speed_over_ground_m_s > 2.0));
+        let still = self.rest.update(
+            dt_s,
+            &omega,
+            &sample.accel_m_s2,
+            c.rest_filter_s,
+            c.rest_gyro_rad_s,
+            c.rest_accel_m_s2,
+            c.rest_min_s,
+        );
+        // Steady flight looks like rest to an IMU; a moving vehicle is never "at rest".
+        self.at_rest = still && !flying;
+
+        let mut dx = ErrVec::zeros();
+        // Velocity.
+        if self.at_rest {
+            let r = c.rest_speed_m_s.powi(2);
+            for i in 0..2 {
+                let nis = self.update_component(&mut dx, VE + i, -self.vel_m_s[i], r);
+                self.nis.rest_velocity.add(nis);
+            }
+            let r_b = c.gyro_noise_rad_s_rt_hz.powi(2) / dt_s;
+            for i in 0..3 {
+                let y = sample.gyro_rad_s[i] - self.bias_rad_s[i];
+                let nis = self.update_component(&mut dx, BI + i, y, r_b);
+                self.nis.rest_bias.add(nis);
+            }
+        } else if gps_fresh {
+            // GPS velocity arrives through update_gps.
+        } else if let Some(v_air) = self.air_velocity_ne(sample.t_us) {
+            // No GPS but flying: the air-velocity vector (airspeed along the body x axis)
+            // stands in for the ground velocity; the wind makes it off by a nearly constant
+            // amount, which the velocity state absorbs without tilting the attitude.
+            self.inject(&dx);
+            dx = ErrVec::zeros();
+            let r = c.air_velocity_sigma_m_s.powi(2) * c.air_velocity_corr_s / dt_s;
+            self.velocity_reference(&v_air, r, false);
+        } else {
+            let r = c.motion_speed_m_s.powi(2) * c.motion_speed_corr_s / dt_s;
+            for i in 0..2 {
+                let nis = self.update_component(&mut dx, VE + i, -self.vel_m_s[i], r);
+                self.nis.motion_velocity.add(nis);
+            }
+        }
+        self.status.accel_used = self.clipped_s == 0.0;
+
+        // Heading.
+        self.status.mag_used = false;
+        if let Some(m) = sample.mag_ut {
+            let norm = m.norm();
+            let m_e = self.q * m;
+            let horiz = m_e.xy().norm();
+            if norm > 1e-3 && horiz > 0.05 * norm {
+                let dip = m_e.z.atan2(horiz);
+                if self.mag.update(&self.mag_settings, dt_s, norm, dip) {
+                    let y = crate::math::wrap_pi(c.mag_declination_rad - m_e.y.atan2(m_e.x));
+                    // Innovation gate against the heading error the model expects (estimate
+                    // plus field error); while gated the heading variance grows by the field
+                    // error's own rate, so a real heading drift is re-acquired later.
+                    let expected =
+                        (self.p[(TH + 2, TH + 2)] + c.mag_heading_sigma_rad.powi(2)).sqrt();
+                    if c.mag_gate_sigmas == 0.0
+                        || (y - dx[TH + 2]).abs() <= c.mag_gate_sigmas * expected
+                    {
+                        let r = c.mag_heading_sigma_rad.powi(2) * c.mag_heading_corr_s / dt_s;
+                        let nis = self.update_component(&mut dx, TH + 2, y, r);
+                        self.nis.heading.add(nis);
+                        self.status.mag_used = true;
+                    } else {
+                        self.p[(TH + 2, TH + 2)] +=
+                            c.mag_heading_sigma_rad.powi(2) / c.mag_heading_corr_s * dt_s;
+                    }
+                }
+            }
+        }
+        self.inject(&dx);
+    }
+}
+
+impl AttitudeFilter for RobustFilter {
+    fn name(&self) -> &'static str {
+        "robust"
+    }
+
+    fn update_imu(&mut self, sample: &ImuSample) {
+        let finite = sample.gyro_rad_s.iter().all(|v| v.is_finite())
+            && sample.accel_m_s2.iter().all(|v| v.is_finite())
+            && sample.accel_m_s2.norm() > 1e-6;
+        let sample = ImuSample {
+            mag_ut: sample
+                .mag_ut
+                .filter(|m| m.iter().all(|v| v.is_finite()) && m.norm() > 1e-6),
+            ..*sample
+        };
+        if !finite {
+            return;
+        }
+        let Some(last) = self.last_t_us else {
+            self.last_t_us = Some(sample.t_us);
+            self.align = Alignment::start(&sample);
+            self.initialise(&sample);
+            self.update_status();
+            return;
+        };
+        if sample.t_us <= last {
+            return;
+        }
+        let dt_s = (sample.t_us - last) as f64 * 1e-6;
+        self.last_t_us = Some(sample.t_us);
+        if self.align.active {
+            let mean = self.align.add(&sample);
+            self.initialise(&mean);
+            let aligned_s = (sample.t_us - self.align.t0_us) as f64 * 1e-6;
+            self.align.active = aligned_s < self.config.align_s;
+            self.update_status();
+            return;
+        }
+        if dt_s > self.config.max_gap_s {
+            self.align = Alignment::start(&sample);
+            self.initialise(&sample);
+            self.update_status();
+            return;
+        }
+        self.step(&sample, dt_s);
+        self.update_status();
+    }
+
+    fn update_gps(&mut self, sample: &GpsSample) {
+        if !(sample.speed_over_ground_m_s.is_finite() && sample.course_rad.is_finite()) {
+            return;
+        }
+        self.gps = Some(*sample);
+        if !self.initialised {
+            return;
+        }
+        let (s, c) = sample.course_rad.sin_cos();
+        let v = Vector2::new(c, s) * sample.speed_over_ground_m_s;
+        let r = self.config.gps_velocity_sigma_m_s.powi(2);
+        self.velocity_reference(&v, r, true);
+        self.status.gps_compensation = true;
+    }
+
+    fn update_air(&mut self, sample: &AirSample) {
+        if sample.airspeed_m_s.is_finite() && sample.airspeed_m_s >= 0.0 {
+            self.air = Some(*sample);
+        }
+    }
+
+    fn attitude(&self) -> UnitQuaternion<f64> {
+        if self.config.output_lead_s > 0.0 {
+            self.q
+                * UnitQuaternion::from_scaled_axis(
+                    self.last_omega_rad_s * self.config.output_lead_s,
+                )
+        } else {
+            self.q
+        }
+    }
+
+    fn gyro_bias_rad_s(&self) -> Vector3<f64> {
+        self.bias_rad_s
+    }
+
+    fn status(&self) -> FilterStatus {
+        self.status
+    }
+
+    fn reset(&mut self) {
+        if let Ok(fresh) = Self::new(self.config) {
+            *self = fresh;
+        }
+    }
+}
+
+impl RobustFilter {
+    fn update_status(&mut self) {
+        let finite =
+            self.q.coords.iter().all(|v| v.is_finite()) && self.p.iter().all(|v| v.is_finite());
+        let bounded = (0..N).all(|i| self.p[(i, i)] >= 0.0 && self.p[(i, i)] < 1e6);
+        self.status.initialised = self.initialised;
+        self.status.healthy = self.initialised && finite && bounded;
+    }
+}
