@@ -14,5 +14,8 @@
 //! # Layout
 //! - [`state`]: [`state::VehicleState`], the one snapshot of the aircraft that the head side
 //!   produces (once per 50 Hz frame) and the MAVLink side reads. SI units, NED/FRD.
+//! - [`vehicle`]: the MAVLink vehicle as clients see it (heartbeat, streams, parameters,
+//!   commands, missions), pure logic with time passed in.
 
 pub mod state;
+pub mod vehicle;

@@ -1,0 +1,414 @@
+//! Commands: every COMMAND_LONG / COMMAND_INT gets a COMMAND_ACK echoing its `command`, at
+//! once and from the autopilot component; what is not implemented is
+//! `MAV_RESULT_UNSUPPORTED`, never silence (QGroundControl waits 1.2 s, MAVSDK 0.5 s).
+//!
+//! Replies that carry data (REQUEST_MESSAGE and friends) follow their ACK, as the command
+//! protocol asks.
+
+use mavlink::MavHeader;
+use mavlink::dialects::development::{self as dialect, MavCmd, MavMessage, MavResult};
+
+use super::streams::{RateOverride, StreamId};
+use super::{Dest, EndpointId, Outgoing, Vehicle};
+
+/// A command, from either COMMAND_LONG or COMMAND_INT, with its parameters as floats
+/// (COMMAND_INT's x/y scaled back from 1e7 degrees only where a command needs them).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Command {
+    /// The command.
+    pub command: MavCmd,
+    /// Parameters 1–7 (for COMMAND_INT, 5 and 6 are the raw x and y as floats).
+    pub params: [f32; 7],
+    /// Came as COMMAND_INT.
+    pub is_int: bool,
+}
+
+impl Command {
+    /// From a COMMAND_LONG.
+    pub fn from_long(c: &dialect::COMMAND_LONG_DATA) -> Self {
+        Command {
+            command: c.command,
+            params: [
+                c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
+            ],
+            is_int: false,
+        }
+    }
+
+    /// From a COMMAND_INT.
+    pub fn from_int(c: &dialect::COMMAND_INT_DATA) -> Self {
+        Command {
+            command: c.command,
+            params: [
+                c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z,
+            ],
+            is_int: true,
+        }
+    }
+}
+
+/// The COMMAND_ACK for `command` to the sender of `header`.
+pub fn ack(command: MavCmd, result: MavResult, header: &MavHeader) -> MavMessage {
+    MavMessage::COMMAND_ACK(dialect::COMMAND_ACK_DATA {
+        command,
+        result,
+        progress: 0,
+        result_param2: 0,
+        target_system: header.system_id.min(255) as u8,
+        target_component: header.component_id,
+    })
+}
+
+/// The capabilities AUTOPILOT_VERSION announces.
+#[allow(deprecated)] // PARAM_FLOAT is what QGroundControl and MAVSDK look for.
+pub fn capabilities() -> dialect::MavProtocolCapability {
+    use dialect::MavProtocolCapability as C;
+    C::MAV_PROTOCOL_CAPABILITY_MAVLINK2
+        | C::MAV_PROTOCOL_CAPABILITY_MISSION_INT
+        | C::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+        | C::MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+        | C::MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+        | C::MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+}
+
+/// This crate's version as `flight_sw_version` (major, minor, patch, type = official).
+pub fn flight_sw_version() -> u32 {
+    let mut parts = env!("CARGO_PKG_VERSION")
+        .split('.')
+        .map(|p| p.parse::<u32>().unwrap_or(0).min(255));
+    let major = parts.next().unwrap_or(0);
+    let minor = parts.next().unwrap_or(0);
+    let patch = parts.next().unwrap_or(0);
+    (major << 24) | (minor << 16) | (patch << 8) | 255
+}
+
+/// The AUTOPILOT_VERSION message of a vehicle with this uid.
+pub fn autopilot_version(uid: u64) -> MavMessage {
+    MavMessage::AUTOPILOT_VERSION(dialect::AUTOPILOT_VERSION_DATA {
+        capabilities: capabilities(),
+        uid,
+        flight_sw_version: flight_sw_version(),
+        middleware_sw_version: 0,
+        os_sw_version: 0,
+        board_version: 0,
+        vendor_id: 0,
+        product_id: 0,
+        flight_custom_version: [0; 8],
+        middleware_custom_version: [0; 8],
+        os_custom_version: [0; 8],
+        uid2: [0; 18],
+    })
+}
+
+/// The modes AVAILABLE_MODES lists: (custom_mode, name).
+pub const MODES: [(u32, &str); 2] = [(super::MODE_MANUAL, "MANUAL"), (super::MODE_AUTO, "AUTO")];
+
+fn available_mode(index: usize) -> MavMessage {
+    let (custom_mode, name) = MODES[index];
+    MavMessage::AVAILABLE_MODES(dialect::AVAILABLE_MODES_DATA {
+        custom_mode,
+        properties: dialect::MavModeProperty::empty(),
+        number_modes: MODES.len() as u8,
+        mode_index: index as u8 + 1,
+        standard_mode: dialect::MavStandardMode::MAV_STANDARD_MODE_NON_STANDARD,
+        mode_name: name.into(),
+    })
+}
+
+/// MAVLink-FTP opcodes and NAK error codes this vehicle uses.
+mod ftp {
+    pub(super) const OP_TERMINATE_SESSION: u8 = 1;
+    pub(super) const OP_RESET_SESSIONS: u8 = 2;
+    pub(super) const OP_ACK: u8 = 128;
+    pub(super) const OP_NAK: u8 = 129;
+    pub(super) const ERR_FILE_NOT_FOUND: u8 = 10;
+}
+
+/// The answer to a MAVLink-FTP request: this vehicle has no file system, so every request
+/// is refused at once with a NAK (file not found). MAVProxy then falls back to
+/// PARAM_REQUEST_LIST straight away instead of trying FTP for ~11 s. Session resets get an
+/// ACK; replies (ACK/NAK from elsewhere) get nothing.
+pub fn ftp_nak(
+    request: &dialect::FILE_TRANSFER_PROTOCOL_DATA,
+    header: &MavHeader,
+) -> Option<dialect::FILE_TRANSFER_PROTOCOL_DATA> {
+    let p = &request.payload;
+    let opcode = p[3];
+    if opcode == ftp::OP_ACK || opcode == ftp::OP_NAK {
+        return None;
+    }
+    let seq = u16::from_le_bytes([p[0], p[1]]).wrapping_add(1);
+    let mut payload = [0u8; 251];
+    payload[0..2].copy_from_slice(&seq.to_le_bytes());
+    payload[2] = p[2]; // session
+    payload[5] = opcode; // req_opcode
+    if opcode == ftp::OP_TERMINATE_SESSION || opcode == ftp::OP_RESET_SESSIONS {
+        payload[3] = ftp::OP_ACK;
+        payload[4] = 0;
+    } else {
+        payload[3] = ftp::OP_NAK;
+        payload[4] = 1; // size
+        payload[12] = ftp::ERR_FILE_NOT_FOUND;
+    }
+    Some(dialect::FILE_TRANSFER_PROTOCOL_DATA {
+        target_network: 0,
+        target_system: header.system_id.min(255) as u8,
+        target_component: header.component_id,
+        payload,
+    })
+}
+
+/// Handle one command: the ACK and any reply go to the sender.
+pub(super) fn handle(
+    v: &mut Vehicle,
+    from: EndpointId,
+    header: &MavHeader,
+    cmd: &Command,
+    now_us: u64,
+    out: &mut Vec<Outgoing>,
+) {
+    let reply = Dest::Only(from);
+    let mut follow: [Option<MavMessage>; 2] = [None, None];
+    let mut text: Option<(dialect::MavSeverity, String, Dest)> = None;
+    let p = cmd.params;
+    let result = match cmd.command {
+        MavCmd::MAV_CMD_REQUEST_MESSAGE => {
+            let id = p[0];
+            if !(id.is_finite() && id >= 0.0 && id.fract() == 0.0) {
+                MavResult::MAV_RESULT_DENIED
+            } else {
+                match id as u32 {
+                    435 => {
+                        // AVAILABLE_MODES: param2 = 0 all, else that 1-based index.
+                        let which = p[1] as usize;
+                        if which == 0 {
+                            out.push(Outgoing {
+                                dest: reply,
+                                msg: ack(cmd.command, MavResult::MAV_RESULT_ACCEPTED, header),
+                            });
+                            for i in 0..MODES.len() {
+                                out.push(Outgoing {
+                                    dest: reply,
+                                    msg: available_mode(i),
+                                });
+                            }
+                            return;
+                        } else if which <= MODES.len() {
+                            follow[0] = Some(available_mode(which - 1));
+                            MavResult::MAV_RESULT_ACCEPTED
+                        } else {
+                            MavResult::MAV_RESULT_DENIED
+                        }
+                    }
+                    id => match v.requested_message(id, p[1], now_us) {
+                        Some(Ok(msg)) => {
+                            follow[0] = Some(msg);
+                            MavResult::MAV_RESULT_ACCEPTED
+                        }
+                        Some(Err(result)) => result,
+                        None => MavResult::MAV_RESULT_UNSUPPORTED,
+                    },
+                }
+            }
+        }
+        MavCmd::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => {
+            if p[0] as i32 == 1 {
+                follow[0] = Some(autopilot_version(v.uid()));
+                MavResult::MAV_RESULT_ACCEPTED
+            } else {
+                MavResult::MAV_RESULT_ACCEPTED
+            }
+        }
+        MavCmd::MAV_CMD_REQUEST_PROTOCOL_VERSION => {
+            follow[0] = Some(protocol_version());
+            MavResult::MAV_RESULT_ACCEPTED
+        }
+        MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => {
+            let interval = p[1];
+            match (StreamId::from_message_id(p[0] as u32), interval) {
+                (Some(id), i) if i.is_finite() && i >= -1.0 => {
+                    let rate = if i == -1.0 {
+                        RateOverride::Disabled
+                    } else if i == 0.0 {
+                        RateOverride::Default
+                    } else {
+                        RateOverride::IntervalUs(i.round() as u64)
+                    };
+                    v.set_endpoint_rate(from, id, rate, now_us);
+                    MavResult::MAV_RESULT_ACCEPTED
+                }
+                _ => MavResult::MAV_RESULT_DENIED,
+            }
+        }
+        MavCmd::MAV_CMD_GET_MESSAGE_INTERVAL => {
+            follow[0] = Some(v.message_interval(from, p[0] as u32));
+            MavResult::MAV_RESULT_ACCEPTED
+        }
+        MavCmd::MAV_CMD_GET_HOME_POSITION => match v.home_position(now_us) {
+            Some(msg) => {
+                follow[0] = Some(msg);
+                MavResult::MAV_RESULT_ACCEPTED
+            }
+            None => MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
+        },
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => match p[0] as i32 {
+            1 if v.state.is_none() => {
+                text = Some((
+                    dialect::MavSeverity::MAV_SEVERITY_WARNING,
+                    "Arm refused: no data from the sensor head".into(),
+                    reply,
+                ));
+                MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+            }
+            1 | 0 => {
+                let arm = p[0] as i32 == 1;
+                if v.armed != arm {
+                    v.armed = arm;
+                    text = Some((
+                        dialect::MavSeverity::MAV_SEVERITY_INFO,
+                        if arm { "Armed" } else { "Disarmed" }.into(),
+                        Dest::All,
+                    ));
+                }
+                // The heartbeat is the confirmation clients wait for: send one now.
+                follow[0] = Some(v.heartbeat());
+                MavResult::MAV_RESULT_ACCEPTED
+            }
+            _ => MavResult::MAV_RESULT_DENIED,
+        },
+        MavCmd::MAV_CMD_DO_SET_MODE => {
+            let base = p[0] as u32;
+            if base & u32::from(dialect::MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED.bits()) == 0
+            {
+                text = Some((
+                    dialect::MavSeverity::MAV_SEVERITY_WARNING,
+                    "Mode change needs a custom mode".into(),
+                    reply,
+                ));
+                MavResult::MAV_RESULT_DENIED
+            } else {
+                let (result, why) = v.mode_request(p[1] as u32);
+                if let Some(why) = why {
+                    text = Some((dialect::MavSeverity::MAV_SEVERITY_WARNING, why, reply));
+                }
+                result
+            }
+        }
+        MavCmd::MAV_CMD_DO_SET_STANDARD_MODE => {
+            text = Some((
+                dialect::MavSeverity::MAV_SEVERITY_WARNING,
+                "Standard modes unsupported: MANUAL 0, AUTO 10".into(),
+                reply,
+            ));
+            MavResult::MAV_RESULT_DENIED
+        }
+        _ => MavResult::MAV_RESULT_UNSUPPORTED,
+    };
+    out.push(Outgoing {
+        dest: reply,
+        msg: ack(cmd.command, result, header),
+    });
+    for msg in follow.into_iter().flatten() {
+        out.push(Outgoing { dest: reply, msg });
+    }
+    if let Some((severity, text, dest)) = text {
+        out.push(Outgoing {
+            dest,
+            msg: super::telemetry::statustext(severity, &text),
+        });
+    }
+}
+
+/// PROTOCOL_VERSION: MAVLink 2.0 (versions ×100).
+pub fn protocol_version() -> MavMessage {
+    MavMessage::PROTOCOL_VERSION(dialect::PROTOCOL_VERSION_DATA {
+        version: 200,
+        min_version: 100,
+        max_version: 200,
+        spec_version_hash: [0; 8],
+        library_version_hash: [0; 8],
+    })
+}
+
+impl Vehicle {
+    /// This vehicle's AUTOPILOT_VERSION uid.
+    pub fn uid(&self) -> u64 {
+        if self.config.uid != 0 {
+            self.config.uid
+        } else {
+            // "SENSHEAD" with the system id in the low byte.
+            0x5345_4E53_4845_4100 | u64::from(self.config.system_id)
+        }
+    }
+
+    /// The message REQUEST_MESSAGE asks for: `Some(Ok)` to send, `Some(Err)` for a known
+    /// message that cannot be sent now, `None` for one this vehicle does not provide.
+    fn requested_message(
+        &self,
+        id: u32,
+        param2: f32,
+        now_us: u64,
+    ) -> Option<Result<MavMessage, MavResult>> {
+        match id {
+            0 => Some(Ok(self.heartbeat())),
+            148 => Some(Ok(autopilot_version(self.uid()))),
+            300 => Some(Ok(protocol_version())),
+            436 => Some(Ok(MavMessage::CURRENT_MODE(dialect::CURRENT_MODE_DATA {
+                custom_mode: self.custom_mode(),
+                intended_custom_mode: self.custom_mode(),
+                standard_mode: dialect::MavStandardMode::MAV_STANDARD_MODE_NON_STANDARD,
+            }))),
+            244 => Some(Ok(self.message_interval_any(param2 as u32))),
+            _ => {
+                let stream = StreamId::from_message_id(id)?;
+                Some(
+                    self.stream_message(stream, now_us)
+                        .ok_or(MavResult::MAV_RESULT_FAILED),
+                )
+            }
+        }
+    }
+
+    fn home_position(&self, now_us: u64) -> Option<MavMessage> {
+        self.stream_message(StreamId::HomePosition, now_us)
+    }
+
+    /// The ArduPlane mode number the head is in.
+    pub fn custom_mode(&self) -> u32 {
+        if self.state.is_some_and(|s| s.selector.auto_active) {
+            super::MODE_AUTO
+        } else {
+            super::MODE_MANUAL
+        }
+    }
+
+    /// MESSAGE_INTERVAL for `message_id` as seen by endpoint `from`.
+    fn message_interval(&self, from: EndpointId, message_id: u32) -> MavMessage {
+        let interval_us = match StreamId::from_message_id(message_id) {
+            Some(id) => match self.stream_interval_us(from, id) {
+                Some(us) => us.min(i32::MAX as u64) as i32,
+                None => -1,
+            },
+            None if message_id == 0 => super::streams::HEARTBEAT_INTERVAL_US as i32,
+            None => 0,
+        };
+        MavMessage::MESSAGE_INTERVAL(dialect::MESSAGE_INTERVAL_DATA {
+            interval_us,
+            message_id: message_id.min(u32::from(u16::MAX)) as u16,
+        })
+    }
+
+    /// MESSAGE_INTERVAL of the default rate (REQUEST_MESSAGE has no endpoint context).
+    fn message_interval_any(&self, message_id: u32) -> MavMessage {
+        let interval_us = match StreamId::from_message_id(message_id) {
+            Some(id) => super::streams::interval_us(self.rates.get(id))
+                .map_or(-1, |us| us.min(i32::MAX as u64) as i32),
+            None if message_id == 0 => super::streams::HEARTBEAT_INTERVAL_US as i32,
+            None => 0,
+        };
+        MavMessage::MESSAGE_INTERVAL(dialect::MESSAGE_INTERVAL_DATA {
+            interval_us,
+            message_id: message_id.min(u32::from(u16::MAX)) as u16,
+        })
+    }
+}

@@ -1,0 +1,716 @@
+//! The mission protocol for mission, fence and rally items (`mission_type`).
+//!
+//! Upload: the client sends MISSION_COUNT, the vehicle asks for each item in turn with
+//! MISSION_REQUEST_INT (asking again after `item_timeout` up to `retries` times, then giving
+//! up with MISSION_ACK OPERATION_CANCELLED), and answers the last with MISSION_ACK. Download:
+//! MISSION_REQUEST_LIST → MISSION_COUNT (at once, also for an empty list), then one
+//! MISSION_ITEM_INT per MISSION_REQUEST_INT (or legacy MISSION_REQUEST, as the spec asks).
+//! Clear: MISSION_CLEAR_ALL → MISSION_ACK. The items are stored, not flown (flying them is
+//! the aircraft controller's job), and persisted to a text file.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use mavlink::MavHeader;
+use mavlink::dialects::development::{
+    self as dialect, MavCmd, MavFrame, MavMessage, MavMissionResult, MavMissionType,
+};
+use num_traits::FromPrimitive;
+
+use super::{Dest, EndpointId, Outgoing, VehicleConfig};
+
+/// The most items one list may hold.
+pub const MAX_ITEMS: u16 = 1000;
+
+/// Which list.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum MissionKind {
+    /// Waypoints and commands.
+    Mission,
+    /// Geofence.
+    Fence,
+    /// Rally points.
+    Rally,
+}
+
+impl MissionKind {
+    /// Every kind, in list order.
+    pub const ALL: [MissionKind; 3] =
+        [MissionKind::Mission, MissionKind::Fence, MissionKind::Rally];
+
+    /// From MAVLink's `mission_type` (`None` for ALL).
+    pub fn from_mav(t: MavMissionType) -> Option<Self> {
+        match t {
+            MavMissionType::MAV_MISSION_TYPE_MISSION => Some(MissionKind::Mission),
+            MavMissionType::MAV_MISSION_TYPE_FENCE => Some(MissionKind::Fence),
+            MavMissionType::MAV_MISSION_TYPE_RALLY => Some(MissionKind::Rally),
+            MavMissionType::MAV_MISSION_TYPE_ALL => None,
+        }
+    }
+
+    /// As MAVLink's `mission_type`.
+    pub fn to_mav(self) -> MavMissionType {
+        match self {
+            MissionKind::Mission => MavMissionType::MAV_MISSION_TYPE_MISSION,
+            MissionKind::Fence => MavMissionType::MAV_MISSION_TYPE_FENCE,
+            MissionKind::Rally => MavMissionType::MAV_MISSION_TYPE_RALLY,
+        }
+    }
+
+    fn index(self) -> usize {
+        self as usize
+    }
+
+    fn word(self) -> &'static str {
+        match self {
+            MissionKind::Mission => "mission",
+            MissionKind::Fence => "fence",
+            MissionKind::Rally => "rally",
+        }
+    }
+}
+
+/// One stored item, as MISSION_ITEM_INT carries it (its `seq` is its place in the list).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MissionItem {
+    /// Coordinate frame.
+    pub frame: MavFrame,
+    /// The command.
+    pub command: MavCmd,
+    /// 1 for the current item (as uploaded).
+    pub current: u8,
+    /// Continue to the next item when done.
+    pub autocontinue: u8,
+    /// Parameters 1–4.
+    pub params: [f32; 4],
+    /// x: latitude ×1e7 (global frames) or metres ×1e4 (local frames).
+    pub x: i32,
+    /// y: longitude ×1e7 or metres ×1e4.
+    pub y: i32,
+    /// z: altitude, m.
+    pub z: f32,
+}
+
+impl MissionItem {
+    fn from_int(m: &dialect::MISSION_ITEM_INT_DATA) -> Self {
+        MissionItem {
+            frame: m.frame,
+            command: m.command,
+            current: m.current,
+            autocontinue: m.autocontinue,
+            params: [m.param1, m.param2, m.param3, m.param4],
+            x: m.x,
+            y: m.y,
+            z: m.z,
+        }
+    }
+
+    fn from_float(m: &dialect::MISSION_ITEM_DATA) -> Self {
+        let scale = xy_scale(m.frame);
+        let to_int = |v: f32| {
+            (f64::from(v) * scale)
+                .round()
+                .clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32
+        };
+        MissionItem {
+            frame: m.frame,
+            command: m.command,
+            current: m.current,
+            autocontinue: m.autocontinue,
+            params: [m.param1, m.param2, m.param3, m.param4],
+            x: to_int(m.x),
+            y: to_int(m.y),
+            z: m.z,
+        }
+    }
+
+    fn to_int(self, seq: u16, kind: MissionKind, to: (u8, u8)) -> MavMessage {
+        MavMessage::MISSION_ITEM_INT(dialect::MISSION_ITEM_INT_DATA {
+            param1: self.params[0],
+            param2: self.params[1],
+            param3: self.params[2],
+            param4: self.params[3],
+            x: self.x,
+            y: self.y,
+            z: self.z,
+            seq,
+            command: self.command,
+            target_system: to.0,
+            target_component: to.1,
+            frame: self.frame,
+            current: self.current,
+            autocontinue: self.autocontinue,
+            mission_type: kind.to_mav(),
+        })
+    }
+}
+
+/// MISSION_ITEM's float x/y → MISSION_ITEM_INT's integers: degrees ×1e7 in global
+/// frames, metres ×1e4 in local ones, unscaled for MAV_FRAME_MISSION.
+#[allow(deprecated)]
+fn xy_scale(frame: MavFrame) -> f64 {
+    match frame {
+        MavFrame::MAV_FRAME_GLOBAL
+        | MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT
+        | MavFrame::MAV_FRAME_GLOBAL_INT
+        | MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+        | MavFrame::MAV_FRAME_GLOBAL_TERRAIN_ALT
+        | MavFrame::MAV_FRAME_GLOBAL_TERRAIN_ALT_INT => 1e7,
+        MavFrame::MAV_FRAME_MISSION => 1.0,
+        _ => 1e4,
+    }
+}
+
+/// Errors of the mission store.
+#[derive(Debug, thiserror::Error)]
+pub enum MissionError {
+    /// The mission file exists but could not be read.
+    #[error("cannot read mission file {path}: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// A line of the mission file is malformed.
+    #[error("mission file {path}, line {line}: expected {expected}, found {found:?}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line number.
+        line: usize,
+        /// What the line should have held.
+        expected: String,
+        /// What it held.
+        found: String,
+    },
+    /// The mission file could not be written.
+    #[error("cannot write mission file {path}: {source}")]
+    Write {
+        /// The file (or its temporary sibling).
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+}
+
+/// An upload in progress.
+#[derive(Debug)]
+struct Upload {
+    kind: MissionKind,
+    endpoint: EndpointId,
+    partner: (u8, u8),
+    count: u16,
+    items: Vec<MissionItem>,
+    deadline_us: u64,
+    retries_left: u8,
+}
+
+/// The three lists, the current item and any upload in progress.
+#[derive(Debug)]
+pub struct Missions {
+    lists: [Vec<MissionItem>; 3],
+    current: u16,
+    upload: Option<Upload>,
+    path: Option<PathBuf>,
+    item_timeout_us: u64,
+    retries: u8,
+}
+
+const FILE_HEADER: &str =
+    "# sensorhead-gateway missions: KIND FRAME COMMAND CURRENT AUTOCONTINUE P1 P2 P3 P4 X Y Z";
+
+impl Missions {
+    /// The store, restored from `path` if that file exists.
+    ///
+    /// # Errors
+    /// [`MissionError::Read`] / [`MissionError::Parse`] (naming the line) for an unreadable
+    /// or malformed file.
+    pub fn load(
+        path: Option<PathBuf>,
+        item_timeout_us: u64,
+        retries: u8,
+    ) -> Result<Self, MissionError> {
+        let mut m = Missions {
+            lists: [Vec::new(), Vec::new(), Vec::new()],
+            current: 0,
+            upload: None,
+            path,
+            item_timeout_us: item_timeout_us.max(1),
+            retries,
+        };
+        if let Some(path) = m.path.clone() {
+            match std::fs::read_to_string(&path) {
+                Ok(text) => m.lists = parse_file(&path, &text)?,
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                Err(source) => return Err(MissionError::Read { path, source }),
+            }
+        }
+        Ok(m)
+    }
+
+    /// The items of one list.
+    pub fn items(&self, kind: MissionKind) -> &[MissionItem] {
+        &self.lists[kind.index()]
+    }
+
+    /// The current mission item.
+    pub fn current(&self) -> u16 {
+        self.current
+    }
+
+    /// When the upload in progress (if any) next needs attention, µs (`u64::MAX` if none).
+    pub fn next_deadline_us(&self) -> u64 {
+        self.upload.as_ref().map_or(u64::MAX, |u| u.deadline_us)
+    }
+
+    /// An endpoint went away: an upload from it is dropped.
+    pub fn endpoint_removed(&mut self, id: EndpointId) {
+        if self.upload.as_ref().is_some_and(|u| u.endpoint == id) {
+            self.upload = None;
+        }
+    }
+
+    fn save(&self) -> Result<(), MissionError> {
+        let Some(path) = &self.path else {
+            return Ok(());
+        };
+        let mut text = String::from(FILE_HEADER);
+        text.push('\n');
+        for kind in MissionKind::ALL {
+            for it in &self.lists[kind.index()] {
+                let _ = writeln!(
+                    text,
+                    "{} {} {} {} {} {} {} {} {} {} {} {}",
+                    kind.word(),
+                    it.frame as u32,
+                    it.command as u32,
+                    it.current,
+                    it.autocontinue,
+                    it.params[0],
+                    it.params[1],
+                    it.params[2],
+                    it.params[3],
+                    it.x,
+                    it.y,
+                    it.z
+                );
+            }
+        }
+        super::params::write_atomically(path, &text)
+            .map_err(|(path, source)| MissionError::Write { path, source })
+    }
+
+    fn commit(&mut self, kind: MissionKind, items: Vec<MissionItem>, out: &mut Vec<Outgoing>) {
+        if kind == MissionKind::Mission {
+            self.current = items
+                .iter()
+                .position(|i| i.current != 0)
+                .unwrap_or(0)
+                .min(usize::from(u16::MAX)) as u16;
+        }
+        self.lists[kind.index()] = items;
+        if let Err(e) = self.save() {
+            tracing::error!("{e}");
+            out.push(Outgoing {
+                dest: Dest::All,
+                msg: super::telemetry::statustext(
+                    dialect::MavSeverity::MAV_SEVERITY_ERROR,
+                    "Mission file write failed",
+                ),
+            });
+        }
+    }
+
+    /// Ask again for the item an upload waits for, or give up after the last retry.
+    pub fn poll(&mut self, now_us: u64, out: &mut Vec<Outgoing>) {
+        let Some(up) = &mut self.upload else {
+            return;
+        };
+        if now_us < up.deadline_us {
+            return;
+        }
+        if up.retries_left == 0 {
+            out.push(Outgoing {
+                dest: Dest::Only(up.endpoint),
+                msg: ack(
+                    up.partner,
+                    up.kind.to_mav(),
+                    MavMissionResult::MAV_MISSION_OPERATION_CANCELLED,
+                ),
+            });
+            out.push(Outgoing {
+                dest: Dest::Only(up.endpoint),
+                msg: super::telemetry::statustext(
+                    dialect::MavSeverity::MAV_SEVERITY_WARNING,
+                    "Mission upload timed out",
+                ),
+            });
+            self.upload = None;
+            return;
+        }
+        up.retries_left -= 1;
+        up.deadline_us = now_us + self.item_timeout_us;
+        out.push(Outgoing {
+            dest: Dest::Only(up.endpoint),
+            msg: request(up.partner, up.items.len() as u16, up.kind),
+        });
+    }
+
+    /// Handle a mission-protocol message (anything else is ignored).
+    pub fn handle(
+        &mut self,
+        from: EndpointId,
+        header: &MavHeader,
+        msg: &MavMessage,
+        now_us: u64,
+        out: &mut Vec<Outgoing>,
+        _config: &VehicleConfig,
+    ) {
+        let partner = (header.system_id.min(255) as u8, header.component_id);
+        let reply = Dest::Only(from);
+        match msg {
+            MavMessage::MISSION_COUNT(c) => {
+                let Some(kind) = MissionKind::from_mav(c.mission_type) else {
+                    out.push(Outgoing {
+                        dest: reply,
+                        msg: ack(
+                            partner,
+                            c.mission_type,
+                            MavMissionResult::MAV_MISSION_UNSUPPORTED,
+                        ),
+                    });
+                    return;
+                };
+                if let Some(up) = &self.upload {
+                    if up.endpoint != from || up.partner != partner {
+                        out.push(Outgoing {
+                            dest: reply,
+                            msg: ack(
+                                partner,
+                                c.mission_type,
+                                MavMissionResult::MAV_MISSION_DENIED,
+                            ),
+                        });
+                        return;
+                    }
+                }
+                if c.count > MAX_ITEMS {
+                    self.upload = None;
+                    out.push(Outgoing {
+                        dest: reply,
+                        msg: ack(
+                            partner,
+                            c.mission_type,
+                            MavMissionResult::MAV_MISSION_NO_SPACE,
+                        ),
+                    });
+                    return;
+                }
+                if c.count == 0 {
+                    self.upload = None;
+                    self.commit(kind, Vec::new(), out);
+                    out.push(Outgoing {
+                        dest: reply,
+                        msg: ack(
+                            partner,
+                            c.mission_type,
+                            MavMissionResult::MAV_MISSION_ACCEPTED,
+                        ),
+                    });
+                    return;
+                }
+                self.upload = Some(Upload {
+                    kind,
+                    endpoint: from,
+                    partner,
+                    count: c.count,
+                    items: Vec::with_capacity(usize::from(c.count)),
+                    deadline_us: now_us + self.item_timeout_us,
+                    retries_left: self.retries,
+                });
+                out.push(Outgoing {
+                    dest: reply,
+                    msg: request(partner, 0, kind),
+                });
+            }
+            MavMessage::MISSION_ITEM_INT(m) => {
+                self.upload_item(
+                    from,
+                    partner,
+                    m.seq,
+                    m.mission_type,
+                    MissionItem::from_int(m),
+                    now_us,
+                    out,
+                );
+            }
+            MavMessage::MISSION_ITEM(m) => {
+                self.upload_item(
+                    from,
+                    partner,
+                    m.seq,
+                    m.mission_type,
+                    MissionItem::from_float(m),
+                    now_us,
+                    out,
+                );
+            }
+            MavMessage::MISSION_REQUEST_LIST(r) => {
+                let msg = match MissionKind::from_mav(r.mission_type) {
+                    Some(kind) => MavMessage::MISSION_COUNT(dialect::MISSION_COUNT_DATA {
+                        count: self.lists[kind.index()].len() as u16,
+                        target_system: partner.0,
+                        target_component: partner.1,
+                        mission_type: r.mission_type,
+                        opaque_id: 0,
+                    }),
+                    None => ack(
+                        partner,
+                        r.mission_type,
+                        MavMissionResult::MAV_MISSION_UNSUPPORTED,
+                    ),
+                };
+                out.push(Outgoing { dest: reply, msg });
+            }
+            MavMessage::MISSION_REQUEST_INT(r) => {
+                out.push(Outgoing {
+                    dest: reply,
+                    msg: self.download_item(partner, r.seq, r.mission_type),
+                });
+            }
+            MavMessage::MISSION_REQUEST(r) => {
+                // The spec: answer the legacy request as though it were MISSION_REQUEST_INT.
+                out.push(Outgoing {
+                    dest: reply,
+                    msg: self.download_item(partner, r.seq, r.mission_type),
+                });
+            }
+            MavMessage::MISSION_CLEAR_ALL(c) => {
+                let kinds: &[MissionKind] = match MissionKind::from_mav(c.mission_type) {
+                    Some(MissionKind::Mission) => &[MissionKind::Mission],
+                    Some(MissionKind::Fence) => &[MissionKind::Fence],
+                    Some(MissionKind::Rally) => &[MissionKind::Rally],
+                    None => &MissionKind::ALL,
+                };
+                if self
+                    .upload
+                    .as_ref()
+                    .is_some_and(|u| kinds.contains(&u.kind))
+                {
+                    self.upload = None;
+                }
+                for &kind in kinds {
+                    self.commit(kind, Vec::new(), out);
+                }
+                out.push(Outgoing {
+                    dest: reply,
+                    msg: ack(
+                        partner,
+                        c.mission_type,
+                        MavMissionResult::MAV_MISSION_ACCEPTED,
+                    ),
+                });
+            }
+            MavMessage::MISSION_SET_CURRENT(s) => {
+                let len = self.lists[MissionKind::Mission.index()].len();
+                if usize::from(s.seq) < len {
+                    self.current = s.seq;
+                } else {
+                    out.push(Outgoing {
+                        dest: reply,
+                        msg: super::telemetry::statustext(
+                            dialect::MavSeverity::MAV_SEVERITY_WARNING,
+                            &format!("Mission item {} does not exist ({len} items)", s.seq),
+                        ),
+                    });
+                }
+                // The spec: MISSION_CURRENT follows whether or not the item changed.
+                out.push(Outgoing {
+                    dest: Dest::All,
+                    msg: MavMessage::MISSION_CURRENT(dialect::MISSION_CURRENT_DATA {
+                        seq: self.current,
+                        total: len.min(usize::from(u16::MAX)) as u16,
+                        mission_state: if len == 0 {
+                            dialect::MissionState::MISSION_STATE_NO_MISSION
+                        } else {
+                            dialect::MissionState::MISSION_STATE_NOT_STARTED
+                        },
+                        mission_mode: 0,
+                        mission_id: 0,
+                        fence_id: 0,
+                        rally_points_id: 0,
+                    }),
+                });
+            }
+            MavMessage::MISSION_ACK(a) => {
+                // A client's ACK ends its download; during our upload a non-accepted ACK
+                // from the uploader cancels it.
+                if let Some(up) = &self.upload {
+                    if up.endpoint == from
+                        && up.partner == partner
+                        && MissionKind::from_mav(a.mission_type) == Some(up.kind)
+                        && a.mavtype != MavMissionResult::MAV_MISSION_ACCEPTED
+                    {
+                        self.upload = None;
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn upload_item(
+        &mut self,
+        from: EndpointId,
+        partner: (u8, u8),
+        seq: u16,
+        mission_type: MavMissionType,
+        item: MissionItem,
+        now_us: u64,
+        out: &mut Vec<Outgoing>,
+    ) {
+        let Some(up) = &mut self.upload else {
+            return;
+        };
+        if up.endpoint != from
+            || up.partner != partner
+            || MissionKind::from_mav(mission_type) != Some(up.kind)
+        {
+            return;
+        }
+        let expected = up.items.len() as u16;
+        if seq == expected {
+            up.items.push(item);
+            up.retries_left = self.retries;
+            up.deadline_us = now_us + self.item_timeout_us;
+        }
+        // Out of order (a repeat, or one ahead): ask again for the one we need.
+        if up.items.len() < usize::from(up.count) {
+            out.push(Outgoing {
+                dest: Dest::Only(from),
+                msg: request(partner, up.items.len() as u16, up.kind),
+            });
+            return;
+        }
+        let Some(up) = self.upload.take() else {
+            return;
+        };
+        self.commit(up.kind, up.items, out);
+        out.push(Outgoing {
+            dest: Dest::Only(from),
+            msg: ack(
+                partner,
+                up.kind.to_mav(),
+                MavMissionResult::MAV_MISSION_ACCEPTED,
+            ),
+        });
+    }
+
+    fn download_item(
+        &self,
+        partner: (u8, u8),
+        seq: u16,
+        mission_type: MavMissionType,
+    ) -> MavMessage {
+        let Some(kind) = MissionKind::from_mav(mission_type) else {
+            return ack(
+                partner,
+                mission_type,
+                MavMissionResult::MAV_MISSION_UNSUPPORTED,
+            );
+        };
+        match self.lists[kind.index()].get(usize::from(seq)) {
+            Some(item) => item.to_int(seq, kind, partner),
+            None => ack(
+                partner,
+                mission_type,
+                MavMissionResult::MAV_MISSION_INVALID_SEQUENCE,
+            ),
+        }
+    }
+}
+
+fn request(to: (u8, u8), seq: u16, kind: MissionKind) -> MavMessage {
+    MavMessage::MISSION_REQUEST_INT(dialect::MISSION_REQUEST_INT_DATA {
+        seq,
+        target_system: to.0,
+        target_component: to.1,
+        mission_type: kind.to_mav(),
+    })
+}
+
+fn ack(to: (u8, u8), mission_type: MavMissionType, result: MavMissionResult) -> MavMessage {
+    MavMessage::MISSION_ACK(dialect::MISSION_ACK_DATA {
+        target_system: to.0,
+        target_component: to.1,
+        mavtype: result,
+        mission_type,
+        opaque_id: 0,
+    })
+}
+
+fn parse_file(path: &Path, text: &str) -> Result<[Vec<MissionItem>; 3], MissionError> {
+    let mut lists = [Vec::new(), Vec::new(), Vec::new()];
+    for (n, raw) in text.lines().enumerate() {
+        let line = raw.split('#').next().unwrap_or("").trim();
+        if line.is_empty() {
+            continue;
+        }
+        let err = |expected: &str| MissionError::Parse {
+            path: path.to_path_buf(),
+            line: n + 1,
+            expected: expected.to_string(),
+            found: raw.to_string(),
+        };
+        let w: Vec<&str> = line.split_whitespace().collect();
+        if w.len() != 12 {
+            return Err(err(
+                "12 fields: KIND FRAME COMMAND CURRENT AUTOCONTINUE P1 P2 P3 P4 X Y Z",
+            ));
+        }
+        let kind = match w[0] {
+            "mission" => MissionKind::Mission,
+            "fence" => MissionKind::Fence,
+            "rally" => MissionKind::Rally,
+            _ => return Err(err("KIND = mission, fence or rally")),
+        };
+        let frame = w[1]
+            .parse::<u32>()
+            .ok()
+            .and_then(MavFrame::from_u32)
+            .ok_or_else(|| err("FRAME = a MAV_FRAME number"))?;
+        let command = w[2]
+            .parse::<u32>()
+            .ok()
+            .and_then(MavCmd::from_u32)
+            .ok_or_else(|| err("COMMAND = a MAV_CMD number"))?;
+        let current = w[3].parse::<u8>().map_err(|_| err("CURRENT = 0 or 1"))?;
+        let autocontinue = w[4]
+            .parse::<u8>()
+            .map_err(|_| err("AUTOCONTINUE = 0 or 1"))?;
+        let mut params = [0f32; 4];
+        for (p, s) in params.iter_mut().zip(&w[5..9]) {
+            *p = s.parse().map_err(|_| err("P1..P4 = numbers"))?;
+        }
+        let x = w[9].parse::<i32>().map_err(|_| err("X = an integer"))?;
+        let y = w[10].parse::<i32>().map_err(|_| err("Y = an integer"))?;
+        let z = w[11].parse::<f32>().map_err(|_| err("Z = a number"))?;
+        let list: &mut Vec<MissionItem> = &mut lists[kind.index()];
+        if list.len() >= usize::from(MAX_ITEMS) {
+            return Err(err("at most 1000 items per kind"));
+        }
+        list.push(MissionItem {
+            frame,
+            command,
+            current,
+            autocontinue,
+            params,
+            x,
+            y,
+            z,
+        });
+    }
+    Ok(lists)
+}

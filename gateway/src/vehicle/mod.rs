@@ -1,0 +1,722 @@
+//! The MAVLink vehicle: what QGroundControl, MAVSDK, MAVProxy and pymavlink talk to.
+//!
+//! Pure logic: no sockets, no tokio, no clock. Time comes in as `now_us` (µs since the
+//! gateway started, monotonic), messages come in through [`Vehicle::handle_message`] and go
+//! out as [`Outgoing`] values that the router sends (from this vehicle's system and
+//! component id, MAVLink 2). The only IO is the parameter and mission files, written
+//! atomically when they change.
+//!
+//! # Layout
+//! - [`streams`]: the streamed messages, their default rates and the per-endpoint schedule.
+//! - [`telemetry`]: [`state::VehicleState`](crate::state::VehicleState) → MAVLink messages.
+//! - [`params`]: the REAL32 parameter table and its file.
+//! - [`commands`]: COMMAND_LONG / COMMAND_INT → COMMAND_ACK (+ replies).
+//! - [`mission`]: the mission protocol for mission, fence and rally items, and their file.
+
+// Clients still send the legacy messages (REQUEST_DATA_STREAM, PING, SET_MODE, MISSION_ITEM,
+// MISSION_REQUEST, MISSION_SET_CURRENT, GET_HOME_POSITION…): answering them is the point.
+#![allow(deprecated)]
+
+pub mod commands;
+pub mod mission;
+pub mod params;
+pub mod streams;
+pub mod telemetry;
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use mavlink::MavHeader;
+use mavlink::dialects::development::{self as dialect, MavMessage};
+use serde::Deserialize;
+
+use crate::state::VehicleState;
+pub use streams::{StreamId, StreamRates};
+
+/// One MAVLink endpoint as the router numbers them (a UDP peer, a TCP client, a serial port).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct EndpointId(pub u32);
+
+/// Where an outgoing message goes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Dest {
+    /// Every endpoint.
+    All,
+    /// One endpoint (replies, and streams at that endpoint's own rate).
+    Only(EndpointId),
+}
+
+/// A message the vehicle sends, from its own system and component id.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Outgoing {
+    /// Where to.
+    pub dest: Dest,
+    /// The message.
+    pub msg: MavMessage,
+}
+
+/// The vehicle's settings (`[vehicle]` in the gateway config).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct VehicleConfig {
+    /// MAVLink system id (1–254).
+    pub system_id: u8,
+    /// MAVLink component id of the autopilot (1).
+    pub component_id: u8,
+    /// Parameter file; `None` keeps parameters in memory only.
+    pub params_path: Option<PathBuf>,
+    /// Mission file (mission, fence and rally items); `None` keeps them in memory only.
+    pub missions_path: Option<PathBuf>,
+    /// Default stream rates, Hz (the `SR_*` parameters, once stored, take precedence).
+    #[serde(rename = "streams")]
+    pub stream_rates_hz: StreamRates,
+    /// Mission upload: how long to wait for the next item before asking again, ms.
+    pub mission_item_timeout_ms: u32,
+    /// Mission upload: how often to ask again before giving up.
+    pub mission_retries: u8,
+    /// A unique id for AUTOPILOT_VERSION.uid (0 = derive from the system id).
+    pub uid: u64,
+}
+
+impl Default for VehicleConfig {
+    fn default() -> Self {
+        VehicleConfig {
+            system_id: 1,
+            component_id: 1,
+            params_path: None,
+            missions_path: None,
+            stream_rates_hz: StreamRates::default(),
+            mission_item_timeout_ms: 1500,
+            mission_retries: 5,
+            uid: 0,
+        }
+    }
+}
+
+/// Errors of [`Vehicle::new`].
+#[derive(Debug, thiserror::Error)]
+pub enum VehicleError {
+    /// The system id is 0 or 255, or the component id is 0.
+    #[error(
+        "invalid MAVLink ids: system {system_id} (expected 1–254), component {component_id} (expected 1–255)"
+    )]
+    InvalidIds {
+        /// The configured system id.
+        system_id: u8,
+        /// The configured component id.
+        component_id: u8,
+    },
+    /// The parameter file is unreadable or corrupt.
+    #[error(transparent)]
+    Params(#[from] params::ParamsError),
+    /// The mission file is unreadable or corrupt.
+    #[error(transparent)]
+    Mission(#[from] mission::MissionError),
+}
+
+/// Something the head side reports that clients should hear of (STATUSTEXT), mapped by
+/// the app from the head's own event type.
+#[derive(Debug, Clone, PartialEq)]
+pub enum VehicleEvent {
+    /// The head link is up (again).
+    HeadLinkUp {
+        /// What the transport is.
+        describe: String,
+    },
+    /// The head link is lost.
+    HeadLinkLost {
+        /// Why.
+        reason: String,
+    },
+    /// Any other notable event, as text.
+    Notice {
+        /// How serious.
+        severity: dialect::MavSeverity,
+        /// Readable text (cut to 50 characters for STATUSTEXT).
+        text: String,
+    },
+}
+
+/// What the vehicle asks the head for (mode, actuator overrides, a command): the selector
+/// of the next issue fills it; for now it is always Manual with no actuators.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct VehicleRequest {
+    /// Requested selector mode.
+    pub mode: links::frame::RequestedMode,
+    /// Actuator commands 1–8, µs (`None` = not commanded).
+    pub actuator_us: [Option<u16>; 8],
+    /// A command for the head.
+    pub command: Option<links::frame::HeadCommand>,
+}
+
+/// ArduPlane's MANUAL mode number (`custom_mode`).
+pub const MODE_MANUAL: u32 = 0;
+/// ArduPlane's AUTO mode number (`custom_mode`).
+pub const MODE_AUTO: u32 = 10;
+
+struct Endpoint {
+    schedule: streams::EndpointSchedule,
+}
+
+/// The vehicle.
+pub struct Vehicle {
+    config: VehicleConfig,
+    params: params::Params,
+    /// The effective default rates (config, then `SR_*` parameters).
+    rates: StreamRates,
+    endpoints: BTreeMap<EndpointId, Endpoint>,
+    state: Option<VehicleState>,
+    home: Option<telemetry::Home>,
+    armed: bool,
+    head_link_up: bool,
+    missions: mission::Missions,
+    /// Texts raised outside `poll` (e.g. by `update_state`), sent on the next poll.
+    pending_text: Vec<(dialect::MavSeverity, String)>,
+    next_poll_us: u64,
+}
+
+impl std::fmt::Debug for Vehicle {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Vehicle")
+            .field("system_id", &self.config.system_id)
+            .field("endpoints", &self.endpoints.len())
+            .field("armed", &self.armed)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Vehicle {
+    /// A vehicle with parameters and missions restored from their files.
+    ///
+    /// # Errors
+    /// [`VehicleError::InvalidIds`] for system id 0/255 or component id 0;
+    /// [`VehicleError::Params`] / [`VehicleError::Mission`] for an unreadable or corrupt file
+    /// (naming the file and the line).
+    pub fn new(config: VehicleConfig) -> Result<Self, VehicleError> {
+        if config.system_id == 0 || config.system_id == 255 || config.component_id == 0 {
+            return Err(VehicleError::InvalidIds {
+                system_id: config.system_id,
+                component_id: config.component_id,
+            });
+        }
+        let params = params::Params::load(
+            params::table(&config.stream_rates_hz),
+            config.params_path.clone(),
+        )?;
+        let mut rates = config.stream_rates_hz;
+        for id in StreamId::ALL {
+            if let Some(hz) = params.value(id.param_name()) {
+                rates.set(id, hz);
+            }
+        }
+        let missions = mission::Missions::load(
+            config.missions_path.clone(),
+            u64::from(config.mission_item_timeout_ms) * 1000,
+            config.mission_retries,
+        )?;
+        Ok(Vehicle {
+            config,
+            params,
+            rates,
+            endpoints: BTreeMap::new(),
+            state: None,
+            home: None,
+            armed: false,
+            head_link_up: false,
+            missions,
+            pending_text: Vec::with_capacity(8),
+            next_poll_us: 0,
+        })
+    }
+
+    /// The configuration this vehicle runs with.
+    pub fn config(&self) -> &VehicleConfig {
+        &self.config
+    }
+
+    /// The parameter store.
+    pub fn params(&self) -> &params::Params {
+        &self.params
+    }
+
+    /// The effective default stream rates, Hz.
+    pub fn stream_rates(&self) -> &StreamRates {
+        &self.rates
+    }
+
+    /// Whether the vehicle is armed (COMPONENT_ARM_DISARM).
+    pub fn armed(&self) -> bool {
+        self.armed
+    }
+
+    /// The stored items of one mission type.
+    pub fn mission_items(&self, kind: mission::MissionKind) -> &[mission::MissionItem] {
+        self.missions.items(kind)
+    }
+
+    /// A new endpoint appeared: it gets a heartbeat at once and the default streams.
+    pub fn endpoint_added(&mut self, id: EndpointId, now_us: u64) {
+        self.endpoints.insert(
+            id,
+            Endpoint {
+                schedule: streams::EndpointSchedule::new(now_us, &self.rates),
+            },
+        );
+        self.next_poll_us = self.next_poll_us.min(now_us);
+    }
+
+    /// An endpoint went away: its streams and per-endpoint rates are forgotten.
+    pub fn endpoint_removed(&mut self, id: EndpointId) {
+        self.endpoints.remove(&id);
+        self.missions.endpoint_removed(id);
+    }
+
+    /// The endpoints the vehicle streams to.
+    pub fn endpoints(&self) -> impl Iterator<Item = EndpointId> + '_ {
+        self.endpoints.keys().copied()
+    }
+
+    /// The effective interval of a stream for one endpoint, µs (`None` = off or unknown
+    /// endpoint).
+    pub fn stream_interval_us(&self, endpoint: EndpointId, stream: StreamId) -> Option<u64> {
+        self.endpoints
+            .get(&endpoint)
+            .and_then(|e| e.schedule.interval_for(stream, &self.rates))
+    }
+
+    /// Whether a message with this header is for this vehicle: targeted at our system (or
+    /// 0) and our component (or 0), or untargeted.
+    pub fn is_for_us(&self, msg: &MavMessage) -> bool {
+        use mavlink::Message;
+        let sys_ok = msg
+            .target_system_id()
+            .is_none_or(|s| s == 0 || s == self.config.system_id);
+        let comp_ok = msg
+            .target_component_id()
+            .is_none_or(|c| c == 0 || c == self.config.component_id);
+        sys_ok && comp_ok
+    }
+
+    /// Handle a message from endpoint `from`; replies go to `out` (most to `from` only).
+    /// Messages targeted elsewhere, and our own, are ignored.
+    pub fn handle_message(
+        &mut self,
+        from: EndpointId,
+        header: &MavHeader,
+        msg: &MavMessage,
+        now_us: u64,
+        out: &mut Vec<Outgoing>,
+    ) {
+        if header.system_id == u32::from(self.config.system_id)
+            && header.component_id == self.config.component_id
+        {
+            return;
+        }
+        if !self.is_for_us(msg) {
+            return;
+        }
+        if !self.endpoints.contains_key(&from) {
+            self.endpoint_added(from, now_us);
+        }
+        let reply = Dest::Only(from);
+        match msg {
+            MavMessage::COMMAND_LONG(c) => {
+                let cmd = commands::Command::from_long(c);
+                self.handle_command(from, header, &cmd, now_us, out);
+            }
+            MavMessage::COMMAND_INT(c) => {
+                let cmd = commands::Command::from_int(c);
+                self.handle_command(from, header, &cmd, now_us, out);
+            }
+            MavMessage::PARAM_REQUEST_LIST(_) => {
+                for index in 0..self.params.count() {
+                    out.push(Outgoing {
+                        dest: reply,
+                        msg: self.param_value(index),
+                    });
+                }
+            }
+            MavMessage::PARAM_REQUEST_READ(r) => {
+                let index = if r.param_index >= 0 {
+                    Some(r.param_index as usize).filter(|&i| i < self.params.count())
+                } else {
+                    self.params.index_of(param_name(&r.param_id))
+                };
+                if let Some(index) = index {
+                    out.push(Outgoing {
+                        dest: reply,
+                        msg: self.param_value(index),
+                    });
+                }
+            }
+            MavMessage::PARAM_SET(s) => self.handle_param_set(s, now_us, out),
+            MavMessage::REQUEST_DATA_STREAM(r) => {
+                let rate = if r.start_stop == 0 || r.req_message_rate == 0 {
+                    streams::RateOverride::Disabled
+                } else {
+                    streams::RateOverride::IntervalUs(
+                        (1_000_000 / u64::from(r.req_message_rate)).max(streams::MIN_INTERVAL_US),
+                    )
+                };
+                for &id in StreamId::group(r.req_stream_id as u8) {
+                    self.set_endpoint_rate(from, id, rate, now_us);
+                }
+            }
+            MavMessage::TIMESYNC(t) => {
+                if t.tc1 == 0 {
+                    let mut answer = t.clone();
+                    answer.tc1 = (now_us as i64).saturating_mul(1000);
+                    answer.ts1 = t.ts1;
+                    answer.target_system = header.system_id.min(255) as u8;
+                    answer.target_component = header.component_id;
+                    out.push(Outgoing {
+                        dest: reply,
+                        msg: MavMessage::TIMESYNC(answer),
+                    });
+                }
+            }
+            MavMessage::PING(p) => {
+                // A request has target 0/0; a reply names its requester (which is not us).
+                if p.target_system == 0 && p.target_component == 0 {
+                    out.push(Outgoing {
+                        dest: reply,
+                        msg: MavMessage::PING(dialect::PING_DATA {
+                            time_usec: p.time_usec,
+                            seq: p.seq,
+                            target_system: header.system_id.min(255) as u8,
+                            target_component: header.component_id,
+                        }),
+                    });
+                }
+            }
+            MavMessage::FILE_TRANSFER_PROTOCOL(f) => {
+                if let Some(nak) = commands::ftp_nak(f, header) {
+                    out.push(Outgoing {
+                        dest: reply,
+                        msg: MavMessage::FILE_TRANSFER_PROTOCOL(nak),
+                    });
+                }
+            }
+            MavMessage::SET_MODE(m) => {
+                let (result, text) = self.mode_request(m.custom_mode);
+                if let Some(text) = text {
+                    out.push(self.statustext_to(
+                        reply,
+                        dialect::MavSeverity::MAV_SEVERITY_WARNING,
+                        &text,
+                    ));
+                }
+                let _ = result;
+            }
+            other => {
+                self.missions
+                    .handle(from, header, other, now_us, out, &self.config);
+            }
+        }
+        self.next_poll_us = self.next_poll_us.min(self.missions.next_deadline_us());
+    }
+
+    /// Take in the latest snapshot of the aircraft.
+    pub fn update_state(&mut self, state: &VehicleState) {
+        if self.home.is_none()
+            && matches!(
+                state.gps.fix,
+                crate::state::GpsFixType::Fix3d | crate::state::GpsFixType::Dgps
+            )
+        {
+            let home = telemetry::Home::from_state(state);
+            self.pending_text.push((
+                dialect::MavSeverity::MAV_SEVERITY_INFO,
+                format!(
+                    "Home set: {:.6} {:.6} {:.1} m",
+                    home.lat_deg, home.lon_deg, home.alt_msl_m
+                ),
+            ));
+            self.home = Some(home);
+        }
+        self.head_link_up = state.link.connected;
+        self.state = Some(*state);
+    }
+
+    /// Announce a head-side event to every endpoint (STATUSTEXT).
+    pub fn on_head_event(&mut self, event: &VehicleEvent, out: &mut Vec<Outgoing>) {
+        use dialect::MavSeverity as S;
+        let (severity, text) = match event {
+            VehicleEvent::HeadLinkUp { describe } => {
+                self.head_link_up = true;
+                (S::MAV_SEVERITY_INFO, format!("Head link up: {describe}"))
+            }
+            VehicleEvent::HeadLinkLost { reason } => {
+                self.head_link_up = false;
+                (
+                    S::MAV_SEVERITY_CRITICAL,
+                    format!("Head link lost: {reason}"),
+                )
+            }
+            VehicleEvent::Notice { severity, text } => (*severity, text.clone()),
+        };
+        out.push(self.statustext_to(Dest::All, severity, &text));
+    }
+
+    /// Send what is due at `now_us`: heartbeats (1 Hz), every stream per endpoint, pending
+    /// texts, and mission upload retries.
+    pub fn poll(&mut self, now_us: u64, out: &mut Vec<Outgoing>) {
+        for (severity, text) in std::mem::take(&mut self.pending_text) {
+            out.push(self.statustext_to(Dest::All, severity, &text));
+        }
+        self.missions.poll(now_us, out);
+
+        let all_count = self.endpoints.len();
+        // Heartbeats.
+        let mut due_count = 0;
+        for ep in self.endpoints.values_mut() {
+            due_count += usize::from(ep.schedule.heartbeat_due(now_us));
+        }
+        if due_count > 0 {
+            let hb = self.heartbeat();
+            self.emit(
+                due_count == all_count,
+                out,
+                hb,
+                |s, now| s.take_heartbeat(now),
+                now_us,
+            );
+        }
+        // Streams.
+        for id in StreamId::ALL {
+            let mut due_count = 0;
+            for ep in self.endpoints.values() {
+                due_count += usize::from(ep.schedule.is_due(id, now_us));
+            }
+            if due_count == 0 {
+                continue;
+            }
+            let Some(msg) = self.stream_message(id, now_us) else {
+                // Nothing to send yet (e.g. no home): keep the schedule moving.
+                let rates = self.rates;
+                for ep in self.endpoints.values_mut() {
+                    ep.schedule.take_due(id, &rates, now_us);
+                }
+                continue;
+            };
+            let rates = self.rates;
+            self.emit(
+                due_count == all_count,
+                out,
+                msg,
+                |s, now| s.take_due(id, &rates, now),
+                now_us,
+            );
+        }
+        self.next_poll_us = self
+            .endpoints
+            .values()
+            .map(|e| e.schedule.next_due())
+            .fold(self.missions.next_deadline_us(), u64::min);
+        if !self.pending_text.is_empty() {
+            self.next_poll_us = now_us;
+        }
+    }
+
+    /// Send `msg` to every endpoint for which `take` says it is due: once to all if every
+    /// endpoint is due, else once per due endpoint.
+    fn emit(
+        &mut self,
+        all_due: bool,
+        out: &mut Vec<Outgoing>,
+        msg: MavMessage,
+        mut take: impl FnMut(&mut streams::EndpointSchedule, u64) -> bool,
+        now_us: u64,
+    ) {
+        if all_due {
+            for ep in self.endpoints.values_mut() {
+                take(&mut ep.schedule, now_us);
+            }
+            out.push(Outgoing {
+                dest: Dest::All,
+                msg,
+            });
+        } else {
+            for (&id, ep) in self.endpoints.iter_mut() {
+                if take(&mut ep.schedule, now_us) {
+                    out.push(Outgoing {
+                        dest: Dest::Only(id),
+                        msg: msg.clone(),
+                    });
+                }
+            }
+        }
+    }
+
+    /// When [`Vehicle::poll`] next has something to send, µs.
+    pub fn next_poll_us(&self) -> u64 {
+        self.next_poll_us
+    }
+
+    /// What to ask the head for: Manual and no actuators until the selector (next issue).
+    pub fn head_request(&self) -> VehicleRequest {
+        VehicleRequest::default()
+    }
+
+    /// The HEARTBEAT as of now.
+    pub fn heartbeat(&self) -> MavMessage {
+        use dialect::MavModeFlag as F;
+        let auto = self.state.is_some_and(|s| s.selector.auto_active);
+        let mut base_mode = F::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
+        base_mode |= if auto {
+            F::MAV_MODE_FLAG_AUTO_ENABLED | F::MAV_MODE_FLAG_STABILIZE_ENABLED
+        } else {
+            F::MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+        };
+        if self.armed {
+            base_mode |= F::MAV_MODE_FLAG_SAFETY_ARMED;
+        }
+        let system_status = if self.state.is_none() {
+            dialect::MavState::MAV_STATE_BOOT
+        } else if !self.head_link_up {
+            dialect::MavState::MAV_STATE_CRITICAL
+        } else if self.armed {
+            dialect::MavState::MAV_STATE_ACTIVE
+        } else {
+            dialect::MavState::MAV_STATE_STANDBY
+        };
+        MavMessage::HEARTBEAT(dialect::HEARTBEAT_DATA {
+            custom_mode: if auto { MODE_AUTO } else { MODE_MANUAL },
+            mavtype: dialect::MavType::MAV_TYPE_FIXED_WING,
+            autopilot: dialect::MavAutopilot::MAV_AUTOPILOT_GENERIC,
+            base_mode,
+            system_status,
+            mavlink_version: 3,
+        })
+    }
+
+    /// The message of stream `id` as of now (`None` if it has nothing to say yet).
+    pub fn stream_message(&self, id: StreamId, now_us: u64) -> Option<MavMessage> {
+        let ctx = telemetry::Context {
+            state: self.state.as_ref(),
+            home: self.home.as_ref(),
+            armed: self.armed,
+            now_us,
+            batt_v_empty: self.params.value(params::BATT_V_EMPTY).unwrap_or(0.0),
+            batt_v_full: self.params.value(params::BATT_V_FULL).unwrap_or(0.0),
+            throttle_channel: self.params.value(params::THR_CHAN).unwrap_or(3.0) as usize,
+            throttle_range_us: {
+                let ch = self.params.value(params::THR_CHAN).unwrap_or(3.0) as usize;
+                let (lo, hi) = params::actuator_range_names(ch);
+                (
+                    self.params.value(lo).unwrap_or(1000.0),
+                    self.params.value(hi).unwrap_or(2000.0),
+                )
+            },
+            mission_current: self.missions.current(),
+            mission_count: self.missions.items(mission::MissionKind::Mission).len() as u16,
+        };
+        telemetry::build(id, &ctx)
+    }
+
+    fn set_endpoint_rate(
+        &mut self,
+        endpoint: EndpointId,
+        id: StreamId,
+        rate: streams::RateOverride,
+        now_us: u64,
+    ) {
+        if let Some(ep) = self.endpoints.get_mut(&endpoint) {
+            ep.schedule.set_override(id, rate, &self.rates, now_us);
+            self.next_poll_us = self.next_poll_us.min(ep.schedule.next_due());
+        }
+    }
+
+    fn param_value(&self, index: usize) -> MavMessage {
+        let p = self.params.get(index).expect("index below count");
+        MavMessage::PARAM_VALUE(dialect::PARAM_VALUE_DATA {
+            param_value: p.value,
+            param_count: self.params.count() as u16,
+            param_index: index as u16,
+            param_id: p.name.into(),
+            param_type: dialect::MavParamType::MAV_PARAM_TYPE_REAL32,
+        })
+    }
+
+    fn handle_param_set(
+        &mut self,
+        s: &dialect::PARAM_SET_DATA,
+        now_us: u64,
+        out: &mut Vec<Outgoing>,
+    ) {
+        let name = param_name(&s.param_id);
+        match self.params.set(name, s.param_value) {
+            Ok(index) => {
+                if let Some(id) = StreamId::ALL.into_iter().find(|id| id.param_name() == name) {
+                    self.rates.set(id, s.param_value);
+                    for ep in self.endpoints.values_mut() {
+                        ep.schedule.rephase(id, &self.rates, now_us);
+                    }
+                    self.next_poll_us = self.next_poll_us.min(now_us);
+                }
+                if let Err(e) = self.params.save() {
+                    tracing::error!("{e}");
+                    out.push(self.statustext_to(
+                        Dest::All,
+                        dialect::MavSeverity::MAV_SEVERITY_ERROR,
+                        "Parameter file write failed",
+                    ));
+                }
+                // Every endpoint hears of the change (the spec: the value is broadcast).
+                out.push(Outgoing {
+                    dest: Dest::All,
+                    msg: self.param_value(index),
+                });
+            }
+            Err(params::ParamSetError::OutOfRange { .. }) => {
+                // Not applied: echo the current value so the client sees it did not take.
+                if let Some(index) = self.params.index_of(name) {
+                    out.push(Outgoing {
+                        dest: Dest::All,
+                        msg: self.param_value(index),
+                    });
+                }
+            }
+            Err(params::ParamSetError::Unknown(_)) => {}
+        }
+    }
+
+    fn statustext_to(&self, dest: Dest, severity: dialect::MavSeverity, text: &str) -> Outgoing {
+        Outgoing {
+            dest,
+            msg: telemetry::statustext(severity, text),
+        }
+    }
+
+    /// What a mode request (ArduPlane `custom_mode`) gets: MANUAL is accepted (the head is
+    /// in Manual until the selector arrives), AUTO and others denied with a reason.
+    fn mode_request(&self, custom_mode: u32) -> (dialect::MavResult, Option<String>) {
+        match custom_mode {
+            MODE_MANUAL => (dialect::MavResult::MAV_RESULT_ACCEPTED, None),
+            MODE_AUTO => (
+                dialect::MavResult::MAV_RESULT_DENIED,
+                Some("AUTO denied: no mode selector yet".to_string()),
+            ),
+            other => (
+                dialect::MavResult::MAV_RESULT_DENIED,
+                Some(format!("Mode {other} unknown: MANUAL 0, AUTO 10")),
+            ),
+        }
+    }
+
+    fn handle_command(
+        &mut self,
+        from: EndpointId,
+        header: &MavHeader,
+        cmd: &commands::Command,
+        now_us: u64,
+        out: &mut Vec<Outgoing>,
+    ) {
+        commands::handle(self, from, header, cmd, now_us, out);
+    }
+}
+
+/// A parameter name from a 16-byte MAVLink id (NUL-terminated unless 16 long).
+fn param_name(id: &mavlink::types::CharArray<16>) -> &str {
+    id.to_str().unwrap_or("")
+}

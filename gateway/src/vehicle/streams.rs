@@ -1,0 +1,410 @@
+//! Telemetry streams: which messages, at what rate, to which endpoint.
+//!
+//! Every stream has a default rate ([`StreamRates`], from the config and the `SR_*`
+//! parameters) and, per endpoint, an optional override set by `SET_MESSAGE_INTERVAL` or
+//! `REQUEST_DATA_STREAM` (ArduPilot's per-link rates: one client asking for 4 Hz does not
+//! slow another). Due times lie on a grid of multiples of the interval, so endpoints at the
+//! same rate fall due together and share one [`super::Dest::All`] message.
+
+use serde::Deserialize;
+
+/// The streamed messages.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum StreamId {
+    /// ATTITUDE (30).
+    Attitude,
+    /// ATTITUDE_QUATERNION (31).
+    AttitudeQuaternion,
+    /// GPS_RAW_INT (24).
+    GpsRawInt,
+    /// GLOBAL_POSITION_INT (33).
+    GlobalPositionInt,
+    /// RC_CHANNELS (65).
+    RcChannels,
+    /// SERVO_OUTPUT_RAW (36).
+    ServoOutputRaw,
+    /// ACTUATOR_OUTPUT_STATUS (375).
+    ActuatorOutputStatus,
+    /// SCALED_IMU (26).
+    ScaledImu,
+    /// RAW_IMU (27).
+    RawImu,
+    /// SCALED_PRESSURE (29): barometer and differential pressure.
+    ScaledPressure,
+    /// VFR_HUD (74).
+    VfrHud,
+    /// SYS_STATUS (1).
+    SysStatus,
+    /// SYSTEM_TIME (2).
+    SystemTime,
+    /// HOME_POSITION (242), once home is known.
+    HomePosition,
+    /// EXTENDED_SYS_STATE (245).
+    ExtendedSysState,
+    /// MISSION_CURRENT (42).
+    MissionCurrent,
+}
+
+impl StreamId {
+    /// Every stream, in the order of [`StreamId::index`].
+    pub const ALL: [StreamId; 16] = [
+        StreamId::Attitude,
+        StreamId::AttitudeQuaternion,
+        StreamId::GpsRawInt,
+        StreamId::GlobalPositionInt,
+        StreamId::RcChannels,
+        StreamId::ServoOutputRaw,
+        StreamId::ActuatorOutputStatus,
+        StreamId::ScaledImu,
+        StreamId::RawImu,
+        StreamId::ScaledPressure,
+        StreamId::VfrHud,
+        StreamId::SysStatus,
+        StreamId::SystemTime,
+        StreamId::HomePosition,
+        StreamId::ExtendedSysState,
+        StreamId::MissionCurrent,
+    ];
+
+    /// How many streams there are.
+    pub const COUNT: usize = Self::ALL.len();
+
+    /// Position in [`StreamId::ALL`].
+    pub fn index(self) -> usize {
+        self as usize
+    }
+
+    /// The MAVLink message id this stream sends.
+    pub fn message_id(self) -> u32 {
+        match self {
+            StreamId::Attitude => 30,
+            StreamId::AttitudeQuaternion => 31,
+            StreamId::GpsRawInt => 24,
+            StreamId::GlobalPositionInt => 33,
+            StreamId::RcChannels => 65,
+            StreamId::ServoOutputRaw => 36,
+            StreamId::ActuatorOutputStatus => 375,
+            StreamId::ScaledImu => 26,
+            StreamId::RawImu => 27,
+            StreamId::ScaledPressure => 29,
+            StreamId::VfrHud => 74,
+            StreamId::SysStatus => 1,
+            StreamId::SystemTime => 2,
+            StreamId::HomePosition => 242,
+            StreamId::ExtendedSysState => 245,
+            StreamId::MissionCurrent => 42,
+        }
+    }
+
+    /// The stream sending message `id`, if any.
+    pub fn from_message_id(id: u32) -> Option<StreamId> {
+        Self::ALL.into_iter().find(|s| s.message_id() == id)
+    }
+
+    /// The parameter holding this stream's default rate, Hz (≤ 16 characters).
+    pub fn param_name(self) -> &'static str {
+        match self {
+            StreamId::Attitude => "SR_ATT_HZ",
+            StreamId::AttitudeQuaternion => "SR_ATT_Q_HZ",
+            StreamId::GpsRawInt => "SR_GPS_RAW_HZ",
+            StreamId::GlobalPositionInt => "SR_GLOB_POS_HZ",
+            StreamId::RcChannels => "SR_RC_HZ",
+            StreamId::ServoOutputRaw => "SR_SERVO_HZ",
+            StreamId::ActuatorOutputStatus => "SR_ACT_OUT_HZ",
+            StreamId::ScaledImu => "SR_SCALED_IMU_HZ",
+            StreamId::RawImu => "SR_RAW_IMU_HZ",
+            StreamId::ScaledPressure => "SR_PRESSURE_HZ",
+            StreamId::VfrHud => "SR_VFR_HUD_HZ",
+            StreamId::SysStatus => "SR_SYS_STATUS_HZ",
+            StreamId::SystemTime => "SR_SYS_TIME_HZ",
+            StreamId::HomePosition => "SR_HOME_HZ",
+            StreamId::ExtendedSysState => "SR_EXT_STATE_HZ",
+            StreamId::MissionCurrent => "SR_MIS_CUR_HZ",
+        }
+    }
+
+    /// The streams of ArduPilot's `REQUEST_DATA_STREAM` group `stream_id`
+    /// (`MAV_DATA_STREAM_*`; 0 = all). Unknown groups have no streams.
+    pub fn group(stream_id: u8) -> &'static [StreamId] {
+        match stream_id {
+            0 => &StreamId::ALL,
+            // RAW_SENSORS
+            1 => &[
+                StreamId::RawImu,
+                StreamId::ScaledImu,
+                StreamId::ScaledPressure,
+            ],
+            // EXTENDED_STATUS
+            2 => &[
+                StreamId::SysStatus,
+                StreamId::GpsRawInt,
+                StreamId::MissionCurrent,
+                StreamId::SystemTime,
+                StreamId::ExtendedSysState,
+            ],
+            // RC_CHANNELS
+            3 => &[
+                StreamId::RcChannels,
+                StreamId::ServoOutputRaw,
+                StreamId::ActuatorOutputStatus,
+            ],
+            // POSITION
+            6 => &[StreamId::GlobalPositionInt],
+            // EXTRA1
+            10 => &[StreamId::Attitude],
+            // EXTRA2
+            11 => &[StreamId::VfrHud],
+            // EXTRA3
+            12 => &[StreamId::AttitudeQuaternion, StreamId::HomePosition],
+            _ => &[],
+        }
+    }
+}
+
+/// Default rate of every stream, Hz (0 = off). Deserialised from the `[vehicle.streams]`
+/// table of the config; missing keys keep their defaults.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct StreamRates {
+    /// ATTITUDE.
+    pub attitude: f32,
+    /// ATTITUDE_QUATERNION.
+    pub attitude_quaternion: f32,
+    /// GPS_RAW_INT.
+    pub gps_raw_int: f32,
+    /// GLOBAL_POSITION_INT.
+    pub global_position_int: f32,
+    /// RC_CHANNELS.
+    pub rc_channels: f32,
+    /// SERVO_OUTPUT_RAW.
+    pub servo_output_raw: f32,
+    /// ACTUATOR_OUTPUT_STATUS.
+    pub actuator_output_status: f32,
+    /// SCALED_IMU.
+    pub scaled_imu: f32,
+    /// RAW_IMU.
+    pub raw_imu: f32,
+    /// SCALED_PRESSURE.
+    pub scaled_pressure: f32,
+    /// VFR_HUD.
+    pub vfr_hud: f32,
+    /// SYS_STATUS.
+    pub sys_status: f32,
+    /// SYSTEM_TIME.
+    pub system_time: f32,
+    /// HOME_POSITION (sent only once home is known).
+    pub home_position: f32,
+    /// EXTENDED_SYS_STATE.
+    pub extended_sys_state: f32,
+    /// MISSION_CURRENT.
+    pub mission_current: f32,
+}
+
+impl Default for StreamRates {
+    fn default() -> Self {
+        StreamRates {
+            attitude: 50.0,
+            attitude_quaternion: 10.0,
+            gps_raw_int: 5.0,
+            global_position_int: 5.0,
+            rc_channels: 5.0,
+            servo_output_raw: 5.0,
+            actuator_output_status: 5.0,
+            scaled_imu: 10.0,
+            raw_imu: 10.0,
+            scaled_pressure: 5.0,
+            vfr_hud: 10.0,
+            sys_status: 1.0,
+            system_time: 1.0,
+            home_position: 0.5,
+            extended_sys_state: 1.0,
+            mission_current: 1.0,
+        }
+    }
+}
+
+impl StreamRates {
+    /// The rate of one stream, Hz.
+    pub fn get(&self, id: StreamId) -> f32 {
+        match id {
+            StreamId::Attitude => self.attitude,
+            StreamId::AttitudeQuaternion => self.attitude_quaternion,
+            StreamId::GpsRawInt => self.gps_raw_int,
+            StreamId::GlobalPositionInt => self.global_position_int,
+            StreamId::RcChannels => self.rc_channels,
+            StreamId::ServoOutputRaw => self.servo_output_raw,
+            StreamId::ActuatorOutputStatus => self.actuator_output_status,
+            StreamId::ScaledImu => self.scaled_imu,
+            StreamId::RawImu => self.raw_imu,
+            StreamId::ScaledPressure => self.scaled_pressure,
+            StreamId::VfrHud => self.vfr_hud,
+            StreamId::SysStatus => self.sys_status,
+            StreamId::SystemTime => self.system_time,
+            StreamId::HomePosition => self.home_position,
+            StreamId::ExtendedSysState => self.extended_sys_state,
+            StreamId::MissionCurrent => self.mission_current,
+        }
+    }
+
+    /// Set the rate of one stream, Hz.
+    pub fn set(&mut self, id: StreamId, hz: f32) {
+        let slot = match id {
+            StreamId::Attitude => &mut self.attitude,
+            StreamId::AttitudeQuaternion => &mut self.attitude_quaternion,
+            StreamId::GpsRawInt => &mut self.gps_raw_int,
+            StreamId::GlobalPositionInt => &mut self.global_position_int,
+            StreamId::RcChannels => &mut self.rc_channels,
+            StreamId::ServoOutputRaw => &mut self.servo_output_raw,
+            StreamId::ActuatorOutputStatus => &mut self.actuator_output_status,
+            StreamId::ScaledImu => &mut self.scaled_imu,
+            StreamId::RawImu => &mut self.raw_imu,
+            StreamId::ScaledPressure => &mut self.scaled_pressure,
+            StreamId::VfrHud => &mut self.vfr_hud,
+            StreamId::SysStatus => &mut self.sys_status,
+            StreamId::SystemTime => &mut self.system_time,
+            StreamId::HomePosition => &mut self.home_position,
+            StreamId::ExtendedSysState => &mut self.extended_sys_state,
+            StreamId::MissionCurrent => &mut self.mission_current,
+        };
+        *slot = hz;
+    }
+}
+
+/// The highest rate a stream may run at, Hz (the head's frame rate).
+pub const MAX_RATE_HZ: f32 = 50.0;
+
+/// Interval for a rate in Hz, µs; `None` for a rate that is off (≤ 0 or not finite).
+pub fn interval_us(hz: f32) -> Option<u64> {
+    if hz.is_finite() && hz > 0.0 {
+        let hz = hz.min(MAX_RATE_HZ);
+        Some((1e6 / f64::from(hz)).round() as u64)
+    } else {
+        None
+    }
+}
+
+/// One endpoint's override for one stream.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum RateOverride {
+    /// Use the default rate.
+    #[default]
+    Default,
+    /// Off for this endpoint.
+    Disabled,
+    /// This interval, µs.
+    IntervalUs(u64),
+}
+
+/// One endpoint's schedule: per stream its override and next due time.
+#[derive(Debug, Clone)]
+pub struct EndpointSchedule {
+    overrides: [RateOverride; StreamId::COUNT],
+    next_due_us: [u64; StreamId::COUNT],
+    next_heartbeat_us: u64,
+}
+
+/// The heartbeat interval, µs (1 Hz, fixed).
+pub const HEARTBEAT_INTERVAL_US: u64 = 1_000_000;
+
+/// The first grid point strictly after `now_us` for `interval_us`.
+fn next_on_grid(now_us: u64, interval_us: u64) -> u64 {
+    (now_us / interval_us + 1) * interval_us
+}
+
+impl EndpointSchedule {
+    /// A new endpoint at `now_us`: heartbeat at once, streams from their next grid point on.
+    pub fn new(now_us: u64, defaults: &StreamRates) -> Self {
+        let mut schedule = EndpointSchedule {
+            overrides: [RateOverride::Default; StreamId::COUNT],
+            next_due_us: [u64::MAX; StreamId::COUNT],
+            next_heartbeat_us: now_us,
+        };
+        for id in StreamId::ALL {
+            schedule.rephase(id, defaults, now_us);
+        }
+        schedule
+    }
+
+    /// This endpoint's override for `id`.
+    pub fn override_for(&self, id: StreamId) -> RateOverride {
+        self.overrides[id.index()]
+    }
+
+    /// Set this endpoint's override for `id`; the stream restarts on its grid after `now_us`.
+    pub fn set_override(
+        &mut self,
+        id: StreamId,
+        rate: RateOverride,
+        defaults: &StreamRates,
+        now_us: u64,
+    ) {
+        self.overrides[id.index()] = rate;
+        self.rephase(id, defaults, now_us);
+    }
+
+    /// Put `id` back on the grid of its current interval (after a rate change).
+    pub fn rephase(&mut self, id: StreamId, defaults: &StreamRates, now_us: u64) {
+        self.next_due_us[id.index()] = match self.interval_for(id, defaults) {
+            Some(interval) => next_on_grid(now_us, interval),
+            None => u64::MAX,
+        };
+    }
+
+    /// The effective interval of `id` for this endpoint, µs (`None` = off).
+    pub fn interval_for(&self, id: StreamId, defaults: &StreamRates) -> Option<u64> {
+        match self.overrides[id.index()] {
+            RateOverride::Default => interval_us(defaults.get(id)),
+            RateOverride::Disabled => None,
+            RateOverride::IntervalUs(us) => Some(us.max(MIN_INTERVAL_US)),
+        }
+    }
+
+    /// Whether `id` is due at `now_us`; if so, advance it to its next grid point.
+    pub fn take_due(&mut self, id: StreamId, defaults: &StreamRates, now_us: u64) -> bool {
+        let i = id.index();
+        if now_us < self.next_due_us[i] {
+            return false;
+        }
+        match self.interval_for(id, defaults) {
+            Some(interval) => {
+                self.next_due_us[i] = next_on_grid(now_us, interval);
+                true
+            }
+            None => {
+                self.next_due_us[i] = u64::MAX;
+                false
+            }
+        }
+    }
+
+    /// Whether `id` is due at `now_us` (without advancing it).
+    pub fn is_due(&self, id: StreamId, now_us: u64) -> bool {
+        now_us >= self.next_due_us[id.index()]
+    }
+
+    /// Whether the heartbeat is due at `now_us` (without advancing it).
+    pub fn heartbeat_due(&self, now_us: u64) -> bool {
+        now_us >= self.next_heartbeat_us
+    }
+
+    /// Whether the heartbeat is due; if so, schedule the next one.
+    pub fn take_heartbeat(&mut self, now_us: u64) -> bool {
+        if now_us >= self.next_heartbeat_us {
+            self.next_heartbeat_us = next_on_grid(now_us, HEARTBEAT_INTERVAL_US);
+            true
+        } else {
+            false
+        }
+    }
+
+    /// The earliest time anything of this endpoint falls due, µs.
+    pub fn next_due(&self) -> u64 {
+        self.next_due_us
+            .iter()
+            .copied()
+            .fold(self.next_heartbeat_us, u64::min)
+    }
+}
+
+/// The shortest interval a stream may run at, µs ([`MAX_RATE_HZ`]).
+pub const MIN_INTERVAL_US: u64 = 20_000;

@@ -1,0 +1,534 @@
+//! From [`VehicleState`] to MAVLink messages. Building a message allocates nothing.
+
+use mavlink::dialects::development::{self as dialect, MavMessage, MavSysStatusSensor as Sensor};
+
+use crate::state::{GpsFixType, VehicleState};
+use links::frame::SensorBits;
+
+use super::streams::StreamId;
+
+/// Standard gravity, m/s² (SCALED_IMU reports acceleration in milli-g).
+const G_M_S2: f64 = 9.80665;
+
+/// Home: the first good (3-D) GPS fix.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Home {
+    /// Latitude, degrees.
+    pub lat_deg: f64,
+    /// Longitude, degrees.
+    pub lon_deg: f64,
+    /// Altitude above mean sea level, m.
+    pub alt_msl_m: f64,
+    /// UTC time of the fix, µs since the Unix epoch, when known.
+    pub unix_time_us: Option<u64>,
+}
+
+impl Home {
+    /// Home at the position of `state`'s GPS solution.
+    pub fn from_state(state: &VehicleState) -> Self {
+        Home {
+            lat_deg: state.gps.lat_deg,
+            lon_deg: state.gps.lon_deg,
+            alt_msl_m: state.gps.alt_msl_m,
+            unix_time_us: state.gps.unix_time_us,
+        }
+    }
+}
+
+/// What a message builder may look at.
+#[derive(Debug, Clone, Copy)]
+pub struct Context<'a> {
+    /// The latest snapshot (`None` before the first head frame).
+    pub state: Option<&'a VehicleState>,
+    /// Home, once known.
+    pub home: Option<&'a Home>,
+    /// Armed flag.
+    pub armed: bool,
+    /// Now, µs since start.
+    pub now_us: u64,
+    /// Processing battery voltage counted as empty, V.
+    pub batt_v_empty: f32,
+    /// … and as full, V.
+    pub batt_v_full: f32,
+    /// Throttle output channel, 1-based.
+    pub throttle_channel: usize,
+    /// Throttle channel's output range, µs (min, max).
+    pub throttle_range_us: (f32, f32),
+    /// Current mission item.
+    pub mission_current: u16,
+    /// Mission items stored.
+    pub mission_count: u16,
+}
+
+impl Context<'_> {
+    fn time_boot_ms(&self) -> u32 {
+        (self.now_us / 1000) as u32
+    }
+}
+
+/// Every sensor the head has, as SYS_STATUS bits.
+pub fn head_sensors() -> Sensor {
+    Sensor::MAV_SYS_STATUS_SENSOR_3D_GYRO
+        | Sensor::MAV_SYS_STATUS_SENSOR_3D_ACCEL
+        | Sensor::MAV_SYS_STATUS_SENSOR_3D_MAG
+        | Sensor::MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+        | Sensor::MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE
+        | Sensor::MAV_SYS_STATUS_SENSOR_GPS
+        | Sensor::MAV_SYS_STATUS_SENSOR_RC_RECEIVER
+        | Sensor::MAV_SYS_STATUS_AHRS
+        | Sensor::MAV_SYS_STATUS_SENSOR_BATTERY
+}
+
+/// The healthy subset of [`head_sensors`] for `state`.
+pub fn healthy_sensors(state: &VehicleState) -> Sensor {
+    let ok = state.sensors_ok;
+    let fresh = |bit: u8| ok.has(bit) && !state.sensors_stale.has(bit);
+    let mut h = Sensor::empty();
+    let pairs = [
+        (SensorBits::GYRO, Sensor::MAV_SYS_STATUS_SENSOR_3D_GYRO),
+        (SensorBits::ACCEL, Sensor::MAV_SYS_STATUS_SENSOR_3D_ACCEL),
+        (SensorBits::MAG, Sensor::MAV_SYS_STATUS_SENSOR_3D_MAG),
+        (
+            SensorBits::BARO,
+            Sensor::MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE,
+        ),
+        (
+            SensorBits::DIFF_PRESSURE,
+            Sensor::MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE,
+        ),
+        (SensorBits::RC, Sensor::MAV_SYS_STATUS_SENSOR_RC_RECEIVER),
+        (SensorBits::ADC, Sensor::MAV_SYS_STATUS_SENSOR_BATTERY),
+    ];
+    for (bit, flag) in pairs {
+        if fresh(bit) {
+            h |= flag;
+        }
+    }
+    // The GPS is stale between its 5 Hz solutions: healthy is "working with a fix".
+    if ok.has(SensorBits::GPS) && matches!(state.gps.fix, GpsFixType::Fix3d | GpsFixType::Dgps) {
+        h |= Sensor::MAV_SYS_STATUS_SENSOR_GPS;
+    }
+    if state.attitude.healthy {
+        h |= Sensor::MAV_SYS_STATUS_AHRS;
+    }
+    h
+}
+
+/// Battery charge from its voltage, %, linear between empty and full; -1 if unknown.
+pub fn battery_remaining(voltage_v: f64, empty_v: f32, full_v: f32) -> i8 {
+    let (empty, full) = (f64::from(empty_v), f64::from(full_v));
+    if full.partial_cmp(&empty) != Some(std::cmp::Ordering::Greater)
+        || voltage_v.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater)
+    {
+        return -1;
+    }
+    (((voltage_v - empty) / (full - empty)).clamp(0.0, 1.0) * 100.0).round() as i8
+}
+
+/// The head link's loss rate, c% (frames rejected or missing over frames expected).
+pub fn drop_rate_comm(state: &VehicleState) -> u16 {
+    let link = &state.link;
+    let bad = link.frame_errors.saturating_add(link.frames_lost);
+    let total = link.frames_ok.saturating_add(bad);
+    bad.saturating_mul(10_000)
+        .checked_div(total)
+        .map_or(0, |r| r.min(10_000) as u16)
+}
+
+fn sys_status(ctx: &Context<'_>) -> MavMessage {
+    let present = head_sensors();
+    // Subsystems the vehicle does not have read healthy (MAVProxy prints "fence breach"
+    // while the geofence health bit is clear); present ones only when they are.
+    let health = match ctx.state {
+        Some(s) => Sensor::all().difference(present) | healthy_sensors(s),
+        None => Sensor::all().difference(present),
+    };
+    let health = health.difference(Sensor::MAV_SYS_STATUS_EXTENSION_USED);
+    let (voltage_battery, current_battery, battery_remaining, drop_rate_comm, errors_comm) =
+        match ctx.state {
+            Some(s) => (
+                (s.proc_battery.voltage_v * 1000.0)
+                    .round()
+                    .clamp(0.0, 65534.0) as u16,
+                (s.proc_battery.current_a * 100.0)
+                    .round()
+                    .clamp(-1.0, f64::from(i16::MAX)) as i16,
+                battery_remaining(s.proc_battery.voltage_v, ctx.batt_v_empty, ctx.batt_v_full),
+                drop_rate_comm(s),
+                s.link.frame_errors.min(u64::from(u16::MAX)) as u16,
+            ),
+            None => (u16::MAX, -1, -1, 0, 0),
+        };
+    MavMessage::SYS_STATUS(dialect::SYS_STATUS_DATA {
+        onboard_control_sensors_present: present,
+        onboard_control_sensors_enabled: present,
+        onboard_control_sensors_health: health,
+        load: 0,
+        voltage_battery,
+        current_battery,
+        drop_rate_comm,
+        errors_comm,
+        errors_count1: 0,
+        errors_count2: 0,
+        errors_count3: 0,
+        errors_count4: 0,
+        battery_remaining,
+        onboard_control_sensors_present_extended: dialect::MavSysStatusSensorExtended::empty(),
+        onboard_control_sensors_enabled_extended: dialect::MavSysStatusSensorExtended::empty(),
+        onboard_control_sensors_health_extended: dialect::MavSysStatusSensorExtended::empty(),
+    })
+}
+
+/// Heading, centidegrees 0–35999, from a yaw in radians.
+fn cdeg_0_360(rad: f64) -> u16 {
+    let deg = rad.to_degrees().rem_euclid(360.0);
+    ((deg * 100.0).round() as u32 % 36_000) as u16
+}
+
+fn sat_i16(x: f64) -> i16 {
+    x.round().clamp(f64::from(i16::MIN), f64::from(i16::MAX)) as i16
+}
+
+fn deg_e7(deg: f64) -> i32 {
+    (deg * 1e7)
+        .round()
+        .clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32
+}
+
+fn m_to_mm(m: f64) -> i32 {
+    (m * 1000.0)
+        .round()
+        .clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32
+}
+
+fn fix_type(fix: GpsFixType) -> dialect::GpsFixType {
+    match fix {
+        GpsFixType::NoGps => dialect::GpsFixType::GPS_FIX_TYPE_NO_GPS,
+        GpsFixType::NoFix => dialect::GpsFixType::GPS_FIX_TYPE_NO_FIX,
+        GpsFixType::Fix2d => dialect::GpsFixType::GPS_FIX_TYPE_2D_FIX,
+        GpsFixType::Fix3d => dialect::GpsFixType::GPS_FIX_TYPE_3D_FIX,
+        GpsFixType::Dgps => dialect::GpsFixType::GPS_FIX_TYPE_DGPS,
+    }
+}
+
+/// Whether the aircraft is flying: moving faster than a fixed-wing can taxi.
+pub fn in_air(state: &VehicleState) -> bool {
+    let gps_moving = matches!(state.gps.fix, GpsFixType::Fix3d | GpsFixType::Dgps)
+        && state.gps.speed_over_ground_m_s > IN_AIR_GROUNDSPEED_M_S;
+    gps_moving || state.air.airspeed_m_s > IN_AIR_AIRSPEED_M_S
+}
+
+/// Ground speed above which the aircraft counts as in the air, m/s.
+pub const IN_AIR_GROUNDSPEED_M_S: f64 = 6.0;
+/// Airspeed above which the aircraft counts as in the air, m/s.
+pub const IN_AIR_AIRSPEED_M_S: f64 = 8.0;
+
+/// The message of stream `id` (`None` if there is nothing to report yet).
+pub fn build(id: StreamId, ctx: &Context<'_>) -> Option<MavMessage> {
+    let time_boot_ms = ctx.time_boot_ms();
+    match id {
+        StreamId::SysStatus => return Some(sys_status(ctx)),
+        StreamId::SystemTime => {
+            return Some(MavMessage::SYSTEM_TIME(dialect::SYSTEM_TIME_DATA {
+                time_unix_usec: ctx.state.and_then(|s| s.gps.unix_time_us).unwrap_or(0),
+                time_boot_ms,
+            }));
+        }
+        StreamId::HomePosition => {
+            let home = ctx.home?;
+            return Some(MavMessage::HOME_POSITION(dialect::HOME_POSITION_DATA {
+                latitude: deg_e7(home.lat_deg),
+                longitude: deg_e7(home.lon_deg),
+                altitude: m_to_mm(home.alt_msl_m),
+                x: 0.0,
+                y: 0.0,
+                z: 0.0,
+                q: [1.0, 0.0, 0.0, 0.0],
+                approach_x: 0.0,
+                approach_y: 0.0,
+                approach_z: 0.0,
+                time_usec: home.unix_time_us.unwrap_or(0),
+            }));
+        }
+        StreamId::MissionCurrent => {
+            return Some(MavMessage::MISSION_CURRENT(dialect::MISSION_CURRENT_DATA {
+                seq: ctx.mission_current,
+                total: ctx.mission_count,
+                mission_state: if ctx.mission_count == 0 {
+                    dialect::MissionState::MISSION_STATE_NO_MISSION
+                } else {
+                    dialect::MissionState::MISSION_STATE_NOT_STARTED
+                },
+                mission_mode: 0,
+                mission_id: 0,
+                fence_id: 0,
+                rally_points_id: 0,
+            }));
+        }
+        StreamId::ExtendedSysState => {
+            let landed_state = match ctx.state {
+                None => dialect::MavLandedState::MAV_LANDED_STATE_UNDEFINED,
+                Some(s) if in_air(s) => dialect::MavLandedState::MAV_LANDED_STATE_IN_AIR,
+                Some(_) => dialect::MavLandedState::MAV_LANDED_STATE_ON_GROUND,
+            };
+            return Some(MavMessage::EXTENDED_SYS_STATE(
+                dialect::EXTENDED_SYS_STATE_DATA {
+                    vtol_state: dialect::MavVtolState::MAV_VTOL_STATE_UNDEFINED,
+                    landed_state,
+                },
+            ));
+        }
+        _ => {}
+    }
+    let s = ctx.state?;
+    let att = &s.attitude;
+    let rate = att.rate_body_rad_s;
+    Some(match id {
+        StreamId::Attitude => MavMessage::ATTITUDE(dialect::ATTITUDE_DATA {
+            time_boot_ms,
+            roll: att.euler.roll_rad as f32,
+            pitch: att.euler.pitch_rad as f32,
+            yaw: att.euler.yaw_rad as f32,
+            rollspeed: rate.x as f32,
+            pitchspeed: rate.y as f32,
+            yawspeed: rate.z as f32,
+        }),
+        StreamId::AttitudeQuaternion => {
+            let q = att.quaternion.quaternion();
+            MavMessage::ATTITUDE_QUATERNION(dialect::ATTITUDE_QUATERNION_DATA {
+                time_boot_ms,
+                q1: q.w as f32,
+                q2: q.i as f32,
+                q3: q.j as f32,
+                q4: q.k as f32,
+                rollspeed: rate.x as f32,
+                pitchspeed: rate.y as f32,
+                yawspeed: rate.z as f32,
+                repr_offset_q: [0.0; 4],
+            })
+        }
+        StreamId::GpsRawInt => {
+            let g = &s.gps;
+            let has_fix = !matches!(g.fix, GpsFixType::NoGps | GpsFixType::NoFix);
+            MavMessage::GPS_RAW_INT(dialect::GPS_RAW_INT_DATA {
+                time_usec: g.unix_time_us.unwrap_or(ctx.now_us),
+                fix_type: fix_type(g.fix),
+                lat: if has_fix { deg_e7(g.lat_deg) } else { 0 },
+                lon: if has_fix { deg_e7(g.lon_deg) } else { 0 },
+                alt: if has_fix { m_to_mm(g.alt_msl_m) } else { 0 },
+                eph: g
+                    .hdop
+                    .map_or(u16::MAX, |h| (h * 100.0).round().clamp(0.0, 65534.0) as u16),
+                epv: u16::MAX,
+                vel: if has_fix {
+                    (g.speed_over_ground_m_s * 100.0)
+                        .round()
+                        .clamp(0.0, 65534.0) as u16
+                } else {
+                    u16::MAX
+                },
+                cog: if has_fix {
+                    cdeg_0_360(g.course_rad)
+                } else {
+                    u16::MAX
+                },
+                satellites_visible: if g.fix == GpsFixType::NoGps {
+                    u8::MAX
+                } else {
+                    g.satellites
+                },
+                alt_ellipsoid: 0,
+                h_acc: 0,
+                v_acc: 0,
+                vel_acc: 0,
+                hdg_acc: 0,
+                yaw: 0,
+            })
+        }
+        StreamId::GlobalPositionInt => {
+            let g = &s.gps;
+            let has_fix = !matches!(g.fix, GpsFixType::NoGps | GpsFixType::NoFix);
+            let relative_m = ctx.home.map_or(0.0, |h| g.alt_msl_m - h.alt_msl_m);
+            MavMessage::GLOBAL_POSITION_INT(dialect::GLOBAL_POSITION_INT_DATA {
+                time_boot_ms,
+                lat: if has_fix { deg_e7(g.lat_deg) } else { 0 },
+                lon: if has_fix { deg_e7(g.lon_deg) } else { 0 },
+                alt: if has_fix { m_to_mm(g.alt_msl_m) } else { 0 },
+                relative_alt: if has_fix { m_to_mm(relative_m) } else { 0 },
+                vx: sat_i16(g.vel_ned_m_s.x * 100.0),
+                vy: sat_i16(g.vel_ned_m_s.y * 100.0),
+                vz: sat_i16(g.vel_ned_m_s.z * 100.0),
+                hdg: if att.healthy {
+                    cdeg_0_360(att.euler.yaw_rad)
+                } else {
+                    u16::MAX
+                },
+            })
+        }
+        StreamId::RcChannels => {
+            let any = s.rc_in_us.iter().any(Option::is_some);
+            let ch = |i: usize| {
+                if any {
+                    s.rc_in_us[i].unwrap_or(0)
+                } else {
+                    u16::MAX
+                }
+            };
+            let u = u16::MAX;
+            MavMessage::RC_CHANNELS(dialect::RC_CHANNELS_DATA {
+                time_boot_ms,
+                chancount: if any { s.rc_in_us.len() as u8 } else { 0 },
+                chan1_raw: ch(0),
+                chan2_raw: ch(1),
+                chan3_raw: ch(2),
+                chan4_raw: ch(3),
+                chan5_raw: u,
+                chan6_raw: u,
+                chan7_raw: u,
+                chan8_raw: u,
+                chan9_raw: u,
+                chan10_raw: u,
+                chan11_raw: u,
+                chan12_raw: u,
+                chan13_raw: u,
+                chan14_raw: u,
+                chan15_raw: u,
+                chan16_raw: u,
+                chan17_raw: u,
+                chan18_raw: u,
+                // No receiver signal strength on the head: the share of channels with
+                // pulses (100 all, 0 none) when the receiver is silent on some.
+                rssi: rc_rssi(&s.rc_in_us),
+            })
+        }
+        StreamId::ServoOutputRaw => {
+            let o = s.servo_out_us;
+            MavMessage::SERVO_OUTPUT_RAW(dialect::SERVO_OUTPUT_RAW_DATA {
+                time_usec: ctx.now_us as u32,
+                port: 0,
+                servo1_raw: o[0],
+                servo2_raw: o[1],
+                servo3_raw: o[2],
+                servo4_raw: o[3],
+                servo5_raw: o[4],
+                servo6_raw: o[5],
+                servo7_raw: o[6],
+                servo8_raw: o[7],
+                servo9_raw: 0,
+                servo10_raw: 0,
+                servo11_raw: 0,
+                servo12_raw: 0,
+                servo13_raw: 0,
+                servo14_raw: 0,
+                servo15_raw: 0,
+                servo16_raw: 0,
+            })
+        }
+        StreamId::ActuatorOutputStatus => {
+            let mut actuator = [0.0f32; 32];
+            for (a, &us) in actuator.iter_mut().zip(s.servo_out_us.iter()) {
+                *a = f32::from(us);
+            }
+            MavMessage::ACTUATOR_OUTPUT_STATUS(dialect::ACTUATOR_OUTPUT_STATUS_DATA {
+                time_usec: ctx.now_us,
+                active: s.servo_out_us.len() as u32,
+                actuator,
+            })
+        }
+        StreamId::ScaledImu => {
+            let a = s.imu.accel_m_s2 / G_M_S2 * 1000.0;
+            let w = s.imu.gyro_rad_s * 1000.0;
+            // 1 µT = 10 mgauss.
+            let m = s.imu.mag_ut.map(|m| m * 10.0);
+            MavMessage::SCALED_IMU(dialect::SCALED_IMU_DATA {
+                time_boot_ms,
+                xacc: sat_i16(a.x),
+                yacc: sat_i16(a.y),
+                zacc: sat_i16(a.z),
+                xgyro: sat_i16(w.x),
+                ygyro: sat_i16(w.y),
+                zgyro: sat_i16(w.z),
+                xmag: m.map_or(0, |m| sat_i16(m.x)),
+                ymag: m.map_or(0, |m| sat_i16(m.y)),
+                zmag: m.map_or(0, |m| sat_i16(m.z)),
+                temperature: 0,
+            })
+        }
+        StreamId::RawImu => {
+            let i = &s.imu;
+            MavMessage::RAW_IMU(dialect::RAW_IMU_DATA {
+                time_usec: ctx.now_us,
+                xacc: i.accel_counts[0],
+                yacc: i.accel_counts[1],
+                zacc: i.accel_counts[2],
+                xgyro: i.gyro_counts[0],
+                ygyro: i.gyro_counts[1],
+                zgyro: i.gyro_counts[2],
+                xmag: i.mag_counts[0],
+                ymag: i.mag_counts[1],
+                zmag: i.mag_counts[2],
+                id: 0,
+                temperature: 0,
+            })
+        }
+        StreamId::ScaledPressure => MavMessage::SCALED_PRESSURE(dialect::SCALED_PRESSURE_DATA {
+            time_boot_ms,
+            press_abs: (s.air.static_pressure_pa / 100.0) as f32,
+            press_diff: (s.air.diff_pressure_pa / 100.0) as f32,
+            temperature: sat_i16(s.air.temperature_c * 100.0),
+            temperature_press_diff: 0,
+        }),
+        StreamId::VfrHud => {
+            let thr = ctx
+                .throttle_channel
+                .checked_sub(1)
+                .and_then(|i| s.servo_out_us.get(i))
+                .map_or(0, |&us| {
+                    let (lo, hi) = ctx.throttle_range_us;
+                    if hi > lo {
+                        (((f32::from(us) - lo) / (hi - lo)).clamp(0.0, 1.0) * 100.0).round() as u16
+                    } else {
+                        0
+                    }
+                });
+            MavMessage::VFR_HUD(dialect::VFR_HUD_DATA {
+                airspeed: s.air.airspeed_m_s as f32,
+                groundspeed: s.gps.speed_over_ground_m_s as f32,
+                heading: (cdeg_0_360(att.euler.yaw_rad) / 100) as i16,
+                throttle: thr,
+                alt: s.air.baro_altitude_m as f32,
+                climb: (-s.gps.vel_ned_m_s.z) as f32,
+            })
+        }
+        StreamId::SysStatus
+        | StreamId::SystemTime
+        | StreamId::HomePosition
+        | StreamId::MissionCurrent
+        | StreamId::ExtendedSysState => unreachable!("handled above"),
+    })
+}
+
+/// RC_CHANNELS rssi: 255 (unknown) while every channel has pulses, otherwise the share of
+/// channels with pulses, %.
+pub fn rc_rssi(rc_in_us: &[Option<u16>]) -> u8 {
+    let n = rc_in_us.iter().filter(|c| c.is_some()).count();
+    if n == rc_in_us.len() {
+        u8::MAX
+    } else {
+        (n * 100 / rc_in_us.len().max(1)) as u8
+    }
+}
+
+/// A STATUSTEXT, cut to its 50 bytes on a character boundary.
+pub fn statustext(severity: dialect::MavSeverity, text: &str) -> MavMessage {
+    let mut end = text.len().min(50);
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
+    MavMessage::STATUSTEXT(dialect::STATUSTEXT_DATA {
+        severity,
+        text: text[..end].into(),
+        id: 0,
+        chunk_seq: 0,
+    })
+}
