@@ -312,7 +312,8 @@ fn next_on_grid(now_us: u64, interval_us: u64) -> u64 {
 }
 
 impl EndpointSchedule {
-    /// A new endpoint at `now_us`: heartbeat at once, streams from their next grid point on.
+    /// A new endpoint at `now_us`: heartbeat at once, streams from their first grid point at
+    /// or after `now_us` on.
     pub fn new(now_us: u64, defaults: &StreamRates) -> Self {
         let mut schedule = EndpointSchedule {
             overrides: [RateOverride::Default; StreamId::COUNT],
@@ -342,10 +343,11 @@ impl EndpointSchedule {
         self.rephase(id, defaults, now_us);
     }
 
-    /// Put `id` back on the grid of its current interval (after a rate change).
+    /// Put `id` back on the grid of its current interval, from the first point at or after
+    /// `now_us` (after a rate change).
     pub fn rephase(&mut self, id: StreamId, defaults: &StreamRates, now_us: u64) {
         self.next_due_us[id.index()] = match self.interval_for(id, defaults) {
-            Some(interval) => next_on_grid(now_us, interval),
+            Some(interval) => now_us.div_ceil(interval) * interval,
             None => u64::MAX,
         };
     }

@@ -1,0 +1,294 @@
+//! Stream scheduling over simulated time, per endpoint.
+#![allow(deprecated)]
+
+mod vehicle_support;
+
+use gateway::vehicle::{Dest, StreamId};
+use mavlink::dialects::development::{self as dialect, MavCmd, MavMessage, MavResult};
+use vehicle_support::*;
+
+const ATTITUDE: u32 = 30;
+const GPS_RAW_INT: u32 = 24;
+const HEARTBEAT: u32 = 0;
+const VFR_HUD: u32 = 74;
+const SECOND: u64 = 1_000_000;
+
+#[test]
+fn default_rates_over_ten_seconds() {
+    let mut v = vehicle();
+    v.endpoint_added(A, 0);
+    v.update_state(&flying_state(0));
+    let sent = run(&mut v, 0, 10 * SECOND - 1);
+    // 50 Hz ATTITUDE, 5 Hz GPS, 10 Hz VFR_HUD, 1 Hz heartbeat, for 10 s.
+    assert_eq!(count_for(&sent, A, ATTITUDE), 500);
+    assert_eq!(count_for(&sent, A, GPS_RAW_INT), 50);
+    assert_eq!(count_for(&sent, A, VFR_HUD), 100);
+    assert_eq!(count_for(&sent, A, HEARTBEAT), 10);
+    // The first heartbeat goes out at once.
+    let first_hb = sent
+        .iter()
+        .find(|(_, o)| matches!(o.msg, MavMessage::HEARTBEAT(_)))
+        .unwrap();
+    assert_eq!(first_hb.0, 0);
+    // The home fix is announced.
+    assert!(sent.iter().any(|(t, o)| *t == 0
+        && matches!(&o.msg, MavMessage::STATUSTEXT(s) if s.text.to_str().unwrap().starts_with("Home set"))));
+}
+
+#[test]
+fn every_stream_is_sent_at_its_configured_rate() {
+    let mut v = vehicle();
+    v.endpoint_added(A, 0);
+    v.update_state(&flying_state(0));
+    let sent = run(&mut v, 0, 20 * SECOND - 1);
+    for id in StreamId::ALL {
+        let hz = v.stream_rates().get(id);
+        let expected = (hz * 20.0).round() as usize;
+        assert_eq!(
+            count_for(&sent, A, id.message_id()),
+            expected,
+            "{id:?} at {hz} Hz"
+        );
+    }
+}
+
+#[test]
+fn two_endpoints_at_different_attitude_rates() {
+    let mut v = vehicle();
+    v.update_state(&flying_state(0));
+    v.endpoint_added(A, 0);
+    v.endpoint_added(B, 0);
+    // B asks for ATTITUDE at 4 Hz (250 000 µs); A keeps the 50 Hz default.
+    let out = send(
+        &mut v,
+        B,
+        command_long(
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            [ATTITUDE as f32, 250_000.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        ),
+        0,
+    );
+    let ack = &acks(&out)[0];
+    assert_eq!(ack.command, MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL);
+    assert_eq!(ack.result, MavResult::MAV_RESULT_ACCEPTED);
+    assert!(out.iter().all(|o| o.dest == Dest::Only(B)));
+
+    let sent = run(&mut v, 0, 10 * SECOND - 1);
+    assert_eq!(count_for(&sent, A, ATTITUDE), 500);
+    assert_eq!(count_for(&sent, B, ATTITUDE), 40);
+    // Other streams are unchanged for B.
+    assert_eq!(count_for(&sent, B, GPS_RAW_INT), 50);
+    assert_eq!(v.stream_interval_us(A, StreamId::Attitude), Some(20_000));
+    assert_eq!(v.stream_interval_us(B, StreamId::Attitude), Some(250_000));
+    // Shared streams go out once for both (Dest::All), not once per endpoint.
+    let gps_all = sent
+        .iter()
+        .filter(|(_, o)| o.dest == Dest::All && matches!(o.msg, MavMessage::GPS_RAW_INT(_)))
+        .count();
+    assert_eq!(gps_all, 50);
+}
+
+#[test]
+fn set_message_interval_disable_and_default() {
+    let mut v = vehicle();
+    v.update_state(&flying_state(0));
+    v.endpoint_added(A, 0);
+    v.endpoint_added(B, 0);
+    let disable = command_long(
+        MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        [ATTITUDE as f32, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    send(&mut v, A, disable, 0);
+    let sent = run(&mut v, 0, 2 * SECOND - 1);
+    assert_eq!(count_for(&sent, A, ATTITUDE), 0);
+    assert_eq!(count_for(&sent, B, ATTITUDE), 100);
+
+    let default = command_long(
+        MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        [ATTITUDE as f32, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    send(&mut v, A, default, 2 * SECOND - 1);
+    let sent = run(&mut v, 2 * SECOND, 4 * SECOND - 1);
+    assert_eq!(count_for(&sent, A, ATTITUDE), 100);
+
+    // GET_MESSAGE_INTERVAL reports per endpoint.
+    send(
+        &mut v,
+        B,
+        command_long(
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            [ATTITUDE as f32, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        ),
+        4 * SECOND,
+    );
+    let out = send(
+        &mut v,
+        B,
+        command_long(
+            MavCmd::MAV_CMD_GET_MESSAGE_INTERVAL,
+            [ATTITUDE as f32, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        ),
+        4 * SECOND,
+    );
+    let interval = out
+        .iter()
+        .find_map(|o| match &o.msg {
+            MavMessage::MESSAGE_INTERVAL(m) => Some(m.interval_us),
+            _ => None,
+        })
+        .expect("MESSAGE_INTERVAL follows the ACK");
+    assert_eq!(interval, -1);
+}
+
+#[test]
+fn set_message_interval_refuses_what_is_not_streamed() {
+    let mut v = vehicle();
+    v.endpoint_added(A, 0);
+    for (msg_id, interval) in [
+        (9999.0, 1000.0),
+        (ATTITUDE as f32, -7.0),
+        (ATTITUDE as f32, f32::NAN),
+    ] {
+        let out = send(
+            &mut v,
+            A,
+            command_long(
+                MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+                [msg_id, interval, 0.0, 0.0, 0.0, 0.0, 0.0],
+            ),
+            0,
+        );
+        assert_eq!(
+            acks(&out)[0].result,
+            MavResult::MAV_RESULT_DENIED,
+            "{msg_id} {interval}"
+        );
+    }
+    assert_eq!(v.stream_interval_us(A, StreamId::Attitude), Some(20_000));
+}
+
+fn request_data_stream(stream: dialect::MavDataStream, rate_hz: u16, start: u8) -> MavMessage {
+    MavMessage::REQUEST_DATA_STREAM(dialect::REQUEST_DATA_STREAM_DATA {
+        req_message_rate: rate_hz,
+        target_system: 1,
+        target_component: 1,
+        req_stream_id: stream,
+        start_stop: start,
+    })
+}
+
+#[test]
+fn request_data_stream_changes_only_its_endpoint() {
+    let mut v = vehicle();
+    v.update_state(&flying_state(0));
+    v.endpoint_added(A, 0);
+    v.endpoint_added(B, 0);
+    // MAVProxy's request: everything at 4 Hz, on its own link.
+    send(
+        &mut v,
+        B,
+        request_data_stream(dialect::MavDataStream::MAV_DATA_STREAM_ALL, 4, 1),
+        0,
+    );
+    let sent = run(&mut v, 0, 10 * SECOND - 1);
+    assert_eq!(count_for(&sent, B, ATTITUDE), 40);
+    assert_eq!(count_for(&sent, B, GPS_RAW_INT), 40);
+    assert_eq!(count_for(&sent, A, ATTITUDE), 500);
+    assert_eq!(count_for(&sent, A, GPS_RAW_INT), 50);
+
+    // EXTRA1 (ATTITUDE) at 10 Hz; POSITION stopped.
+    send(
+        &mut v,
+        B,
+        request_data_stream(dialect::MavDataStream::MAV_DATA_STREAM_EXTRA1, 10, 1),
+        10 * SECOND,
+    );
+    send(
+        &mut v,
+        B,
+        request_data_stream(dialect::MavDataStream::MAV_DATA_STREAM_POSITION, 10, 0),
+        10 * SECOND,
+    );
+    let sent = run(&mut v, 10 * SECOND, 20 * SECOND - 1);
+    assert_eq!(count_for(&sent, B, ATTITUDE), 100);
+    assert_eq!(count_for(&sent, B, 33), 0);
+    assert_eq!(count_for(&sent, A, 33), 50);
+    // Heartbeats are not a stream: they keep coming.
+    assert_eq!(count_for(&sent, B, HEARTBEAT), 10);
+}
+
+#[test]
+fn stream_rate_parameter_changes_the_default_for_all() {
+    let mut v = vehicle();
+    v.update_state(&flying_state(0));
+    v.endpoint_added(A, 0);
+    v.endpoint_added(B, 0);
+    // B has its own ATTITUDE rate, which a new default must not override.
+    send(
+        &mut v,
+        B,
+        command_long(
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            [ATTITUDE as f32, 500_000.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        ),
+        0,
+    );
+    send(
+        &mut v,
+        A,
+        MavMessage::PARAM_SET(dialect::PARAM_SET_DATA {
+            param_value: 10.0,
+            target_system: 1,
+            target_component: 1,
+            param_id: "SR_ATT_HZ".into(),
+            param_type: dialect::MavParamType::MAV_PARAM_TYPE_REAL32,
+        }),
+        0,
+    );
+    let sent = run(&mut v, 0, 10 * SECOND - 1);
+    assert_eq!(count_for(&sent, A, ATTITUDE), 100);
+    assert_eq!(count_for(&sent, B, ATTITUDE), 20);
+}
+
+#[test]
+fn endpoint_removed_gets_nothing_more() {
+    let mut v = vehicle();
+    v.update_state(&flying_state(0));
+    v.endpoint_added(A, 0);
+    v.endpoint_added(B, 0);
+    run(&mut v, 0, SECOND);
+    v.endpoint_removed(B);
+    let sent = run(&mut v, SECOND + 1, 3 * SECOND);
+    assert!(sent.iter().all(|(_, o)| o.dest != Dest::Only(B)));
+    // With only A left, everything goes to A (as All or Only(A)).
+    assert!(count_for(&sent, A, ATTITUDE) >= 99);
+}
+
+#[test]
+fn nothing_but_status_before_the_first_head_frame() {
+    let mut v = vehicle();
+    v.endpoint_added(A, 0);
+    let sent = run(&mut v, 0, 2 * SECOND - 1);
+    assert_eq!(count_for(&sent, A, ATTITUDE), 0);
+    assert_eq!(count_for(&sent, A, HEARTBEAT), 2);
+    assert_eq!(count_for(&sent, A, 1), 2); // SYS_STATUS
+    assert_eq!(count_for(&sent, A, 242), 0); // no home yet
+}
+
+#[test]
+fn poll_time_is_exact() {
+    // The vehicle says when it next has something; polling then sends it, and polling
+    // before that sends nothing.
+    let mut v = vehicle();
+    v.update_state(&flying_state(0));
+    v.endpoint_added(A, 0);
+    let mut out = Vec::new();
+    v.poll(0, &mut out);
+    let next = v.next_poll_us();
+    assert_eq!(next, 20_000);
+    out.clear();
+    v.poll(next - 1, &mut out);
+    assert!(out.is_empty());
+    v.poll(next, &mut out);
+    assert!(out.iter().any(|o| matches!(o.msg, MavMessage::ATTITUDE(_))));
+}
