@@ -1,0 +1,383 @@
+//! Commands: an ACK for every one, and what the implemented ones do.
+#![allow(deprecated)]
+
+mod vehicle_support;
+
+use gateway::vehicle::{Dest, MODE_AUTO, MODE_MANUAL};
+use mavlink::dialects::development::{
+    self as dialect, MavCmd, MavMessage, MavModeFlag, MavProtocolCapability, MavResult,
+};
+use num_traits::FromPrimitive;
+use vehicle_support::*;
+
+fn p1(command: MavCmd, p1: f32) -> MavMessage {
+    command_long(command, [p1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+}
+
+fn heartbeat_of(out: &[gateway::vehicle::Outgoing]) -> Option<dialect::HEARTBEAT_DATA> {
+    out.iter().find_map(|o| match &o.msg {
+        MavMessage::HEARTBEAT(h) => Some(h.clone()),
+        _ => None,
+    })
+}
+
+#[test]
+fn every_command_gets_one_ack_echoing_it_long_and_int() {
+    let mut v = vehicle();
+    v.update_state(&flying_state(0));
+    let mut n = 0;
+    for id in 0..=u16::MAX as u32 {
+        let Some(command) = MavCmd::from_u32(id) else {
+            continue;
+        };
+        n += 1;
+        let out = send(&mut v, A, command_long(command, [0.0; 7]), 0);
+        let a = acks(&out);
+        assert_eq!(a.len(), 1, "{command:?}");
+        assert_eq!(a[0].command, command);
+        assert_eq!(a[0].target_system, 255);
+        assert_eq!(a[0].target_component, 190);
+        // The ACK comes first and goes to the asker only.
+        assert!(
+            matches!(out[0].msg, MavMessage::COMMAND_ACK(_)),
+            "{command:?}"
+        );
+        assert_eq!(out[0].dest, Dest::Only(A));
+
+        let int = MavMessage::COMMAND_INT(dialect::COMMAND_INT_DATA {
+            command,
+            target_system: 1,
+            target_component: 0,
+            ..Default::default()
+        });
+        let a = acks(&send(&mut v, B, int, 0));
+        assert_eq!(a.len(), 1, "{command:?} as COMMAND_INT");
+        assert_eq!(a[0].command, command);
+    }
+    assert!(n > 100, "only {n} commands in the dialect?");
+}
+
+#[test]
+fn unknown_commands_are_unsupported() {
+    let mut v = vehicle();
+    for command in [
+        MavCmd::MAV_CMD_NAV_TAKEOFF,
+        MavCmd::MAV_CMD_DO_REPOSITION,
+        MavCmd::MAV_CMD_PREFLIGHT_STORAGE,
+        MavCmd::MAV_CMD_USER_1,
+    ] {
+        let a = acks(&send(&mut v, A, command_long(command, [0.0; 7]), 0));
+        assert_eq!(
+            a[0].result,
+            MavResult::MAV_RESULT_UNSUPPORTED,
+            "{command:?}"
+        );
+    }
+    // QGroundControl's metadata requests: UNSUPPORTED at once.
+    for id in [395.0, 397.0] {
+        let a = acks(&send(&mut v, A, p1(MavCmd::MAV_CMD_REQUEST_MESSAGE, id), 0));
+        assert_eq!(a[0].result, MavResult::MAV_RESULT_UNSUPPORTED);
+    }
+}
+
+#[test]
+fn autopilot_version_by_request_message_and_capabilities() {
+    let mut v = vehicle();
+    for msg in [
+        p1(MavCmd::MAV_CMD_REQUEST_MESSAGE, 148.0),
+        p1(MavCmd::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1.0),
+    ] {
+        let out = send(&mut v, A, msg, 0);
+        assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
+        let version = out
+            .iter()
+            .find_map(|o| match &o.msg {
+                MavMessage::AUTOPILOT_VERSION(a) => Some(a.clone()),
+                _ => None,
+            })
+            .expect("AUTOPILOT_VERSION follows");
+        for cap in [
+            MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MAVLINK2,
+            MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MISSION_INT,
+            MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_COMMAND_INT,
+            MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT,
+            MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MISSION_FENCE,
+            MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MISSION_RALLY,
+        ] {
+            assert!(version.capabilities.contains(cap), "{cap:?}");
+        }
+        assert_ne!(version.uid, 0);
+        assert_ne!(version.flight_sw_version, 0);
+    }
+}
+
+#[test]
+fn available_modes_lists_manual_and_auto() {
+    let mut v = vehicle();
+    let out = send(
+        &mut v,
+        A,
+        command_long(
+            MavCmd::MAV_CMD_REQUEST_MESSAGE,
+            [435.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        ),
+        0,
+    );
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
+    let modes: Vec<_> = out
+        .iter()
+        .filter_map(|o| match &o.msg {
+            MavMessage::AVAILABLE_MODES(m) => Some(m.clone()),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(modes.len(), 2);
+    assert_eq!((modes[0].mode_index, modes[0].number_modes), (1, 2));
+    assert_eq!(modes[0].custom_mode, MODE_MANUAL);
+    assert_eq!(modes[0].mode_name.to_str().unwrap(), "MANUAL");
+    assert_eq!((modes[1].mode_index, modes[1].custom_mode), (2, MODE_AUTO));
+}
+
+#[test]
+fn request_message_sends_any_streamed_message_once() {
+    let mut v = vehicle();
+    v.update_state(&flying_state(0));
+    for id in [30u32, 24, 33, 74, 1, 2, 65, 36, 375, 29, 242, 245] {
+        let out = send(&mut v, A, p1(MavCmd::MAV_CMD_REQUEST_MESSAGE, id as f32), 0);
+        assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED, "{id}");
+        use mavlink::Message;
+        assert_eq!(
+            out.iter().filter(|o| o.msg.message_id() == id).count(),
+            1,
+            "{id}"
+        );
+    }
+}
+
+#[test]
+fn home_position_only_after_a_fix() {
+    let mut v = vehicle();
+    let mut state = flying_state(0);
+    state.gps.fix = gateway::state::GpsFixType::NoFix;
+    v.update_state(&state);
+    let out = send(&mut v, A, p1(MavCmd::MAV_CMD_GET_HOME_POSITION, 0.0), 0);
+    assert_eq!(
+        acks(&out)[0].result,
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+    );
+    v.update_state(&flying_state(20_000));
+    let mut later = flying_state(40_000);
+    later.gps.lat_deg += 0.01; // home stays where the first fix was
+    v.update_state(&later);
+    let out = send(&mut v, A, p1(MavCmd::MAV_CMD_GET_HOME_POSITION, 0.0), 0);
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
+    let home = out
+        .iter()
+        .find_map(|o| match &o.msg {
+            MavMessage::HOME_POSITION(h) => Some(h.clone()),
+            _ => None,
+        })
+        .unwrap();
+    assert_eq!(home.latitude, 387_369_000);
+    assert_eq!(home.longitude, -91_427_000);
+    assert_eq!(home.altitude, 120_000);
+}
+
+#[test]
+fn arm_and_disarm_show_in_the_heartbeat() {
+    let mut v = vehicle();
+    // No head data yet: arming is refused, with a reason.
+    let out = send(&mut v, A, p1(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0), 0);
+    assert_eq!(
+        acks(&out)[0].result,
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+    );
+    assert!(
+        out.iter()
+            .any(|o| matches!(o.msg, MavMessage::STATUSTEXT(_)))
+    );
+    assert!(!v.armed());
+
+    v.update_state(&flying_state(0));
+    let hb = heartbeat_of(&[gateway::vehicle::Outgoing {
+        dest: Dest::All,
+        msg: v.heartbeat(),
+    }])
+    .unwrap();
+    assert!(
+        !hb.base_mode
+            .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED)
+    );
+    let out = send(&mut v, A, p1(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0), 0);
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
+    assert!(v.armed());
+    let hb = heartbeat_of(&out).expect("a heartbeat confirms at once");
+    assert!(
+        hb.base_mode
+            .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED)
+    );
+    assert_eq!(hb.system_status, dialect::MavState::MAV_STATE_ACTIVE);
+
+    let out = send(&mut v, A, p1(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 0.0), 0);
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
+    assert!(
+        !heartbeat_of(&out)
+            .unwrap()
+            .base_mode
+            .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED)
+    );
+    let out = send(&mut v, A, p1(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 3.0), 0);
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_DENIED);
+}
+
+#[test]
+fn heartbeat_fields() {
+    let mut v = vehicle();
+    let MavMessage::HEARTBEAT(hb) = v.heartbeat() else {
+        panic!("not a heartbeat")
+    };
+    assert_eq!(hb.mavtype, dialect::MavType::MAV_TYPE_FIXED_WING);
+    assert_eq!(hb.autopilot, dialect::MavAutopilot::MAV_AUTOPILOT_GENERIC);
+    assert!(
+        hb.base_mode
+            .contains(MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+    );
+    assert_eq!(hb.custom_mode, MODE_MANUAL);
+    assert_eq!(hb.mavlink_version, 3);
+    assert_eq!(hb.system_status, dialect::MavState::MAV_STATE_BOOT);
+
+    let mut s = flying_state(0);
+    s.selector.auto_active = true;
+    v.update_state(&s);
+    let MavMessage::HEARTBEAT(hb) = v.heartbeat() else {
+        panic!("not a heartbeat")
+    };
+    assert_eq!(hb.custom_mode, MODE_AUTO);
+    assert!(
+        hb.base_mode
+            .contains(MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+    );
+    assert_eq!(hb.system_status, dialect::MavState::MAV_STATE_STANDBY);
+
+    s.link.connected = false;
+    v.update_state(&s);
+    let MavMessage::HEARTBEAT(hb) = v.heartbeat() else {
+        panic!("not a heartbeat")
+    };
+    assert_eq!(hb.system_status, dialect::MavState::MAV_STATE_CRITICAL);
+}
+
+#[test]
+fn set_mode_manual_accepted_auto_denied_with_reason() {
+    let mut v = vehicle();
+    let base = f32::from(MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED.bits());
+    let manual = command_long(
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [base, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(
+        acks(&send(&mut v, A, manual, 0))[0].result,
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+
+    let auto = command_long(
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [base, 10.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    let out = send(&mut v, A, auto, 0);
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_DENIED);
+    let text = out
+        .iter()
+        .find_map(|o| match &o.msg {
+            MavMessage::STATUSTEXT(s) => Some(s.text.to_str().unwrap().to_string()),
+            _ => None,
+        })
+        .expect("the denial says why");
+    assert!(text.contains("AUTO"), "{text}");
+
+    // MAVSDK's PX4-style hold(): DO_SET_MODE(129, 4, 3).
+    let hold = command_long(
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [129.0, 4.0, 3.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(
+        acks(&send(&mut v, A, hold, 0))[0].result,
+        MavResult::MAV_RESULT_DENIED
+    );
+}
+
+#[test]
+fn timesync_and_ping_are_answered() {
+    let mut v = vehicle();
+    let out = send(
+        &mut v,
+        A,
+        MavMessage::TIMESYNC(dialect::TIMESYNC_DATA {
+            tc1: 0,
+            ts1: 123_456_789,
+            target_system: 0,
+            target_component: 0,
+        }),
+        5_000_000,
+    );
+    let MavMessage::TIMESYNC(t) = &out[0].msg else {
+        panic!("{out:?}")
+    };
+    assert_eq!(t.tc1, 5_000_000_000);
+    assert_eq!(t.ts1, 123_456_789);
+    assert_eq!(out[0].dest, Dest::Only(A));
+    // A timesync answer (tc1 ≠ 0) is not answered again.
+    let answer = MavMessage::TIMESYNC(dialect::TIMESYNC_DATA {
+        tc1: 7,
+        ts1: 8,
+        target_system: 1,
+        target_component: 1,
+    });
+    assert!(send(&mut v, A, answer, 0).is_empty());
+
+    let out = send(
+        &mut v,
+        B,
+        MavMessage::PING(dialect::PING_DATA {
+            time_usec: 42,
+            seq: 9,
+            target_system: 0,
+            target_component: 0,
+        }),
+        0,
+    );
+    let MavMessage::PING(p) = &out[0].msg else {
+        panic!("{out:?}")
+    };
+    assert_eq!(
+        (p.time_usec, p.seq, p.target_system, p.target_component),
+        (42, 9, 255, 190)
+    );
+    assert_eq!(out[0].dest, Dest::Only(B));
+}
+
+#[test]
+fn ftp_is_refused_at_once() {
+    let mut v = vehicle();
+    let mut payload = [0u8; 251];
+    payload[0..2].copy_from_slice(&7u16.to_le_bytes());
+    payload[3] = 4; // OpenFileRO
+    let out = send(
+        &mut v,
+        A,
+        MavMessage::FILE_TRANSFER_PROTOCOL(dialect::FILE_TRANSFER_PROTOCOL_DATA {
+            target_network: 0,
+            target_system: 1,
+            target_component: 1,
+            payload,
+        }),
+        0,
+    );
+    let MavMessage::FILE_TRANSFER_PROTOCOL(f) = &out[0].msg else {
+        panic!("{out:?}")
+    };
+    assert_eq!(u16::from_le_bytes([f.payload[0], f.payload[1]]), 8);
+    assert_eq!(f.payload[3], 129); // NAK
+    assert_eq!(f.payload[5], 4); // for OpenFileRO
+    assert_eq!(f.target_system, 255);
+}

@@ -1,0 +1,190 @@
+//! The parameter protocol: the list, reads, sets, persistence.
+
+mod vehicle_support;
+
+use gateway::vehicle::{Dest, Vehicle, VehicleConfig, VehicleError};
+use mavlink::dialects::development::{self as dialect, MavMessage};
+use vehicle_support::*;
+
+fn param_values(out: &[gateway::vehicle::Outgoing]) -> Vec<dialect::PARAM_VALUE_DATA> {
+    out.iter()
+        .filter_map(|o| match &o.msg {
+            MavMessage::PARAM_VALUE(p) => Some(p.clone()),
+            _ => None,
+        })
+        .collect()
+}
+
+fn request_list() -> MavMessage {
+    // QGroundControl sends it to component 0.
+    MavMessage::PARAM_REQUEST_LIST(dialect::PARAM_REQUEST_LIST_DATA {
+        target_system: 1,
+        target_component: 0,
+    })
+}
+
+fn set(name: &str, value: f32) -> MavMessage {
+    MavMessage::PARAM_SET(dialect::PARAM_SET_DATA {
+        param_value: value,
+        target_system: 1,
+        target_component: 1,
+        param_id: name.into(),
+        param_type: dialect::MavParamType::MAV_PARAM_TYPE_REAL32,
+    })
+}
+
+fn read_by_name(name: &str) -> MavMessage {
+    MavMessage::PARAM_REQUEST_READ(dialect::PARAM_REQUEST_READ_DATA {
+        param_index: -1,
+        target_system: 1,
+        target_component: 1,
+        param_id: name.into(),
+    })
+}
+
+#[test]
+fn list_has_no_gaps_and_correct_count_and_index() {
+    let mut v = vehicle();
+    let out = send(&mut v, A, request_list(), 0);
+    let values = param_values(&out);
+    assert!(values.len() > 40, "{}", values.len());
+    assert!(out.iter().all(|o| o.dest == Dest::Only(A)));
+    for (i, p) in values.iter().enumerate() {
+        assert_eq!(usize::from(p.param_index), i);
+        assert_eq!(usize::from(p.param_count), values.len());
+        assert_eq!(p.param_type, dialect::MavParamType::MAV_PARAM_TYPE_REAL32);
+        let name = p.param_id.to_str().unwrap();
+        assert!(!name.is_empty() && name.len() <= 16);
+    }
+    let names: Vec<&str> = values
+        .iter()
+        .map(|p| p.param_id.to_str().unwrap())
+        .collect();
+    for expected in [
+        "SR_ATT_HZ",
+        "SEL_HB_CYCLES",
+        "SEL_GCS_TMO_S",
+        "ACT1_MIN",
+        "ACT8_MAX",
+    ] {
+        assert!(
+            names.contains(&expected),
+            "{expected} missing from {names:?}"
+        );
+    }
+    let att = values
+        .iter()
+        .find(|p| p.param_id.to_str().unwrap() == "SR_ATT_HZ")
+        .unwrap();
+    assert_eq!(att.param_value, 50.0);
+}
+
+#[test]
+fn read_by_name_and_by_index() {
+    let mut v = vehicle();
+    let by_name = param_values(&send(&mut v, A, read_by_name("ACT3_MAX"), 0));
+    assert_eq!(by_name.len(), 1);
+    assert_eq!(by_name[0].param_value, 2000.0);
+    let index = by_name[0].param_index;
+    let by_index = param_values(&send(
+        &mut v,
+        A,
+        MavMessage::PARAM_REQUEST_READ(dialect::PARAM_REQUEST_READ_DATA {
+            param_index: index as i16,
+            target_system: 1,
+            target_component: 1,
+            param_id: "".into(),
+        }),
+        0,
+    ));
+    assert_eq!(by_index, by_name);
+    // Unknown names and indices past the end get nothing (the client times out).
+    assert!(param_values(&send(&mut v, A, read_by_name("NO_SUCH"), 0)).is_empty());
+}
+
+#[test]
+fn set_is_echoed_to_everyone_and_out_of_range_is_not_applied() {
+    let mut v = vehicle();
+    v.endpoint_added(A, 0);
+    v.endpoint_added(B, 0);
+    let out = send(&mut v, A, set("ACT2_MIN", 1100.0), 0);
+    let values = param_values(&out);
+    assert_eq!(values.len(), 1);
+    assert_eq!(values[0].param_value, 1100.0);
+    assert_eq!(values[0].param_id.to_str().unwrap(), "ACT2_MIN");
+    assert_eq!(out[0].dest, Dest::All);
+
+    let out = send(&mut v, A, set("ACT2_MIN", 5000.0), 0);
+    assert_eq!(param_values(&out)[0].param_value, 1100.0);
+    assert_eq!(v.params().value("ACT2_MIN"), Some(1100.0));
+}
+
+#[test]
+fn set_survives_a_new_vehicle_from_the_same_file() {
+    let dir = temp_dir("params-persist");
+    let config = VehicleConfig {
+        params_path: Some(dir.join("vehicle.params")),
+        ..VehicleConfig::default()
+    };
+    {
+        let mut v = Vehicle::new(config.clone()).unwrap();
+        send(&mut v, A, set("SR_GPS_RAW_HZ", 2.0), 0);
+        send(&mut v, A, set("SEL_GCS_TMO_S", 7.5), 0);
+    }
+    assert!(!dir.join("vehicle.params.tmp").exists());
+    let mut v = Vehicle::new(config).unwrap();
+    assert_eq!(v.params().value("SR_GPS_RAW_HZ"), Some(2.0));
+    assert_eq!(v.params().value("SEL_GCS_TMO_S"), Some(7.5));
+    // The restored stream rate is in effect.
+    assert_eq!(v.stream_rates().gps_raw_int, 2.0);
+    let values = param_values(&send(&mut v, A, read_by_name("SR_GPS_RAW_HZ"), 0));
+    assert_eq!(values[0].param_value, 2.0);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn corrupt_file_stops_start_up_naming_file_and_line() {
+    let dir = temp_dir("params-corrupt");
+    let path = dir.join("vehicle.params");
+    std::fs::write(&path, "SR_ATT_HZ 25\nACT1_MIN\n").unwrap();
+    let err = Vehicle::new(VehicleConfig {
+        params_path: Some(path),
+        ..VehicleConfig::default()
+    })
+    .unwrap_err();
+    assert!(matches!(err, VehicleError::Params(_)));
+    let text = err.to_string();
+    assert!(
+        text.contains("vehicle.params") && text.contains("line 2"),
+        "{text}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn invalid_ids_are_refused() {
+    for (system_id, component_id) in [(0, 1), (255, 1), (1, 0)] {
+        let err = Vehicle::new(VehicleConfig {
+            system_id,
+            component_id,
+            ..VehicleConfig::default()
+        })
+        .unwrap_err();
+        assert!(matches!(err, VehicleError::InvalidIds { .. }));
+    }
+}
+
+#[test]
+fn messages_for_other_systems_are_ignored() {
+    let mut v = vehicle();
+    let other = MavMessage::PARAM_REQUEST_LIST(dialect::PARAM_REQUEST_LIST_DATA {
+        target_system: 7,
+        target_component: 1,
+    });
+    assert!(send(&mut v, A, other, 0).is_empty());
+    let other_comp = MavMessage::PARAM_REQUEST_LIST(dialect::PARAM_REQUEST_LIST_DATA {
+        target_system: 1,
+        target_component: 154,
+    });
+    assert!(send(&mut v, A, other_comp, 0).is_empty());
+}
