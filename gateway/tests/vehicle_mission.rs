@@ -1,0 +1,497 @@
+//! The mission protocol for mission, fence and rally lists.
+#![allow(deprecated)]
+
+mod vehicle_support;
+
+use gateway::vehicle::mission::MissionKind;
+use gateway::vehicle::{Dest, Outgoing, Vehicle, VehicleConfig};
+use mavlink::dialects::development::{
+    self as dialect, MavCmd, MavFrame, MavMessage, MavMissionResult, MavMissionType,
+};
+use vehicle_support::*;
+
+const TYPES: [MavMissionType; 3] = [
+    MavMissionType::MAV_MISSION_TYPE_MISSION,
+    MavMissionType::MAV_MISSION_TYPE_FENCE,
+    MavMissionType::MAV_MISSION_TYPE_RALLY,
+];
+
+fn item(seq: u16, mission_type: MavMissionType) -> dialect::MISSION_ITEM_INT_DATA {
+    let command = match mission_type {
+        MavMissionType::MAV_MISSION_TYPE_FENCE => {
+            MavCmd::MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
+        }
+        MavMissionType::MAV_MISSION_TYPE_RALLY => MavCmd::MAV_CMD_NAV_RALLY_POINT,
+        _ => MavCmd::MAV_CMD_NAV_WAYPOINT,
+    };
+    dialect::MISSION_ITEM_INT_DATA {
+        param1: f32::from(seq) * 0.5,
+        param2: 2.0,
+        param3: 0.0,
+        param4: f32::NAN,
+        x: 387_369_000 + i32::from(seq) * 1000,
+        y: -91_427_000 - i32::from(seq) * 1000,
+        z: 100.0 + f32::from(seq),
+        seq,
+        command,
+        target_system: 1,
+        target_component: 1,
+        frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT,
+        current: u8::from(seq == 0),
+        autocontinue: 1,
+        mission_type,
+    }
+}
+
+fn only(out: &[Outgoing]) -> &MavMessage {
+    assert_eq!(out.len(), 1, "{out:?}");
+    &out[0].msg
+}
+
+fn mission_ack(out: &[Outgoing]) -> dialect::MISSION_ACK_DATA {
+    match only(out) {
+        MavMessage::MISSION_ACK(a) => a.clone(),
+        other => panic!("expected MISSION_ACK, got {other:?}"),
+    }
+}
+
+/// Upload `n` items as a well-behaved GCS does; return the final ACK.
+fn upload(
+    v: &mut Vehicle,
+    mission_type: MavMissionType,
+    n: u16,
+    now_us: u64,
+) -> dialect::MISSION_ACK_DATA {
+    let mut out = send(
+        v,
+        A,
+        MavMessage::MISSION_COUNT(dialect::MISSION_COUNT_DATA {
+            count: n,
+            target_system: 1,
+            target_component: 1,
+            mission_type,
+            opaque_id: 0,
+        }),
+        now_us,
+    );
+    for expected in 0..n {
+        let MavMessage::MISSION_REQUEST_INT(r) = only(&out) else {
+            panic!("expected MISSION_REQUEST_INT, got {out:?}")
+        };
+        assert_eq!(r.seq, expected);
+        assert_eq!(r.mission_type, mission_type);
+        assert_eq!((r.target_system, r.target_component), (255, 190));
+        assert_eq!(out[0].dest, Dest::Only(A));
+        out = send(
+            v,
+            A,
+            MavMessage::MISSION_ITEM_INT(item(expected, mission_type)),
+            now_us,
+        );
+    }
+    mission_ack(&out)
+}
+
+/// Download a list as a GCS does.
+fn download(v: &mut Vehicle, mission_type: MavMissionType) -> Vec<dialect::MISSION_ITEM_INT_DATA> {
+    let out = send(
+        v,
+        A,
+        MavMessage::MISSION_REQUEST_LIST(dialect::MISSION_REQUEST_LIST_DATA {
+            target_system: 1,
+            target_component: 1,
+            mission_type,
+        }),
+        0,
+    );
+    let MavMessage::MISSION_COUNT(c) = only(&out) else {
+        panic!("{out:?}")
+    };
+    assert_eq!(c.mission_type, mission_type);
+    (0..c.count)
+        .map(|seq| {
+            let out = send(
+                v,
+                A,
+                MavMessage::MISSION_REQUEST_INT(dialect::MISSION_REQUEST_INT_DATA {
+                    seq,
+                    target_system: 1,
+                    target_component: 1,
+                    mission_type,
+                }),
+                0,
+            );
+            match only(&out) {
+                MavMessage::MISSION_ITEM_INT(i) => i.clone(),
+                other => panic!("{other:?}"),
+            }
+        })
+        .collect()
+}
+
+fn same_item(a: &dialect::MISSION_ITEM_INT_DATA, b: &dialect::MISSION_ITEM_INT_DATA) -> bool {
+    a.seq == b.seq
+        && a.command == b.command
+        && a.frame == b.frame
+        && a.x == b.x
+        && a.y == b.y
+        && a.z == b.z
+        && a.param1 == b.param1
+        && a.param2 == b.param2
+        && a.param4.is_nan() == b.param4.is_nan()
+        && a.mission_type == b.mission_type
+        && a.current == b.current
+        && a.autocontinue == b.autocontinue
+}
+
+#[test]
+fn empty_lists_answer_count_zero_at_once() {
+    let mut v = vehicle();
+    for t in TYPES {
+        assert!(download(&mut v, t).is_empty());
+    }
+}
+
+#[test]
+fn upload_download_clear_round_trip_per_type() {
+    let mut v = vehicle();
+    for (k, t) in TYPES.into_iter().enumerate() {
+        let n = 3 + k as u16;
+        let ack = upload(&mut v, t, n, 0);
+        assert_eq!(ack.mavtype, MavMissionResult::MAV_MISSION_ACCEPTED);
+        assert_eq!(ack.mission_type, t);
+        let got = download(&mut v, t);
+        assert_eq!(got.len(), usize::from(n));
+        for (seq, g) in got.iter().enumerate() {
+            let mut want = item(seq as u16, t);
+            want.target_system = 255;
+            want.target_component = 190;
+            assert!(same_item(g, &want), "{g:?} vs {want:?}");
+            assert_eq!((g.target_system, g.target_component), (255, 190));
+        }
+    }
+    // Lists are separate.
+    assert_eq!(v.mission_items(MissionKind::Mission).len(), 3);
+    assert_eq!(v.mission_items(MissionKind::Fence).len(), 4);
+    assert_eq!(v.mission_items(MissionKind::Rally).len(), 5);
+
+    let out = send(
+        &mut v,
+        A,
+        MavMessage::MISSION_CLEAR_ALL(dialect::MISSION_CLEAR_ALL_DATA {
+            target_system: 1,
+            target_component: 1,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_FENCE,
+        }),
+        0,
+    );
+    let ack = mission_ack(&out);
+    assert_eq!(ack.mavtype, MavMissionResult::MAV_MISSION_ACCEPTED);
+    assert_eq!(ack.mission_type, MavMissionType::MAV_MISSION_TYPE_FENCE);
+    assert!(download(&mut v, MavMissionType::MAV_MISSION_TYPE_FENCE).is_empty());
+    assert_eq!(
+        download(&mut v, MavMissionType::MAV_MISSION_TYPE_RALLY).len(),
+        5
+    );
+
+    send(
+        &mut v,
+        A,
+        MavMessage::MISSION_CLEAR_ALL(dialect::MISSION_CLEAR_ALL_DATA {
+            target_system: 1,
+            target_component: 1,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_ALL,
+        }),
+        0,
+    );
+    for t in TYPES {
+        assert!(download(&mut v, t).is_empty());
+    }
+}
+
+#[test]
+fn missions_survive_a_new_vehicle_from_the_same_file() {
+    let dir = temp_dir("missions-persist");
+    let config = VehicleConfig {
+        missions_path: Some(dir.join("missions.txt")),
+        ..VehicleConfig::default()
+    };
+    {
+        let mut v = Vehicle::new(config.clone()).unwrap();
+        upload(&mut v, MavMissionType::MAV_MISSION_TYPE_MISSION, 4, 0);
+        upload(&mut v, MavMissionType::MAV_MISSION_TYPE_RALLY, 2, 0);
+    }
+    let mut v = Vehicle::new(config.clone()).unwrap();
+    let got = download(&mut v, MavMissionType::MAV_MISSION_TYPE_MISSION);
+    assert_eq!(got.len(), 4);
+    let mut want = item(3, MavMissionType::MAV_MISSION_TYPE_MISSION);
+    want.target_system = 255;
+    want.target_component = 190;
+    assert!(same_item(&got[3], &want), "{:?}", got[3]);
+    assert_eq!(
+        download(&mut v, MavMissionType::MAV_MISSION_TYPE_RALLY).len(),
+        2
+    );
+    assert!(download(&mut v, MavMissionType::MAV_MISSION_TYPE_FENCE).is_empty());
+
+    // A corrupt file names itself and the line.
+    std::fs::write(
+        dir.join("missions.txt"),
+        "mission 3 16 0 1 0 0 0 0 1 2 3\nmission 3 16\n",
+    )
+    .unwrap();
+    let err = Vehicle::new(config).unwrap_err().to_string();
+    assert!(
+        err.contains("missions.txt") && err.contains("line 2"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn upload_asks_again_after_the_timeout_then_gives_up() {
+    let mut v = vehicle();
+    let out = send(
+        &mut v,
+        A,
+        MavMessage::MISSION_COUNT(dialect::MISSION_COUNT_DATA {
+            count: 2,
+            target_system: 1,
+            target_component: 1,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+            opaque_id: 0,
+        }),
+        0,
+    );
+    assert!(matches!(only(&out), MavMessage::MISSION_REQUEST_INT(r) if r.seq == 0));
+    let timeout_us = u64::from(v.config().mission_item_timeout_ms) * 1000;
+    assert_eq!(v.next_poll_us().min(timeout_us), v.next_poll_us());
+
+    // Item 0 arrives; item 1 never does.
+    let out = send(
+        &mut v,
+        A,
+        MavMessage::MISSION_ITEM_INT(item(0, TYPES[0])),
+        100_000,
+    );
+    assert!(matches!(only(&out), MavMessage::MISSION_REQUEST_INT(r) if r.seq == 1));
+
+    let mut requests = 0;
+    let mut cancelled = false;
+    let mut out = Vec::new();
+    let mut t = 100_000;
+    while t < 100_000 + 20 * timeout_us {
+        t += 10_000;
+        v.poll(t, &mut out);
+        for o in out.drain(..) {
+            match o.msg {
+                MavMessage::MISSION_REQUEST_INT(r) => {
+                    assert_eq!(r.seq, 1);
+                    assert!(!cancelled);
+                    requests += 1;
+                }
+                MavMessage::MISSION_ACK(a) => {
+                    assert_eq!(a.mavtype, MavMissionResult::MAV_MISSION_OPERATION_CANCELLED);
+                    cancelled = true;
+                }
+                _ => {}
+            }
+        }
+    }
+    assert_eq!(requests, usize::from(v.config().mission_retries));
+    assert!(cancelled);
+    // Nothing was stored.
+    assert!(v.mission_items(MissionKind::Mission).is_empty());
+}
+
+#[test]
+fn out_of_order_items_are_asked_for_again() {
+    let mut v = vehicle();
+    send(
+        &mut v,
+        A,
+        MavMessage::MISSION_COUNT(dialect::MISSION_COUNT_DATA {
+            count: 2,
+            target_system: 1,
+            target_component: 1,
+            mission_type: TYPES[0],
+            opaque_id: 0,
+        }),
+        0,
+    );
+    let out = send(
+        &mut v,
+        A,
+        MavMessage::MISSION_ITEM_INT(item(1, TYPES[0])),
+        0,
+    );
+    assert!(matches!(only(&out), MavMessage::MISSION_REQUEST_INT(r) if r.seq == 0));
+    // An item of another type does not count.
+    let out = send(
+        &mut v,
+        A,
+        MavMessage::MISSION_ITEM_INT(item(0, TYPES[1])),
+        0,
+    );
+    assert!(out.is_empty());
+    send(
+        &mut v,
+        A,
+        MavMessage::MISSION_ITEM_INT(item(0, TYPES[0])),
+        0,
+    );
+    let out = send(
+        &mut v,
+        A,
+        MavMessage::MISSION_ITEM_INT(item(1, TYPES[0])),
+        0,
+    );
+    assert_eq!(
+        mission_ack(&out).mavtype,
+        MavMissionResult::MAV_MISSION_ACCEPTED
+    );
+    // A second client cannot upload over a running upload.
+    send(
+        &mut v,
+        A,
+        MavMessage::MISSION_COUNT(dialect::MISSION_COUNT_DATA {
+            count: 5,
+            target_system: 1,
+            target_component: 1,
+            mission_type: TYPES[0],
+            opaque_id: 0,
+        }),
+        0,
+    );
+    let out = send(
+        &mut v,
+        B,
+        MavMessage::MISSION_COUNT(dialect::MISSION_COUNT_DATA {
+            count: 1,
+            target_system: 1,
+            target_component: 1,
+            mission_type: TYPES[0],
+            opaque_id: 0,
+        }),
+        0,
+    );
+    assert_eq!(
+        mission_ack(&out).mavtype,
+        MavMissionResult::MAV_MISSION_DENIED
+    );
+}
+
+#[test]
+fn legacy_requests_and_bad_sequence() {
+    let mut v = vehicle();
+    upload(&mut v, TYPES[0], 2, 0);
+    let out = send(
+        &mut v,
+        A,
+        MavMessage::MISSION_REQUEST(dialect::MISSION_REQUEST_DATA {
+            seq: 1,
+            target_system: 1,
+            target_component: 1,
+            mission_type: TYPES[0],
+        }),
+        0,
+    );
+    assert!(matches!(only(&out), MavMessage::MISSION_ITEM_INT(i) if i.seq == 1));
+    let out = send(
+        &mut v,
+        A,
+        MavMessage::MISSION_REQUEST_INT(dialect::MISSION_REQUEST_INT_DATA {
+            seq: 2,
+            target_system: 1,
+            target_component: 1,
+            mission_type: TYPES[0],
+        }),
+        0,
+    );
+    assert_eq!(
+        mission_ack(&out).mavtype,
+        MavMissionResult::MAV_MISSION_INVALID_SEQUENCE
+    );
+
+    // Legacy float upload: degrees become 1e7 integers.
+    send(
+        &mut v,
+        A,
+        MavMessage::MISSION_COUNT(dialect::MISSION_COUNT_DATA {
+            count: 1,
+            target_system: 1,
+            target_component: 1,
+            mission_type: TYPES[2],
+            opaque_id: 0,
+        }),
+        0,
+    );
+    let out = send(
+        &mut v,
+        A,
+        MavMessage::MISSION_ITEM(dialect::MISSION_ITEM_DATA {
+            param1: 0.0,
+            param2: 0.0,
+            param3: 0.0,
+            param4: 0.0,
+            x: 38.5,
+            y: -9.25,
+            z: 50.0,
+            seq: 0,
+            command: MavCmd::MAV_CMD_NAV_RALLY_POINT,
+            target_system: 1,
+            target_component: 1,
+            frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT,
+            current: 0,
+            autocontinue: 0,
+            mission_type: TYPES[2],
+        }),
+        0,
+    );
+    assert_eq!(
+        mission_ack(&out).mavtype,
+        MavMissionResult::MAV_MISSION_ACCEPTED
+    );
+    let rally = v.mission_items(MissionKind::Rally);
+    assert_eq!((rally[0].x, rally[0].y), (385_000_000, -92_500_000));
+}
+
+#[test]
+fn set_current_answers_mission_current() {
+    let mut v = vehicle();
+    upload(&mut v, TYPES[0], 3, 0);
+    let out = send(
+        &mut v,
+        A,
+        MavMessage::MISSION_SET_CURRENT(dialect::MISSION_SET_CURRENT_DATA {
+            seq: 2,
+            target_system: 1,
+            target_component: 1,
+        }),
+        0,
+    );
+    let MavMessage::MISSION_CURRENT(c) = only(&out) else {
+        panic!("{out:?}")
+    };
+    assert_eq!((c.seq, c.total), (2, 3));
+    assert_eq!(out[0].dest, Dest::All);
+    // Past the end: unchanged, with a reason.
+    let out = send(
+        &mut v,
+        A,
+        MavMessage::MISSION_SET_CURRENT(dialect::MISSION_SET_CURRENT_DATA {
+            seq: 9,
+            target_system: 1,
+            target_component: 1,
+        }),
+        0,
+    );
+    assert!(
+        out.iter()
+            .any(|o| matches!(o.msg, MavMessage::STATUSTEXT(_)))
+    );
+    assert!(
+        out.iter()
+            .any(|o| matches!(&o.msg, MavMessage::MISSION_CURRENT(c) if c.seq == 2))
+    );
+}
