@@ -173,6 +173,29 @@ pub struct Vehicle {
     /// Texts raised outside `poll` (e.g. by `update_state`), sent on the next poll.
     pending_text: Vec<(dialect::MavSeverity, String)>,
     next_poll_us: u64,
+    /// Parameter values the streams use, looked up once per change rather than per message.
+    derived: Derived,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Derived {
+    batt_v_empty: f32,
+    batt_v_full: f32,
+    throttle_channel: usize,
+    throttle_range_us: (f32, f32),
+}
+
+impl Derived {
+    fn from_params(p: &params::Params) -> Self {
+        let throttle_channel = p.value(params::THR_CHAN).unwrap_or(3.0) as usize;
+        let (lo, hi) = params::actuator_range_names(throttle_channel);
+        Derived {
+            batt_v_empty: p.value(params::BATT_V_EMPTY).unwrap_or(0.0),
+            batt_v_full: p.value(params::BATT_V_FULL).unwrap_or(0.0),
+            throttle_channel,
+            throttle_range_us: (p.value(lo).unwrap_or(1000.0), p.value(hi).unwrap_or(2000.0)),
+        }
+    }
 }
 
 impl std::fmt::Debug for Vehicle {
@@ -215,6 +238,7 @@ impl Vehicle {
             config.mission_retries,
         )?;
         Ok(Vehicle {
+            derived: Derived::from_params(&params),
             config,
             params,
             rates,
@@ -461,8 +485,11 @@ impl Vehicle {
     /// Send what is due at `now_us`: heartbeats (1 Hz), every stream per endpoint, pending
     /// texts, and mission upload retries.
     pub fn poll(&mut self, now_us: u64, out: &mut Vec<Outgoing>) {
-        for (severity, text) in std::mem::take(&mut self.pending_text) {
-            out.push(self.statustext_to(Dest::All, severity, &text));
+        for (severity, text) in self.pending_text.drain(..) {
+            out.push(Outgoing {
+                dest: Dest::All,
+                msg: telemetry::statustext(severity, &text),
+            });
         }
         self.missions.poll(now_us, out);
 
@@ -597,17 +624,10 @@ impl Vehicle {
             home: self.home.as_ref(),
             armed: self.armed,
             now_us,
-            batt_v_empty: self.params.value(params::BATT_V_EMPTY).unwrap_or(0.0),
-            batt_v_full: self.params.value(params::BATT_V_FULL).unwrap_or(0.0),
-            throttle_channel: self.params.value(params::THR_CHAN).unwrap_or(3.0) as usize,
-            throttle_range_us: {
-                let ch = self.params.value(params::THR_CHAN).unwrap_or(3.0) as usize;
-                let (lo, hi) = params::actuator_range_names(ch);
-                (
-                    self.params.value(lo).unwrap_or(1000.0),
-                    self.params.value(hi).unwrap_or(2000.0),
-                )
-            },
+            batt_v_empty: self.derived.batt_v_empty,
+            batt_v_full: self.derived.batt_v_full,
+            throttle_channel: self.derived.throttle_channel,
+            throttle_range_us: self.derived.throttle_range_us,
             mission_current: self.missions.current(),
             mission_count: self.missions.items(mission::MissionKind::Mission).len() as u16,
         };
@@ -647,6 +667,7 @@ impl Vehicle {
         let name = param_name(&s.param_id);
         match self.params.set(name, s.param_value) {
             Ok(index) => {
+                self.derived = Derived::from_params(&self.params);
                 if let Some(id) = StreamId::ALL.into_iter().find(|id| id.param_name() == name) {
                     self.rates.set(id, s.param_value);
                     for ep in self.endpoints.values_mut() {
@@ -719,4 +740,39 @@ impl Vehicle {
 /// A parameter name from a 16-byte MAVLink id (NUL-terminated unless 16 long).
 fn param_name(id: &mavlink::types::CharArray<16>) -> &str {
     id.to_str().unwrap_or("")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn config_from_toml_keeps_defaults_and_rejects_unknown_keys() {
+        let c: VehicleConfig = toml::from_str(
+            "system_id = 3\nparams_path = \"/tmp/p.params\"\n[streams]\nattitude = 25.0\n",
+        )
+        .unwrap();
+        assert_eq!(c.system_id, 3);
+        assert_eq!(c.component_id, 1);
+        assert_eq!(c.stream_rates_hz.attitude, 25.0);
+        assert_eq!(c.stream_rates_hz.gps_raw_int, 5.0);
+        assert_eq!(
+            c.params_path.as_deref(),
+            Some(std::path::Path::new("/tmp/p.params"))
+        );
+        let err = toml::from_str::<VehicleConfig>("[streams]\nattitud = 1.0\n").unwrap_err();
+        assert!(err.to_string().contains("attitud"), "{err}");
+    }
+
+    #[test]
+    fn stream_groups_cover_every_stream() {
+        for id in StreamId::ALL {
+            let in_group = [1u8, 2, 3, 6, 10, 11, 12]
+                .iter()
+                .any(|&g| StreamId::group(g).contains(&id));
+            assert!(in_group, "{id:?} is in no REQUEST_DATA_STREAM group");
+            assert_eq!(StreamId::from_message_id(id.message_id()), Some(id));
+            assert_eq!(StreamId::ALL[id.index()], id);
+        }
+    }
 }

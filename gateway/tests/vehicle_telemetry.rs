@@ -1,0 +1,255 @@
+//! What the streamed messages say about a known state.
+#![allow(deprecated)]
+
+mod vehicle_support;
+
+use gateway::state::GpsFixType;
+use gateway::vehicle::{Dest, StreamId, VehicleEvent};
+use links::frame::SensorBits;
+use mavlink::dialects::development::{self as dialect, MavMessage, MavSysStatusSensor as S};
+use vehicle_support::*;
+
+fn sys_status(v: &gateway::vehicle::Vehicle) -> dialect::SYS_STATUS_DATA {
+    match v.stream_message(StreamId::SysStatus, 0) {
+        Some(MavMessage::SYS_STATUS(s)) => s,
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn sys_status_bits_battery_and_drop_rate() {
+    let mut v = vehicle();
+    let mut s = flying_state(0);
+    s.link.frames_ok = 9_900;
+    s.link.frame_errors = 60;
+    s.link.frames_lost = 40;
+    v.update_state(&s);
+    let st = sys_status(&v);
+    let head = S::MAV_SYS_STATUS_SENSOR_3D_GYRO
+        | S::MAV_SYS_STATUS_SENSOR_3D_ACCEL
+        | S::MAV_SYS_STATUS_SENSOR_3D_MAG
+        | S::MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+        | S::MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE
+        | S::MAV_SYS_STATUS_SENSOR_GPS
+        | S::MAV_SYS_STATUS_SENSOR_RC_RECEIVER
+        | S::MAV_SYS_STATUS_AHRS;
+    assert!(st.onboard_control_sensors_present.contains(head));
+    assert!(st.onboard_control_sensors_enabled.contains(head));
+    assert!(st.onboard_control_sensors_health.contains(head));
+    // Absent subsystems read healthy: no phantom "fence breach".
+    assert!(
+        !st.onboard_control_sensors_present
+            .contains(S::MAV_SYS_STATUS_GEOFENCE)
+    );
+    assert!(
+        st.onboard_control_sensors_health
+            .contains(S::MAV_SYS_STATUS_GEOFENCE)
+    );
+    assert_eq!(st.voltage_battery, 12_000);
+    assert_eq!(st.current_battery, 80);
+    // 12.0 V between 9.9 (empty) and 12.6 (full): 78 %.
+    assert_eq!(st.battery_remaining, 78);
+    // 100 bad of 10 000: 1 % = 100 c%.
+    assert_eq!(st.drop_rate_comm, 100);
+    assert_eq!(st.errors_comm, 60);
+
+    // The magnetometer fails, the GPS loses its fix, the filter is not healthy.
+    s.sensors_ok = SensorBits(SensorBits::ALL.0 & !SensorBits::MAG);
+    s.gps.fix = GpsFixType::NoFix;
+    s.attitude.healthy = false;
+    v.update_state(&s);
+    let st = sys_status(&v);
+    let h = st.onboard_control_sensors_health;
+    assert!(!h.contains(S::MAV_SYS_STATUS_SENSOR_3D_MAG));
+    assert!(!h.contains(S::MAV_SYS_STATUS_SENSOR_GPS));
+    assert!(!h.contains(S::MAV_SYS_STATUS_AHRS));
+    assert!(h.contains(S::MAV_SYS_STATUS_SENSOR_3D_GYRO));
+    assert!(
+        st.onboard_control_sensors_present
+            .contains(S::MAV_SYS_STATUS_SENSOR_3D_MAG)
+    );
+}
+
+#[test]
+fn sys_status_before_any_head_data() {
+    let v = vehicle();
+    let st = sys_status(&v);
+    assert!(
+        !st.onboard_control_sensors_health
+            .contains(S::MAV_SYS_STATUS_SENSOR_3D_GYRO)
+    );
+    assert!(
+        st.onboard_control_sensors_health
+            .contains(S::MAV_SYS_STATUS_GEOFENCE)
+    );
+    assert_eq!(st.battery_remaining, -1);
+}
+
+#[test]
+fn rc_channels_contiguous_unused_and_rssi() {
+    let mut v = vehicle();
+    let mut s = flying_state(0);
+    v.update_state(&s);
+    let Some(MavMessage::RC_CHANNELS(rc)) = v.stream_message(StreamId::RcChannels, 0) else {
+        panic!()
+    };
+    assert_eq!(rc.chancount, 4);
+    assert_eq!(
+        [rc.chan1_raw, rc.chan2_raw, rc.chan3_raw, rc.chan4_raw],
+        [1500, 1500, 1600, 1500]
+    );
+    assert_eq!(rc.chan5_raw, u16::MAX);
+    assert_eq!(rc.chan18_raw, u16::MAX);
+    assert_eq!(rc.rssi, 255);
+
+    s.rc_in_us = [Some(1500), None, Some(1500), Some(1500)];
+    v.update_state(&s);
+    let Some(MavMessage::RC_CHANNELS(rc)) = v.stream_message(StreamId::RcChannels, 0) else {
+        panic!()
+    };
+    assert_eq!(rc.chan2_raw, 0);
+    assert_eq!(rc.rssi, 75);
+
+    s.rc_in_us = [None; 4];
+    v.update_state(&s);
+    let Some(MavMessage::RC_CHANNELS(rc)) = v.stream_message(StreamId::RcChannels, 0) else {
+        panic!()
+    };
+    assert_eq!((rc.chancount, rc.chan1_raw, rc.rssi), (0, u16::MAX, 0));
+}
+
+#[test]
+fn vfr_hud_gps_pressure_and_attitude() {
+    let mut v = vehicle();
+    let mut s = flying_state(0);
+    s.gps.vel_ned_m_s = nalgebra::Vector3::new(10.0, 15.0, -2.0);
+    s.gps.course_rad = std::f64::consts::FRAC_PI_2;
+    v.update_state(&s);
+
+    let Some(MavMessage::VFR_HUD(h)) = v.stream_message(StreamId::VfrHud, 0) else {
+        panic!()
+    };
+    assert_eq!(h.airspeed, 17.0);
+    assert_eq!(h.groundspeed, 18.0);
+    assert_eq!(h.heading, 57); // 1 rad
+    assert_eq!(h.throttle, 60); // output 3 at 1600 µs in 1000..2000
+    assert_eq!(h.alt, 118.0);
+    assert_eq!(h.climb, 2.0);
+
+    let Some(MavMessage::GPS_RAW_INT(g)) = v.stream_message(StreamId::GpsRawInt, 0) else {
+        panic!()
+    };
+    assert_eq!(g.fix_type, dialect::GpsFixType::GPS_FIX_TYPE_3D_FIX);
+    assert_eq!((g.lat, g.lon, g.alt), (387_369_000, -91_427_000, 120_000));
+    assert_eq!(
+        (g.eph, g.vel, g.cog, g.satellites_visible),
+        (90, 1800, 9000, 9)
+    );
+
+    let Some(MavMessage::GLOBAL_POSITION_INT(p)) = v.stream_message(StreamId::GlobalPositionInt, 0)
+    else {
+        panic!()
+    };
+    assert_eq!((p.vx, p.vy, p.vz), (1000, 1500, -200));
+    assert_eq!(p.relative_alt, 0); // home is here
+    assert_eq!(p.hdg, 5730);
+
+    let Some(MavMessage::SCALED_PRESSURE(sp)) = v.stream_message(StreamId::ScaledPressure, 0)
+    else {
+        panic!()
+    };
+    assert_eq!(sp.press_abs, 999.0);
+    assert!((sp.press_diff - 1.77).abs() < 1e-6);
+    assert_eq!(sp.temperature, 2150);
+
+    let Some(MavMessage::ATTITUDE(a)) = v.stream_message(StreamId::Attitude, 1_234_000) else {
+        panic!()
+    };
+    assert_eq!(
+        (a.time_boot_ms, a.roll, a.pitch, a.yaw),
+        (1234, 0.1, 0.05, 1.0)
+    );
+
+    let Some(MavMessage::SYSTEM_TIME(t)) = v.stream_message(StreamId::SystemTime, 0) else {
+        panic!()
+    };
+    assert_eq!(t.time_unix_usec, 1_700_000_000_000_000);
+}
+
+#[test]
+fn extended_sys_state_in_air_and_on_ground() {
+    let mut v = vehicle();
+    let Some(MavMessage::EXTENDED_SYS_STATE(e)) = v.stream_message(StreamId::ExtendedSysState, 0)
+    else {
+        panic!()
+    };
+    assert_eq!(
+        e.landed_state,
+        dialect::MavLandedState::MAV_LANDED_STATE_UNDEFINED
+    );
+    v.update_state(&flying_state(0));
+    let Some(MavMessage::EXTENDED_SYS_STATE(e)) = v.stream_message(StreamId::ExtendedSysState, 0)
+    else {
+        panic!()
+    };
+    assert_eq!(
+        e.landed_state,
+        dialect::MavLandedState::MAV_LANDED_STATE_IN_AIR
+    );
+    assert_eq!(
+        e.vtol_state,
+        dialect::MavVtolState::MAV_VTOL_STATE_UNDEFINED
+    );
+    let mut parked = flying_state(0);
+    parked.gps.speed_over_ground_m_s = 0.2;
+    parked.air.airspeed_m_s = 1.0;
+    v.update_state(&parked);
+    let Some(MavMessage::EXTENDED_SYS_STATE(e)) = v.stream_message(StreamId::ExtendedSysState, 0)
+    else {
+        panic!()
+    };
+    assert_eq!(
+        e.landed_state,
+        dialect::MavLandedState::MAV_LANDED_STATE_ON_GROUND
+    );
+}
+
+#[test]
+fn head_events_become_statustext_for_everyone() {
+    let mut v = vehicle();
+    v.update_state(&flying_state(0));
+    let mut out = Vec::new();
+    v.on_head_event(
+        &VehicleEvent::HeadLinkLost {
+            reason: "no frames for 0.5 s".into(),
+        },
+        &mut out,
+    );
+    let MavMessage::STATUSTEXT(t) = &out[0].msg else {
+        panic!()
+    };
+    assert_eq!(out[0].dest, Dest::All);
+    assert_eq!(t.severity, dialect::MavSeverity::MAV_SEVERITY_CRITICAL);
+    assert_eq!(
+        t.text.to_str().unwrap(),
+        "Head link lost: no frames for 0.5 s"
+    );
+    let MavMessage::HEARTBEAT(hb) = v.heartbeat() else {
+        panic!()
+    };
+    assert_eq!(hb.system_status, dialect::MavState::MAV_STATE_CRITICAL);
+
+    // Long texts are cut to STATUSTEXT's 50 bytes on a character boundary.
+    out.clear();
+    v.on_head_event(
+        &VehicleEvent::Notice {
+            severity: dialect::MavSeverity::MAV_SEVERITY_INFO,
+            text: "é".repeat(40),
+        },
+        &mut out,
+    );
+    let MavMessage::STATUSTEXT(t) = &out[0].msg else {
+        panic!()
+    };
+    assert_eq!(t.text.to_str().unwrap(), "é".repeat(25));
+}
