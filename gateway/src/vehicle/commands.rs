@@ -412,3 +412,160 @@ impl Vehicle {
         })
     }
 }
+
+/// A COMMAND_LONG / COMMAND_INT that rust-mavlink could not parse because its `command` is
+/// not in the dialect's `MAV_CMD` (the parser rejects unknown enum values). It still needs
+/// its ACK (UNSUPPORTED), which [`UnparsedCommand::ack_frame_v2`] builds as raw bytes since
+/// `COMMAND_ACK.command` cannot hold an unknown value either.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct UnparsedCommand {
+    /// The raw command id.
+    pub command_id: u16,
+    /// Its target system.
+    pub target_system: u8,
+    /// Its target component.
+    pub target_component: u8,
+}
+
+/// COMMAND_INT's message id.
+pub const COMMAND_INT_ID: u32 = 75;
+/// COMMAND_LONG's message id.
+pub const COMMAND_LONG_ID: u32 = 76;
+/// COMMAND_ACK's message id.
+pub const COMMAND_ACK_ID: u32 = 77;
+/// COMMAND_ACK's CRC_EXTRA.
+pub const COMMAND_ACK_CRC_EXTRA: u8 = 143;
+/// The longest raw COMMAND_ACK frame [`UnparsedCommand::ack_frame_v2`] writes, bytes.
+pub const ACK_FRAME_V2_MAX: usize = 10 + 10 + 2;
+
+impl UnparsedCommand {
+    /// Read the command id and target from the raw payload of message `msg_id` (COMMAND_LONG
+    /// and COMMAND_INT share the offsets: command at 28–29, targets at 30 and 31; MAVLink 2
+    /// trims trailing zeros, so a short payload reads as zero-padded). `None` for other
+    /// messages.
+    pub fn from_payload(msg_id: u32, payload: &[u8]) -> Option<Self> {
+        if msg_id != COMMAND_LONG_ID && msg_id != COMMAND_INT_ID {
+            return None;
+        }
+        let at = |i: usize| payload.get(i).copied().unwrap_or(0);
+        Some(UnparsedCommand {
+            command_id: u16::from_le_bytes([at(28), at(29)]),
+            target_system: at(30),
+            target_component: at(31),
+        })
+    }
+
+    /// The MAVLink 2 COMMAND_ACK frame (`MAV_RESULT_UNSUPPORTED`) answering this command,
+    /// from `from` (system, component) to `to`, with sequence number `seq`. Returns the
+    /// buffer and how many of its bytes are the frame.
+    pub fn ack_frame_v2(
+        &self,
+        from: (u8, u8),
+        to: (u8, u8),
+        seq: u8,
+    ) -> ([u8; ACK_FRAME_V2_MAX], usize) {
+        // Wire order: command u16, result u8, then the extensions progress u8,
+        // result_param2 i32, target_system u8, target_component u8.
+        let mut payload = [0u8; 10];
+        payload[0..2].copy_from_slice(&self.command_id.to_le_bytes());
+        payload[2] = MavResult::MAV_RESULT_UNSUPPORTED as u8;
+        payload[8] = to.0;
+        payload[9] = to.1;
+        let mut len = payload.len();
+        while len > 1 && payload[len - 1] == 0 {
+            len -= 1;
+        }
+        let mut frame = [0u8; ACK_FRAME_V2_MAX];
+        frame[0] = 0xFD;
+        frame[1] = len as u8;
+        frame[2] = 0; // incompat flags
+        frame[3] = 0; // compat flags
+        frame[4] = seq;
+        frame[5] = from.0;
+        frame[6] = from.1;
+        frame[7..10].copy_from_slice(&COMMAND_ACK_ID.to_le_bytes()[..3]);
+        frame[10..10 + len].copy_from_slice(&payload[..len]);
+        let crc = mavlink::calculate_crc(&frame[1..10 + len], COMMAND_ACK_CRC_EXTRA);
+        frame[10 + len..12 + len].copy_from_slice(&crc.to_le_bytes());
+        (frame, 12 + len)
+    }
+}
+
+impl Vehicle {
+    /// For a COMMAND_LONG / COMMAND_INT the parser rejected (unknown `command`): the raw
+    /// UNSUPPORTED ACK frame to send back to its sender, if it was addressed to this vehicle.
+    /// The router calls this on `InvalidEnum` parse errors of message 75/76 so that no
+    /// command goes unanswered.
+    pub fn ack_unparsed_command(
+        &self,
+        header: &MavHeader,
+        msg_id: u32,
+        payload: &[u8],
+        seq: u8,
+    ) -> Option<([u8; ACK_FRAME_V2_MAX], usize)> {
+        let cmd = UnparsedCommand::from_payload(msg_id, payload)?;
+        let sys_ok = cmd.target_system == 0 || cmd.target_system == self.config.system_id;
+        let comp_ok = cmd.target_component == 0 || cmd.target_component == self.config.component_id;
+        (sys_ok && comp_ok).then(|| {
+            cmd.ack_frame_v2(
+                (self.config.system_id, self.config.component_id),
+                (header.system_id.min(255) as u8, header.component_id),
+                seq,
+            )
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mavlink::{MAVLinkV2MessageRaw, MavlinkVersion, Message};
+
+    #[test]
+    fn raw_ack_matches_rust_mavlink_byte_for_byte() {
+        // For a known command the raw builder and rust-mavlink must agree exactly.
+        let known = MavCmd::MAV_CMD_DO_SET_SERVO;
+        let cmd = UnparsedCommand {
+            command_id: known as u16,
+            target_system: 1,
+            target_component: 1,
+        };
+        let (frame, len) = cmd.ack_frame_v2((1, 1), (255, 190), 42);
+        let mut ack = dialect::COMMAND_ACK_DATA {
+            command: known,
+            result: MavResult::MAV_RESULT_UNSUPPORTED,
+            progress: 0,
+            result_param2: 0,
+            target_system: 255,
+            target_component: 190,
+        };
+        let mut raw = MAVLinkV2MessageRaw::new();
+        raw.serialize_message(
+            MavHeader {
+                system_id: 1,
+                component_id: 1,
+                sequence: 42,
+            },
+            &MavMessage::COMMAND_ACK(ack.clone()),
+        );
+        assert_eq!(&frame[..len], raw.raw_bytes());
+        // And the payload reads back.
+        let parsed =
+            MavMessage::parse(MavlinkVersion::V2, COMMAND_ACK_ID, &frame[10..len - 2]).unwrap();
+        ack.result = MavResult::MAV_RESULT_UNSUPPORTED;
+        assert_eq!(parsed, MavMessage::COMMAND_ACK(ack));
+    }
+
+    #[test]
+    fn unparsed_command_reads_trimmed_payloads() {
+        let mut payload = [0u8; 33];
+        payload[28..30].copy_from_slice(&54_321u16.to_le_bytes());
+        payload[30] = 1;
+        let cmd = UnparsedCommand::from_payload(COMMAND_LONG_ID, &payload[..31]).unwrap();
+        assert_eq!(
+            (cmd.command_id, cmd.target_system, cmd.target_component),
+            (54_321, 1, 0)
+        );
+        assert!(UnparsedCommand::from_payload(0, &payload).is_none());
+    }
+}
