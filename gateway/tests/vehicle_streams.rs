@@ -292,3 +292,53 @@ fn poll_time_is_exact() {
     v.poll(next, &mut out);
     assert!(out.iter().any(|o| matches!(o.msg, MavMessage::ATTITUDE(_))));
 }
+
+#[test]
+fn home_text_goes_out_on_the_next_poll_even_with_streams_off() {
+    let mut v = vehicle();
+    v.endpoint_added(A, 0);
+    let mut disable_all = Vec::new();
+    v.handle_message(
+        A,
+        &GCS,
+        &request_data_stream(dialect::MavDataStream::MAV_DATA_STREAM_ALL, 0, 0),
+        0,
+        &mut disable_all,
+    );
+    run(&mut v, 0, SECOND / 2);
+    assert!(v.next_poll_us() >= SECOND, "only the heartbeat is left");
+    v.update_state(&flying_state(SECOND / 2));
+    assert!(v.next_poll_us() <= SECOND / 2);
+    let sent = run(&mut v, SECOND / 2, SECOND / 2);
+    assert!(
+        sent.iter()
+            .any(|(_, o)| matches!(o.msg, MavMessage::STATUSTEXT(_)))
+    );
+}
+
+#[test]
+fn same_inputs_same_outputs() {
+    let script = |v: &mut gateway::vehicle::Vehicle| {
+        let mut all = Vec::new();
+        v.endpoint_added(A, 0);
+        v.endpoint_added(B, 3_000);
+        for k in 0..250u64 {
+            let t = k * 20_000;
+            v.update_state(&flying_state(t));
+            if k == 40 {
+                all.extend(send(
+                    v,
+                    B,
+                    request_data_stream(dialect::MavDataStream::MAV_DATA_STREAM_EXTRA1, 7, 1),
+                    t,
+                ));
+            }
+            all.extend(run(v, t, t + 19_999).into_iter().map(|(_, o)| o));
+        }
+        all
+    };
+    let a = script(&mut vehicle());
+    let b = script(&mut vehicle());
+    assert!(a.len() > 500, "{}", a.len());
+    assert_eq!(a, b);
+}

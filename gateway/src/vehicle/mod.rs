@@ -457,6 +457,8 @@ impl Vehicle {
                 ),
             ));
             self.home = Some(home);
+            // Send the text on the very next poll.
+            self.next_poll_us = 0;
         }
         self.head_link_up = state.link.connected;
         self.state = Some(*state);

@@ -504,7 +504,8 @@ pub fn build(id: StreamId, ctx: &Context<'_>) -> Option<MavMessage> {
         | StreamId::SystemTime
         | StreamId::HomePosition
         | StreamId::MissionCurrent
-        | StreamId::ExtendedSysState => unreachable!("handled above"),
+        // These need no head data and were answered by the first match.
+        | StreamId::ExtendedSysState => return None,
     })
 }
 
