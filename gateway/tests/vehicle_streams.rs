@@ -18,7 +18,7 @@ fn default_rates_over_ten_seconds() {
     let mut v = vehicle();
     v.endpoint_added(A, 0);
     v.update_state(&flying_state(0));
-    let sent = run(&mut v, 0, 10 * SECOND - 1);
+    let sent = run_with_head(&mut v, 0, 10 * SECOND - 1);
     // 50 Hz ATTITUDE, 5 Hz GPS, 10 Hz VFR_HUD, 1 Hz heartbeat, for 10 s.
     assert_eq!(count_for(&sent, A, ATTITUDE), 500);
     assert_eq!(count_for(&sent, A, GPS_RAW_INT), 50);
@@ -40,7 +40,7 @@ fn every_stream_is_sent_at_its_configured_rate() {
     let mut v = vehicle();
     v.endpoint_added(A, 0);
     v.update_state(&flying_state(0));
-    let sent = run(&mut v, 0, 20 * SECOND - 1);
+    let sent = run_with_head(&mut v, 0, 20 * SECOND - 1);
     for id in StreamId::ALL {
         let hz = v.stream_rates().get(id);
         let expected = (hz * 20.0).round() as usize;
@@ -73,7 +73,7 @@ fn two_endpoints_at_different_attitude_rates() {
     assert_eq!(ack.result, MavResult::MAV_RESULT_ACCEPTED);
     assert!(out.iter().all(|o| o.dest == Dest::Only(B)));
 
-    let sent = run(&mut v, 0, 10 * SECOND - 1);
+    let sent = run_with_head(&mut v, 0, 10 * SECOND - 1);
     assert_eq!(count_for(&sent, A, ATTITUDE), 500);
     assert_eq!(count_for(&sent, B, ATTITUDE), 40);
     // Other streams are unchanged for B.
@@ -99,7 +99,7 @@ fn set_message_interval_disable_and_default() {
         [ATTITUDE as f32, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
     );
     send(&mut v, A, disable, 0);
-    let sent = run(&mut v, 0, 2 * SECOND - 1);
+    let sent = run_with_head(&mut v, 0, 2 * SECOND - 1);
     assert_eq!(count_for(&sent, A, ATTITUDE), 0);
     assert_eq!(count_for(&sent, B, ATTITUDE), 100);
 
@@ -108,7 +108,7 @@ fn set_message_interval_disable_and_default() {
         [ATTITUDE as f32, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
     );
     send(&mut v, A, default, 2 * SECOND - 1);
-    let sent = run(&mut v, 2 * SECOND, 4 * SECOND - 1);
+    let sent = run_with_head(&mut v, 2 * SECOND, 4 * SECOND - 1);
     assert_eq!(count_for(&sent, A, ATTITUDE), 100);
 
     // GET_MESSAGE_INTERVAL reports per endpoint.
@@ -190,7 +190,7 @@ fn request_data_stream_changes_only_its_endpoint() {
         request_data_stream(dialect::MavDataStream::MAV_DATA_STREAM_ALL, 4, 1),
         0,
     );
-    let sent = run(&mut v, 0, 10 * SECOND - 1);
+    let sent = run_with_head(&mut v, 0, 10 * SECOND - 1);
     assert_eq!(count_for(&sent, B, ATTITUDE), 40);
     assert_eq!(count_for(&sent, B, GPS_RAW_INT), 40);
     assert_eq!(count_for(&sent, A, ATTITUDE), 500);
@@ -209,7 +209,7 @@ fn request_data_stream_changes_only_its_endpoint() {
         request_data_stream(dialect::MavDataStream::MAV_DATA_STREAM_POSITION, 10, 0),
         10 * SECOND,
     );
-    let sent = run(&mut v, 10 * SECOND, 20 * SECOND - 1);
+    let sent = run_with_head(&mut v, 10 * SECOND, 20 * SECOND - 1);
     assert_eq!(count_for(&sent, B, ATTITUDE), 100);
     assert_eq!(count_for(&sent, B, 33), 0);
     assert_eq!(count_for(&sent, A, 33), 50);
@@ -245,7 +245,7 @@ fn stream_rate_parameter_changes_the_default_for_all() {
         }),
         0,
     );
-    let sent = run(&mut v, 0, 10 * SECOND - 1);
+    let sent = run_with_head(&mut v, 0, 10 * SECOND - 1);
     assert_eq!(count_for(&sent, A, ATTITUDE), 100);
     assert_eq!(count_for(&sent, B, ATTITUDE), 20);
 }
@@ -256,9 +256,9 @@ fn endpoint_removed_gets_nothing_more() {
     v.update_state(&flying_state(0));
     v.endpoint_added(A, 0);
     v.endpoint_added(B, 0);
-    run(&mut v, 0, SECOND);
+    run_with_head(&mut v, 0, SECOND);
     v.endpoint_removed(B);
-    let sent = run(&mut v, SECOND + 1, 3 * SECOND);
+    let sent = run_with_head(&mut v, SECOND + 1, 3 * SECOND);
     assert!(sent.iter().all(|(_, o)| o.dest != Dest::Only(B)));
     // With only A left, everything goes to A (as All or Only(A)).
     assert!(count_for(&sent, A, ATTITUDE) >= 99);
@@ -276,21 +276,46 @@ fn nothing_but_status_before_the_first_head_frame() {
 }
 
 #[test]
-fn poll_time_is_exact() {
-    // The vehicle says when it next has something; polling then sends it, and polling
-    // before that sends nothing.
+fn attitude_leaves_with_the_frame_and_the_clock_wakes_only_for_clock_streams() {
     let mut v = vehicle();
-    v.update_state(&flying_state(0));
     v.endpoint_added(A, 0);
     let mut out = Vec::new();
     v.poll(0, &mut out);
-    let next = v.next_poll_us();
-    assert_eq!(next, 20_000);
+    // Only clock-driven things are scheduled: the next is a second away.
+    assert_eq!(v.next_poll_us(), SECOND);
     out.clear();
-    v.poll(next - 1, &mut out);
+    v.poll(SECOND / 2, &mut out);
     assert!(out.is_empty());
-    v.poll(next, &mut out);
+
+    // A head frame arrives at an arbitrary phase: ATTITUDE goes out on the poll right after.
+    v.update_state(&flying_state(SECOND / 2 + 3_333));
+    assert_eq!(v.next_poll_us(), 0, "poll now");
+    v.poll(SECOND / 2 + 3_333, &mut out);
     assert!(out.iter().any(|o| matches!(o.msg, MavMessage::ATTITUDE(_))));
+    assert_eq!(v.next_poll_us(), SECOND);
+    // Without a new frame, nothing head-driven is sent again.
+    out.clear();
+    v.poll(SECOND / 2 + 30_000, &mut out);
+    assert!(out.is_empty());
+}
+
+#[test]
+fn jittery_frames_keep_the_rates() {
+    // Frames 20 ms apart ± 3 ms: ATTITUDE still at 50 Hz, GPS at 5 Hz, none twice per frame.
+    let mut v = vehicle();
+    v.endpoint_added(A, 0);
+    let mut sent = Vec::new();
+    let mut out = Vec::new();
+    for k in 0..500u64 {
+        let jitter = [0, 3_000, 1_000, 5_000, 2_000][(k % 5) as usize];
+        let t = k * 20_000 + jitter;
+        v.update_state(&flying_state(t));
+        v.poll(t, &mut out);
+        sent.extend(out.drain(..).map(|o| (t, o)));
+    }
+    assert_eq!(count_for(&sent, A, ATTITUDE), 500);
+    assert_eq!(count_for(&sent, A, GPS_RAW_INT), 50);
+    assert_eq!(count_for(&sent, A, VFR_HUD), 100);
 }
 
 #[test]

@@ -173,6 +173,8 @@ pub struct Vehicle {
     /// Texts raised outside `poll` (e.g. by `update_state`), sent on the next poll.
     pending_text: Vec<(dialect::MavSeverity, String)>,
     next_poll_us: u64,
+    /// A head frame arrived since the last poll.
+    fresh_state: bool,
     /// Parameter values the streams use, looked up once per change rather than per message.
     derived: Derived,
 }
@@ -250,6 +252,7 @@ impl Vehicle {
             missions,
             pending_text: Vec::with_capacity(8),
             next_poll_us: 0,
+            fresh_state: false,
         })
     }
 
@@ -440,7 +443,9 @@ impl Vehicle {
         self.next_poll_us = self.next_poll_us.min(self.missions.next_deadline_us());
     }
 
-    /// Take in the latest snapshot of the aircraft.
+    /// Take in the latest snapshot of the aircraft (once per head frame). The head-driven
+    /// streams that are due go out on the next [`Vehicle::poll`], which the caller should
+    /// make right away ([`Vehicle::next_poll_us`] is 0 after this).
     pub fn update_state(&mut self, state: &VehicleState) {
         if self.home.is_none()
             && matches!(
@@ -462,6 +467,9 @@ impl Vehicle {
         }
         self.head_link_up = state.link.connected;
         self.state = Some(*state);
+        // Head-driven streams go out on the next poll (the app polls right after this).
+        self.fresh_state = true;
+        self.next_poll_us = 0;
     }
 
     /// Announce a head-side event to every endpoint (STATUSTEXT).
@@ -511,11 +519,15 @@ impl Vehicle {
                 now_us,
             );
         }
-        // Streams.
+        // Streams: head-driven ones only when a frame came in since the last poll.
+        let fresh = std::mem::take(&mut self.fresh_state);
         for id in StreamId::ALL {
+            if id.follows_head() && !fresh {
+                continue;
+            }
             let mut due_count = 0;
             for ep in self.endpoints.values() {
-                due_count += usize::from(ep.schedule.is_due(id, now_us));
+                due_count += usize::from(ep.schedule.is_due(id, &self.rates, now_us));
             }
             if due_count == 0 {
                 continue;
@@ -625,6 +637,7 @@ impl Vehicle {
             state: self.state.as_ref(),
             home: self.home.as_ref(),
             armed: self.armed,
+            head_link_up: self.head_link_up,
             now_us,
             batt_v_empty: self.derived.batt_v_empty,
             batt_v_full: self.derived.batt_v_full,

@@ -5,6 +5,11 @@
 //! `REQUEST_DATA_STREAM` (ArduPilot's per-link rates: one client asking for 4 Hz does not
 //! slow another). Due times lie on a grid of multiples of the interval, so endpoints at the
 //! same rate fall due together and share one [`super::Dest::All`] message.
+//!
+//! Streams of head data ([`StreamId::follows_head`]) are sent from the poll right after a
+//! head frame, when due, so ATTITUDE leaves with the frame it reports instead of waiting for
+//! a clock tick; the others (SYS_STATUS, SYSTEM_TIME, HOME_POSITION, EXTENDED_SYS_STATE,
+//! MISSION_CURRENT) and the heartbeat run on the clock and keep going without the head.
 
 use serde::Deserialize;
 
@@ -72,6 +77,19 @@ impl StreamId {
     /// Position in [`StreamId::ALL`].
     pub fn index(self) -> usize {
         self as usize
+    }
+
+    /// Whether this stream reports head data: it is sent when a head frame arrives (and is
+    /// due), so its message leaves right after the frame; the others run on the clock.
+    pub fn follows_head(self) -> bool {
+        !matches!(
+            self,
+            StreamId::SysStatus
+                | StreamId::SystemTime
+                | StreamId::HomePosition
+                | StreamId::ExtendedSysState
+                | StreamId::MissionCurrent
+        )
     }
 
     /// The MAVLink message id this stream sends.
@@ -362,26 +380,33 @@ impl EndpointSchedule {
     }
 
     /// Whether `id` is due at `now_us`; if so, advance it to its next grid point.
+    ///
+    /// Head-driven streams ([`StreamId::follows_head`]) are checked when a frame arrives,
+    /// and frames jitter around the grid: such a stream counts as due up to
+    /// [`HEAD_SLACK_US`] (at most half its interval) early, and its next due time is
+    /// counted from there, so it neither skips a frame that came a little early nor goes
+    /// out twice for two frames either side of a grid point.
     pub fn take_due(&mut self, id: StreamId, defaults: &StreamRates, now_us: u64) -> bool {
         let i = id.index();
-        if now_us < self.next_due_us[i] {
+        let Some(interval) = self.interval_for(id, defaults) else {
+            self.next_due_us[i] = u64::MAX;
+            return false;
+        };
+        let t = now_us + slack_us(id, interval);
+        if t < self.next_due_us[i] {
             return false;
         }
-        match self.interval_for(id, defaults) {
-            Some(interval) => {
-                self.next_due_us[i] = next_on_grid(now_us, interval);
-                true
-            }
-            None => {
-                self.next_due_us[i] = u64::MAX;
-                false
-            }
-        }
+        self.next_due_us[i] = next_on_grid(t, interval);
+        true
     }
 
-    /// Whether `id` is due at `now_us` (without advancing it).
-    pub fn is_due(&self, id: StreamId, now_us: u64) -> bool {
-        now_us >= self.next_due_us[id.index()]
+    /// Whether `id` is due at `now_us` (without advancing it; same rule as
+    /// [`EndpointSchedule::take_due`]).
+    pub fn is_due(&self, id: StreamId, defaults: &StreamRates, now_us: u64) -> bool {
+        match self.interval_for(id, defaults) {
+            Some(interval) => now_us + slack_us(id, interval) >= self.next_due_us[id.index()],
+            None => false,
+        }
     }
 
     /// Whether the heartbeat is due at `now_us` (without advancing it).
@@ -399,12 +424,25 @@ impl EndpointSchedule {
         }
     }
 
-    /// The earliest time anything of this endpoint falls due, µs.
+    /// The earliest time anything clock-driven of this endpoint falls due, µs (head-driven
+    /// streams wait for the next frame instead).
     pub fn next_due(&self) -> u64 {
-        self.next_due_us
+        StreamId::ALL
             .iter()
-            .copied()
+            .filter(|id| !id.follows_head())
+            .map(|id| self.next_due_us[id.index()])
             .fold(self.next_heartbeat_us, u64::min)
+    }
+}
+
+/// How early a head-driven stream may go out: half a head frame (50 Hz).
+pub const HEAD_SLACK_US: u64 = 10_000;
+
+fn slack_us(id: StreamId, interval_us: u64) -> u64 {
+    if id.follows_head() {
+        HEAD_SLACK_US.min(interval_us / 2)
+    } else {
+        0
     }
 }
 

@@ -44,6 +44,8 @@ pub struct Context<'a> {
     pub home: Option<&'a Home>,
     /// Armed flag.
     pub armed: bool,
+    /// The head link is up.
+    pub head_link_up: bool,
     /// Now, µs since start.
     pub now_us: u64,
     /// Processing battery voltage counted as empty, V.
@@ -139,9 +141,10 @@ fn sys_status(ctx: &Context<'_>) -> MavMessage {
     let present = head_sensors();
     // Subsystems the vehicle does not have read healthy (MAVProxy prints "fence breach"
     // while the geofence health bit is clear); present ones only when they are.
+    // With the head link down the last snapshot is stale: its sensors count as unhealthy.
     let health = match ctx.state {
-        Some(s) => Sensor::all().difference(present) | healthy_sensors(s),
-        None => Sensor::all().difference(present),
+        Some(s) if ctx.head_link_up => Sensor::all().difference(present) | healthy_sensors(s),
+        _ => Sensor::all().difference(present),
     };
     let health = health.difference(Sensor::MAV_SYS_STATUS_EXTENSION_USED);
     let (voltage_battery, current_battery, battery_remaining, drop_rate_comm, errors_comm) =

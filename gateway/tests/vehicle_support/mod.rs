@@ -111,6 +111,34 @@ pub(crate) fn run(v: &mut Vehicle, start_us: u64, end_us: u64) -> Vec<(u64, Outg
     sent
 }
 
+/// The head's frame period, µs (50 Hz).
+pub(crate) const FRAME_US: u64 = 20_000;
+/// Where head frames fall within their 20 ms period in [`run_with_head`], µs.
+pub(crate) const FRAME_PHASE_US: u64 = 7_000;
+
+/// Like [`run`], with a head frame ([`flying_state`]) every 20 ms at [`FRAME_PHASE_US`]
+/// and a poll right after each, as the app does.
+pub(crate) fn run_with_head(v: &mut Vehicle, start_us: u64, end_us: u64) -> Vec<(u64, Outgoing)> {
+    let mut sent = Vec::new();
+    let mut frame =
+        start_us.saturating_sub(FRAME_PHASE_US).div_ceil(FRAME_US) * FRAME_US + FRAME_PHASE_US;
+    let mut t = start_us;
+    while t <= end_us {
+        let until = frame.min(end_us + 1) - 1;
+        if until >= t {
+            sent.extend(run(v, t, until));
+        }
+        if frame > end_us {
+            break;
+        }
+        v.update_state(&flying_state(frame));
+        sent.extend(run(v, frame, frame));
+        t = frame + 1;
+        frame += FRAME_US;
+    }
+    sent
+}
+
 /// How many messages of `id` endpoint `ep` received (directly or through `Dest::All`).
 pub(crate) fn count_for(sent: &[(u64, Outgoing)], ep: EndpointId, id: u32) -> usize {
     use mavlink::Message;
