@@ -407,3 +407,32 @@ fn unparsable_commands_still_get_an_unsupported_ack() {
     payload[30] = 9;
     assert!(v.ack_unparsed_command(&GCS, 76, &payload, 7).is_none());
 }
+
+#[test]
+fn request_message_param_value_by_index() {
+    let mut v = vehicle();
+    let out = send(
+        &mut v,
+        A,
+        command_long(
+            MavCmd::MAV_CMD_REQUEST_MESSAGE,
+            [22.0, 2.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        ),
+        0,
+    );
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
+    assert!(
+        out.iter()
+            .any(|o| matches!(&o.msg, MavMessage::PARAM_VALUE(p) if p.param_index == 2))
+    );
+    let out = send(
+        &mut v,
+        A,
+        command_long(
+            MavCmd::MAV_CMD_REQUEST_MESSAGE,
+            [22.0, 9999.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        ),
+        0,
+    );
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_DENIED);
+}

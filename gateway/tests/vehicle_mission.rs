@@ -495,3 +495,33 @@ fn set_current_answers_mission_current() {
             .any(|o| matches!(&o.msg, MavMessage::MISSION_CURRENT(c) if c.seq == 2))
     );
 }
+
+#[test]
+fn do_set_mission_current_command() {
+    let mut v = vehicle();
+    let cmd = |seq: f32| {
+        command_long(
+            MavCmd::MAV_CMD_DO_SET_MISSION_CURRENT,
+            [seq, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        )
+    };
+    assert_eq!(
+        acks(&send(&mut v, A, cmd(0.0), 0))[0].result,
+        dialect::MavResult::MAV_RESULT_DENIED
+    );
+    upload(&mut v, TYPES[0], 3, 0);
+    let out = send(&mut v, A, cmd(1.0), 0);
+    assert_eq!(
+        acks(&out)[0].result,
+        dialect::MavResult::MAV_RESULT_ACCEPTED
+    );
+    assert!(
+        out.iter().any(
+            |o| matches!(&o.msg, MavMessage::MISSION_CURRENT(c) if c.seq == 1 && c.total == 3)
+        )
+    );
+    assert_eq!(
+        acks(&send(&mut v, A, cmd(3.0), 0))[0].result,
+        dialect::MavResult::MAV_RESULT_DENIED
+    );
+}

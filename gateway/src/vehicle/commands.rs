@@ -294,6 +294,19 @@ pub(super) fn handle(
                 result
             }
         }
+        MavCmd::MAV_CMD_DO_SET_MISSION_CURRENT => {
+            let seq = p[0];
+            if seq.is_finite()
+                && seq >= 0.0
+                && seq <= f32::from(u16::MAX)
+                && v.missions.set_current(seq as u16)
+            {
+                follow[0] = Some(v.missions.mission_current());
+                MavResult::MAV_RESULT_ACCEPTED
+            } else {
+                MavResult::MAV_RESULT_DENIED
+            }
+        }
         MavCmd::MAV_CMD_DO_SET_STANDARD_MODE => {
             text = Some((
                 dialect::MavSeverity::MAV_SEVERITY_WARNING,
@@ -351,6 +364,13 @@ impl Vehicle {
     ) -> Option<Result<MavMessage, MavResult>> {
         match id {
             0 => Some(Ok(self.heartbeat())),
+            // PARAM_VALUE: param2 is the index.
+            22 => Some(
+                Some(param2)
+                    .filter(|i| i.is_finite() && *i >= 0.0 && (*i as usize) < self.params.count())
+                    .map(|i| self.param_value(i as usize))
+                    .ok_or(MavResult::MAV_RESULT_DENIED),
+            ),
             148 => Some(Ok(autopilot_version(self.uid()))),
             300 => Some(Ok(protocol_version())),
             436 => Some(Ok(MavMessage::CURRENT_MODE(dialect::CURRENT_MODE_DATA {

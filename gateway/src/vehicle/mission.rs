@@ -259,6 +259,33 @@ impl Missions {
         self.current
     }
 
+    /// Make `seq` the current mission item; `false` (and no change) if there is no such item.
+    pub fn set_current(&mut self, seq: u16) -> bool {
+        let ok = usize::from(seq) < self.lists[MissionKind::Mission.index()].len();
+        if ok {
+            self.current = seq;
+        }
+        ok
+    }
+
+    /// MISSION_CURRENT as of now.
+    pub fn mission_current(&self) -> MavMessage {
+        let len = self.lists[MissionKind::Mission.index()].len();
+        MavMessage::MISSION_CURRENT(dialect::MISSION_CURRENT_DATA {
+            seq: self.current,
+            total: len.min(usize::from(u16::MAX)) as u16,
+            mission_state: if len == 0 {
+                dialect::MissionState::MISSION_STATE_NO_MISSION
+            } else {
+                dialect::MissionState::MISSION_STATE_NOT_STARTED
+            },
+            mission_mode: 0,
+            mission_id: 0,
+            fence_id: 0,
+            rally_points_id: 0,
+        })
+    }
+
     /// When the upload in progress (if any) next needs attention, µs (`u64::MAX` if none).
     pub fn next_deadline_us(&self) -> u64 {
         self.upload.as_ref().map_or(u64::MAX, |u| u.deadline_us)
@@ -513,10 +540,8 @@ impl Missions {
                 });
             }
             MavMessage::MISSION_SET_CURRENT(s) => {
-                let len = self.lists[MissionKind::Mission.index()].len();
-                if usize::from(s.seq) < len {
-                    self.current = s.seq;
-                } else {
+                if !self.set_current(s.seq) {
+                    let len = self.lists[MissionKind::Mission.index()].len();
                     out.push(Outgoing {
                         dest: reply,
                         msg: super::telemetry::statustext(
@@ -528,19 +553,7 @@ impl Missions {
                 // The spec: MISSION_CURRENT follows whether or not the item changed.
                 out.push(Outgoing {
                     dest: Dest::All,
-                    msg: MavMessage::MISSION_CURRENT(dialect::MISSION_CURRENT_DATA {
-                        seq: self.current,
-                        total: len.min(usize::from(u16::MAX)) as u16,
-                        mission_state: if len == 0 {
-                            dialect::MissionState::MISSION_STATE_NO_MISSION
-                        } else {
-                            dialect::MissionState::MISSION_STATE_NOT_STARTED
-                        },
-                        mission_mode: 0,
-                        mission_id: 0,
-                        fence_id: 0,
-                        rally_points_id: 0,
-                    }),
+                    msg: self.mission_current(),
                 });
             }
             MavMessage::MISSION_ACK(a) => {
