@@ -266,6 +266,12 @@ impl Vehicle {
         &self.params
     }
 
+    /// The attitude filter settings the `ATT_*` parameters describe (for the head side at
+    /// start-up; see [`params::filter_settings`]).
+    pub fn filter_settings(&self) -> estimator::filters::FilterSettings {
+        params::filter_settings(&self.params)
+    }
+
     /// The effective default stream rates, Hz.
     pub fn stream_rates(&self) -> &StreamRates {
         &self.rates

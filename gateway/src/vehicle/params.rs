@@ -106,6 +106,18 @@ pub const SEL_HB_CYCLES: &str = "SEL_HB_CYCLES";
 pub const SEL_GCS_TMO_S: &str = "SEL_GCS_TMO_S";
 /// The output channel (1–8) that drives the throttle, for VFR_HUD.throttle.
 pub const THR_CHAN: &str = "THR_CHAN";
+/// NLCF attitude gain k, rad/s (eq. 4.15).
+pub const ATT_NLCF_KP: &str = "ATT_NLCF_KP";
+/// NLCF bias gain Γ, 1/s.
+pub const ATT_NLCF_KI: &str = "ATT_NLCF_KI";
+/// NLCF weight of the magnetometer axes.
+pub const ATT_NLCF_MAG_W: &str = "ATT_NLCF_MAG_W";
+/// mEKF: GPS acceleration compensation only above this speed, m/s.
+pub const ATT_GPS_MIN_V: &str = "ATT_GPS_MIN_V";
+/// mEKF: a GPS solution older than this no longer compensates, s.
+pub const ATT_GPS_TMO_S: &str = "ATT_GPS_TMO_S";
+/// mEKF: compensate the vertical acceleration from the GPS altitude (0/1).
+pub const ATT_GPS_VERT: &str = "ATT_GPS_VERT";
 /// Battery voltage counted as empty, V.
 pub const BATT_V_EMPTY: &str = "BATT_V_EMPTY";
 /// Battery voltage counted as full, V.
@@ -146,6 +158,23 @@ pub fn table(rates: &StreamRates) -> Vec<Param> {
         t.push(p(ACT_TRIM[i], 1500.0, 800.0, 2200.0));
     }
     t.push(p(THR_CHAN, 3.0, 1.0, 8.0));
+    let f = estimator::filters::FilterSettings::thesis();
+    t.push(p(ATT_NLCF_KP, f.nlcf.k_p_rad_s as f32, 0.0, 50.0));
+    t.push(p(ATT_NLCF_KI, f.nlcf.k_i_per_s as f32, 0.0, 10.0));
+    t.push(p(ATT_NLCF_MAG_W, f.nlcf.mag_weight as f32, 0.0, 10.0));
+    t.push(p(
+        ATT_GPS_MIN_V,
+        f.mekf7s.gps_min_speed_m_s as f32,
+        0.0,
+        50.0,
+    ));
+    t.push(p(ATT_GPS_TMO_S, f.mekf7s.gps_timeout_s as f32, 0.0, 10.0));
+    t.push(p(
+        ATT_GPS_VERT,
+        if f.mekf7s.gps_vertical { 1.0 } else { 0.0 },
+        0.0,
+        1.0,
+    ));
     // A 3-cell LiPo on the processing battery.
     t.push(p(BATT_V_EMPTY, 9.9, 0.0, 60.0));
     t.push(p(BATT_V_FULL, 12.6, 0.0, 60.0));
@@ -279,6 +308,42 @@ impl Params {
     }
 }
 
+/// The filter settings these parameters describe: the thesis's values
+/// ([`estimator::filters::FilterSettings::thesis`]) with every `ATT_*` parameter that differs
+/// from its default applied (an unchanged parameter leaves the exact f64 value alone). The
+/// head side builds its filter from these at start, so a change takes effect on restart.
+pub fn filter_settings(params: &Params) -> estimator::filters::FilterSettings {
+    let mut f = estimator::filters::FilterSettings::thesis();
+    let changed = |name: &str| {
+        params
+            .index_of(name)
+            .and_then(|i| params.get(i))
+            .filter(|p| p.value != p.default)
+            .map(|p| f64::from(p.value))
+    };
+    if let Some(v) = changed(ATT_NLCF_KP) {
+        f.nlcf.k_p_rad_s = v;
+    }
+    if let Some(v) = changed(ATT_NLCF_KI) {
+        f.nlcf.k_i_per_s = v;
+    }
+    if let Some(v) = changed(ATT_NLCF_MAG_W) {
+        f.nlcf.mag_weight = v;
+    }
+    for m in [&mut f.mekf4s, &mut f.mekf7s] {
+        if let Some(v) = changed(ATT_GPS_MIN_V) {
+            m.gps_min_speed_m_s = v;
+        }
+        if let Some(v) = changed(ATT_GPS_TMO_S) {
+            m.gps_timeout_s = v;
+        }
+        if let Some(v) = changed(ATT_GPS_VERT) {
+            m.gps_vertical = v >= 0.5;
+        }
+    }
+    f
+}
+
 /// Write `text` to `path` through a temporary sibling and a rename.
 pub(crate) fn write_atomically(path: &Path, text: &str) -> Result<(), (PathBuf, std::io::Error)> {
     let mut tmp = path.as_os_str().to_owned();
@@ -323,6 +388,26 @@ mod tests {
         let err = Params::load(table(&StreamRates::default()), Some(path.clone())).unwrap_err();
         assert!(err.to_string().contains("within [0, 50]"), "{err}");
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn filter_settings_follow_changed_parameters_only() {
+        let mut p = Params::load(table(&StreamRates::default()), None).unwrap();
+        assert_eq!(
+            filter_settings(&p),
+            estimator::filters::FilterSettings::thesis()
+        );
+        p.set(ATT_NLCF_KP, 2.5).unwrap();
+        p.set(ATT_GPS_VERT, 0.0).unwrap();
+        let f = filter_settings(&p);
+        assert_eq!(f.nlcf.k_p_rad_s, 2.5);
+        assert!(!f.mekf7s.gps_vertical && !f.mekf4s.gps_vertical);
+        assert_eq!(
+            f.mekf7s.gps_min_speed_m_s,
+            estimator::filters::FilterSettings::thesis()
+                .mekf7s
+                .gps_min_speed_m_s
+        );
     }
 
     #[test]
