@@ -367,3 +367,12 @@ fn same_inputs_same_outputs() {
     assert!(a.len() > 500, "{}", a.len());
     assert_eq!(a, b);
 }
+
+#[test]
+fn next_poll_stays_near_without_endpoints() {
+    let mut v = vehicle();
+    let mut out = Vec::new();
+    v.poll(5 * SECOND, &mut out);
+    assert!(out.is_empty());
+    assert_eq!(v.next_poll_us(), 6 * SECOND);
+}

@@ -559,7 +559,10 @@ impl Vehicle {
             .endpoints
             .values()
             .map(|e| e.schedule.next_due())
-            .fold(self.missions.next_deadline_us(), u64::min);
+            .fold(self.missions.next_deadline_us(), u64::min)
+            // Never further than a second ahead (no endpoints: nothing scheduled), so the
+            // caller's timer stays in range.
+            .min(now_us.saturating_add(streams::HEARTBEAT_INTERVAL_US));
         if !self.pending_text.is_empty() {
             self.next_poll_us = now_us;
         }
@@ -595,7 +598,8 @@ impl Vehicle {
         }
     }
 
-    /// When [`Vehicle::poll`] next has something to send, µs.
+    /// When [`Vehicle::poll`] next has something to send, µs: at most a second after the
+    /// last poll, 0 (= now) after [`Vehicle::update_state`] or a new endpoint.
     pub fn next_poll_us(&self) -> u64 {
         self.next_poll_us
     }
