@@ -525,3 +525,34 @@ fn do_set_mission_current_command() {
         dialect::MavResult::MAV_RESULT_DENIED
     );
 }
+
+#[test]
+fn a_waypoint_is_not_a_fence_vertex() {
+    let mut v = vehicle();
+    send(
+        &mut v,
+        A,
+        MavMessage::MISSION_COUNT(dialect::MISSION_COUNT_DATA {
+            count: 1,
+            target_system: 1,
+            target_component: 1,
+            mission_type: TYPES[1],
+            opaque_id: 0,
+        }),
+        0,
+    );
+    let mut wp = item(0, TYPES[1]);
+    wp.command = MavCmd::MAV_CMD_NAV_WAYPOINT;
+    let out = send(&mut v, A, MavMessage::MISSION_ITEM_INT(wp), 0);
+    let ack = mission_ack(&out);
+    assert_eq!(ack.mavtype, MavMissionResult::MAV_MISSION_UNSUPPORTED);
+    assert_eq!(ack.mission_type, TYPES[1]);
+    assert!(v.mission_items(MissionKind::Fence).is_empty());
+    // No upload is left waiting: no retries later.
+    let mut later = Vec::new();
+    v.poll(10_000_000, &mut later);
+    assert!(!later.iter().any(|o| matches!(
+        o.msg,
+        MavMessage::MISSION_REQUEST_INT(_) | MavMessage::MISSION_ACK(_)
+    )));
+}

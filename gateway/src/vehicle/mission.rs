@@ -61,6 +61,23 @@ impl MissionKind {
         self as usize
     }
 
+    /// Whether an item with `command` belongs in this list: fence lists take the fence
+    /// commands, rally lists rally points, missions anything.
+    pub fn accepts(self, command: MavCmd) -> bool {
+        match self {
+            MissionKind::Mission => true,
+            MissionKind::Fence => matches!(
+                command,
+                MavCmd::MAV_CMD_NAV_FENCE_RETURN_POINT
+                    | MavCmd::MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
+                    | MavCmd::MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION
+                    | MavCmd::MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION
+                    | MavCmd::MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION
+            ),
+            MissionKind::Rally => command == MavCmd::MAV_CMD_NAV_RALLY_POINT,
+        }
+    }
+
     fn word(self) -> &'static str {
         match self {
             MissionKind::Mission => "mission",
@@ -594,6 +611,21 @@ impl Missions {
             return;
         }
         let expected = up.items.len() as u16;
+        if seq == expected && !up.kind.accepts(item.command) {
+            // A fence list holds fence commands, a rally list rally points: refuse the
+            // upload (the spec's MAV_MISSION_UNSUPPORTED) rather than store nonsense.
+            let kind = up.kind;
+            self.upload = None;
+            out.push(Outgoing {
+                dest: Dest::Only(from),
+                msg: ack(
+                    partner,
+                    kind.to_mav(),
+                    MavMissionResult::MAV_MISSION_UNSUPPORTED,
+                ),
+            });
+            return;
+        }
         if seq == expected {
             up.items.push(item);
             up.retries_left = self.retries;
