@@ -436,3 +436,21 @@ fn request_message_param_value_by_index() {
     );
     assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_DENIED);
 }
+
+#[test]
+fn legacy_set_mode_explains_a_refused_auto() {
+    let mut v = vehicle();
+    let set_mode = |custom_mode| {
+        MavMessage::SET_MODE(dialect::SET_MODE_DATA {
+            custom_mode,
+            target_system: 1,
+            base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+        })
+    };
+    assert!(send(&mut v, A, set_mode(MODE_MANUAL), 0).is_empty());
+    let out = send(&mut v, A, set_mode(MODE_AUTO), 0);
+    assert!(out.iter().any(
+        |o| matches!(&o.msg, MavMessage::STATUSTEXT(s) if s.text.to_str().unwrap().contains("AUTO"))
+    ));
+    assert_eq!(v.custom_mode(), MODE_MANUAL);
+}
