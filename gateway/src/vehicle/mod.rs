@@ -106,6 +106,14 @@ pub enum VehicleError {
         /// The configured component id.
         component_id: u8,
     },
+    /// A configured stream rate is not a number in 0–50 Hz.
+    #[error("vehicle.streams.{key} = {hz}: expected a rate in Hz from 0 (off) to 50")]
+    InvalidRate {
+        /// The stream's key in `[vehicle.streams]`.
+        key: &'static str,
+        /// The configured value.
+        hz: f32,
+    },
     /// The parameter file is unreadable or corrupt.
     #[error(transparent)]
     Params(#[from] params::ParamsError),
@@ -215,6 +223,7 @@ impl Vehicle {
     ///
     /// # Errors
     /// [`VehicleError::InvalidIds`] for system id 0/255 or component id 0;
+    /// [`VehicleError::InvalidRate`] for a configured stream rate outside 0–50 Hz;
     /// [`VehicleError::Params`] / [`VehicleError::Mission`] for an unreadable or corrupt file
     /// (naming the file and the line).
     pub fn new(config: VehicleConfig) -> Result<Self, VehicleError> {
@@ -223,6 +232,15 @@ impl Vehicle {
                 system_id: config.system_id,
                 component_id: config.component_id,
             });
+        }
+        for id in StreamId::ALL {
+            let hz = config.stream_rates_hz.get(id);
+            if !(0.0..=streams::MAX_RATE_HZ).contains(&hz) {
+                return Err(VehicleError::InvalidRate {
+                    key: id.config_key(),
+                    hz,
+                });
+            }
         }
         let params = params::Params::load(
             params::table(&config.stream_rates_hz),
@@ -787,6 +805,26 @@ mod tests {
         );
         let err = toml::from_str::<VehicleConfig>("[streams]\nattitud = 1.0\n").unwrap_err();
         assert!(err.to_string().contains("attitud"), "{err}");
+    }
+
+    #[test]
+    fn bad_stream_rates_name_their_key() {
+        for hz in [-1.0, 51.0, f32::NAN] {
+            let mut config = VehicleConfig::default();
+            config.stream_rates_hz.vfr_hud = hz;
+            let err = Vehicle::new(config).unwrap_err();
+            assert!(matches!(
+                err,
+                VehicleError::InvalidRate { key: "vfr_hud", .. }
+            ));
+            assert!(err.to_string().contains("vehicle.streams.vfr_hud"), "{err}");
+        }
+        // Every key is the serde name.
+        for id in StreamId::ALL {
+            let text = format!("[streams]\n{} = 2.5\n", id.config_key());
+            let c: VehicleConfig = toml::from_str(&text).unwrap();
+            assert_eq!(c.stream_rates_hz.get(id), 2.5, "{id:?}");
+        }
     }
 
     #[test]

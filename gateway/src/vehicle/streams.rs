@@ -119,6 +119,28 @@ impl StreamId {
         Self::ALL.into_iter().find(|s| s.message_id() == id)
     }
 
+    /// The key of this stream's rate in [`StreamRates`] (and the config's `[vehicle.streams]`).
+    pub fn config_key(self) -> &'static str {
+        match self {
+            StreamId::Attitude => "attitude",
+            StreamId::AttitudeQuaternion => "attitude_quaternion",
+            StreamId::GpsRawInt => "gps_raw_int",
+            StreamId::GlobalPositionInt => "global_position_int",
+            StreamId::RcChannels => "rc_channels",
+            StreamId::ServoOutputRaw => "servo_output_raw",
+            StreamId::ActuatorOutputStatus => "actuator_output_status",
+            StreamId::ScaledImu => "scaled_imu",
+            StreamId::RawImu => "raw_imu",
+            StreamId::ScaledPressure => "scaled_pressure",
+            StreamId::VfrHud => "vfr_hud",
+            StreamId::SysStatus => "sys_status",
+            StreamId::SystemTime => "system_time",
+            StreamId::HomePosition => "home_position",
+            StreamId::ExtendedSysState => "extended_sys_state",
+            StreamId::MissionCurrent => "mission_current",
+        }
+    }
+
     /// The parameter holding this stream's default rate, Hz (≤ 16 characters).
     pub fn param_name(self) -> &'static str {
         match self {
