@@ -165,6 +165,14 @@ impl StreamId {
 
     /// The streams of ArduPilot's `REQUEST_DATA_STREAM` group `stream_id`
     /// (`MAV_DATA_STREAM_*`; 0 = all). Unknown groups have no streams.
+    ///
+    /// As ArduPilot's `STREAM_*_msgs` tables group them (RAW_SENSORS: RAW_IMU,
+    /// SCALED_PRESSURE; EXTENDED_STATUS: SYS_STATUS, MISSION_CURRENT, GPS_RAW_INT;
+    /// RC_CHANNELS: SERVO_OUTPUT_RAW, RC_CHANNELS; POSITION: GLOBAL_POSITION_INT; EXTRA1:
+    /// ATTITUDE; EXTRA2: VFR_HUD; EXTRA3: SYSTEM_TIME); the messages ArduPilot does not
+    /// stream join their nearest group (SCALED_IMU with RAW_IMU, EXTENDED_SYS_STATE with
+    /// SYS_STATUS, ACTUATOR_OUTPUT_STATUS with SERVO_OUTPUT_RAW, ATTITUDE_QUATERNION with
+    /// ATTITUDE, HOME_POSITION in EXTRA3).
     pub fn group(stream_id: u8) -> &'static [StreamId] {
         match stream_id {
             0 => &StreamId::ALL,
@@ -177,25 +185,24 @@ impl StreamId {
             // EXTENDED_STATUS
             2 => &[
                 StreamId::SysStatus,
-                StreamId::GpsRawInt,
                 StreamId::MissionCurrent,
-                StreamId::SystemTime,
+                StreamId::GpsRawInt,
                 StreamId::ExtendedSysState,
             ],
             // RC_CHANNELS
             3 => &[
-                StreamId::RcChannels,
                 StreamId::ServoOutputRaw,
+                StreamId::RcChannels,
                 StreamId::ActuatorOutputStatus,
             ],
             // POSITION
             6 => &[StreamId::GlobalPositionInt],
             // EXTRA1
-            10 => &[StreamId::Attitude],
+            10 => &[StreamId::Attitude, StreamId::AttitudeQuaternion],
             // EXTRA2
             11 => &[StreamId::VfrHud],
             // EXTRA3
-            12 => &[StreamId::AttitudeQuaternion, StreamId::HomePosition],
+            12 => &[StreamId::SystemTime, StreamId::HomePosition],
             _ => &[],
         }
     }
