@@ -12,6 +12,26 @@
 //! - [`params`]: the REAL32 parameter table and its file.
 //! - [`commands`]: COMMAND_LONG / COMMAND_INT → COMMAND_ACK (+ replies).
 //! - [`mission`]: the mission protocol for mission, fence and rally items, and their file.
+//!
+//! # Use
+//! The app calls [`Vehicle::endpoint_added`] / [`Vehicle::endpoint_removed`] as clients come
+//! and go, [`Vehicle::update_state`] and then [`Vehicle::poll`] for every head frame (the
+//! head-driven streams leave right then), [`Vehicle::handle_message`] for every message the
+//! router finds addressed to the vehicle, and [`Vehicle::poll`] again at
+//! [`Vehicle::next_poll_us`] for the clock-driven messages (heartbeat, SYS_STATUS, …).
+//!
+//! ```
+//! use gateway::vehicle::{Dest, EndpointId, Vehicle, VehicleConfig};
+//! use mavlink::dialects::development::MavMessage;
+//!
+//! let mut vehicle = Vehicle::new(VehicleConfig::default())?;
+//! vehicle.endpoint_added(EndpointId(1), 0);
+//! let mut out = Vec::new();
+//! vehicle.poll(0, &mut out);
+//! assert!(out.iter().any(|o| o.dest == Dest::All && matches!(o.msg, MavMessage::HEARTBEAT(_))));
+//! assert_eq!(vehicle.next_poll_us(), 1_000_000);
+//! # Ok::<(), gateway::vehicle::VehicleError>(())
+//! ```
 
 // Clients still send the legacy messages (REQUEST_DATA_STREAM, PING, SET_MODE, MISSION_ITEM,
 // MISSION_REQUEST, MISSION_SET_CURRENT, GET_HOME_POSITION…): answering them is the point.
