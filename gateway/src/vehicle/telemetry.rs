@@ -155,7 +155,7 @@ fn sys_status(ctx: &Context<'_>) -> MavMessage {
                     .clamp(0.0, 65534.0) as u16,
                 (s.proc_battery.current_a * 100.0)
                     .round()
-                    .clamp(-1.0, f64::from(i16::MAX)) as i16,
+                    .clamp(0.0, f64::from(i16::MAX)) as i16,
                 battery_remaining(s.proc_battery.voltage_v, ctx.batt_v_empty, ctx.batt_v_full),
                 drop_rate_comm(s),
                 s.link.frame_errors.min(u64::from(u16::MAX)) as u16,
