@@ -702,6 +702,47 @@ pub fn run_filters(
     })
 }
 
+/// The scenario names [`scenario`] knows, for `estimator flights --scenario`.
+pub const SCENARIOS: &[&str] = &["clean", "vibration", "magnet", "gps-outage"];
+
+/// A named set of [`Disturbances`] (the ones that broke the thesis's prototype):
+///
+/// - `clean`: none;
+/// - `vibration`: 1 g RMS engine vibration on the accelerometers and 0.02 rad/s on the
+///   gyros, the whole flight;
+/// - `magnet`: hard iron (25, −15, 10) µT and a 10 % soft-iron distortion from 20 s to 40 s;
+/// - `gps-outage`: no GPS fix from 20 s to 40 s.
+pub fn scenario(name: &str) -> Option<Disturbances> {
+    let window = Some(TimeWindow {
+        start_s: 20.0,
+        end_s: 40.0,
+    });
+    Some(match name {
+        "clean" => Disturbances::default(),
+        "vibration" => Disturbances {
+            vibration: Some(Vibration {
+                accel_rms_m_s2: 9.81,
+                gyro_rms_rad_s: 0.02,
+                window: None,
+            }),
+            ..Disturbances::default()
+        },
+        "magnet" => Disturbances {
+            magnet: Some(MagnetDisturbance {
+                hard_iron_ut: Vector3::new(25.0, -15.0, 10.0),
+                soft_iron: nalgebra::Matrix3::new(1.1, 0.05, 0.0, 0.05, 0.95, 0.0, 0.0, 0.0, 1.0),
+                window,
+            }),
+            ..Disturbances::default()
+        },
+        "gps-outage" => Disturbances {
+            gps_outage: window,
+            ..Disturbances::default()
+        },
+        _ => return None,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use nalgebra::UnitQuaternion;

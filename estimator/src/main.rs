@@ -5,7 +5,9 @@
 //!   a CSV file (formats in `estimator::csv`).
 //! - `estimator settings [--preset NAME]`: prints the settings as TOML, to copy and edit.
 //! - `estimator flights [--seeds N] [--json FILE] [--plots DIR]`: every filter on the thesis's
-//!   three simulated flights, mean and RMS error tables in the layout of Tables 4.7 / 4.8.
+//!   three simulated flights, mean and RMS error tables in the layout of Tables 4.7 / 4.8
+//!   (`--flights 1,2,3,turn,climb` for others, `--scenario vibration|magnet|gps-outage` for
+//!   the disturbances of `estimator::flights::scenario`).
 
 use std::fs::File;
 use std::io::{BufRead, BufReader, BufWriter, Read, Write};
@@ -67,6 +69,13 @@ struct FlightsArgs {
     /// Only these filters (comma-separated names; default all).
     #[arg(long, value_delimiter = ',')]
     filters: Vec<String>,
+    /// Disturbance scenario: clean, vibration, magnet or gps-outage.
+    #[arg(long, default_value = "clean")]
+    scenario: String,
+    /// Flights to fly (comma-separated: 1, 2, 3, circuit, turn, climb; default the thesis's
+    /// three).
+    #[arg(long, value_delimiter = ',')]
+    flights: Vec<String>,
 }
 
 #[derive(clap::Args)]
@@ -118,7 +127,32 @@ fn flights_cmd(args: &FlightsArgs) -> Result<()> {
     let mut settings = load_settings(&args.settings)?;
     // The filters know the site's declination, as an AHRS is told where it flies; the
     // simulated truth is referred to true north.
-    let options = FlightOptions::default();
+    let disturbances = flights::scenario(&args.scenario).ok_or_else(|| {
+        anyhow!(
+            "unknown scenario {:?}; scenarios: {}",
+            args.scenario,
+            flights::SCENARIOS.join(", ")
+        )
+    })?;
+    let flight_list: Vec<Flight> = if args.flights.is_empty() {
+        Flight::THESIS.to_vec()
+    } else {
+        args.flights
+            .iter()
+            .map(|n| {
+                Flight::from_name(n).ok_or_else(|| {
+                    anyhow!(
+                        "unknown flight {n:?}; flights: {}",
+                        Flight::ALL.map(Flight::name).join(", ")
+                    )
+                })
+            })
+            .collect::<Result<_>>()?
+    };
+    let options = FlightOptions {
+        disturbances,
+        ..FlightOptions::default()
+    };
     let field = options.sim.site.mag_ned_ut;
     let declination_rad = field.y.atan2(field.x);
     settings.set_declination(declination_rad);
@@ -147,7 +181,7 @@ fn flights_cmd(args: &FlightsArgs) -> Result<()> {
         .map(|n| filters::by_name(n, &settings))
         .collect::<Result<Vec<_>, _>>()?;
     let seeds: Vec<u64> = (1..=args.seeds).collect();
-    let total = (Flight::THESIS.len() * seeds.len() * filters.len()) as u64;
+    let total = (flight_list.len() * seeds.len() * filters.len()) as u64;
     let bar = indicatif::ProgressBar::new(total);
     bar.set_style(
         indicatif::ProgressStyle::with_template(
@@ -156,7 +190,7 @@ fn flights_cmd(args: &FlightsArgs) -> Result<()> {
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     let report = flights::run_filters(
-        &Flight::THESIS,
+        &flight_list,
         &seeds,
         &profile,
         &options,

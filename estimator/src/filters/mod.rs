@@ -8,6 +8,10 @@
 //! | `mekf4s` | [`Mekf4s`], Ma et al.'s modified EKF (eqs. 4.20–4.31) | quaternion | no | yes |
 //! | `mekf7s` | [`Mekf7s`], the thesis's own (eqs. 4.32–4.37) | quaternion, gyro bias | yes | yes |
 //! | `mekf7s-tuned` | [`Mekf7s`] with the process noise tuned in Fig. 5.14 | quaternion, gyro bias | yes | yes |
+//! | `robust` | [`crate::robust::RobustFilter`], not the thesis's: error-state KF (`estimator/ROBUST.md`) | quaternion, gyro bias and scale, accel bias, NE velocity | yes | GPS velocity |
+//!
+//! `robust` takes [`FilterSettings::robust`]: the `thesis` preset gives it
+//! [`crate::robust::RobustConfig::thesis_head`] (the thesis's sensors), `broad` its defaults.
 //!
 //! Every filter takes its step from the samples' `t_us` (any rate; the thesis ran at 50 Hz),
 //! initialises itself from the first accelerometer (and magnetometer) sample, skips the heading
@@ -29,7 +33,15 @@ pub use settings::{Ekf7sSettings, FilterSettings, MekfSettings, NlcfSettings, Pr
 use crate::filter::AttitudeFilter;
 
 /// Every filter name [`by_name`] accepts, in the order of the thesis's Table 4.5.
-pub const NAMES: &[&str] = &["nlcf", "ekf7s", "mekf4s", "mekf7s", "mekf7s-tuned"];
+/// `robust` (this project's own filter) comes last.
+pub const NAMES: &[&str] = &[
+    "nlcf",
+    "ekf7s",
+    "mekf4s",
+    "mekf7s",
+    "mekf7s-tuned",
+    "robust",
+];
 
 /// A filter name [`by_name`] does not know.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -53,6 +65,9 @@ pub fn describe(name: &str) -> Option<&'static str> {
         "mekf7s-tuned" => {
             "mEKF-7s with the process noise tuned by innovation whiteness (Fig. 5.14)"
         }
+        "robust" => {
+            "robust: error-state KF, velocity-aided gravity, gated magnetometer (ROBUST.md)"
+        }
         _ => return None,
     })
 }
@@ -70,14 +85,26 @@ pub fn canonical(name: &str) -> Option<&'static str> {
     NAMES.iter().copied().find(|n| squash(n) == want)
 }
 
+/// Why [`by_name`] could not build a filter.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum BuildError {
+    /// No filter has that name.
+    #[error(transparent)]
+    Unknown(#[from] UnknownFilter),
+    /// The robust filter's settings are invalid.
+    #[error(transparent)]
+    Robust(#[from] crate::robust::RobustConfigError),
+}
+
 /// Builds the filter called `name` (see [`NAMES`]) with `settings`.
 ///
 /// # Errors
-/// [`UnknownFilter`] when no filter has that name.
+/// [`BuildError::Unknown`] when no filter has that name, [`BuildError::Robust`] when
+/// `settings.robust` does not validate.
 pub fn by_name(
     name: &str,
     settings: &FilterSettings,
-) -> Result<Box<dyn AttitudeFilter>, UnknownFilter> {
+) -> Result<Box<dyn AttitudeFilter>, BuildError> {
     Ok(match canonical(name) {
         Some("nlcf") => Box::new(Nlcf::new(settings.nlcf.clone())),
         Some("ekf7s") => Box::new(Ekf7s::new(settings.ekf7s.clone())),
@@ -90,10 +117,12 @@ pub fn by_name(
             },
             "mekf7s-tuned",
         )),
+        Some("robust") => Box::new(crate::robust::RobustFilter::new(settings.robust)?),
         _ => {
             return Err(UnknownFilter {
                 name: name.to_owned(),
-            });
+            }
+            .into());
         }
     })
 }
@@ -114,5 +143,18 @@ mod tests {
         assert_eq!(canonical("EKF_7S"), Some("ekf7s"));
         let err = by_name("ukf", &s).err().unwrap();
         assert!(err.to_string().contains("mekf7s"), "{err}");
+        let bad = FilterSettings {
+            robust: crate::robust::RobustConfig {
+                align_s: -1.0,
+                ..s.robust
+            },
+            ..s.clone()
+        };
+        assert!(matches!(
+            by_name("robust", &bad),
+            Err(BuildError::Robust(_))
+        ));
+        // The other filters do not look at the robust filter's settings.
+        assert!(by_name("nlcf", &bad).is_ok());
     }
 }

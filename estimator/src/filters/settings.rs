@@ -214,6 +214,8 @@ pub struct FilterSettings {
     pub mekf7s: MekfSettings,
     /// The process noise `mekf7s-tuned` uses instead of `mekf7s.process` (Fig. 5.14).
     pub mekf_tuned_process: ProcessNoise,
+    /// The robust filter's settings (`robust`; not a thesis filter, see `estimator/ROBUST.md`).
+    pub robust: crate::robust::RobustConfig,
 }
 
 impl Default for FilterSettings {
@@ -241,6 +243,13 @@ impl FilterSettings {
             },
             mekf7s: MekfSettings::default(),
             mekf_tuned_process: ProcessNoise::thesis_fig_5_14(),
+            // The thesis's sensor head: its larger gyro bias, scale errors and sensor noise.
+            // Declination 0 like every other filter here (`set_declination` sets the site's;
+            // `estimator flights` does).
+            robust: crate::robust::RobustConfig {
+                mag_declination_rad: 0.0,
+                ..crate::robust::RobustConfig::thesis_head()
+            },
         }
     }
 
@@ -262,6 +271,8 @@ impl FilterSettings {
         s.mekf4s.mag_var_ut2 = [4.0; 3];
         s.mekf7s.accel_var_m2_s4 = [1.0; 3];
         s.mekf7s.mag_var_ut2 = [4.0; 3];
+        // The robust filter's defaults are its one set for BROAD's myon IMU.
+        s.robust = crate::robust::RobustConfig::default();
         s
     }
 
@@ -271,6 +282,7 @@ impl FilterSettings {
         self.ekf7s.mag_declination_rad = declination_rad;
         self.mekf4s.mag_declination_rad = declination_rad;
         self.mekf7s.mag_declination_rad = declination_rad;
+        self.robust.mag_declination_rad = declination_rad;
     }
 
     /// A named preset: `thesis` or `broad`.

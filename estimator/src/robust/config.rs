@@ -1,11 +1,15 @@
 //! The robust filter's settings: physical noise figures and detector thresholds, one set for
 //! every recording.
 
+use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 /// Settings of [`super::RobustFilter`]. Every field is a physical quantity in the unit its name
-/// says; [`RobustConfig::default`] is the one set used for every BROAD trial.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// says; [`RobustConfig::default`] is the one set used for every BROAD trial. Serde, so the
+/// registry's settings file (`estimator run --settings FILE.toml`, section `[robust]`) can
+/// override any field.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct RobustConfig {
     /// White gyro noise density, rad/s/√Hz (BROAD's myon IMU measures ≈1.0e-4 at rest).
     pub gyro_noise_rad_s_rt_hz: f64,
