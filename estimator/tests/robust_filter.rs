@@ -327,3 +327,43 @@ fn estimates_gyro_scale_factor_while_turning() {
         "inclination {incl}°, heading {head}°"
     );
 }
+
+/// Straight, level, unaccelerated flight at `course_rad` (constant GPS velocity, no
+/// magnetometer) for `duration_s` from an initial attitude `roll_rad`, heading 0. Returns the
+/// final yaw, rad.
+fn straight_flight_yaw(course_rad: f64, roll_rad: f64, duration_s: f64) -> f64 {
+    use estimator::filter::GpsSample;
+    let mut f = RobustFilter::new(RobustConfig::thesis_head()).unwrap();
+    let q = UnitQuaternion::from_euler_angles(roll_rad, 0.0, 0.0);
+    let accel = q.inverse() * Vector3::new(0.0, 0.0, -GRAVITY_M_S2);
+    let dt_us = 20_000;
+    let n = (duration_s * 50.0) as u64;
+    for i in 0..=n {
+        let t_us = i * dt_us;
+        if i % 10 == 0 {
+            f.update_gps(&GpsSample {
+                t_us,
+                speed_over_ground_m_s: 25.0,
+                course_rad,
+                alt_msl_m: 900.0,
+            });
+        }
+        f.update_imu(&ImuSample {
+            t_us,
+            gyro_rad_s: Vector3::zeros(),
+            accel_m_s2: accel,
+            mag_ut: None,
+        });
+    }
+    f.attitude().euler_angles().2
+}
+
+#[test]
+fn gps_course_gives_heading_only_in_straight_level_flight() {
+    // Level: the course pulls the heading from 0 to 0.3 rad.
+    let yaw = straight_flight_yaw(0.3, 0.0, 60.0);
+    assert!((yaw - 0.3).abs() < 1f64.to_radians(), "level: yaw {yaw}");
+    // Banked 30°: course is not heading in a turn, so it is not used.
+    let yaw = straight_flight_yaw(0.3, 30f64.to_radians(), 60.0);
+    assert!(yaw.abs() < 0.05, "banked: yaw {yaw}");
+}

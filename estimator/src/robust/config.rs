@@ -79,6 +79,16 @@ pub struct RobustConfig {
     pub mag_reference_filter_s: f64,
     /// GPS velocity noise (VTG speed and course), m/s, one standard deviation per fix.
     pub gps_velocity_sigma_m_s: f64,
+    /// Heading from GPS course in straight and level flight: how far course may be from
+    /// heading (crab angle in wind, sideslip), rad, one standard deviation, correlated over
+    /// `mag_heading_corr_s`. Used while the GPS speed is above `min_airspeed_m_s`, the
+    /// estimated bank below `course_max_roll_rad` and the turn rate below
+    /// `course_max_turn_rate_rad_s`.
+    pub course_heading_sigma_rad: f64,
+    /// Straight flight for the course heading: largest bank, rad.
+    pub course_max_roll_rad: f64,
+    /// Straight flight for the course heading: largest turn rate, rad/s.
+    pub course_max_turn_rate_rad_s: f64,
     /// Without GPS, an airspeed above this means "flying": the air-velocity vector replaces
     /// the bounded-speed pseudo-measurement, m/s.
     pub min_airspeed_m_s: f64,
@@ -133,6 +143,9 @@ impl Default for RobustConfig {
             mag_new_reference_s: 60.0,
             mag_reference_filter_s: 30.0,
             gps_velocity_sigma_m_s: 0.3,
+            course_heading_sigma_rad: 2.0_f64.to_radians(),
+            course_max_roll_rad: 10.0_f64.to_radians(),
+            course_max_turn_rate_rad_s: 2.0_f64.to_radians(),
             min_airspeed_m_s: 8.0,
             air_velocity_sigma_m_s: 1.0,
             air_velocity_corr_s: 5.0,
@@ -227,6 +240,12 @@ impl RobustConfig {
             ("mag_new_reference_s", self.mag_new_reference_s),
             ("mag_reference_filter_s", self.mag_reference_filter_s),
             ("gps_velocity_sigma_m_s", self.gps_velocity_sigma_m_s),
+            ("course_heading_sigma_rad", self.course_heading_sigma_rad),
+            ("course_max_roll_rad", self.course_max_roll_rad),
+            (
+                "course_max_turn_rate_rad_s",
+                self.course_max_turn_rate_rad_s,
+            ),
             ("min_airspeed_m_s", self.min_airspeed_m_s),
             ("air_velocity_sigma_m_s", self.air_velocity_sigma_m_s),
             ("air_velocity_corr_s", self.air_velocity_corr_s),

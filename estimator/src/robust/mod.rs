@@ -131,6 +131,8 @@ pub struct RobustFilter {
     f_ned_lp: Vector3<f64>,
     steps_since_symmetrised: u32,
     align: Alignment,
+    /// Time of the last GPS fix the course heading saw, µs.
+    last_course_t_us: Option<u64>,
 }
 
 /// Coarse alignment: the first samples' accelerometer and magnetometer are averaged before
@@ -209,6 +211,7 @@ impl RobustFilter {
             clipped_s: 0.0,
             f_ned_lp: Vector3::new(0.0, 0.0, -crate::math::GRAVITY_M_S2),
             steps_since_symmetrised: 0,
+            last_course_t_us: None,
             align: Alignment {
                 active: false,
                 t0_us: 0,
@@ -478,6 +481,32 @@ impl RobustFilter {
         self.inject(&dx);
     }
 
+    /// Heading from the GPS course while flying straight and level (issue 7): independent of
+    /// the tilt, so a tilt error (e.g. an unobservable accelerometer bias in straight flight)
+    /// cannot leak into the heading through the tilt-compensated magnetometer. Course equals
+    /// heading only up to the crab angle, which the correlated variance allows for.
+    fn course_heading(&mut self, sample: &GpsSample) {
+        let c = self.config;
+        let (roll, _, yaw) = self.q.euler_angles();
+        let turn_rate = (self.q * self.last_omega_rad_s).z;
+        if sample.speed_over_ground_m_s < c.min_airspeed_m_s
+            || roll.abs() > c.course_max_roll_rad
+            || turn_rate.abs() > c.course_max_turn_rate_rad_s
+        {
+            return;
+        }
+        let dt_s = match self.last_course_t_us.replace(sample.t_us) {
+            Some(t) if sample.t_us > t => ((sample.t_us - t) as f64 * 1e-6).min(1.0),
+            _ => return,
+        };
+        let noise = c.gps_velocity_sigma_m_s / sample.speed_over_ground_m_s;
+        let r = c.course_heading_sigma_rad.powi(2) * c.mag_heading_corr_s / dt_s + noise * noise;
+        let y = crate::math::wrap_pi(sample.course_rad - yaw);
+        let mut dx = ErrVec::zeros();
+        self.update_component(&mut dx, TH + 2, y, r);
+        self.inject(&dx);
+    }
+
     /// Applies the accumulated error estimate to the nominal state.
     fn inject(&mut self, dx: &ErrVec) {
         let dtheta = Vector3::new(dx[TH], dx[TH + 1], dx[TH + 2]);
@@ -705,6 +734,7 @@ impl AttitudeFilter for RobustFilter {
         let r = self.config.gps_velocity_sigma_m_s.powi(2);
         self.velocity_reference(&v, r, true);
         self.status.gps_compensation = true;
+        self.course_heading(sample);
     }
 
     fn update_air(&mut self, sample: &AirSample) {
