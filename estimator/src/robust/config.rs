@@ -193,7 +193,7 @@ pub enum RobustConfigError {
 
 impl RobustConfig {
     /// Settings for the thesis's sensor head (ADXL345 / ITG-3200 / HMC5883L at 50 Hz, Tables
-    /// 4.1–4.4): large gyro bias (up to ≈4.3 °/s) and scale errors (≈2 %), noisier sensors,
+    /// 4.1–4.4): large gyro bias (up to ≈4.3 °/s), scale errors and cross-axis terms (≈2 %), noisier sensors,
     /// and the declination of Pampulha in 2013 (−22.4°), since its flights are scored against
     /// true heading. Everything else as [`RobustConfig::default`].
     pub fn thesis_head() -> Self {
@@ -201,6 +201,9 @@ impl RobustConfig {
             gyro_noise_rad_s_rt_hz: 3.0e-4,
             gyro_bias_initial_rad_s: 0.1,
             gyro_scale_initial: 0.03,
+            // Table 4.1's gyro cross-axis sensitivity (2 %): not a state (only the diagonal
+            // scale errors are), so it is process noise proportional to the rate.
+            gyro_scale_uncertainty: 0.02,
             gyro_bias_walk_rad_s_rt_s: 5.0e-5,
             accel_noise_m_s2_rt_hz: 0.03,
             mag_declination_rad: (-7.32f64).atan2(17.78),
