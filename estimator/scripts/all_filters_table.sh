@@ -32,7 +32,7 @@ bin=$root/target/release/estimator
     echo
     echo '```text'
     "$bin" flights --seeds "$seeds" --settle-s 10 --scenario "$sc" --flights 1,2,3,turn,climb 2>/dev/null |
-      sed -n '/^RMS/,$p' | sed '1d'
+      sed -n '/^RMS/,$p' | sed '1d;/^$/d'
     echo '```'
   done
 } >"$md"
