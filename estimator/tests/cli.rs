@@ -197,3 +197,43 @@ fn settings_round_trip_through_toml() {
         estimator::filters::FilterSettings::thesis().mekf7s
     );
 }
+
+#[test]
+fn flights_take_a_scenario_and_a_flight_list() {
+    let o = bin()
+        .args([
+            "flights",
+            "--seeds",
+            "1",
+            "--scenario",
+            "gps-outage",
+            "--flights",
+            "turn",
+            "--filters",
+            "robust,mekf7s",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = String::from_utf8(o.stdout).unwrap();
+    assert!(
+        text.lines().any(|l| l.starts_with("turn")),
+        "no turn row:\n{text}"
+    );
+    assert!(text.contains("robust") && text.contains("mekf7s"), "{text}");
+    assert!(!text.lines().any(|l| l.starts_with("1 ")), "{text}");
+    for (flag, value, want) in [
+        ("--scenario", "storm", "unknown scenario \"storm\""),
+        ("--flights", "4", "unknown flight \"4\""),
+    ] {
+        let o = bin()
+            .args(["flights", "--seeds", "1", flag, value])
+            .output()
+            .unwrap();
+        assert!(
+            !o.status.success() && stderr(&o).contains(want),
+            "{}",
+            stderr(&o)
+        );
+    }
+}
