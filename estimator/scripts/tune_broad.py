@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
 """Grid search of one filter's noise settings over all ten BROAD trials at once.
 
-usage: tune_broad.py FILTER [--data DIR] [--bin PATH]   (run from the repository root, with the
-       venv of broad_table.sh: .venv/bin/python estimator/scripts/tune_broad.py mekf7s)
+usage: tune_broad.py FILTER [--refine] [--data DIR] [--bin PATH]   (run from the repository
+       root, with the venv of broad_table.sh: .venv/bin/python estimator/scripts/tune_broad.py
+       mekf7s; then again with --refine for the second round)
 
 Every setting is scored by the mean total RMSE of the ten trials (broad_eval.py's metric), so
 the chosen values are one setting for all trials, never per trial. The grids are coarse
@@ -28,6 +29,17 @@ GRIDS = {
                    gyro_var=[1e-6, 1e-5, 1e-4], bias_var=[1e-12, 1e-10]),
 }
 
+# Second round around the first round's winners where those sat on a grid edge.
+REFINE = {
+    'nlcf': dict(k_p_rad_s=[0.2, 0.3, 0.5], k_i_per_s=[0.0, 0.001], mag_weight=[0.03, 0.1]),
+    'ekf7s': dict(accel_var=[0.3], heading_var=[0.03, 0.1, 0.3], gyro_var=[1e-5],
+                  bias_var=[0.0, 1e-12]),
+    'mekf4s': dict(accel_var=[0.3, 0.5, 1.0], mag_var=[8.0], gyro_var=[1e-4],
+                   norm_var=[1e-6, 1e-5, 1e-4]),
+    'mekf7s': dict(accel_var=[0.3, 1.0, 3.0], mag_var=[16.0], gyro_var=[1e-4, 1e-3],
+                   bias_var=[1e-12], norm_var=[1e-6, 1e-5, 1e-4]),
+}
+
 
 def toml_for(filt, p):
     v3 = lambda x: f'[{x}, {x}, {x}]'
@@ -39,6 +51,8 @@ def toml_for(filt, p):
         out += f'heading_var_rad2 = {p["heading_var"]}\n'
     else:
         out += f'mag_var_ut2 = {v3(p["mag_var"])}\n'
+        if 'norm_var' in p:
+            out += f'norm_var = {p["norm_var"]}\n'
     out += f'[{sec}.process]\ngyro_var_rad2_s2 = {v3(p["gyro_var"])}\n'
     out += f'gyro_bias_var_rad2_s2 = {v3(p.get("bias_var", 0.0))}\nreference_dt_s = 0.02\n'
     return out
@@ -49,10 +63,11 @@ def main():
     ap.add_argument('filter', choices=sorted(GRIDS))
     ap.add_argument('--data', default='/work/shared/data/broad')
     ap.add_argument('--bin', default='target/release/estimator')
+    ap.add_argument('--refine', action='store_true', help='the second-round grid')
     a = ap.parse_args()
     trials = sorted(f[:-len('.imu.csv.gz')] for f in os.listdir(a.data) if f.endswith('.imu.csv.gz'))
     truth = {t: be.read_csv(f'{a.data}/{t}.truth.csv.gz')[1] for t in trials}
-    grid = GRIDS[a.filter]
+    grid = (REFINE if a.refine else GRIDS)[a.filter]
     keys = list(grid)
     results = []
     with tempfile.TemporaryDirectory() as tmp:

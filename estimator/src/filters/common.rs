@@ -231,6 +231,12 @@ pub(crate) fn heading_from_field(
     })
 }
 
+/// F's quaternion–bias block `∂e'/∂b = −dt (½ Ξ(e) − ¼ e θᵀ)`, `θ = w dt`.
+fn bias_block(e: &Vector4<f64>, w: &Vector3<f64>, dt_s: f64) -> SMatrix<f64, 4, 3> {
+    let theta = w * dt_s;
+    (xi(e) * 0.5 - e * theta.transpose() * 0.25) * (-dt_s)
+}
+
 /// The quaternion EKF shared by EKF-7s, mEKF-4s and mEKF-7s: `N = 4` (quaternion) or `N = 7`
 /// (quaternion and three gyro biases, rad/s).
 #[derive(Debug, Clone, Copy)]
@@ -289,15 +295,15 @@ impl<const N: usize> QuatEkf<N> {
     /// The transition matrix F of one step at rate `w` (bias already removed): the
     /// quaternion block exact, the quaternion–bias block `−dt (½ Ξ(e) − ¼ e θᵀ)` with
     /// `θ = w dt`, the derivative of `e ⊗ exp(θ/2)` to second order (error O(dt θ²)).
+    /// [`QuatEkf::predict`] uses its blocks without forming it; the tests check both.
+    #[cfg(test)]
     pub(crate) fn transition(&self, w: &Vector3<f64>, dt_s: f64) -> SMatrix<f64, N, N> {
         let mut f = SMatrix::<f64, N, N>::identity();
         f.fixed_view_mut::<4, 4>(0, 0)
             .copy_from(&quat_transition(w, dt_s));
         if Self::HAS_BIAS {
-            let e = self.e();
-            let theta = w * dt_s;
-            let l = (xi(&e) * 0.5 - e * theta.transpose() * 0.25) * (-dt_s);
-            f.fixed_view_mut::<4, 3>(0, 4).copy_from(&l);
+            f.fixed_view_mut::<4, 3>(0, 4)
+                .copy_from(&bias_block(&self.e(), w, dt_s));
         }
         f
     }
@@ -319,8 +325,7 @@ impl<const N: usize> QuatEkf<N> {
         let q_ee = l * qg * l.transpose();
         let p_ee: Matrix4<f64> = self.p.fixed_view::<4, 4>(0, 0).into_owned();
         let new_ee = if Self::HAS_BIAS {
-            let f = self.transition(&w, dt_s);
-            let b: SMatrix<f64, 4, 3> = f.fixed_view::<4, 3>(0, 4).into_owned();
+            let b = bias_block(&e, &w, dt_s);
             let p_eb: SMatrix<f64, 4, 3> = self.p.fixed_view::<4, 3>(0, 4).into_owned();
             let p_bb: Matrix3<f64> = self.p.fixed_view::<3, 3>(4, 4).into_owned();
             let t = a * p_ee + b * p_eb.transpose();

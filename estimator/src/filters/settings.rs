@@ -191,7 +191,7 @@ impl Default for MekfSettings {
             gps_min_speed_m_s: 10.0 / 3.6,
             gps_vertical: true,
             gps_timeout_s: 1.0,
-            norm_var: 1e-6,
+            norm_var: 1e-4,
             init_attitude_std_rad: 10f64.to_radians(),
             init_bias_std_rad_s: 5f64.to_radians(),
             max_pitch_rad: 75f64.to_radians(),
@@ -251,17 +251,22 @@ impl FilterSettings {
     pub fn broad() -> Self {
         let mut s = Self::thesis();
         s.nlcf = NlcfSettings {
-            k_p_rad_s: 0.5,
-            k_i_per_s: 0.01,
-            mag_weight: 1.0,
+            k_p_rad_s: 0.3,
+            k_i_per_s: 0.001,
+            mag_weight: 0.1,
             mag_declination_rad: 0.0,
         };
-        s.ekf7s.accel_var_m2_s4 = [1.0; 3];
-        s.ekf7s.heading_var_rad2 = 0.05;
-        s.mekf4s.accel_var_m2_s4 = [1.0; 3];
-        s.mekf4s.mag_var_ut2 = [4.0; 3];
+        s.ekf7s.accel_var_m2_s4 = [0.3; 3];
+        s.ekf7s.heading_var_rad2 = 0.03;
+        s.ekf7s.process.gyro_var_rad2_s2 = [1e-5; 3];
+        s.ekf7s.process.gyro_bias_var_rad2_s2 = [1e-12; 3];
+        s.mekf4s.accel_var_m2_s4 = [0.5; 3];
+        s.mekf4s.mag_var_ut2 = [8.0; 3];
+        s.mekf4s.process.gyro_var_rad2_s2 = [1e-4; 3];
         s.mekf7s.accel_var_m2_s4 = [1.0; 3];
-        s.mekf7s.mag_var_ut2 = [4.0; 3];
+        s.mekf7s.mag_var_ut2 = [16.0; 3];
+        s.mekf7s.process.gyro_var_rad2_s2 = [1e-4; 3];
+        s.mekf7s.process.gyro_bias_var_rad2_s2 = [1e-12; 3];
         s
     }
 
