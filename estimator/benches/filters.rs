@@ -1,13 +1,21 @@
 //! One step of each filter (`update_imu` with a 9-D sample, a GPS solution every tenth step
 //! for the mEKFs), on a moving trajectory so every correction runs. Target: mEKF-7s under
 //! 1 µs per step (the thesis's DSP needed 2.12 ms).
+//!
+//! Each filter is measured twice: criterion's wall time, and the benchmark thread's CPU time
+//! (`step_cpu`), the meaningful figure on a machine shared with other work.
 
+use criterion::measurement::Measurement;
 use criterion::{Criterion, criterion_group, criterion_main};
 use estimator::filter::{GpsSample, ImuSample};
 use estimator::filters::{FilterSettings, NAMES, by_name};
 use estimator::math::GRAVITY_M_S2;
 use nalgebra::{UnitQuaternion, Vector3};
 use std::hint::black_box;
+
+#[path = "support/thread_cpu.rs"]
+mod thread_cpu;
+use thread_cpu::ThreadCpuTime;
 
 fn samples(n: usize) -> Vec<(ImuSample, Option<GpsSample>)> {
     let dt = 0.02;
@@ -34,10 +42,10 @@ fn samples(n: usize) -> Vec<(ImuSample, Option<GpsSample>)> {
         .collect()
 }
 
-fn bench(c: &mut Criterion) {
+fn steps<M: Measurement + 'static>(c: &mut Criterion<M>, group_name: &str) {
     let data = samples(4096);
     let settings = FilterSettings::thesis();
-    let mut group = c.benchmark_group("step");
+    let mut group = c.benchmark_group(group_name);
     for name in NAMES {
         let mut f = by_name(name, &settings).unwrap();
         let mut i = 0usize;
@@ -60,5 +68,18 @@ fn bench(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench);
-criterion_main!(benches);
+fn wall(c: &mut Criterion) {
+    steps(c, "step");
+}
+
+fn cpu(c: &mut Criterion<ThreadCpuTime>) {
+    steps(c, "step_cpu");
+}
+
+criterion_group!(wall_time, wall);
+criterion_group! {
+    name = cpu_time;
+    config = Criterion::default().with_measurement(ThreadCpuTime);
+    targets = cpu
+}
+criterion_main!(wall_time, cpu_time);
