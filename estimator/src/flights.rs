@@ -18,6 +18,8 @@
 //! - [`run_filters`] does that for several filters, flights and seeds and returns a
 //!   [`ResultsTable`] (mean ± std over seeds) that [`ResultsTable::format`] prints in the
 //!   layout of Tables 4.7 / 4.8, plus the first seed's traces for [`crate::plot`].
+//! - [`scenario`] / [`SCENARIOS`]: named [`Disturbances`] (vibration, magnet, GPS outage) for
+//!   [`FlightOptions::disturbances`], as `estimator flights --scenario` uses them.
 //!
 //! The flights (airspeed 25 m/s, 100 m above Pampulha, heading north, trimmed at t = 0):
 //!
