@@ -14,5 +14,10 @@
 //! # Layout
 //! - [`state`]: [`state::VehicleState`], the one snapshot of the aircraft that the head side
 //!   produces (once per 50 Hz frame) and the MAVLink side reads. SI units, NED/FRD.
+//! - [`head`]: the head side: [`head::spawn`] starts the simulated or real head link and
+//!   returns a [`head::HeadHandle`] (state, requests, events); scenarios for the simulated head.
+//! - [`adapter`]: frames → estimator samples → filter → [`state::VehicleState`].
 
+pub mod adapter;
+pub mod head;
 pub mod state;

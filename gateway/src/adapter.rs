@@ -1,0 +1,498 @@
+//! The one module that knows both the head's frames and the estimator: it turns each
+//! [`Uplink`] frame into estimator samples (counts → SI with the frame's own ranges), runs the
+//! configured attitude filter and fills a [`VehicleState`].
+//!
+//! What it derives:
+//! - IMU in SI from the counts and the frame's `ranges` byte; the magnetometer is left out of
+//!   the filter when an axis overflowed or the head marks it unhealthy;
+//! - GPS: a [`GpsSample`] for each new solution with a fix, NED velocity (north/east from
+//!   speed and course, down from the altitude change between solutions), UTC from the frame's
+//!   GPS week and time of week;
+//! - air data: barometric altitude (eq. 2.25) and airspeed (eq. 2.26);
+//! - batteries from the ADC channels with configurable gains;
+//! - the head's mod-256 I2C error counters unwrapped into totals since start;
+//! - the attitude from the gateway's filter or, if so configured, the frame's quaternion.
+
+use nalgebra::{UnitQuaternion, Vector3, Vector4};
+use serde::Deserialize;
+
+use crate::head::AttitudeConfig;
+use crate::state::{
+    AirData, Attitude, AttitudeSource, Battery, Gps, GpsFixType, Imu, VehicleState,
+};
+use estimator::filter::{AirSample, AttitudeFilter, GpsSample, ImuSample};
+use estimator::filters::{FilterSettings, UnknownFilter};
+use estimator::math::{quat_from_wxyz, quaternion_to_euler};
+use links::frame::{ADC_V_PER_COUNT, SensorBits, Uplink};
+
+/// Sea-level standard pressure of eq. 2.25, Pa.
+pub const P0_PA: f64 = 101_325.0;
+/// Temperature lapse rate of eq. 2.25, K/m.
+pub const LAPSE_K_M: f64 = 0.0065;
+/// Sea-level temperature of eq. 2.25, K.
+pub const T0_K: f64 = 288.16;
+/// Exponent of eq. 2.25.
+pub const BARO_EXPONENT: f64 = 5.26;
+/// Air density of eq. 2.26, kg/m³.
+pub const RHO_KG_M3: f64 = 1.225;
+/// The head's nominal cycle, µs.
+pub const CYCLE_US: u64 = 20_000;
+
+/// GPS time 0 (1980-01-06) on the Unix clock, ms.
+const GPS_EPOCH_UNIX_MS: u64 = 315_964_800_000;
+/// GPS − UTC, s (since 2017).
+pub const GPS_LEAP_SECONDS: u64 = 18;
+const WEEK_MS: u64 = 604_800_000;
+
+/// Barometric altitude from static pressure (eq. 2.25 solved for h), m.
+pub fn baro_altitude_m(pressure_pa: f64) -> f64 {
+    if !(pressure_pa.is_finite() && pressure_pa > 0.0) {
+        return 0.0;
+    }
+    T0_K / LAPSE_K_M * (1.0 - (pressure_pa / P0_PA).powf(1.0 / BARO_EXPONENT))
+}
+
+/// Static pressure at an altitude (eq. 2.25), Pa.
+pub fn baro_pressure_pa(altitude_m: f64) -> f64 {
+    P0_PA * (1.0 - LAPSE_K_M * altitude_m / T0_K).powf(BARO_EXPONENT)
+}
+
+/// Airspeed from dynamic pressure (eq. 2.26), m/s; 0 for a negative pressure.
+pub fn airspeed_m_s(dynamic_pressure_pa: f64) -> f64 {
+    if dynamic_pressure_pa > 0.0 {
+        (2.0 * dynamic_pressure_pa / RHO_KG_M3).sqrt()
+    } else {
+        0.0
+    }
+}
+
+/// Unix time of a GPS week and time of week, µs.
+pub fn gps_to_unix_us(week: u16, tow_ms: u32) -> Option<u64> {
+    let gps_ms = u64::from(week) * WEEK_MS + u64::from(tow_ms);
+    (GPS_EPOCH_UNIX_MS + gps_ms)
+        .checked_sub(GPS_LEAP_SECONDS * 1000)
+        .map(|ms| ms * 1000)
+}
+
+/// GPS week and time of week of a Unix time in ms.
+pub fn unix_ms_to_gps(unix_ms: u64) -> (u16, u32) {
+    let gps_ms = (unix_ms + GPS_LEAP_SECONDS * 1000).saturating_sub(GPS_EPOCH_UNIX_MS);
+    ((gps_ms / WEEK_MS) as u16, (gps_ms % WEEK_MS) as u32)
+}
+
+/// How one ADC channel reads: `value = volts · gain + offset`.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ChannelGain {
+    /// Units per volt at the ADC pin (V/V for a divider, A/V for a current sense).
+    pub gain: f64,
+    /// Units at 0 V.
+    #[serde(default)]
+    pub offset: f64,
+}
+
+impl ChannelGain {
+    /// The value of `counts`.
+    pub fn apply(&self, counts: u16) -> f64 {
+        f64::from(counts) * ADC_V_PER_COUNT * self.gain + self.offset
+    }
+
+    /// The counts for `value` (what a simulated head writes), saturated to 12 bits.
+    pub fn counts_for(&self, value: f64) -> u16 {
+        let c = (value - self.offset) / self.gain / ADC_V_PER_COUNT;
+        if c.is_finite() {
+            c.round().clamp(0.0, 4095.0) as u16
+        } else {
+            0
+        }
+    }
+}
+
+/// Gains of one battery's voltage and current channels.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BatteryGains {
+    /// Voltage channel (divider).
+    pub voltage: ChannelGain,
+    /// Current channel (sense amplifier).
+    pub current: ChannelGain,
+}
+
+impl Default for BatteryGains {
+    /// A 1:6 divider (18 V full scale) and a 10 A/V current sense.
+    fn default() -> Self {
+        BatteryGains {
+            voltage: ChannelGain {
+                gain: 6.0,
+                offset: 0.0,
+            },
+            current: ChannelGain {
+                gain: 10.0,
+                offset: 0.0,
+            },
+        }
+    }
+}
+
+/// The adapter's settings.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct AdapterConfig {
+    /// Attitude source and filter name.
+    pub attitude: AttitudeConfig,
+    /// The filters' tuning.
+    pub filter_settings: FilterSettings,
+    /// Processing battery channels.
+    pub proc_battery: BatteryGains,
+    /// Actuation battery channels.
+    pub act_battery: BatteryGains,
+}
+
+/// Unwraps a mod-256 counter into a total.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Unwrap8 {
+    last: Option<u8>,
+    total: u64,
+}
+
+impl Unwrap8 {
+    /// Adds the raw counter's advance since the last call (the first value counts in full:
+    /// it is the count since the head's boot) and returns the total.
+    pub fn update(&mut self, raw: u8) -> u64 {
+        let delta = match self.last {
+            None => u64::from(raw),
+            Some(last) => u64::from(raw.wrapping_sub(last)),
+        };
+        self.last = Some(raw);
+        self.total += delta;
+        self.total
+    }
+
+    /// The total so far.
+    pub fn total(&self) -> u64 {
+        self.total
+    }
+}
+
+/// Frames → [`VehicleState`].
+pub struct Adapter {
+    config: AdapterConfig,
+    filter: Box<dyn AttitudeFilter>,
+    filter_name: &'static str,
+    cycle: Unwrap32,
+    i2c: [Unwrap8; 5],
+    last_gps: Option<(u64, f64)>,
+    vel_down_m_s: f64,
+    state: VehicleState,
+}
+
+impl std::fmt::Debug for Adapter {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Adapter")
+            .field("filter", &self.filter_name)
+            .field("cycle", &self.cycle)
+            .finish_non_exhaustive()
+    }
+}
+
+/// Unwraps the head's 32-bit cycle counter (and copes with a head reboot).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+struct Unwrap32 {
+    last: Option<u32>,
+    total: u64,
+}
+
+impl Unwrap32 {
+    fn update(&mut self, raw: u32) -> u64 {
+        match self.last {
+            None => self.total = u64::from(raw),
+            Some(last) => self.total += u64::from(raw.wrapping_sub(last).max(1)),
+        }
+        self.last = Some(raw);
+        self.total
+    }
+}
+
+impl Adapter {
+    /// An adapter running the filter `config.attitude.filter`.
+    ///
+    /// # Errors
+    /// [`UnknownFilter`] for a name `estimator list` does not print.
+    pub fn new(config: &AdapterConfig) -> Result<Self, UnknownFilter> {
+        let filter = estimator::filters::by_name(&config.attitude.filter, &config.filter_settings)?;
+        let filter_name = filter.name();
+        Ok(Adapter {
+            config: config.clone(),
+            filter,
+            filter_name,
+            cycle: Unwrap32::default(),
+            i2c: [Unwrap8::default(); 5],
+            last_gps: None,
+            vel_down_m_s: 0.0,
+            state: VehicleState::default(),
+        })
+    }
+
+    /// The filter's name.
+    pub fn filter_name(&self) -> &'static str {
+        self.filter_name
+    }
+
+    /// The latest state.
+    pub fn state(&self) -> &VehicleState {
+        &self.state
+    }
+
+    /// Resets the filter (after a head reboot or on command).
+    pub fn reset_filter(&mut self) {
+        self.filter.reset();
+    }
+
+    /// Processes one uplink frame received at gateway time `t_us` and returns the new state
+    /// (the link status is left as it was; the link task fills it).
+    pub fn process(&mut self, frame: &Uplink, t_us: u64) -> &VehicleState {
+        let cycles = self.cycle.update(frame.timing.cycle);
+        let head_t_us = cycles * CYCLE_US;
+        let s = &mut self.state;
+        s.t_us = t_us;
+        s.cycle = frame.timing.cycle;
+        s.time_source = frame.timing.source;
+        s.head_heartbeat = frame.timing.heartbeat;
+        s.selector = frame.selector;
+        s.sensors_ok = frame.health.sensor_ok;
+        s.sensors_stale = frame.health.sensor_stale;
+        for (i, raw) in frame.health.i2c_errors.iter().enumerate() {
+            s.i2c_errors[i] = self.i2c[i].update(*raw);
+        }
+
+        // IMU.
+        let accel = Vector3::from(frame.imu.accel_m_s2());
+        let gyro = frame.imu.gyro_rad_s().map(Vector3::from);
+        let mag_ok = frame.health.sensor_ok.has(SensorBits::MAG);
+        let mag = frame.imu.mag_ut().map(Vector3::from).filter(|_| mag_ok);
+        s.imu = Imu {
+            accel_m_s2: accel,
+            gyro_rad_s: gyro.unwrap_or_else(Vector3::zeros),
+            mag_ut: mag,
+            accel_counts: frame.imu.accel_counts,
+            gyro_counts: frame.imu.gyro_counts,
+            mag_counts: frame.imu.mag_counts,
+        };
+
+        // Air data (eqs. 2.25, 2.26).
+        let static_pa = frame.air.pressure_pa();
+        let diff_pa = frame.air.diff_pressure_pa();
+        s.air = AirData {
+            static_pressure_pa: static_pa,
+            temperature_c: frame.air.temperature_c(),
+            diff_pressure_pa: diff_pa,
+            baro_altitude_m: baro_altitude_m(static_pa),
+            airspeed_m_s: airspeed_m_s(diff_pa),
+        };
+
+        // GPS.
+        let g = &frame.gps;
+        let fix = match (g.fix_quality, g.gga_valid) {
+            (0, _) | (_, false) => {
+                if g.utc_ms.is_none() && g.satellites == 0 && !g.vtg_valid && g.fix_quality == 0 {
+                    if frame.health.sensor_ok.has(SensorBits::GPS) {
+                        GpsFixType::NoFix
+                    } else {
+                        GpsFixType::NoGps
+                    }
+                } else {
+                    GpsFixType::NoFix
+                }
+            }
+            (2, true) => GpsFixType::Dgps,
+            (_, true) => GpsFixType::Fix3d,
+        };
+        let sog = f64::from(g.sog_cm_s) / 100.0;
+        let course_rad = (f64::from(g.course_cdeg) / 100.0).to_radians();
+        let alt_msl_m = f64::from(g.alt_msl_mm) / 1000.0;
+        let has_fix = matches!(fix, GpsFixType::Fix3d | GpsFixType::Dgps);
+        let new_fix = g.new_this_cycle && has_fix;
+        if new_fix {
+            if let Some((t_prev, alt_prev)) = self.last_gps {
+                let dt = (head_t_us.saturating_sub(t_prev)) as f64 * 1e-6;
+                if dt > 0.0 {
+                    self.vel_down_m_s = -(alt_msl_m - alt_prev) / dt;
+                }
+            }
+            self.last_gps = Some((head_t_us, alt_msl_m));
+        } else if !has_fix {
+            self.last_gps = None;
+            self.vel_down_m_s = 0.0;
+        }
+        let unix_time_us = match (frame.timing.gps_week, frame.timing.gps_tow_ms) {
+            (Some(w), Some(tow)) => gps_to_unix_us(w, tow),
+            _ => None,
+        };
+        s.gps = Gps {
+            fix,
+            lat_deg: f64::from(g.lat_e7) * 1e-7,
+            lon_deg: f64::from(g.lon_e7) * 1e-7,
+            alt_msl_m,
+            satellites: g.satellites,
+            hdop: g.hdop_x100.map(|h| f64::from(h) / 100.0),
+            speed_over_ground_m_s: sog,
+            course_rad,
+            vel_ned_m_s: Vector3::new(
+                sog * course_rad.cos(),
+                sog * course_rad.sin(),
+                self.vel_down_m_s,
+            ),
+            utc_ms_of_day: g.utc_ms,
+            unix_time_us,
+            new_this_frame: g.new_this_cycle,
+        };
+
+        // RC, servos, ADC.
+        s.rc_in_us = frame.rc_in_us.map(|us| (us != 0).then_some(us));
+        s.servo_out_us = frame.servo_out_us;
+        let battery = |gains: &BatteryGains, counts: [u16; 2]| Battery {
+            voltage_v: gains.voltage.apply(counts[0]),
+            current_a: gains.current.apply(counts[1]),
+        };
+        s.proc_battery = battery(&self.config.proc_battery, frame.adc.proc_battery_counts);
+        s.act_battery = battery(&self.config.act_battery, frame.adc.act_battery_counts);
+        s.ir_horizon_v = frame
+            .adc
+            .ir_horizon_counts
+            .map(|c| f64::from(c) * ADC_V_PER_COUNT);
+
+        // The head's estimate.
+        let q = frame.attitude.quaternion();
+        let head_q = UnitQuaternion::from_quaternion(quat_from_wxyz(&Vector4::from(q)));
+        let head_bias = Vector3::from(frame.attitude.gyro_bias_rad_s());
+        s.head_attitude = Attitude {
+            quaternion: head_q,
+            euler: quaternion_to_euler(&head_q),
+            rate_body_rad_s: s.imu.gyro_rad_s - head_bias,
+            gyro_bias_rad_s: head_bias,
+            healthy: frame.attitude.status.initialised && frame.attitude.status.healthy,
+            source: AttitudeSource::Head,
+            filter_name: "head",
+        };
+
+        // The gateway's filter.
+        if let Some(gyro) = gyro {
+            let imu = ImuSample {
+                t_us: head_t_us,
+                gyro_rad_s: gyro,
+                accel_m_s2: accel,
+                mag_ut: mag,
+            };
+            self.filter.update_imu(&imu);
+        }
+        if new_fix && g.vtg_valid {
+            self.filter.update_gps(&GpsSample {
+                t_us: head_t_us,
+                speed_over_ground_m_s: sog,
+                course_rad,
+                alt_msl_m,
+            });
+        }
+        if frame.health.sensor_ok.has(SensorBits::DIFF_PRESSURE) {
+            self.filter.update_air(&AirSample {
+                t_us: head_t_us,
+                airspeed_m_s: s.air.airspeed_m_s,
+            });
+        }
+        let status = self.filter.status();
+        let fq = self.filter.attitude();
+        let fbias = self.filter.gyro_bias_rad_s();
+        let gateway = Attitude {
+            quaternion: fq,
+            euler: quaternion_to_euler(&fq),
+            rate_body_rad_s: s.imu.gyro_rad_s - fbias,
+            gyro_bias_rad_s: fbias,
+            healthy: status.initialised && status.healthy && gyro.is_some(),
+            source: AttitudeSource::Gateway,
+            filter_name: self.filter_name,
+        };
+        s.attitude = match self.config.attitude.source {
+            AttitudeSource::Gateway => gateway,
+            AttitudeSource::Head => s.head_attitude,
+        };
+        &self.state
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn baro_altitude_inverts_eq_2_25() {
+        for h in [-100.0, 0.0, 150.0, 1000.0, 3000.0] {
+            assert!((baro_altitude_m(baro_pressure_pa(h)) - h).abs() < 1e-6);
+        }
+        assert_eq!(baro_altitude_m(P0_PA), 0.0);
+        assert_eq!(baro_altitude_m(-5.0), 0.0);
+    }
+
+    #[test]
+    fn airspeed_of_eq_2_26() {
+        // ½ ρ V² at 20 m/s is 245 Pa.
+        assert!((airspeed_m_s(0.5 * RHO_KG_M3 * 400.0) - 20.0).abs() < 1e-9);
+        assert_eq!(airspeed_m_s(-3.0), 0.0);
+    }
+
+    #[test]
+    fn mod_256_counters_unwrap() {
+        let mut u = Unwrap8::default();
+        assert_eq!(u.update(250), 250);
+        assert_eq!(u.update(255), 255);
+        assert_eq!(u.update(3), 259);
+        assert_eq!(u.update(3), 259);
+    }
+
+    #[test]
+    fn gps_time_round_trips() {
+        let unix_ms = 1_765_600_000_123u64;
+        let (w, tow) = unix_ms_to_gps(unix_ms);
+        assert_eq!(gps_to_unix_us(w, tow), Some(unix_ms * 1000));
+    }
+
+    #[test]
+    fn battery_gains_round_trip_within_a_count() {
+        let g = BatteryGains::default();
+        let c = g.voltage.counts_for(12.4);
+        assert!((g.voltage.apply(c) - 12.4).abs() < 6.0 * ADC_V_PER_COUNT);
+    }
+
+    #[test]
+    fn unknown_filter_is_an_error() {
+        let cfg = AdapterConfig {
+            attitude: AttitudeConfig {
+                filter: "kalman9000".into(),
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        assert!(Adapter::new(&cfg).is_err());
+    }
+
+    #[test]
+    fn head_source_reports_the_frames_quaternion() {
+        let cfg = AdapterConfig {
+            attitude: AttitudeConfig {
+                source: AttitudeSource::Head,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        let mut a = Adapter::new(&cfg).unwrap();
+        let mut f = Uplink::default();
+        let q = estimator::math::Euler::from_degrees(10.0, -5.0, 90.0).to_quaternion();
+        let e = estimator::math::quat_to_wxyz(q.quaternion());
+        f.attitude.q_x32767 =
+            links::frame::HeadAttitude::quantise_quaternion([e[0], e[1], e[2], e[3]]);
+        f.attitude.status.initialised = true;
+        f.attitude.status.healthy = true;
+        let s = a.process(&f, 0);
+        assert_eq!(s.attitude.source, AttitudeSource::Head);
+        assert!(s.attitude.healthy);
+        assert!(s.attitude.quaternion.angle_to(&q) < 1e-3);
+    }
+}

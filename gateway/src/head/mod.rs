@@ -1,0 +1,272 @@
+//! The head side of the gateway: the sensor head (simulated or real) behind a frame link,
+//! the decoder, the [`adapter`](crate::adapter) and the downlink.
+//!
+//! [`spawn`] starts one task that owns the head link. Every uplink frame is decoded with
+//! [`links::Decoder`], turned into a [`VehicleState`] by the adapter (running the configured
+//! attitude filter) and published on [`HeadHandle::state`]; every frame is answered with a
+//! downlink frame carrying the latest [`HeadRequest`]. Notable events (link lost or back,
+//! version mismatch, command acknowledgements, time-source switches, frame errors) go out on
+//! [`HeadHandle::events`] for STATUSTEXT, and to the log once each.
+//!
+//! With [`HeadConfig::Sim`] the head is the embedded [`sim::SimHead`]: the estimator's flight
+//! simulator and sensor models, encoded into real uplink frames by a simulated DSP and sent
+//! through links' in-memory duplex pair, so the gateway reads them through exactly the code a
+//! serial head goes through.
+
+pub mod link;
+pub mod scenario;
+pub mod sim;
+
+use std::path::PathBuf;
+
+use serde::Deserialize;
+use tokio::sync::{mpsc, watch};
+
+use crate::state::{AttitudeSource, VehicleState};
+use links::frame::{AckResult, HeadCommand, RequestedMode, TimeSource};
+use links::transport::{CancellationToken, EndpointConfig};
+
+pub use scenario::{Scenario, ScenarioError};
+
+/// Where the sensor head is.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(rename_all = "lowercase", deny_unknown_fields)]
+// Built once at start-up; the size difference does not matter.
+#[allow(clippy::large_enum_variant)]
+pub enum HeadConfig {
+    /// The embedded simulated head (`[head.sim]` in a config file).
+    Sim(SimHeadConfig),
+    /// A real head on a transport (`head.link = "serial:/dev/ttyUSB0:115200"` or a table).
+    Link(EndpointConfig),
+}
+
+impl Default for HeadConfig {
+    fn default() -> Self {
+        HeadConfig::Sim(SimHeadConfig::default())
+    }
+}
+
+/// The embedded simulated head.
+#[derive(Debug, Clone, PartialEq, Default, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SimHeadConfig {
+    /// A scenario file (see [`Scenario`]); when set it is read at start-up and replaces
+    /// [`SimHeadConfig::scenario`].
+    pub scenario_file: Option<PathBuf>,
+    /// The scenario given inline.
+    pub scenario: Scenario,
+}
+
+impl SimHeadConfig {
+    /// The scenario to fly: the file's if one is named, else the inline one.
+    ///
+    /// # Errors
+    /// [`ScenarioError`] if the file cannot be read or is invalid.
+    pub fn resolve(&self) -> Result<Scenario, ScenarioError> {
+        match &self.scenario_file {
+            Some(path) => Scenario::from_file(path),
+            None => {
+                self.scenario.validate()?;
+                Ok(self.scenario.clone())
+            }
+        }
+    }
+}
+
+/// Which attitude the gateway reports and which filter it runs.
+#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AttitudeConfig {
+    /// The gateway's filter (default) or the head's own estimate.
+    #[serde(with = "attitude_source_serde")]
+    pub source: AttitudeSource,
+    /// The filter's name as `estimator list` prints it (`estimator::filters::NAMES`).
+    pub filter: String,
+}
+
+/// The filter the gateway runs by default: the best of the thesis's filters (Tables 4.7/4.8),
+/// the mEKF-7s with the process noise tuned by innovation whiteness.
+pub const DEFAULT_FILTER: &str = "mekf7s-tuned";
+
+impl Default for AttitudeConfig {
+    fn default() -> Self {
+        AttitudeConfig {
+            source: AttitudeSource::Gateway,
+            filter: DEFAULT_FILTER.to_owned(),
+        }
+    }
+}
+
+mod attitude_source_serde {
+    use serde::{Deserialize, Deserializer};
+
+    use crate::state::AttitudeSource;
+
+    pub(super) fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<AttitudeSource, D::Error> {
+        let s = String::deserialize(d)?;
+        match s.as_str() {
+            "gateway" => Ok(AttitudeSource::Gateway),
+            "head" => Ok(AttitudeSource::Head),
+            other => Err(serde::de::Error::invalid_value(
+                serde::de::Unexpected::Str(other),
+                &"\"gateway\" or \"head\"",
+            )),
+        }
+    }
+}
+
+/// What the MAVLink side asks the head for; sent in every downlink frame.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct HeadRequest {
+    /// The mode to request (the head's selector still decides, Table 3.3).
+    pub mode: RequestedMode,
+    /// Pulse widths for outputs 1–8, µs; `None` leaves the output at its failsafe.
+    pub actuator_us: [Option<u16>; 8],
+    /// A command for the head; a new value (different from the previous one) is sent with a
+    /// new command sequence number and repeated until the head acknowledges it.
+    pub command: Option<HeadCommand>,
+}
+
+/// A notable event on the head side, for STATUSTEXT and the log.
+#[derive(Debug, Clone, PartialEq)]
+pub enum HeadEvent {
+    /// The transport to the head came up (or the first frame after a loss arrived).
+    LinkUp {
+        /// What the transport says it is.
+        describe: String,
+    },
+    /// No frames for a while, or the transport went down.
+    LinkLost {
+        /// Why.
+        reason: String,
+    },
+    /// The head speaks another frame protocol version.
+    VersionMismatch {
+        /// The version in its frames.
+        head_version: u8,
+        /// The version this gateway speaks.
+        gateway_version: u8,
+    },
+    /// Frames were rejected since the last report (CRC, length, kind).
+    FrameErrors {
+        /// Rejected frames in this report's interval.
+        new_errors: u64,
+        /// Rejected frames since start.
+        total_errors: u64,
+        /// The latest error, readable.
+        last_error: String,
+    },
+    /// The head's cycle timing switched source (TIMEPULSE2 ↔ TIMER).
+    TimeSourceChanged {
+        /// The source from this cycle on.
+        source: TimeSource,
+    },
+    /// The head acknowledged a command.
+    CommandAck {
+        /// The command.
+        command: HeadCommand,
+        /// Its result.
+        result: AckResult,
+    },
+    /// The hardware selector's effective mode changed.
+    SelectorChanged {
+        /// Auto is in effect.
+        auto_active: bool,
+    },
+    /// The simulated head itself reports something (scenario event).
+    Sim {
+        /// What happened.
+        message: String,
+    },
+}
+
+/// Why the head side could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum HeadError {
+    /// The configured filter is not known.
+    #[error(transparent)]
+    UnknownFilter(#[from] estimator::filters::UnknownFilter),
+    /// The simulated head's scenario is invalid.
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    /// The simulated aircraft could not be set up.
+    #[error("simulated head: {0}")]
+    Sim(#[from] estimator::flights::FlightError),
+    /// The endpoint configuration is invalid.
+    #[error("head endpoint: {0}")]
+    Endpoint(#[from] links::transport::EndpointError),
+}
+
+/// The running head side.
+#[derive(Debug)]
+pub struct HeadHandle {
+    /// The aircraft; updated once per uplink frame.
+    pub state: watch::Receiver<VehicleState>,
+    /// The latest request; Manual with no actuators by default.
+    pub request: watch::Sender<HeadRequest>,
+    /// Notable events for STATUSTEXT.
+    pub events: mpsc::Receiver<HeadEvent>,
+}
+
+/// Capacity of [`HeadHandle::events`]; events beyond it are dropped (and logged).
+pub const EVENT_CAPACITY: usize = 64;
+
+/// Starts the head side: the simulated head (if configured), the head link task, the adapter.
+///
+/// # Errors
+/// [`HeadError`] for an unknown filter name, an invalid scenario or endpoint. A head that
+/// cannot be reached is not an error: the link task keeps trying and reports it.
+pub async fn spawn(
+    head: &HeadConfig,
+    attitude: &AttitudeConfig,
+    shutdown: CancellationToken,
+) -> Result<HeadHandle, HeadError> {
+    let adapter = crate::adapter::Adapter::new(&crate::adapter::AdapterConfig {
+        attitude: attitude.clone(),
+        ..Default::default()
+    })?;
+    let (state_tx, state_rx) = watch::channel(VehicleState::default());
+    let (request_tx, request_rx) = watch::channel(HeadRequest::default());
+    let (event_tx, event_rx) = mpsc::channel(EVENT_CAPACITY);
+    let link_handle = match head {
+        HeadConfig::Sim(cfg) => {
+            let scenario = cfg.resolve()?;
+            let options = links::transport::LinkOptions::default();
+            let (gateway_end, head_end) =
+                links::transport::memory::pair(&options, shutdown.clone());
+            let sim = sim::SimHead::new(&scenario)?;
+            tokio::spawn(sim::run(
+                sim,
+                head_end,
+                sim::RunOptions::default(),
+                shutdown.clone(),
+                Some(event_tx.clone()),
+            ));
+            gateway_end
+        }
+        HeadConfig::Link(endpoint) => {
+            endpoint.validate()?;
+            links::transport::spawn(
+                endpoint.clone(),
+                &links::transport::LinkOptions::default(),
+                shutdown.clone(),
+            )
+        }
+    };
+    tokio::spawn(link::run(
+        link_handle,
+        adapter,
+        link::Channels {
+            state: state_tx,
+            request: request_rx,
+            events: event_tx,
+        },
+        link::LinkTaskOptions::default(),
+        shutdown,
+    ));
+    Ok(HeadHandle {
+        state: state_rx,
+        request: request_tx,
+        events: event_rx,
+    })
+}

@@ -1,0 +1,448 @@
+//! Scenarios for the simulated head: which flight, which seed, which disturbances, and timed
+//! events (RC switch, RC signal, time pulse, DSP heartbeat, GPS, head link, corrupted bytes).
+//!
+//! A scenario is TOML; every key is optional and unknown keys are errors:
+//!
+//! ```toml
+//! flight = "3"            # estimator flight: "1", "2", "3", "circuit", "turn", "climb"
+//! then = "circuit"        # what to fly once `flight` has run its course (default "circuit")
+//! seed = 1                # sensor noise seed
+//! rc_switch = "manual"    # the safety pilot's switch at start
+//! utc_start_unix_s = 1371297600   # simulated GPS time at start (default: the wall clock)
+//!
+//! [wind]
+//! ned_m_s = [3.0, 0.0, 0.0]
+//! [vibration]
+//! accel_rms_m_s2 = 2.0
+//! gyro_rms_rad_s = 0.02
+//! window = { start_s = 10.0, end_s = 20.0 }   # optional
+//! [magnet]
+//! hard_iron_ut = [10.0, 0.0, 0.0]
+//! window = { start_s = 30.0, end_s = 40.0 }
+//!
+//! [[event]]
+//! at_s = 5.0
+//! rc_switch = "auto"      # or "manual"
+//! [[event]]
+//! at_s = 8.0
+//! rc_signal = "lost"      # or "ok"
+//! [[event]]
+//! at_s = 10.0
+//! timepulse = "lost"      # or "ok"
+//! [[event]]
+//! at_s = 12.0
+//! dsp = "stalled"         # or "ok"
+//! [[event]]
+//! at_s = 14.0
+//! gps = "lost"            # or "ok"
+//! [[event]]
+//! at_s = 16.0
+//! link = "down"           # or "up"
+//! [[event]]
+//! at_s = 18.0
+//! corrupt_bytes = 40      # garbage written into the uplink before this cycle's frame
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Matrix3, Vector3};
+use serde::Deserialize;
+
+use estimator::flights::{Flight, FlightOptions};
+use estimator::sim::head::{Disturbances, MagnetDisturbance, TimeWindow, Vibration};
+
+/// A scenario that cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// The file could not be read.
+    #[error("scenario {path}: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The TOML does not describe a scenario.
+    #[error("scenario {path}: {message}")]
+    Parse {
+        /// The file (`<inline>` for a string).
+        path: String,
+        /// The TOML error, with the key and what was expected.
+        message: String,
+    },
+    /// A value is out of range.
+    #[error("scenario: {0}")]
+    Invalid(String),
+}
+
+/// The safety pilot's RC switch.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SwitchPosition {
+    /// Manual (the pilot flies; outputs 1–4 from the RC receiver).
+    #[default]
+    Manual,
+    /// Auto allowed (outputs 1–4 from the DSP while its heartbeat lives).
+    Auto,
+}
+
+/// A signal that is there or not.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Presence {
+    /// Lost.
+    Lost,
+    /// Back.
+    Ok,
+}
+
+/// The DSP's main routine.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DspState {
+    /// The heartbeat stops.
+    Stalled,
+    /// The heartbeat runs.
+    Ok,
+}
+
+/// The head link.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LinkState {
+    /// The head stops sending.
+    Down,
+    /// The head sends again.
+    Up,
+}
+
+/// One timed event; each key present takes effect at `at_s`.
+#[derive(Debug, Clone, PartialEq, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Event {
+    /// Simulated time, s from the start.
+    pub at_s: f64,
+    /// The pilot moves the switch.
+    pub rc_switch: Option<SwitchPosition>,
+    /// The RC receiver's signal.
+    pub rc_signal: Option<Presence>,
+    /// The GPS TIMEPULSE2.
+    pub timepulse: Option<Presence>,
+    /// The DSP heartbeat.
+    pub dsp: Option<DspState>,
+    /// The GPS fix.
+    pub gps: Option<Presence>,
+    /// The head link.
+    pub link: Option<LinkState>,
+    /// Garbage bytes to write before this cycle's frame.
+    pub corrupt_bytes: Option<u32>,
+    /// Switch to another flight now.
+    pub flight: Option<String>,
+}
+
+impl Event {
+    fn has_action(&self) -> bool {
+        self.rc_switch.is_some()
+            || self.rc_signal.is_some()
+            || self.timepulse.is_some()
+            || self.dsp.is_some()
+            || self.gps.is_some()
+            || self.link.is_some()
+            || self.corrupt_bytes.is_some()
+            || self.flight.is_some()
+    }
+}
+
+/// A time window in a scenario file.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Window {
+    /// Start, s.
+    pub start_s: f64,
+    /// End, s (exclusive).
+    pub end_s: f64,
+}
+
+impl From<Window> for TimeWindow {
+    fn from(w: Window) -> Self {
+        TimeWindow {
+            start_s: w.start_s,
+            end_s: w.end_s,
+        }
+    }
+}
+
+/// Engine vibration.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VibrationConfig {
+    /// RMS acceleration per axis, m/s².
+    pub accel_rms_m_s2: f64,
+    /// RMS angular rate per axis, rad/s.
+    #[serde(default)]
+    pub gyro_rms_rad_s: f64,
+    /// When (whole flight if absent).
+    pub window: Option<Window>,
+}
+
+/// A magnet near the magnetometer.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MagnetConfig {
+    /// Hard-iron offset, body axes, µT.
+    #[serde(default)]
+    pub hard_iron_ut: [f64; 3],
+    /// Soft-iron matrix rows (identity if absent).
+    pub soft_iron: Option<[[f64; 3]; 3]>,
+    /// When (whole flight if absent).
+    pub window: Option<Window>,
+}
+
+/// Wind.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WindConfig {
+    /// Wind velocity (where the air moves to), NED, m/s.
+    pub ned_m_s: [f64; 3],
+}
+
+/// Simulated battery levels (what the ADC channels read through the adapter's default gains).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BatteryConfig {
+    /// Processing battery at start, V.
+    pub proc_voltage_v: f64,
+    /// Processing current, A.
+    pub proc_current_a: f64,
+    /// Actuation battery at start, V.
+    pub act_voltage_v: f64,
+    /// Actuation current at idle, A (throttle adds to it).
+    pub act_current_a: f64,
+    /// Voltage lost per minute of flight, V.
+    pub drain_v_per_min: f64,
+}
+
+impl Default for BatteryConfig {
+    fn default() -> Self {
+        BatteryConfig {
+            proc_voltage_v: 12.4,
+            proc_current_a: 0.45,
+            act_voltage_v: 8.2,
+            act_current_a: 0.8,
+            drain_v_per_min: 0.05,
+        }
+    }
+}
+
+/// A script for the simulated head.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Scenario {
+    /// The estimator flight to fly first.
+    pub flight: String,
+    /// The flight after `flight` has run its default duration.
+    pub then: Option<String>,
+    /// Sensor noise seed.
+    pub seed: u64,
+    /// The RC switch at start.
+    pub rc_switch: SwitchPosition,
+    /// Simulated GPS time at start, s since the Unix epoch (`None`: the wall clock).
+    pub utc_start_unix_s: Option<u64>,
+    /// Wind.
+    pub wind: Option<WindConfig>,
+    /// Engine vibration.
+    pub vibration: Option<VibrationConfig>,
+    /// A magnet.
+    pub magnet: Option<MagnetConfig>,
+    /// Batteries.
+    pub battery: BatteryConfig,
+    /// Timed events.
+    #[serde(rename = "event")]
+    pub events: Vec<Event>,
+}
+
+impl Default for Scenario {
+    /// Thesis flight 3, then the circuit for ever; Manual; no disturbance.
+    fn default() -> Self {
+        Scenario {
+            flight: "3".to_owned(),
+            then: Some("circuit".to_owned()),
+            seed: 1,
+            rc_switch: SwitchPosition::Manual,
+            utc_start_unix_s: None,
+            wind: None,
+            vibration: None,
+            magnet: None,
+            battery: BatteryConfig::default(),
+            events: Vec::new(),
+        }
+    }
+}
+
+fn flight_named(name: &str, key: &str) -> Result<Flight, ScenarioError> {
+    Flight::from_name(name).ok_or_else(|| {
+        ScenarioError::Invalid(format!(
+            "{key} = {name:?}: expected one of {}",
+            Flight::ALL.map(|f| format!("{:?}", f.name())).join(", ")
+        ))
+    })
+}
+
+impl Scenario {
+    /// Parses a scenario from TOML text; `origin` names it in errors.
+    ///
+    /// # Errors
+    /// [`ScenarioError::Parse`] or [`ScenarioError::Invalid`].
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self, ScenarioError> {
+        let s: Scenario = toml::from_str(text).map_err(|e| ScenarioError::Parse {
+            path: origin.to_owned(),
+            message: e.to_string(),
+        })?;
+        s.validate()?;
+        Ok(s)
+    }
+
+    /// Reads a scenario file.
+    ///
+    /// # Errors
+    /// [`ScenarioError`].
+    pub fn from_file(path: &Path) -> Result<Self, ScenarioError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
+        Self::from_toml(&text, &path.display().to_string())
+    }
+
+    /// Checks names and numbers.
+    ///
+    /// # Errors
+    /// [`ScenarioError::Invalid`] naming the key.
+    pub fn validate(&self) -> Result<(), ScenarioError> {
+        flight_named(&self.flight, "flight")?;
+        if let Some(t) = &self.then {
+            flight_named(t, "then")?;
+        }
+        for (i, e) in self.events.iter().enumerate() {
+            if !(e.at_s.is_finite() && e.at_s >= 0.0) {
+                return Err(ScenarioError::Invalid(format!(
+                    "event {}: at_s = {} must be a time ≥ 0 s",
+                    i + 1,
+                    e.at_s
+                )));
+            }
+            if !e.has_action() {
+                return Err(ScenarioError::Invalid(format!(
+                    "event {} at {} s changes nothing: give rc_switch, rc_signal, timepulse, dsp, gps, link, corrupt_bytes or flight",
+                    i + 1,
+                    e.at_s
+                )));
+            }
+            if let Some(f) = &e.flight {
+                flight_named(f, &format!("event {} flight", i + 1))?;
+            }
+        }
+        let windows = [
+            self.vibration.and_then(|v| v.window),
+            self.magnet.and_then(|m| m.window),
+        ];
+        for w in windows.into_iter().flatten() {
+            if !(w.start_s.is_finite() && w.end_s.is_finite() && w.start_s <= w.end_s) {
+                return Err(ScenarioError::Invalid(format!(
+                    "window {{ start_s = {}, end_s = {} }} must have start_s ≤ end_s",
+                    w.start_s, w.end_s
+                )));
+            }
+        }
+        if let Some(v) = &self.vibration
+            && !(v.accel_rms_m_s2 >= 0.0 && v.gyro_rms_rad_s >= 0.0)
+        {
+            return Err(ScenarioError::Invalid(
+                "vibration: RMS values must be ≥ 0".to_owned(),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The first flight.
+    pub fn first_flight(&self) -> Flight {
+        Flight::from_name(&self.flight).unwrap_or(Flight::Three)
+    }
+
+    /// The flight after the first.
+    pub fn next_flight(&self) -> Option<Flight> {
+        self.then.as_deref().and_then(Flight::from_name)
+    }
+
+    /// The estimator's flight options for this scenario.
+    pub fn flight_options(&self) -> FlightOptions {
+        let mut options = FlightOptions::default();
+        if let Some(w) = self.wind {
+            options.sim.wind_ned_m_s = Vector3::from(w.ned_m_s);
+        }
+        options.disturbances = Disturbances {
+            vibration: self.vibration.map(|v| Vibration {
+                accel_rms_m_s2: v.accel_rms_m_s2,
+                gyro_rms_rad_s: v.gyro_rms_rad_s,
+                window: v.window.map(Into::into),
+            }),
+            magnet: self.magnet.map(|m| MagnetDisturbance {
+                hard_iron_ut: Vector3::from(m.hard_iron_ut),
+                soft_iron: m
+                    .soft_iron
+                    .map_or_else(Matrix3::identity, |r| Matrix3::from_row_slice(&r.concat())),
+                window: m.window.map(Into::into),
+            }),
+            gps_outage: None,
+        };
+        options
+    }
+
+    /// The events in time order.
+    pub fn sorted_events(&self) -> Vec<Event> {
+        let mut e = self.events.clone();
+        e.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
+        e
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn issue_example_parses() {
+        let s = Scenario::from_toml(
+            r#"
+            flight = "circuit"
+            seed = 7
+            [[event]]
+            at_s = 5.0
+            rc_switch = "auto"
+            [[event]]
+            at_s = 10.0
+            timepulse = "lost"
+            "#,
+            "t",
+        )
+        .unwrap();
+        assert_eq!(s.first_flight(), Flight::Circuit);
+        assert_eq!(s.events.len(), 2);
+        assert_eq!(s.events[0].rc_switch, Some(SwitchPosition::Auto));
+        assert_eq!(s.events[1].timepulse, Some(Presence::Lost));
+    }
+
+    #[test]
+    fn bad_keys_and_values_are_named() {
+        let e = Scenario::from_toml("fligth = \"3\"", "f.toml").unwrap_err();
+        assert!(e.to_string().contains("fligth"), "{e}");
+        let e = Scenario::from_toml("flight = \"7\"", "f.toml").unwrap_err();
+        assert!(e.to_string().contains("\"7\""), "{e}");
+        let e = Scenario::from_toml("[[event]]\nat_s = 1.0", "f.toml").unwrap_err();
+        assert!(e.to_string().contains("changes nothing"), "{e}");
+        let e = Scenario::from_toml("[[event]]\nat_s = 1.0\ntimepulse = \"gone\"", "f.toml")
+            .unwrap_err();
+        assert!(e.to_string().contains("gone"), "{e}");
+    }
+}
