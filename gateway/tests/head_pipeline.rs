@@ -1,0 +1,272 @@
+//! The simulated head → real frames → decoder → adapter, without a clock: attitude against
+//! the simulator's truth, the selector of Table 3.3 with downlink actuators, the TIMEPULSE2 →
+//! TIMER fallback.
+
+use estimator::math::wrap_pi;
+use gateway::adapter::{Adapter, AdapterConfig};
+use gateway::head::link::DownlinkBuilder;
+use gateway::head::scenario::SwitchPosition;
+use gateway::head::sim::{Cycle, SimHead};
+use gateway::head::{HeadRequest, Scenario};
+use gateway::state::{AttitudeSource, GpsFixType};
+use links::Decoder;
+use links::frame::{Frame, RequestedMode, TimeSource};
+
+fn scenario(flight: &str) -> Scenario {
+    Scenario {
+        flight: flight.to_owned(),
+        then: Some("circuit".to_owned()),
+        seed: 3,
+        utc_start_unix_s: Some(1_371_297_600),
+        ..Scenario::default()
+    }
+}
+
+/// One cycle through the real codec: encode, decode, check it is the same frame.
+fn over_the_wire(c: &Cycle, decoder: &mut Decoder) -> links::frame::Uplink {
+    let mut buf = [0u8; links::frame::MAX_FRAME_LEN];
+    let n = Frame::Uplink(c.uplink).encode(&mut buf).unwrap();
+    let mut got = Vec::new();
+    decoder.decode(&buf[..n], |r| got.push(r));
+    assert_eq!(got.len(), 1);
+    match got.pop().unwrap().unwrap() {
+        Frame::Uplink(u) => {
+            assert_eq!(u, c.uplink);
+            u
+        }
+        other => panic!("expected an uplink, got {other:?}"),
+    }
+}
+
+fn downlink_bytes(d: links::frame::Downlink) -> Vec<u8> {
+    let mut buf = [0u8; links::frame::MAX_FRAME_LEN];
+    let n = Frame::Downlink(d).encode(&mut buf).unwrap();
+    buf[..n].to_vec()
+}
+
+#[test]
+fn gateway_attitude_tracks_the_simulated_truth_through_flight_3() {
+    let mut sim = SimHead::new(&scenario("3")).unwrap();
+    let mut adapter = Adapter::new(&AdapterConfig::default()).unwrap();
+    let mut decoder = Decoder::new();
+    let (mut sq, mut n) = ([0.0f64; 3], 0usize);
+    let mut head_sq = [0.0f64; 3];
+    let mut max_tilt_deg = 0.0f64;
+    let mut fixes = 0;
+    for i in 0..3000u64 {
+        let c = sim.cycle();
+        let u = over_the_wire(&c, &mut decoder);
+        let s = *adapter.process(&u, i * 20_000);
+        if s.gps.new_this_frame && s.gps.fix == GpsFixType::Fix3d {
+            fixes += 1;
+            // The position went through NMEA and the frame's 1e-7° fields.
+            assert!((s.gps.lat_deg - c.truth.lat_deg).abs() < 1e-4);
+            assert!(s.gps.unix_time_us.is_some());
+        }
+        // Air data of eqs. 2.25/2.26 against the truth.
+        assert!(
+            (s.air.airspeed_m_s - c.truth.air.airspeed_m_s).abs() < 1.5,
+            "{i}: {} vs {}",
+            s.air.airspeed_m_s,
+            c.truth.air.airspeed_m_s
+        );
+        assert!(
+            (s.air.baro_altitude_m - c.truth.alt_msl_m).abs() < 5.0,
+            "{i}: {} vs {}",
+            s.air.baro_altitude_m,
+            c.truth.alt_msl_m
+        );
+        if i < 500 {
+            continue;
+        }
+        assert!(s.attitude.healthy);
+        assert_eq!(s.attitude.source, AttitudeSource::Gateway);
+        let est = s.attitude.euler;
+        let t = c.truth.euler;
+        let err = [
+            wrap_pi(est.roll_rad - t.roll_rad),
+            wrap_pi(est.pitch_rad - t.pitch_rad),
+            wrap_pi(est.yaw_rad - t.yaw_rad),
+        ];
+        let h = s.head_attitude.euler;
+        let herr = [
+            wrap_pi(h.roll_rad - t.roll_rad),
+            wrap_pi(h.pitch_rad - t.pitch_rad),
+            wrap_pi(h.yaw_rad - t.yaw_rad),
+        ];
+        for k in 0..3 {
+            sq[k] += err[k] * err[k];
+            head_sq[k] += herr[k] * herr[k];
+        }
+        max_tilt_deg = max_tilt_deg.max(t.roll_rad.abs().to_degrees());
+        n += 1;
+    }
+    let rms = sq.map(|s| (s / n as f64).sqrt().to_degrees());
+    let head_rms = head_sq.map(|s| (s / n as f64).sqrt().to_degrees());
+    eprintln!(
+        "gateway filter RMS error roll/pitch/yaw: {rms:.3?} deg; head's own: {head_rms:.3?} deg"
+    );
+    // Flight 3 turns at 30° of bank: the truth moved, so agreement means something.
+    assert!(max_tilt_deg > 20.0, "{max_tilt_deg}");
+    assert!(fixes >= 290, "{fixes} GPS fixes in 60 s at 5 Hz");
+    // The filter's expected error: the same filter run by the estimator itself on the same
+    // flight and seed, from the simulator's samples directly (no counts, NMEA or frames).
+    let data = estimator::flights::generate(
+        estimator::flights::Flight::Three,
+        3,
+        &estimator::sensors::SensorProfile::thesis(),
+    )
+    .unwrap();
+    let mut reference = estimator::filters::by_name(
+        gateway::head::DEFAULT_FILTER,
+        &estimator::filters::FilterSettings::default(),
+    )
+    .unwrap();
+    let expected = estimator::flights::evaluate_with(
+        &data,
+        reference.as_mut(),
+        &estimator::flights::EvalOptions { settle_s: 10.0 },
+    )
+    .0
+    .rms_deg;
+    eprintln!("the estimator's own run of the filter: {expected:.3?} deg");
+    for k in 0..3 {
+        assert!(
+            rms[k] <= expected[k] * 1.25 + 0.5,
+            "axis {k}: gateway {:.3}° vs the filter's own {:.3}°",
+            rms[k],
+            expected[k]
+        );
+    }
+    // And absolutely: roll within a few degrees, heading within the filter's known offset.
+    assert!(rms[0] < 4.0 && rms[1] < 9.0 && rms[2] < 25.0, "{rms:?}");
+    assert!(
+        head_rms[0] < 5.0 && head_rms[1] < 10.0 && head_rms[2] < 25.0,
+        "{head_rms:?}"
+    );
+}
+
+/// Flies a head with the RC switch in `switch` (and the DSP alive or stalled), answered every
+/// cycle with a downlink that requests Auto and a strong elevator; returns the frames and the
+/// truth's pitch.
+fn fly_with_elevator_request(
+    switch: SwitchPosition,
+    dsp_ok: bool,
+) -> (Vec<links::frame::Uplink>, Vec<f64>) {
+    let mut s = scenario("1");
+    s.rc_switch = switch;
+    if !dsp_ok {
+        s.events.push(gateway::head::scenario::Event {
+            at_s: 0.0,
+            dsp: Some(gateway::head::scenario::DspState::Stalled),
+            ..Default::default()
+        });
+    }
+    let mut sim = SimHead::new(&s).unwrap();
+    let mut builder = DownlinkBuilder::new();
+    let mut actuators = [None; 8];
+    actuators[1] = Some(1700); // elevator, output 2
+    actuators[5] = Some(1200); // an auxiliary output
+    let request = HeadRequest {
+        mode: RequestedMode::Auto,
+        actuator_us: actuators,
+        command: None,
+    };
+    let mut frames = Vec::new();
+    let mut pitch = Vec::new();
+    for _ in 0..150 {
+        let c = sim.cycle();
+        sim.on_downlink_bytes(&downlink_bytes(builder.next(&request)));
+        frames.push(c.uplink);
+        pitch.push(c.truth.euler.pitch_rad);
+    }
+    (frames, pitch)
+}
+
+#[test]
+fn table_3_3_auto_only_with_heartbeat_and_switch_in_auto() {
+    // Row "heartbeat 1, switch auto": the downlink drives outputs 1–4.
+    let (auto, auto_pitch) = fly_with_elevator_request(SwitchPosition::Auto, true);
+    // Row "heartbeat 1, switch manual": the pilot (RC) drives them.
+    let (manual, manual_pitch) = fly_with_elevator_request(SwitchPosition::Manual, true);
+    // Rows with a stalled DSP: Manual whatever the switch says.
+    let (stalled, stalled_pitch) = fly_with_elevator_request(SwitchPosition::Auto, false);
+
+    let last = auto.last().unwrap();
+    assert!(last.selector.auto_active && last.selector.heartbeat_ok);
+    assert!(last.selector.auto_requested && last.selector.downlink_fresh);
+    assert_eq!(last.servo_out_us[1], 1700);
+    for (name, frames) in [("manual", &manual), ("stalled", &stalled)] {
+        for f in frames.iter() {
+            assert!(!f.selector.auto_active, "{name}");
+            // Safety: outputs 1–4 are the RC receiver's, never the downlink's.
+            assert_eq!(f.servo_out_us[..4], f.rc_in_us, "{name}");
+            assert_ne!(f.servo_out_us[1], 1700, "{name}");
+        }
+    }
+    let s_last = stalled.last().unwrap();
+    assert!(!s_last.selector.heartbeat_ok);
+    assert_eq!(
+        s_last.timing.heartbeat, stalled[10].timing.heartbeat,
+        "a stalled DSP's heartbeat does not advance"
+    );
+    // Outputs 5–8 always come from the downlink.
+    for f in [&auto, &manual, &stalled] {
+        assert_eq!(f.last().unwrap().servo_out_us[5], 1200);
+    }
+    // The elevator command moved the simulated aircraft in Auto only.
+    let max_diff = |a: &[f64], b: &[f64]| {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs().to_degrees())
+            .fold(0.0f64, f64::max)
+    };
+    let d_auto = max_diff(&auto_pitch, &manual_pitch);
+    let d_stalled = max_diff(&stalled_pitch, &manual_pitch);
+    eprintln!("pitch change by the Auto elevator: {d_auto:.2}°, by a stalled DSP: {d_stalled}°");
+    assert!(d_auto.abs() > 5.0, "Auto elevator moved pitch by {d_auto}°");
+    assert!(
+        d_stalled.abs() < 1e-9,
+        "stalled DSP must fly as Manual: {d_stalled}°"
+    );
+}
+
+#[test]
+fn time_pulse_loss_falls_back_to_the_timer_and_back() {
+    let mut sim = SimHead::new(&scenario("1")).unwrap();
+    let mut cycles = Vec::new();
+    for i in 0..60 {
+        if i == 20 {
+            sim.set_timepulse(false);
+        }
+        if i == 40 {
+            sim.set_timepulse(true);
+        }
+        cycles.push(sim.cycle());
+    }
+    let period = |i: usize| cycles[i].start_us - cycles[i - 1].start_us;
+    for (i, c) in cycles.iter().enumerate().take(20).skip(1) {
+        assert_eq!(c.uplink.timing.source, TimeSource::TimePulse);
+        assert!(!c.uplink.timing.source_switched);
+        assert_eq!(period(i), 20_000);
+    }
+    // The cycle after the last pulse starts when the 20.1 ms TIMEOUT fires.
+    assert_eq!(cycles[20].uplink.timing.source, TimeSource::Timer);
+    assert!(cycles[20].uplink.timing.source_switched);
+    assert_eq!(period(20), 20_100);
+    for (i, c) in cycles.iter().enumerate().take(40).skip(21) {
+        assert_eq!(c.uplink.timing.source, TimeSource::Timer);
+        assert!(!c.uplink.timing.source_switched);
+        assert_eq!(period(i), 20_000);
+    }
+    // The pulse's return: its edge starts the cycle (100 µs early) and disables the TIMER.
+    assert_eq!(cycles[40].uplink.timing.source, TimeSource::TimePulse);
+    assert!(cycles[40].uplink.timing.source_switched);
+    assert_eq!(period(40), 19_900);
+    assert_eq!(period(41), 20_000);
+    // The frames carry it through the codec.
+    let mut d = Decoder::new();
+    let u = over_the_wire(&cycles[20], &mut d);
+    assert_eq!(u.timing.source, TimeSource::Timer);
+    assert!(u.timing.source_switched);
+}
