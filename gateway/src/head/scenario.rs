@@ -40,7 +40,7 @@
 //! link = "down"           # or "up"
 //! [[event]]
 //! at_s = 18.0
-//! corrupt_bytes = 40      # garbage written into the uplink before this cycle's frame
+//! corrupt_bytes = 40      # garbage before this cycle's frame, and the frame damaged (bad CRC)
 //! ```
 
 use std::path::{Path, PathBuf};
@@ -135,7 +135,8 @@ pub struct Event {
     pub gps: Option<Presence>,
     /// The head link.
     pub link: Option<LinkState>,
-    /// Garbage bytes to write before this cycle's frame.
+    /// Garbage bytes to write before this cycle's frame, which is itself damaged (one
+    /// payload byte flipped, so its CRC fails).
     pub corrupt_bytes: Option<u32>,
     /// Switch to another flight now.
     pub flight: Option<String>,
@@ -431,6 +432,16 @@ mod tests {
         assert_eq!(s.events.len(), 2);
         assert_eq!(s.events[0].rc_switch, Some(SwitchPosition::Auto));
         assert_eq!(s.events[1].timepulse, Some(Presence::Lost));
+    }
+
+    #[test]
+    fn the_shipped_example_parses() {
+        let text = include_str!("../../../configs/scenarios/selector-demo.toml");
+        let s = Scenario::from_toml(text, "selector-demo.toml").unwrap();
+        assert_eq!(s.first_flight(), Flight::Three);
+        assert_eq!(s.next_flight(), Some(Flight::Circuit));
+        assert!(s.events.len() >= 10);
+        assert!(s.flight_options().disturbances.vibration.is_some());
     }
 
     #[test]

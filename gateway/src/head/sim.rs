@@ -797,7 +797,14 @@ pub async fn run(
                         out.push(garbage_state as u8);
                     }
                     match Frame::Uplink(c.uplink).encode(&mut buf) {
-                        Ok(n) => out.extend_from_slice(&buf[..n]),
+                        Ok(n) => {
+                            let from = out.len();
+                            out.extend_from_slice(&buf[..n]);
+                            if c.corrupt_bytes > 0 {
+                                // Damage this cycle's frame too (a payload byte: bad CRC).
+                                out[from + links::frame::HEADER_LEN + 3] ^= 0x5A;
+                            }
+                        }
                         Err(e) => tracing::error!(error = %e, "uplink frame not encoded"),
                     }
                     // A full queue means the gateway is not reading: drop this cycle's frame.
