@@ -270,3 +270,80 @@ fn time_pulse_loss_falls_back_to_the_timer_and_back() {
     assert_eq!(u.timing.source, TimeSource::Timer);
     assert!(u.timing.source_switched);
 }
+
+#[test]
+fn commands_are_repeated_until_acknowledged_and_acked_once() {
+    use links::frame::{AckResult, HeadCommand};
+    let mut sim = SimHead::new(&scenario("1")).unwrap();
+    let mut builder = DownlinkBuilder::new();
+    let mut request = HeadRequest {
+        command: Some(HeadCommand::GyroCalibrate { cycles: 10 }),
+        ..HeadRequest::default()
+    };
+    let mut acks = Vec::new();
+    let mut sent_commands = Vec::new();
+    for i in 0..40 {
+        if i == 25 {
+            request.command = Some(HeadCommand::SetMagGain { gain: 9 });
+        }
+        let c = sim.cycle();
+        if let Some(a) = builder.on_ack(&c.uplink.ack) {
+            acks.push(a);
+        }
+        let d = builder.next(&request);
+        sent_commands.push(d.command);
+        sim.on_downlink_bytes(&downlink_bytes(d));
+    }
+    assert_eq!(
+        acks,
+        vec![
+            (
+                HeadCommand::GyroCalibrate { cycles: 10 },
+                AckResult::InProgress
+            ),
+            (HeadCommand::GyroCalibrate { cycles: 10 }, AckResult::Done),
+            (HeadCommand::SetMagGain { gain: 9 }, AckResult::BadArgument),
+        ]
+    );
+    // Once done, the command is no longer sent.
+    assert_eq!(sent_commands[20], HeadCommand::None);
+    assert_eq!(sent_commands[39], HeadCommand::None);
+}
+
+#[test]
+fn gps_and_rc_losses_show_in_the_frames_and_the_state() {
+    use gateway::head::scenario::{Event, Presence};
+    let mut s = scenario("1");
+    s.events = vec![
+        Event {
+            at_s: 2.0,
+            gps: Some(Presence::Lost),
+            rc_signal: Some(Presence::Lost),
+            ..Default::default()
+        },
+        Event {
+            at_s: 4.0,
+            gps: Some(Presence::Ok),
+            rc_signal: Some(Presence::Ok),
+            ..Default::default()
+        },
+    ];
+    let mut sim = SimHead::new(&s).unwrap();
+    let mut adapter = Adapter::new(&AdapterConfig::default()).unwrap();
+    let mut decoder = Decoder::new();
+    let mut states = Vec::new();
+    for i in 0..300u64 {
+        let c = sim.cycle();
+        let u = over_the_wire(&c, &mut decoder);
+        states.push(*adapter.process(&u, i * 20_000));
+    }
+    assert_eq!(states[90].gps.fix, GpsFixType::Fix3d);
+    assert!(states[90].rc_in_us.iter().all(Option::is_some));
+    // Within one GPS epoch (0.2 s) of the loss, no fix; the RC inputs read no pulse.
+    assert_eq!(states[120].gps.fix, GpsFixType::NoFix);
+    assert!(states[120].rc_in_us.iter().all(Option::is_none));
+    assert!(!states[120].selector.rc_present);
+    assert!(!states[120].sensors_ok.has(links::frame::SensorBits::GPS));
+    assert_eq!(states[299].gps.fix, GpsFixType::Fix3d);
+    assert!(states[299].rc_in_us.iter().all(Option::is_some));
+}
