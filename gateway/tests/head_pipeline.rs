@@ -347,3 +347,39 @@ fn gps_and_rc_losses_show_in_the_frames_and_the_state() {
     assert_eq!(states[299].gps.fix, GpsFixType::Fix3d);
     assert!(states[299].rc_in_us.iter().all(Option::is_some));
 }
+
+#[test]
+fn the_default_scenario_flies_flight_3_then_keeps_circling() {
+    let mut sim = SimHead::new(&Scenario {
+        utc_start_unix_s: Some(1_371_297_600),
+        ..Scenario::default()
+    })
+    .unwrap();
+    let start = sim.cycle().truth;
+    let mut min_alt = f64::MAX;
+    let mut max_alt = f64::MIN;
+    let mut min_speed = f64::MAX;
+    let mut yaw_travel = 0.0;
+    let mut last_yaw = start.euler.yaw_rad;
+    for _ in 0..7_500 {
+        let t = sim.cycle().truth;
+        min_alt = min_alt.min(t.alt_msl_m);
+        max_alt = max_alt.max(t.alt_msl_m);
+        min_speed = min_speed.min(t.air.airspeed_m_s);
+        yaw_travel += wrap_pi(t.euler.yaw_rad - last_yaw).abs();
+        last_yaw = t.euler.yaw_rad;
+    }
+    // 150 s: flight 3 (60 s) and 90 s of circuit, still flying, turning, at height.
+    assert!(
+        min_alt > start.alt_msl_m - 80.0,
+        "{min_alt} vs {}",
+        start.alt_msl_m
+    );
+    assert!(max_alt < start.alt_msl_m + 120.0, "{max_alt}");
+    assert!(min_speed > 0.6 * start.air.airspeed_m_s, "{min_speed}");
+    assert!(
+        yaw_travel.to_degrees() > 360.0,
+        "{}",
+        yaw_travel.to_degrees()
+    );
+}

@@ -317,7 +317,6 @@ pub async fn run(
                                     uplinks += 1;
                                 }
                                 Ok(Frame::Downlink(_)) => {
-                                    task.last_error = None;
                                     tracing::debug!("downlink frame on the uplink ignored");
                                 }
                                 Err(e) => task.on_frame_error(e),

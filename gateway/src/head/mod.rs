@@ -180,6 +180,65 @@ pub enum HeadEvent {
     },
 }
 
+impl HeadEvent {
+    /// Whether this is bad news (a STATUSTEXT of WARNING severity rather than INFO).
+    pub fn is_warning(&self) -> bool {
+        match self {
+            HeadEvent::LinkLost { .. }
+            | HeadEvent::VersionMismatch { .. }
+            | HeadEvent::FrameErrors { .. } => true,
+            HeadEvent::TimeSourceChanged { source } => *source == TimeSource::Timer,
+            HeadEvent::CommandAck { result, .. } => {
+                !matches!(result, AckResult::Done | AckResult::InProgress)
+            }
+            HeadEvent::LinkUp { .. }
+            | HeadEvent::SelectorChanged { .. }
+            | HeadEvent::Sim { .. } => false,
+        }
+    }
+}
+
+/// One short line, fit for a STATUSTEXT (at most 50 characters for the common cases).
+impl std::fmt::Display for HeadEvent {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            HeadEvent::LinkUp { .. } => write!(f, "Head link up"),
+            HeadEvent::LinkLost { .. } => write!(f, "Head link lost"),
+            HeadEvent::VersionMismatch {
+                head_version,
+                gateway_version,
+            } => write!(
+                f,
+                "Head protocol v{head_version}, gateway v{gateway_version}"
+            ),
+            HeadEvent::FrameErrors {
+                new_errors,
+                total_errors,
+                ..
+            } => write!(
+                f,
+                "Head link: {new_errors} bad frames ({total_errors} total)"
+            ),
+            HeadEvent::TimeSourceChanged { source } => match source {
+                TimeSource::TimePulse => write!(f, "Head timing: GPS time pulse"),
+                TimeSource::Timer => write!(f, "Head timing: time pulse lost, TIMER"),
+            },
+            HeadEvent::CommandAck { command, result } => {
+                let (id, _, _) = command.to_wire();
+                write!(f, "Head command {id}: {result:?}")
+            }
+            HeadEvent::SelectorChanged { auto_active } => {
+                write!(
+                    f,
+                    "Head selector: {}",
+                    if *auto_active { "AUTO" } else { "MANUAL" }
+                )
+            }
+            HeadEvent::Sim { message } => write!(f, "Sim: {message}"),
+        }
+    }
+}
+
 /// Why the head side could not start.
 #[derive(Debug, thiserror::Error)]
 pub enum HeadError {
@@ -269,4 +328,32 @@ pub async fn spawn(
         request: request_tx,
         events: event_rx,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn events_read_as_short_lines() {
+        let e = HeadEvent::TimeSourceChanged {
+            source: TimeSource::Timer,
+        };
+        assert!(e.is_warning());
+        assert_eq!(e.to_string(), "Head timing: time pulse lost, TIMER");
+        let e = HeadEvent::FrameErrors {
+            new_errors: 3,
+            total_errors: 12,
+            last_error: "bad frame CRC".into(),
+        };
+        assert!(e.to_string().len() <= 50);
+        assert!(!HeadEvent::SelectorChanged { auto_active: true }.is_warning());
+    }
+
+    #[test]
+    fn default_attitude_is_the_gateway_filter_and_it_exists() {
+        let a = AttitudeConfig::default();
+        assert_eq!(a.source, AttitudeSource::Gateway);
+        assert!(estimator::filters::canonical(&a.filter).is_some());
+    }
 }
