@@ -110,7 +110,7 @@ impl ChannelGain {
 
 /// Gains of one battery's voltage and current channels.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct BatteryGains {
     /// Voltage channel (divider).
     pub voltage: ChannelGain,
@@ -134,8 +134,10 @@ impl Default for BatteryGains {
     }
 }
 
-/// The adapter's settings.
-#[derive(Debug, Clone, PartialEq, Default)]
+/// The adapter's settings (`[attitude]`, `[filter_settings]`, `[proc_battery]`,
+/// `[act_battery]` tables in a config file; each optional).
+#[derive(Debug, Clone, PartialEq, Default, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct AdapterConfig {
     /// Attitude source and filter name.
     pub attitude: AttitudeConfig,
@@ -459,6 +461,17 @@ mod tests {
         let g = BatteryGains::default();
         let c = g.voltage.counts_for(12.4);
         assert!((g.voltage.apply(c) - 12.4).abs() < 6.0 * ADC_V_PER_COUNT);
+    }
+
+    #[test]
+    fn adapter_config_reads_from_toml() {
+        let c: AdapterConfig =
+            toml::from_str("[attitude]\nfilter = \"nlcf\"\n[proc_battery.voltage]\ngain = 11.0\n")
+                .unwrap();
+        assert_eq!(c.attitude.filter, "nlcf");
+        assert_eq!(c.proc_battery.voltage.gain, 11.0);
+        assert_eq!(c.act_battery, BatteryGains::default());
+        assert!(toml::from_str::<AdapterConfig>("[proc_battery]\nvolts = 1\n").is_err());
     }
 
     #[test]

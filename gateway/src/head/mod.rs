@@ -46,6 +46,16 @@ impl Default for HeadConfig {
     }
 }
 
+impl HeadConfig {
+    /// The simulated head flying the scenario in `path` (`gateway --scenario FILE`).
+    pub fn sim_with_scenario_file(path: impl Into<PathBuf>) -> Self {
+        HeadConfig::Sim(SimHeadConfig {
+            scenario_file: Some(path.into()),
+            scenario: Scenario::default(),
+        })
+    }
+}
+
 /// The embedded simulated head.
 #[derive(Debug, Clone, PartialEq, Default, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -280,10 +290,24 @@ pub async fn spawn(
     attitude: &AttitudeConfig,
     shutdown: CancellationToken,
 ) -> Result<HeadHandle, HeadError> {
-    let adapter = crate::adapter::Adapter::new(&crate::adapter::AdapterConfig {
+    let adapter = crate::adapter::AdapterConfig {
         attitude: attitude.clone(),
         ..Default::default()
-    })?;
+    };
+    spawn_with(head, &adapter, shutdown).await
+}
+
+/// [`spawn`] with every adapter setting (filter tuning, battery channel gains).
+///
+/// # Errors
+/// As [`spawn`].
+pub async fn spawn_with(
+    head: &HeadConfig,
+    adapter: &crate::adapter::AdapterConfig,
+    shutdown: CancellationToken,
+) -> Result<HeadHandle, HeadError> {
+    let gains = (adapter.proc_battery, adapter.act_battery);
+    let adapter = crate::adapter::Adapter::new(adapter)?;
     let (state_tx, state_rx) = watch::channel(VehicleState::default());
     let (request_tx, request_rx) = watch::channel(HeadRequest::default());
     let (event_tx, event_rx) = mpsc::channel(EVENT_CAPACITY);
@@ -293,7 +317,8 @@ pub async fn spawn(
             let options = links::transport::LinkOptions::default();
             let (gateway_end, head_end) =
                 links::transport::memory::pair(&options, shutdown.clone());
-            let sim = sim::SimHead::new(&scenario)?;
+            let mut sim = sim::SimHead::new(&scenario)?;
+            sim.set_battery_gains(gains.0, gains.1);
             tokio::spawn(sim::run(
                 sim,
                 head_end,

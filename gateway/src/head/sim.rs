@@ -244,6 +244,12 @@ impl SimHead {
         })
     }
 
+    /// Sets the gains the simulated ADC channels are scaled for (the adapter's, so that the
+    /// gateway reads back the scenario's battery levels).
+    pub fn set_battery_gains(&mut self, proc: BatteryGains, act: BatteryGains) {
+        self.battery_gains = (proc, act);
+    }
+
     /// The simulated aircraft's ideal state as of the last cycle.
     pub fn truth(&self) -> &TruthState {
         self.head.simulator().truth()
