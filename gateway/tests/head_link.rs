@@ -208,3 +208,154 @@ fn head_config_reads_from_toml() {
     let bad = toml::from_str::<Cfg>("[head.sim]\nscenaro = 1\n[attitude]\n");
     assert!(bad.is_err());
 }
+
+/// CRC-16/CCITT-FALSE, the frame protocol's CRC (over version … payload).
+fn crc16(bytes: &[u8]) -> u16 {
+    let mut crc = 0xFFFFu16;
+    for b in bytes {
+        crc ^= u16::from(*b) << 8;
+        for _ in 0..8 {
+            crc = if crc & 0x8000 != 0 {
+                (crc << 1) ^ 0x1021
+            } else {
+                crc << 1
+            };
+        }
+    }
+    crc
+}
+
+fn uplink_bytes(seq: u8, version: Option<u8>) -> Vec<u8> {
+    let mut u = links::frame::Uplink {
+        seq,
+        ..Default::default()
+    };
+    u.timing.cycle = u32::from(seq);
+    u.timing.heartbeat = seq;
+    u.imu.accel_counts = [0, 0, -256];
+    let mut buf = [0u8; links::frame::MAX_FRAME_LEN];
+    let n = links::frame::Frame::Uplink(u).encode(&mut buf).unwrap();
+    let mut v = buf[..n].to_vec();
+    if let Some(version) = version {
+        v[2] = version;
+        let crc = crc16(&v[2..n - 2]);
+        v[n - 2..].copy_from_slice(&crc.to_le_bytes());
+    }
+    v
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn link_task_reports_version_mismatch_loss_and_return_and_answers_every_frame() {
+    use gateway::adapter::{Adapter, AdapterConfig};
+    use gateway::head::link::{Channels, LinkTaskOptions, run};
+    use links::transport::{LinkEvent, LinkOptions, memory};
+    use tokio::sync::{mpsc, watch};
+
+    let shutdown = CancellationToken::new();
+    let (gateway_end, mut head_end) = memory::pair(&LinkOptions::default(), shutdown.clone());
+    let (state_tx, mut state_rx) = watch::channel(VehicleState::default());
+    let (request_tx, request_rx) = watch::channel(HeadRequest::default());
+    let (event_tx, mut event_rx) = mpsc::channel(64);
+    let options = LinkTaskOptions {
+        lost_after: Duration::from_millis(200),
+        error_report_interval: Duration::from_secs(5),
+        keepalive: Duration::from_millis(50),
+    };
+    tokio::spawn(run(
+        gateway_end,
+        Adapter::new(&AdapterConfig::default()).unwrap(),
+        Channels {
+            state: state_tx,
+            request: request_rx,
+            events: event_tx,
+        },
+        options,
+        shutdown.clone(),
+    ));
+    let mut actuators = [None; 8];
+    actuators[4] = Some(1234);
+    request_tx.send_replace(HeadRequest {
+        mode: RequestedMode::Auto,
+        actuator_us: actuators,
+        command: None,
+    });
+    let send = |b: Vec<u8>| head_end.tx.try_send(bytes::Bytes::from(b)).unwrap();
+    for seq in 0..5u8 {
+        send(uplink_bytes(seq, None));
+    }
+    send(uplink_bytes(5, Some(9)));
+    let mut garbage = vec![0xA5, 0x5A, 0x01, 0x01, 0x7F];
+    garbage.extend(std::iter::repeat_n(0x33, 200));
+    send(garbage);
+    for seq in 6..10u8 {
+        send(uplink_bytes(seq, None));
+    }
+    tokio::time::sleep(Duration::from_millis(600)).await;
+    for seq in 10..15u8 {
+        send(uplink_bytes(seq, None));
+    }
+    tokio::time::sleep(Duration::from_millis(150)).await;
+    state_rx.mark_changed();
+    let s = *state_rx.borrow_and_update();
+    shutdown.cancel();
+
+    assert_eq!(s.link.frames_ok, 14);
+    assert!(s.link.frame_errors >= 2, "{:?}", s.link);
+    assert_eq!(s.cycle, 14);
+    assert!(s.link.connected);
+    let mut events = Vec::new();
+    while let Ok(e) = event_rx.try_recv() {
+        events.push(e);
+    }
+    let kinds: Vec<String> = events.iter().map(ToString::to_string).collect();
+    assert!(
+        events.iter().any(|e| matches!(
+            e,
+            HeadEvent::VersionMismatch {
+                head_version: 9,
+                gateway_version: 1
+            }
+        )),
+        "{kinds:?}"
+    );
+    let lost = events
+        .iter()
+        .position(|e| matches!(e, HeadEvent::LinkLost { .. }))
+        .expect("loss reported");
+    let ups: Vec<usize> = events
+        .iter()
+        .enumerate()
+        .filter(|(_, e)| matches!(e, HeadEvent::LinkUp { .. }))
+        .map(|(i, _)| i)
+        .collect();
+    assert_eq!(ups.len(), 2, "{kinds:?}");
+    assert!(ups[0] < lost && lost < ups[1], "{kinds:?}");
+
+    // Every good uplink was answered with a downlink carrying the request, plus keep-alives
+    // while the head was silent.
+    let mut downlinks = Vec::new();
+    let mut decoder = links::Decoder::new();
+    while let Ok(ev) = head_end.rx.try_recv() {
+        if let LinkEvent::Data(b) = ev {
+            decoder.decode(&b, |r| {
+                if let Ok(links::frame::Frame::Downlink(d)) = r {
+                    downlinks.push(d);
+                }
+            });
+        }
+    }
+    assert!(downlinks.len() >= 14 + 5, "{}", downlinks.len());
+    assert!(
+        downlinks
+            .iter()
+            .all(|d| d.requested_mode == RequestedMode::Auto && d.actuator_us[4] == Some(1234))
+    );
+    // Sequence and gateway heartbeat advance by one per frame.
+    for w in downlinks.windows(2) {
+        assert_eq!(w[1].seq, w[0].seq.wrapping_add(1));
+        assert_eq!(
+            w[1].gateway_heartbeat,
+            w[0].gateway_heartbeat.wrapping_add(1)
+        );
+    }
+}
