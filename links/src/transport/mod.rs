@@ -10,8 +10,10 @@
 //! - [`LinkHandle::tx`] takes [`Bytes`] to write. Bytes handed over while the endpoint is down
 //!   are dropped and counted in [`LinkStats`] (a stale actuator command is worse than none).
 //!
-//! Any codec sits on top: push the `Data` bytes into the frame decoder or the
-//! [`NmeaParser`](crate::nmea::NmeaParser), and call its `reset` on `Disconnected`.
+//! Any codec sits on top: push the `Data` bytes into the frame [`Decoder`](crate::Decoder)
+//! (which resynchronises by itself after a loss) or the
+//! [`NmeaParser`](crate::nmea::NmeaParser) (call its `reset` on `Disconnected` so that halves
+//! of two sentences are not joined).
 //!
 //! # Supervision
 //!
@@ -156,6 +158,9 @@ pub struct LinkOptions {
     pub backoff_initial: Duration,
     /// Cap of the doubling reopen delay (default 2 s).
     pub backoff_max: Duration,
+    /// A write to a stream (serial, TCP) that has not completed after this long means the
+    /// other side stopped reading: the connection is treated as lost (default 2 s).
+    pub write_timeout: Duration,
 }
 
 impl Default for LinkOptions {
@@ -165,6 +170,7 @@ impl Default for LinkOptions {
             read_buffer_bytes: 4096,
             backoff_initial: Duration::from_millis(100),
             backoff_max: Duration::from_secs(2),
+            write_timeout: Duration::from_secs(2),
         }
     }
 }
@@ -247,6 +253,30 @@ pub struct LinkHandle {
 /// # Panics
 ///
 /// Panics if called outside a tokio runtime (like `tokio::spawn`).
+///
+/// # Example
+///
+/// ```
+/// # #[tokio::main(flavor = "current_thread")]
+/// # async fn main() {
+/// use links::transport::{self, CancellationToken, LinkEvent, LinkOptions};
+///
+/// let shutdown = CancellationToken::new();
+/// let options = LinkOptions::default();
+/// let mut server = transport::spawn("udp-listen:127.0.0.1:0".parse().unwrap(), &options, shutdown.clone());
+/// let Some(LinkEvent::Listening { local_addr }) = server.rx.recv().await else { panic!() };
+///
+/// let client_ep = format!("udp:{local_addr}").parse().unwrap();
+/// let mut client = transport::spawn(client_ep, &options, shutdown.clone());
+/// assert!(matches!(client.rx.recv().await, Some(LinkEvent::Connected(_))));
+/// client.tx.send(bytes::Bytes::from_static(b"$GPGGA...")).await.unwrap();
+///
+/// assert!(matches!(server.rx.recv().await, Some(LinkEvent::Connected(_)))); // the new peer
+/// let Some(LinkEvent::Data(bytes)) = server.rx.recv().await else { panic!() };
+/// assert_eq!(&bytes[..], b"$GPGGA...");
+/// shutdown.cancel();
+/// # }
+/// ```
 pub fn spawn(
     endpoint: EndpointConfig,
     options: &LinkOptions,
@@ -306,6 +336,7 @@ struct LinkCtx {
     reported: Reported,
     backoff: Backoff,
     read_buffer_bytes: usize,
+    write_timeout: Duration,
 }
 
 impl LinkCtx {
@@ -328,6 +359,7 @@ impl LinkCtx {
             reported: Reported::Nothing,
             backoff: Backoff::new(options.backoff_initial, options.backoff_max),
             read_buffer_bytes: options.read_buffer_bytes.max(1),
+            write_timeout: options.write_timeout.max(Duration::from_millis(1)),
         };
         (ctx, HandleParts { rx, tx, stats })
     }
@@ -488,10 +520,7 @@ where
                 }
             },
             bytes = ctx.next_outgoing() => {
-                let written = match stream.write_all(&bytes).await {
-                    Ok(()) => stream.flush().await,
-                    Err(e) => Err(e),
-                };
+                let written = write_with_timeout(stream, &bytes, ctx.write_timeout).await;
                 match written {
                     Ok(()) => ctx.count_tx(bytes.len()),
                     Err(source) => {
@@ -502,6 +531,26 @@ where
             }
             () = shutdown.cancelled() => return SessionEnd::Stop,
         }
+    }
+}
+
+/// Writes and flushes all of `bytes`, failing with `TimedOut` if that takes longer than
+/// `limit` (a peer that stopped reading would otherwise stall the link's reads too).
+async fn write_with_timeout<S: AsyncWrite + Unpin>(
+    stream: &mut S,
+    bytes: &[u8],
+    limit: Duration,
+) -> io::Result<()> {
+    let write = async {
+        stream.write_all(bytes).await?;
+        stream.flush().await
+    };
+    match tokio::time::timeout(limit, write).await {
+        Ok(result) => result,
+        Err(_) => Err(io::Error::new(
+            io::ErrorKind::TimedOut,
+            format!("write did not complete within {limit:?}"),
+        )),
     }
 }
 
