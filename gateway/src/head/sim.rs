@@ -153,7 +153,6 @@ pub struct SimHead {
     filter_id: u8,
     filter_settings: FilterSettings,
     ranges: Ranges,
-    profile: SensorProfile,
     battery_gains: (BatteryGains, BatteryGains),
     // Downlink.
     decoder: Decoder,
@@ -230,7 +229,6 @@ impl SimHead {
             filter_id: HEAD_FILTER_ID,
             filter_settings,
             ranges: Ranges::default(),
-            profile,
             battery_gains: (BatteryGains::default(), BatteryGains::default()),
             decoder: Decoder::new(),
             downlink: None,
@@ -692,7 +690,6 @@ impl SimHead {
         } else {
             SensorBits::GPS
         };
-        let _ = &self.profile;
 
         Uplink {
             seq: self.seq,
