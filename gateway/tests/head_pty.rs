@@ -1,6 +1,7 @@
 //! The serial path end to end: `sensorhead-sim` as a real process on one end of a
 //! pseudo-terminal pair made by socat, the gateway's head link (`head::spawn` with a serial
 //! endpoint) on the other. Corrupt bytes injected by the scenario are counted and survived.
+//! The same process over UDP and as a TCP server; bad arguments stop it with exit code 2.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -117,14 +118,17 @@ async fn sensorhead_sim_over_a_pty_pair_reaches_the_gateway() {
     assert!(events.iter().any(|e| matches!(e, HeadEvent::LinkUp { .. })));
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn sensorhead_sim_over_udp_reaches_the_gateway() {
-    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
         .unwrap()
         .local_addr()
         .unwrap()
-        .port();
-    let endpoint: EndpointConfig = format!("udp-listen:127.0.0.1:{port}").parse().unwrap();
+        .port()
+}
+
+/// The gateway's head link on `gateway_ep`, `sensorhead-sim` on `sim_ep`, 2.5 s of frames.
+async fn network_head(gateway_ep: String, sim_ep: String) {
+    let endpoint: EndpointConfig = gateway_ep.parse().unwrap();
     let shutdown = CancellationToken::new();
     let h = spawn(
         &HeadConfig::Link(endpoint),
@@ -136,7 +140,7 @@ async fn sensorhead_sim_over_udp_reaches_the_gateway() {
     let _sim = Reaped(
         Command::new(env!("CARGO_BIN_EXE_sensorhead-sim"))
             .arg("--endpoint")
-            .arg(format!("udp:127.0.0.1:{port}"))
+            .arg(&sim_ep)
             .arg("--flight")
             .arg("circuit")
             .env("RUST_LOG", "warn")
@@ -147,12 +151,41 @@ async fn sensorhead_sim_over_udp_reaches_the_gateway() {
     tokio::time::sleep(Duration::from_millis(2500)).await;
     let s = *h.state.borrow();
     shutdown.cancel();
-    assert!(s.link.connected);
-    assert!(s.link.frames_ok > 50, "{} frames", s.link.frames_ok);
-    assert_eq!(s.link.frame_errors, 0);
-    // Downlinks go back to the head's address: it reports them fresh.
-    assert!(s.selector.downlink_fresh);
+    assert!(s.link.connected, "{sim_ep}");
+    assert!(
+        s.link.frames_ok > 50,
+        "{sim_ep}: {} frames",
+        s.link.frames_ok
+    );
+    assert_eq!(s.link.frame_errors, 0, "{sim_ep}");
+    // Downlinks go back to the head: it reports them fresh.
+    assert!(s.selector.downlink_fresh, "{sim_ep}");
     assert!(s.proc_battery.voltage_v > 11.0 && s.proc_battery.voltage_v < 13.0);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sensorhead_sim_over_udp_reaches_the_gateway() {
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    network_head(
+        format!("udp-listen:127.0.0.1:{port}"),
+        format!("udp:127.0.0.1:{port}"),
+    )
+    .await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sensorhead_sim_as_a_tcp_server_reaches_the_gateway() {
+    let port = free_port();
+    // The gateway dials and keeps retrying until the simulated head listens.
+    network_head(
+        format!("tcp:127.0.0.1:{port}"),
+        format!("tcp-listen:127.0.0.1:{port}"),
+    )
+    .await;
 }
 
 #[test]
