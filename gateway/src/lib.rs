@@ -16,6 +16,11 @@
 //!   produces (once per 50 Hz frame) and the MAVLink side reads. SI units, NED/FRD.
 //! - [`vehicle`]: the MAVLink vehicle as clients see it (heartbeat, streams, parameters,
 //!   commands, missions), pure logic with time passed in.
+//! - [`head`]: the head side: [`head::spawn`] starts the simulated or real head link and
+//!   returns a [`head::HeadHandle`] (state, requests, events); scenarios for the simulated head.
+//! - [`adapter`]: frames → estimator samples → filter → [`state::VehicleState`].
 
+pub mod adapter;
+pub mod head;
 pub mod state;
 pub mod vehicle;
