@@ -21,7 +21,7 @@ use crate::state::{
     AirData, Attitude, AttitudeSource, Battery, Gps, GpsFixType, Imu, VehicleState,
 };
 use estimator::filter::{AirSample, AttitudeFilter, GpsSample, ImuSample};
-use estimator::filters::{FilterSettings, UnknownFilter};
+use estimator::filters::{BuildError, FilterSettings};
 use estimator::math::{quat_from_wxyz, quaternion_to_euler};
 use links::frame::{ADC_V_PER_COUNT, SensorBits, Uplink};
 
@@ -218,8 +218,8 @@ impl Adapter {
     /// An adapter running the filter `config.attitude.filter`.
     ///
     /// # Errors
-    /// [`UnknownFilter`] for a name `estimator list` does not print.
-    pub fn new(config: &AdapterConfig) -> Result<Self, UnknownFilter> {
+    /// [`BuildError`] for a name `estimator list` does not print, or invalid filter settings.
+    pub fn new(config: &AdapterConfig) -> Result<Self, BuildError> {
         let filter = estimator::filters::by_name(&config.attitude.filter, &config.filter_settings)?;
         let filter_name = filter.name();
         Ok(Adapter {

@@ -47,7 +47,15 @@ fn downlink_bytes(d: links::frame::Downlink) -> Vec<u8> {
 #[test]
 fn gateway_attitude_tracks_the_simulated_truth_through_flight_3() {
     let mut sim = SimHead::new(&scenario("3")).unwrap();
-    let mut adapter = Adapter::new(&AdapterConfig::default()).unwrap();
+    // Both the gateway's filter and the reference below know the site's declination, as
+    // `gateway::head::spawn` tells the adapter for the simulated head.
+    let mut settings = estimator::filters::FilterSettings::default();
+    settings.set_declination(sim.declination_rad());
+    let mut adapter = Adapter::new(&AdapterConfig {
+        filter_settings: settings.clone(),
+        ..AdapterConfig::default()
+    })
+    .unwrap();
     let mut decoder = Decoder::new();
     let (mut sq, mut n) = ([0.0f64; 3], 0usize);
     let mut head_sq = [0.0f64; 3];
@@ -117,11 +125,8 @@ fn gateway_attitude_tracks_the_simulated_truth_through_flight_3() {
         &estimator::sensors::SensorProfile::thesis(),
     )
     .unwrap();
-    let mut reference = estimator::filters::by_name(
-        gateway::head::DEFAULT_FILTER,
-        &estimator::filters::FilterSettings::default(),
-    )
-    .unwrap();
+    let mut reference =
+        estimator::filters::by_name(gateway::head::DEFAULT_FILTER, &settings).unwrap();
     let expected = estimator::flights::evaluate_with(
         &data,
         reference.as_mut(),
@@ -138,12 +143,10 @@ fn gateway_attitude_tracks_the_simulated_truth_through_flight_3() {
             expected[k]
         );
     }
-    // And absolutely: roll within a few degrees, heading within the filter's known offset.
-    assert!(rms[0] < 4.0 && rms[1] < 9.0 && rms[2] < 25.0, "{rms:?}");
-    assert!(
-        head_rms[0] < 5.0 && head_rms[1] < 10.0 && head_rms[2] < 25.0,
-        "{head_rms:?}"
-    );
+    // And absolutely: every angle within a few degrees (the estimator README's flight-3 table
+    // gives 2.2 / 2.8 / 1.3° for this filter), for the gateway's estimate and the head's own.
+    assert!(rms.iter().all(|&e| e < 4.0), "{rms:?}");
+    assert!(head_rms.iter().all(|&e| e < 4.0), "{head_rms:?}");
 }
 
 /// Flies a head with the RC switch in `switch` (and the DSP alive or stalled), answered every

@@ -84,7 +84,7 @@ impl SimHeadConfig {
 }
 
 /// Which attitude the gateway reports and which filter it runs.
-#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct AttitudeConfig {
     /// The gateway's filter (default) or the head's own estimate.
@@ -92,6 +92,11 @@ pub struct AttitudeConfig {
     pub source: AttitudeSource,
     /// The filter's name as `estimator list` prints it (`estimator::filters::NAMES`).
     pub filter: String,
+    /// Magnetic declination at the flying site, degrees, east positive (true heading =
+    /// magnetic heading + declination). Unset: the simulated site's own for the embedded
+    /// head, 0 for a real head (set it for your field: a wrong declination is a constant
+    /// heading error of the same size).
+    pub declination_deg: Option<f64>,
 }
 
 /// The filter the gateway runs by default: the best of the thesis's filters (Tables 4.7/4.8),
@@ -103,6 +108,7 @@ impl Default for AttitudeConfig {
         AttitudeConfig {
             source: AttitudeSource::Gateway,
             filter: DEFAULT_FILTER.to_owned(),
+            declination_deg: None,
         }
     }
 }
@@ -252,9 +258,9 @@ impl std::fmt::Display for HeadEvent {
 /// Why the head side could not start.
 #[derive(Debug, thiserror::Error)]
 pub enum HeadError {
-    /// The configured filter is not known.
+    /// The configured filter is not known, or its settings are invalid.
     #[error(transparent)]
-    UnknownFilter(#[from] estimator::filters::UnknownFilter),
+    Filter(#[from] estimator::filters::BuildError),
     /// The simulated head's scenario is invalid.
     #[error(transparent)]
     Scenario(#[from] ScenarioError),
@@ -307,17 +313,30 @@ pub async fn spawn_with(
     shutdown: CancellationToken,
 ) -> Result<HeadHandle, HeadError> {
     let gains = (adapter.proc_battery, adapter.act_battery);
-    let adapter = crate::adapter::Adapter::new(adapter)?;
+    let sim = match head {
+        HeadConfig::Sim(cfg) => Some(sim::SimHead::new(&cfg.resolve()?)?),
+        HeadConfig::Link(_) => None,
+    };
+    let declination_rad = adapter
+        .attitude
+        .declination_deg
+        .map(f64::to_radians)
+        .or_else(|| sim.as_ref().map(sim::SimHead::declination_rad))
+        .unwrap_or(0.0);
+    let mut adapter = adapter.clone();
+    adapter.filter_settings.set_declination(declination_rad);
+    let adapter = crate::adapter::Adapter::new(&adapter)?;
     let (state_tx, state_rx) = watch::channel(VehicleState::default());
     let (request_tx, request_rx) = watch::channel(HeadRequest::default());
     let (event_tx, event_rx) = mpsc::channel(EVENT_CAPACITY);
     let link_handle = match head {
-        HeadConfig::Sim(cfg) => {
-            let scenario = cfg.resolve()?;
+        HeadConfig::Sim(_) => {
             let options = links::transport::LinkOptions::default();
             let (gateway_end, head_end) =
                 links::transport::memory::pair(&options, shutdown.clone());
-            let mut sim = sim::SimHead::new(&scenario)?;
+            let Some(mut sim) = sim else {
+                unreachable!("a simulated head was built above for HeadConfig::Sim");
+            };
             sim.set_battery_gains(gains.0, gains.1);
             tokio::spawn(sim::run(
                 sim,

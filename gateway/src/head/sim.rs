@@ -202,7 +202,10 @@ impl SimHead {
         );
         // Align the start on a pulse edge, as the receiver's TIMEPULSE2 is UTC-aligned.
         let utc_start_ms = utc_start_ms - utc_start_ms % (PULSE_PERIOD_US / 1000);
-        let filter_settings = FilterSettings::default();
+        let mut filter_settings = FilterSettings::default();
+        // The head is told the site's declination, as an AHRS is told where it flies.
+        let field = head.simulator().config().site.mag_ned_ut;
+        filter_settings.set_declination(field.y.atan2(field.x));
         let filter = estimator::filters::by_name("mekf7s", &filter_settings)
             .map_err(|e| FlightError::Options(e.to_string()))?;
         Ok(SimHead {
@@ -240,6 +243,12 @@ impl SimHead {
             calibration_left: 0,
             outputs_us: [PWM_CENTRE_US; 8],
         })
+    }
+
+    /// Magnetic declination of the simulated site, rad, east positive.
+    pub fn declination_rad(&self) -> f64 {
+        let field = self.head.simulator().config().site.mag_ned_ut;
+        field.y.atan2(field.x)
     }
 
     /// Sets the gains the simulated ADC channels are scaled for (the adapter's, so that the
