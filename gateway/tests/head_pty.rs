@@ -47,10 +47,11 @@ fn temp_dir(tag: &str) -> PathBuf {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sensorhead_sim_over_a_pty_pair_reaches_the_gateway() {
-    if !socat_available() {
-        eprintln!("socat not installed (apt-get install socat): the pty test cannot run");
-        return;
-    }
+    // Never skipped: a missing socat fails here (tests/run-all.sh installs it).
+    assert!(
+        socat_available(),
+        "socat not installed (apt-get install socat): the pty test cannot run"
+    );
     let dir = temp_dir("pair");
     let head_end = dir.join("head");
     let gateway_end = dir.join("gateway");
