@@ -15,4 +15,18 @@
 //! - [`state`]: [`state::VehicleState`], the one snapshot of the aircraft that the head side
 //!   produces (once per 50 Hz frame) and the MAVLink side reads. SI units, NED/FRD.
 
+pub mod app;
+pub mod config;
+mod pending;
+pub mod router;
 pub mod state;
+#[allow(unreachable_pub)]
+mod head {
+    pub use crate::pending::head::*;
+    pub use crate::pending::head_api::*;
+}
+#[allow(unreachable_pub)]
+mod vehicle {
+    pub use crate::pending::vehicle::*;
+    pub use crate::pending::vehicle_api::*;
+}

@@ -1,0 +1,176 @@
+//! The running gateway: head, vehicle and router wired together.
+//!
+//! [`run`] takes the configuration, the endpoints already bound by the caller (so tests
+//! bind port 0 and read the addresses back) and a shutdown token. It spawns the head
+//! ([`crate::head::spawn`]) and one task per MAVLink endpoint, then runs one loop that owns
+//! the [`Vehicle`] and the [`Router`]:
+//!
+//! - each new [`crate::state::VehicleState`] from the head's watch channel is handed to the
+//!   vehicle, which is polled at once, so ATTITUDE leaves right after each frame;
+//! - the vehicle is also polled at its own deadline ([`Vehicle::next_poll_us`]) for
+//!   heartbeats and the slower streams;
+//! - each frame from a client is routed ([`Router::route`]) and, when it is for the vehicle,
+//!   handled by it; whatever the vehicle sends goes out through the router as MAVLink 2;
+//! - head events become STATUSTEXT (through the vehicle); the vehicle's head request is
+//!   published on the head's request watch whenever it changes.
+//!
+//! The loop ends when the shutdown token is cancelled; every task stops on the same token.
+
+use std::time::{Duration, Instant};
+
+use links::transport::CancellationToken;
+use tokio::sync::mpsc;
+
+use crate::config::Config;
+use crate::head::{self, HeadError};
+use crate::router::endpoints::{self, BoundEndpoint, EndpointOptions};
+use crate::router::{Router, RouterEvent};
+use crate::vehicle::{Outgoing, Vehicle, VehicleError};
+
+/// Why the gateway could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum AppError {
+    /// The vehicle could not be created (e.g. a corrupt parameter file).
+    #[error("vehicle: {0}")]
+    Vehicle(#[from] VehicleError),
+    /// The head could not be started.
+    #[error("head: {0}")]
+    Head(#[from] HeadError),
+}
+
+/// Capacity of the channel from the endpoint tasks to the router loop, events.
+const ROUTER_EVENTS: usize = 1024;
+
+/// Runs the gateway until `shutdown` is cancelled.
+///
+/// # Errors
+/// [`AppError`] if the vehicle or the head cannot be started; once running, nothing ends
+/// the gateway but `shutdown` (lost links are reopened by their supervisors).
+pub async fn run(
+    config: Config,
+    endpoints: Vec<BoundEndpoint>,
+    shutdown: CancellationToken,
+) -> Result<(), AppError> {
+    let clock = Instant::now();
+    let now_us = move || clock.elapsed().as_micros() as u64;
+
+    let mut vehicle = Vehicle::new(config.vehicle.clone())?;
+    let head::HeadHandle {
+        state: mut head_state,
+        request: head_request,
+        events: mut head_events,
+    } = head::spawn(&config.head, &config.attitude, shutdown.clone()).await?;
+
+    let (event_tx, mut router_events) = mpsc::channel(ROUTER_EVENTS);
+    let options = EndpointOptions {
+        queue_len: config.mavlink.queue_len,
+        peer_timeout: config.mavlink.peer_timeout(),
+    };
+    let tasks = endpoints::spawn_all(endpoints, &options, event_tx, &shutdown);
+    let mut router = Router::new(
+        config.vehicle.system_id,
+        config.vehicle.component_id,
+        config.mavlink.route_timeout().as_micros() as u64,
+        config.mavlink.heartbeat_timeout().as_micros() as u64,
+    );
+    tracing::info!(
+        endpoints = tasks.len(),
+        system_id = config.vehicle.system_id,
+        component_id = config.vehicle.component_id,
+        "gateway running"
+    );
+
+    let mut out: Vec<Outgoing> = Vec::new();
+    let mut last_request = vehicle.head_request();
+    let mut housekeeping = tokio::time::interval(Duration::from_secs(1));
+    let stats_every = config.logging.stats_interval_s;
+    let mut stats_at = stats_every;
+    let mut head_alive = true;
+    loop {
+        let deadline = tokio::time::Instant::from_std(
+            clock + Duration::from_micros(vehicle.next_poll_us().max(now_us())),
+        );
+        tokio::select! {
+            biased;
+            () = shutdown.cancelled() => break,
+            changed = head_state.changed(), if head_alive => {
+                if changed.is_err() {
+                    // The head task ended (only at shutdown); stop waiting on it.
+                    head_alive = false;
+                    continue;
+                }
+                let state = *head_state.borrow_and_update();
+                vehicle.update_state(&state);
+                vehicle.poll(now_us(), &mut out);
+            }
+            event = router_events.recv() => {
+                let Some(event) = event else { break };
+                match event {
+                    RouterEvent::Added { id, name, tx, stats } => {
+                        tracing::debug!(client = %name, ?id, "client added");
+                        router.add(id, name, tx, stats);
+                        vehicle.endpoint_added(id, now_us());
+                    }
+                    RouterEvent::Removed { id } => {
+                        vehicle.endpoint_removed(id);
+                        if let Some((name, stats)) = router.remove(id) {
+                            tracing::info!(client = %name, "client gone: {stats}");
+                        }
+                    }
+                    RouterEvent::Frame { id, frame } => {
+                        let t = now_us();
+                        let routed = router.route(id, &frame, t);
+                        if routed.to_vehicle {
+                            vehicle.handle_message(id, &frame.header, &frame.msg, t, &mut out);
+                        }
+                    }
+                }
+            }
+            event = head_events.recv() => {
+                if let Some(event) = event {
+                    tracing::info!(?event, "head event");
+                    vehicle.on_head_event(&event, &mut out);
+                }
+            }
+            () = tokio::time::sleep_until(deadline) => {
+                vehicle.poll(now_us(), &mut out);
+            }
+            _ = housekeeping.tick() => {
+                router.expire(now_us());
+                if stats_every > 0 {
+                    stats_at = stats_at.saturating_sub(1);
+                    if stats_at == 0 {
+                        stats_at = stats_every;
+                        log_stats(&router);
+                    }
+                }
+            }
+        }
+        for o in out.drain(..) {
+            router.send(o.dest, &o.msg);
+        }
+        let request = vehicle.head_request();
+        if request != last_request {
+            last_request = request;
+            head_request.send_replace(request);
+        }
+    }
+    tracing::info!("shutting down");
+    log_stats(&router);
+    // Endpoint tasks blocked on a full event channel see it closed and end.
+    drop(router_events);
+    let _ = tokio::time::timeout(Duration::from_secs(2), futures::future::join_all(tasks)).await;
+    Ok(())
+}
+
+fn log_stats(router: &Router) {
+    for (_, name, stats) in router.clients() {
+        tracing::info!(client = %name, "{stats}");
+    }
+    let c = router.counters();
+    tracing::info!(
+        unroutable = c.unroutable,
+        routes_expired = c.routes_expired,
+        "router"
+    );
+}

@@ -1,0 +1,476 @@
+//! The gateway's configuration: one TOML file, typed and validated at start-up.
+//!
+//! Every table and every struct denies unknown keys, so a misspelt key stops start-up with
+//! the file, the key's path (`mavlink.endpoints[1].bind`), its line and column, and what was
+//! expected ([`ConfigError::Invalid`]). [`Config::default`] is exactly `configs/sim.toml`
+//! (a test checks it): the embedded simulated head, UDP to 127.0.0.1:14550 and a TCP server
+//! on 127.0.0.1:5760.
+//!
+//! ```toml
+//! [head]            # where the sensor head is (crate::head::HeadConfig)
+//! [attitude]        # which attitude estimate is reported (crate::head::AttitudeConfig)
+//! [vehicle]         # the MAVLink vehicle (crate::vehicle::VehicleConfig)
+//! [mavlink]         # routing tunables
+//! [[mavlink.endpoints]]
+//! kind = "udp-client"          # or udp-server, tcp-server, tcp-client, serial
+//! address = "127.0.0.1:14550"
+//! [logging]
+//! level = "info"
+//! ```
+
+use std::fmt;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use serde::Deserialize;
+
+use crate::head::{AttitudeConfig, HeadConfig};
+use crate::vehicle::VehicleConfig;
+
+/// Why a configuration could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read config {path}: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The operating system's error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The file is not valid TOML, or a key or value is wrong.
+    #[error("{path}:{line}:{column}: key `{key}`: {message}")]
+    Invalid {
+        /// The file (or `<string>` for text given directly).
+        path: PathBuf,
+        /// The dotted path of the offending key (`.` for the whole document).
+        key: String,
+        /// 1-based line of the offending text (0 if unknown).
+        line: usize,
+        /// 1-based column of the offending text (0 if unknown).
+        column: usize,
+        /// What was wrong and what was expected.
+        message: String,
+    },
+}
+
+/// The whole configuration file.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// Where the sensor head is.
+    pub head: HeadConfig,
+    /// Which attitude estimate is reported, and with which filter.
+    pub attitude: AttitudeConfig,
+    /// The MAVLink vehicle: ids, stream rates, parameter and mission files.
+    pub vehicle: VehicleConfig,
+    /// MAVLink endpoints and routing.
+    pub mavlink: MavlinkConfig,
+    /// Logging.
+    pub logging: LoggingConfig,
+}
+
+impl Config {
+    /// Loads and validates `path`.
+    ///
+    /// # Errors
+    /// [`ConfigError::Read`] if the file cannot be read, [`ConfigError::Invalid`] naming the
+    /// key, line and column of the first wrong key or value.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
+        Self::parse(&text, path)
+    }
+
+    /// Parses and validates `text`; `path` only names the source in errors.
+    ///
+    /// # Errors
+    /// [`ConfigError::Invalid`] naming the key, line and column of the first wrong key or
+    /// value.
+    pub fn parse(text: &str, path: &Path) -> Result<Self, ConfigError> {
+        let invalid = |key: String, span: Option<std::ops::Range<usize>>, message: String| {
+            let (line, column) = span.map_or((0, 0), |s| line_column(text, s.start));
+            ConfigError::Invalid {
+                path: path.to_owned(),
+                key,
+                line,
+                column,
+                message,
+            }
+        };
+        let de = toml::Deserializer::parse(text)
+            .map_err(|e| invalid(".".into(), e.span(), e.message().trim().to_owned()))?;
+        let config: Config = serde_path_to_error::deserialize(de).map_err(|e| {
+            let mut key = e.path().to_string();
+            let inner = e.into_inner();
+            let message = inner.message().trim().to_owned();
+            let mut span = inner.span();
+            // Tagged enums (endpoint kinds) are buffered by serde, so toml can only point at
+            // their table; find the unknown key itself inside it.
+            if let Some(field) = unknown_field(&message) {
+                let from = span.as_ref().map_or(0, |s| s.start);
+                if let Some(at) = find_key(text, from, field) {
+                    span = Some(at..at + field.len());
+                    key = format!("{key}.{field}");
+                }
+            }
+            invalid(key, span, message)
+        })?;
+        config
+            .validate()
+            .map_err(|(key, message)| invalid(key, None, message))?;
+        Ok(config)
+    }
+
+    /// Checks what serde cannot: cross-field rules.
+    fn validate(&self) -> Result<(), (String, String)> {
+        if estimator::filters::canonical(&self.attitude.filter).is_none() {
+            return Err((
+                "attitude.filter".into(),
+                format!(
+                    "unknown filter `{}`, expected one of {}",
+                    self.attitude.filter,
+                    estimator::filters::NAMES.join(", ")
+                ),
+            ));
+        }
+        if self.mavlink.queue_len == 0 {
+            return Err((
+                "mavlink.queue_len".into(),
+                "expected at least 1 message".into(),
+            ));
+        }
+        for (name, value) in [
+            ("mavlink.route_timeout_s", self.mavlink.route_timeout_s),
+            ("mavlink.peer_timeout_s", self.mavlink.peer_timeout_s),
+            (
+                "mavlink.heartbeat_timeout_s",
+                self.mavlink.heartbeat_timeout_s,
+            ),
+        ] {
+            if !(value.is_finite() && value > 0.0) {
+                return Err((name.into(), format!("expected seconds > 0, got {value}")));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// `head` switched to the simulated head scripted by the scenario file at `path`.
+///
+/// # Errors
+/// [`ConfigError::Invalid`] if the scenario cannot be used.
+pub fn head_with_scenario(head: &HeadConfig, path: &Path) -> Result<HeadConfig, ConfigError> {
+    let _ = head;
+    Err(ConfigError::Invalid {
+        path: path.to_owned(),
+        key: "--scenario".into(),
+        line: 0,
+        column: 0,
+        message: "scenarios need the simulated head".into(),
+    })
+}
+
+/// The key named by serde's "unknown field `x`" message.
+fn unknown_field(message: &str) -> Option<&str> {
+    let rest = message.strip_prefix("unknown field `")?;
+    rest.split('`').next()
+}
+
+/// Byte offset of a line at or after `from` that assigns `key`.
+fn find_key(text: &str, from: usize, key: &str) -> Option<usize> {
+    let mut offset = 0;
+    for line in text.split_inclusive('\n') {
+        let start = offset;
+        offset += line.len();
+        if offset <= from {
+            continue;
+        }
+        let trimmed = line.trim_start();
+        if let Some(rest) = trimmed.strip_prefix(key) {
+            if rest.trim_start().starts_with('=') {
+                return Some(start + (line.len() - trimmed.len()));
+            }
+        }
+    }
+    None
+}
+
+/// 1-based line and column (in characters) of byte `offset` in `text`.
+fn line_column(text: &str, offset: usize) -> (usize, usize) {
+    let before = &text[..offset.min(text.len())];
+    let line = before.matches('\n').count() + 1;
+    let column = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+    (line, column)
+}
+
+/// MAVLink endpoints and the router's tunables.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MavlinkConfig {
+    /// The endpoints, each run by its own supervised task.
+    pub endpoints: Vec<MavEndpointConfig>,
+    /// Send queue per client, messages; a client that does not keep up loses the excess.
+    pub queue_len: usize,
+    /// A learnt (system, component) route is forgotten after this long without a message, s.
+    pub route_timeout_s: f64,
+    /// A UDP server peer that sent nothing for this long is dropped, s.
+    pub peer_timeout_s: f64,
+    /// A client's heartbeat is reported lost after this long, s.
+    pub heartbeat_timeout_s: f64,
+}
+
+impl MavlinkConfig {
+    /// [`MavlinkConfig::route_timeout_s`] as a duration.
+    pub fn route_timeout(&self) -> Duration {
+        Duration::from_secs_f64(self.route_timeout_s)
+    }
+    /// [`MavlinkConfig::peer_timeout_s`] as a duration.
+    pub fn peer_timeout(&self) -> Duration {
+        Duration::from_secs_f64(self.peer_timeout_s)
+    }
+    /// [`MavlinkConfig::heartbeat_timeout_s`] as a duration.
+    pub fn heartbeat_timeout(&self) -> Duration {
+        Duration::from_secs_f64(self.heartbeat_timeout_s)
+    }
+}
+
+impl Default for MavlinkConfig {
+    fn default() -> Self {
+        Self {
+            endpoints: vec![
+                MavEndpointConfig::UdpClient(UdpClientConfig {
+                    address: SocketAddr::from(([127, 0, 0, 1], 14550)),
+                }),
+                MavEndpointConfig::TcpServer(TcpServerConfig {
+                    bind: SocketAddr::from(([127, 0, 0, 1], 5760)),
+                }),
+            ],
+            queue_len: 256,
+            route_timeout_s: 30.0,
+            peer_timeout_s: 30.0,
+            heartbeat_timeout_s: 3.5,
+        }
+    }
+}
+
+/// One MAVLink endpoint.
+#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case")]
+pub enum MavEndpointConfig {
+    /// Send to (and receive from) one peer, e.g. a ground station on 127.0.0.1:14550.
+    UdpClient(UdpClientConfig),
+    /// Listen on a port; every peer that sends a datagram becomes a client.
+    UdpServer(UdpServerConfig),
+    /// Accept TCP connections; each is a client.
+    TcpServer(TcpServerConfig),
+    /// Connect to a TCP server (reconnecting with backoff).
+    TcpClient(TcpClientConfig),
+    /// A serial port, e.g. a radio modem.
+    Serial(SerialEndpointConfig),
+}
+
+impl fmt::Display for MavEndpointConfig {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::UdpClient(c) => write!(f, "udp-client {}", c.address),
+            Self::UdpServer(c) => write!(f, "udp-server {}", c.bind),
+            Self::TcpServer(c) => write!(f, "tcp-server {}", c.bind),
+            Self::TcpClient(c) => write!(f, "tcp-client {}", c.address),
+            Self::Serial(c) => write!(f, "serial {} at {} baud", c.path.display(), c.baud),
+        }
+    }
+}
+
+/// A UDP client endpoint.
+#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct UdpClientConfig {
+    /// The peer, `IP:PORT`.
+    pub address: SocketAddr,
+}
+
+/// A UDP server endpoint.
+#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct UdpServerConfig {
+    /// Local address to bind, `IP:PORT`.
+    pub bind: SocketAddr,
+}
+
+/// A TCP server endpoint.
+#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TcpServerConfig {
+    /// Local address to listen on, `IP:PORT`.
+    pub bind: SocketAddr,
+}
+
+/// A TCP client endpoint.
+#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TcpClientConfig {
+    /// The server, `IP:PORT`.
+    pub address: SocketAddr,
+}
+
+/// A serial endpoint.
+#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SerialEndpointConfig {
+    /// The device, e.g. `/dev/ttyUSB1`.
+    pub path: PathBuf,
+    /// Baud rate.
+    #[serde(default = "default_radio_baud")]
+    pub baud: u32,
+}
+
+fn default_radio_baud() -> u32 {
+    57_600
+}
+
+/// Logging.
+#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LoggingConfig {
+    /// Default filter when `RUST_LOG` is not set (`tracing_subscriber::EnvFilter` syntax).
+    pub level: String,
+    /// Per-endpoint counters are logged at info this often, s (0 = only at shutdown).
+    pub stats_interval_s: u64,
+}
+
+impl Default for LoggingConfig {
+    fn default() -> Self {
+        Self {
+            level: "info".into(),
+            stats_interval_s: 0,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<Config, ConfigError> {
+        Config::parse(text, Path::new("test.toml"))
+    }
+
+    fn shipped(name: &str) -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../configs")
+            .join(name)
+    }
+
+    #[test]
+    fn sim_toml_is_the_built_in_default() {
+        let loaded = Config::load(&shipped("sim.toml")).unwrap();
+        assert_eq!(format!("{loaded:?}"), format!("{:?}", Config::default()));
+    }
+
+    #[test]
+    fn every_shipped_config_loads() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs");
+        let mut n = 0;
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                Config::load(&path).unwrap_or_else(|e| panic!("{e}"));
+                n += 1;
+            }
+        }
+        assert!(n >= 3, "only {n} configs");
+    }
+
+    #[test]
+    fn empty_file_is_the_default() {
+        let c = parse("").unwrap();
+        assert_eq!(format!("{c:?}"), format!("{:?}", Config::default()));
+    }
+
+    #[test]
+    fn unknown_key_names_path_line_and_expectation() {
+        let text = "[mavlink]\nqueue_len = 8\n\n[[mavlink.endpoints]]\nkind = \"udp-server\"\nbindd = \"0.0.0.0:1\"\n";
+        let err = parse(text).unwrap_err();
+        let ConfigError::Invalid {
+            key, line, message, ..
+        } = &err
+        else {
+            panic!("{err}")
+        };
+        assert!(key.starts_with("mavlink.endpoints"), "{key}");
+        assert_eq!(*line, 6, "{err}");
+        assert!(
+            message.contains("bindd") && message.contains("bind"),
+            "{err}"
+        );
+        assert!(err.to_string().starts_with("test.toml:6:"), "{err}");
+    }
+
+    #[test]
+    fn wrong_value_type_is_reported() {
+        let err = parse("[mavlink]\nqueue_len = \"many\"\n").unwrap_err();
+        let text = err.to_string();
+        assert!(text.contains("mavlink.queue_len"), "{text}");
+        assert!(text.contains(":2:"), "{text}");
+    }
+
+    #[test]
+    fn unknown_endpoint_kind_is_reported() {
+        let err = parse("[[mavlink.endpoints]]\nkind = \"carrier-pigeon\"\n").unwrap_err();
+        let text = err.to_string();
+        assert!(
+            text.contains("carrier-pigeon") && text.contains("udp-client"),
+            "{text}"
+        );
+    }
+
+    #[test]
+    fn bad_address_is_reported() {
+        let err = parse("[[mavlink.endpoints]]\nkind = \"tcp-server\"\nbind = \"localhost\"\n")
+            .unwrap_err();
+        assert!(err.to_string().contains("mavlink.endpoints"), "{err}");
+    }
+
+    #[test]
+    fn unknown_filter_is_reported() {
+        let err = parse("[attitude]\nfilter = \"kalman9000\"\n").unwrap_err();
+        let text = err.to_string();
+        assert!(
+            text.contains("attitude.filter") && text.contains("kalman9000"),
+            "{text}"
+        );
+    }
+
+    #[test]
+    fn zero_queue_rejected() {
+        let err = parse("[mavlink]\nqueue_len = 0\n").unwrap_err();
+        assert!(err.to_string().contains("queue_len"), "{err}");
+    }
+
+    #[test]
+    fn endpoints_print_back() {
+        let c = parse(
+            "[[mavlink.endpoints]]\nkind = \"serial\"\npath = \"/dev/ttyUSB1\"\n\n[[mavlink.endpoints]]\nkind = \"udp-server\"\nbind = \"0.0.0.0:14555\"\n",
+        )
+        .unwrap();
+        let shown: Vec<String> = c.mavlink.endpoints.iter().map(|e| e.to_string()).collect();
+        assert_eq!(
+            shown,
+            [
+                "serial /dev/ttyUSB1 at 57600 baud",
+                "udp-server 0.0.0.0:14555"
+            ]
+        );
+    }
+
+    #[test]
+    fn line_column_counts_from_one() {
+        assert_eq!(line_column("ab\ncd", 4), (2, 2));
+        assert_eq!(line_column("ab", 0), (1, 1));
+    }
+}

@@ -1,0 +1,439 @@
+//! The endpoint tasks: one supervised task per configured endpoint, reporting
+//! [`RouterEvent`]s.
+//!
+//! - UDP client, TCP client and serial ride on `links::transport` (which already supervises
+//!   and reopens them with backoff); each is one client for the whole run, and bytes queued
+//!   while it is down are dropped and counted by links.
+//! - The UDP server (one socket, many peers) and the TCP server (many connections) use tokio
+//!   sockets directly, because each peer/connection is a client of its own with its own send
+//!   queue and writer task. Their sockets are bound by the caller ([`bind`]) so tests can bind
+//!   port 0 and read the address back.
+//!
+//! Every reader feeds its own [`MavParser`]; rejected input is counted per client and logged
+//! at warn at most every 10 s per client.
+
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::{Duration, Instant};
+
+use bytes::Bytes;
+use links::transport::{
+    self, CancellationToken, EndpointConfig, LinkEvent, LinkOptions, SerialConfig, TcpConfig,
+    UdpConfig,
+};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::{TcpListener, TcpStream, UdpSocket};
+use tokio::sync::mpsc;
+use tokio::task::JoinHandle;
+
+use super::{ClientStats, MavParser, RouterEvent};
+use crate::config::MavEndpointConfig;
+use crate::vehicle::EndpointId;
+
+/// An endpoint ready to run: servers already bound.
+#[derive(Debug)]
+pub enum BoundEndpoint {
+    /// Driven by a links transport (UDP client, TCP client, serial).
+    Link {
+        /// What links should open.
+        endpoint: EndpointConfig,
+        /// The endpoint as configured, for logs.
+        name: String,
+    },
+    /// A bound UDP server socket.
+    UdpServer(UdpSocket),
+    /// A bound TCP listener.
+    TcpServer(TcpListener),
+}
+
+impl BoundEndpoint {
+    /// The local address of a server endpoint.
+    pub fn local_addr(&self) -> Option<SocketAddr> {
+        match self {
+            Self::Link { .. } => None,
+            Self::UdpServer(s) => s.local_addr().ok(),
+            Self::TcpServer(l) => l.local_addr().ok(),
+        }
+    }
+}
+
+/// Why an endpoint could not be prepared.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot bind {endpoint}: {source}")]
+pub struct BindError {
+    /// The endpoint as configured.
+    pub endpoint: String,
+    /// The operating system's error.
+    #[source]
+    pub source: std::io::Error,
+}
+
+/// Binds the server endpoints of `configs` (the others are opened by their tasks).
+///
+/// # Errors
+/// [`BindError`] for the first server address that cannot be bound.
+pub async fn bind(configs: &[MavEndpointConfig]) -> Result<Vec<BoundEndpoint>, BindError> {
+    let mut out = Vec::with_capacity(configs.len());
+    for cfg in configs {
+        let err = |source| BindError {
+            endpoint: cfg.to_string(),
+            source,
+        };
+        out.push(match cfg {
+            MavEndpointConfig::UdpServer(c) => {
+                BoundEndpoint::UdpServer(UdpSocket::bind(c.bind).await.map_err(err)?)
+            }
+            MavEndpointConfig::TcpServer(c) => {
+                BoundEndpoint::TcpServer(TcpListener::bind(c.bind).await.map_err(err)?)
+            }
+            MavEndpointConfig::UdpClient(c) => BoundEndpoint::Link {
+                endpoint: EndpointConfig::Udp(UdpConfig { peer: c.address }),
+                name: cfg.to_string(),
+            },
+            MavEndpointConfig::TcpClient(c) => BoundEndpoint::Link {
+                endpoint: EndpointConfig::Tcp(TcpConfig { peer: c.address }),
+                name: cfg.to_string(),
+            },
+            MavEndpointConfig::Serial(c) => BoundEndpoint::Link {
+                endpoint: EndpointConfig::Serial(SerialConfig {
+                    path: c.path.clone(),
+                    baud: c.baud,
+                }),
+                name: cfg.to_string(),
+            },
+        });
+    }
+    Ok(out)
+}
+
+/// Settings shared by the endpoint tasks.
+#[derive(Debug, Clone)]
+pub struct EndpointOptions {
+    /// Send queue per client, messages.
+    pub queue_len: usize,
+    /// A UDP server peer silent this long is dropped.
+    pub peer_timeout: Duration,
+}
+
+/// Hands out client ids, unique for the gateway's lifetime.
+#[derive(Debug, Default, Clone)]
+pub struct IdAllocator(Arc<AtomicU32>);
+
+impl IdAllocator {
+    /// The next id.
+    pub fn next(&self) -> EndpointId {
+        EndpointId(self.0.fetch_add(1, Ordering::Relaxed))
+    }
+}
+
+/// Starts one task per endpoint.
+pub fn spawn_all(
+    bound: Vec<BoundEndpoint>,
+    options: &EndpointOptions,
+    events: mpsc::Sender<RouterEvent>,
+    shutdown: &CancellationToken,
+) -> Vec<JoinHandle<()>> {
+    let ids = IdAllocator::default();
+    bound
+        .into_iter()
+        .map(|b| {
+            let ctx = Ctx {
+                ids: ids.clone(),
+                events: events.clone(),
+                options: options.clone(),
+                shutdown: shutdown.clone(),
+            };
+            match b {
+                BoundEndpoint::Link { endpoint, name } => {
+                    tokio::spawn(run_link(endpoint, name, ctx))
+                }
+                BoundEndpoint::UdpServer(s) => tokio::spawn(run_udp_server(s, ctx)),
+                BoundEndpoint::TcpServer(l) => tokio::spawn(run_tcp_server(l, ctx)),
+            }
+        })
+        .collect()
+}
+
+#[derive(Clone)]
+struct Ctx {
+    ids: IdAllocator,
+    events: mpsc::Sender<RouterEvent>,
+    options: EndpointOptions,
+    shutdown: CancellationToken,
+}
+
+/// One client's receive side: parser, counters, rate-limited warnings.
+struct Reader {
+    id: EndpointId,
+    name: String,
+    parser: MavParser,
+    stats: Arc<ClientStats>,
+    rejected_reported: u64,
+    last_warn: Option<Instant>,
+}
+
+impl Reader {
+    fn new(id: EndpointId, name: String, stats: Arc<ClientStats>) -> Self {
+        Self {
+            id,
+            name,
+            parser: MavParser::new(),
+            stats,
+            rejected_reported: 0,
+            last_warn: None,
+        }
+    }
+
+    /// Parses `data`; `datagram` resets the parser after it (a datagram holds whole frames).
+    /// Returns `false` if the router is gone.
+    async fn feed(
+        &mut self,
+        data: &[u8],
+        datagram: bool,
+        events: &mpsc::Sender<RouterEvent>,
+    ) -> bool {
+        self.parser.push(data);
+        while let Some(frame) = self.parser.next_frame() {
+            if events
+                .send(RouterEvent::Frame {
+                    id: self.id,
+                    frame: Box::new(frame),
+                })
+                .await
+                .is_err()
+            {
+                return false;
+            }
+        }
+        if datagram {
+            self.parser.reset();
+        }
+        let c = self.parser.counters();
+        self.stats.set_parser(&c);
+        let rejected = c.rejected();
+        if rejected > self.rejected_reported
+            && self
+                .last_warn
+                .is_none_or(|t| t.elapsed() >= Duration::from_secs(10))
+        {
+            tracing::warn!(
+                client = %self.name,
+                garbage_bytes = c.garbage_bytes,
+                bad_crc = c.bad_crc,
+                unknown_id = c.unknown_id,
+                bad_other = c.bad_payload + c.bad_flags,
+                "bad MAVLink input (counted, skipped)"
+            );
+            self.rejected_reported = rejected;
+            self.last_warn = Some(Instant::now());
+        }
+        true
+    }
+}
+
+async fn run_link(endpoint: EndpointConfig, name: String, ctx: Ctx) {
+    let options = LinkOptions {
+        channel_capacity: ctx.options.queue_len,
+        ..LinkOptions::default()
+    };
+    let mut link = transport::spawn(endpoint, &options, ctx.shutdown.clone());
+    let id = ctx.ids.next();
+    let stats = Arc::new(ClientStats::default());
+    if ctx
+        .events
+        .send(RouterEvent::Added {
+            id,
+            name: name.clone(),
+            tx: link.tx.clone(),
+            stats: stats.clone(),
+        })
+        .await
+        .is_err()
+    {
+        return;
+    }
+    let mut reader = Reader::new(id, name.clone(), stats);
+    while let Some(event) = link.rx.recv().await {
+        match event {
+            LinkEvent::Data(bytes) => {
+                if !reader.feed(&bytes, false, &ctx.events).await {
+                    break;
+                }
+            }
+            LinkEvent::Disconnected { .. } => reader.parser.reset(),
+            LinkEvent::Connected(info) => {
+                tracing::debug!(client = %name, "{}", info.describe);
+            }
+            LinkEvent::Listening { .. } => {}
+        }
+    }
+    let _ = ctx.events.send(RouterEvent::Removed { id }).await;
+}
+
+struct UdpPeer {
+    id: EndpointId,
+    reader: Reader,
+    tx: mpsc::Sender<Bytes>,
+    last_rx: Instant,
+}
+
+async fn run_udp_server(socket: UdpSocket, ctx: Ctx) {
+    let socket = Arc::new(socket);
+    let local = socket
+        .local_addr()
+        .map_or_else(|_| "?".to_owned(), |a| a.to_string());
+    tracing::info!(endpoint = %format!("udp-server {local}"), "listening");
+    let mut peers: std::collections::HashMap<SocketAddr, UdpPeer> = Default::default();
+    let mut buf = vec![0u8; 65_536];
+    let mut sweep = tokio::time::interval(Duration::from_secs(1));
+    loop {
+        tokio::select! {
+            _ = ctx.shutdown.cancelled() => break,
+            _ = sweep.tick() => {
+                let timeout = ctx.options.peer_timeout;
+                let stale: Vec<SocketAddr> = peers
+                    .iter()
+                    .filter(|(_, p)| p.last_rx.elapsed() > timeout)
+                    .map(|(a, _)| *a)
+                    .collect();
+                for addr in stale {
+                    if let Some(p) = peers.remove(&addr) {
+                        tracing::info!(client = %p.reader.name, "UDP peer silent, dropped");
+                        let _ = ctx.events.send(RouterEvent::Removed { id: p.id }).await;
+                    }
+                }
+            }
+            received = socket.recv_from(&mut buf) => {
+                let (n, addr) = match received {
+                    Ok(r) => r,
+                    Err(e) => {
+                        // ICMP errors from a peer gone away; the socket itself is fine.
+                        tracing::debug!(error = %e, "udp-server receive error");
+                        continue;
+                    }
+                };
+                if let std::collections::hash_map::Entry::Vacant(slot) = peers.entry(addr) {
+                    let id = ctx.ids.next();
+                    let name = format!("udp-server {local} peer {addr}");
+                    let stats = Arc::new(ClientStats::default());
+                    let (tx, rx) = mpsc::channel(ctx.options.queue_len);
+                    tokio::spawn(udp_writer(socket.clone(), addr, rx, ctx.shutdown.clone()));
+                    tracing::info!(client = %name, "new UDP peer");
+                    if ctx.events.send(RouterEvent::Added { id, name: name.clone(), tx: tx.clone(), stats: stats.clone() }).await.is_err() {
+                        break;
+                    }
+                    slot.insert(UdpPeer { id, reader: Reader::new(id, name, stats), tx, last_rx: Instant::now() });
+                }
+                let Some(peer) = peers.get_mut(&addr) else { continue };
+                peer.last_rx = Instant::now();
+                if !peer.reader.feed(&buf[..n], true, &ctx.events).await {
+                    break;
+                }
+            }
+        }
+    }
+    // Dropping the peers' senders ends their writers.
+    for p in peers.into_values() {
+        drop(p.tx);
+    }
+}
+
+async fn udp_writer(
+    socket: Arc<UdpSocket>,
+    peer: SocketAddr,
+    mut rx: mpsc::Receiver<Bytes>,
+    shutdown: CancellationToken,
+) {
+    loop {
+        tokio::select! {
+            _ = shutdown.cancelled() => return,
+            next = rx.recv() => {
+                let Some(bytes) = next else { return };
+                if let Err(e) = socket.send_to(&bytes, peer).await {
+                    tracing::debug!(%peer, error = %e, "udp-server send failed");
+                }
+            }
+        }
+    }
+}
+
+async fn run_tcp_server(listener: TcpListener, ctx: Ctx) {
+    let local = listener
+        .local_addr()
+        .map_or_else(|_| "?".to_owned(), |a| a.to_string());
+    tracing::info!(endpoint = %format!("tcp-server {local}"), "listening");
+    loop {
+        tokio::select! {
+            _ = ctx.shutdown.cancelled() => return,
+            accepted = listener.accept() => match accepted {
+                Ok((stream, peer)) => {
+                    let _ = stream.set_nodelay(true);
+                    let name = format!("tcp-server {local} client {peer}");
+                    tokio::spawn(run_tcp_client(stream, name, ctx.clone()));
+                }
+                Err(e) => {
+                    // Out of descriptors and the like: wait a little instead of spinning.
+                    tracing::warn!(error = %e, "tcp-server accept failed");
+                    tokio::time::sleep(Duration::from_millis(100)).await;
+                }
+            }
+        }
+    }
+}
+
+async fn run_tcp_client(stream: TcpStream, name: String, ctx: Ctx) {
+    let id = ctx.ids.next();
+    let stats = Arc::new(ClientStats::default());
+    let (tx, mut rx) = mpsc::channel::<Bytes>(ctx.options.queue_len);
+    tracing::info!(client = %name, "TCP client connected");
+    if ctx
+        .events
+        .send(RouterEvent::Added {
+            id,
+            name: name.clone(),
+            tx,
+            stats: stats.clone(),
+        })
+        .await
+        .is_err()
+    {
+        return;
+    }
+    let (mut read, mut write) = stream.into_split();
+    let done = ctx.shutdown.child_token();
+    let writer_done = done.clone();
+    let writer = tokio::spawn(async move {
+        loop {
+            tokio::select! {
+                _ = writer_done.cancelled() => return,
+                next = rx.recv() => {
+                    let Some(bytes) = next else { return };
+                    if write.write_all(&bytes).await.is_err() {
+                        writer_done.cancel();
+                        return;
+                    }
+                }
+            }
+        }
+    });
+    let mut reader = Reader::new(id, name.clone(), stats);
+    let mut buf = vec![0u8; 4096];
+    loop {
+        tokio::select! {
+            _ = done.cancelled() => break,
+            n = read.read(&mut buf) => match n {
+                Ok(0) | Err(_) => break,
+                Ok(n) => {
+                    if !reader.feed(&buf[..n], false, &ctx.events).await {
+                        break;
+                    }
+                }
+            }
+        }
+    }
+    done.cancel();
+    let _ = writer.await;
+    tracing::info!(client = %name, "TCP client disconnected");
+    let _ = ctx.events.send(RouterEvent::Removed { id }).await;
+}

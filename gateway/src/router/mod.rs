@@ -1,0 +1,603 @@
+//! MAVLink routing between the endpoints' clients and the vehicle, with mavlink-router's
+//! semantics.
+//!
+//! Every endpoint runs as its own supervised task ([`endpoints`]) and reports
+//! [`RouterEvent`]s over one bounded channel: a client appeared (with its bounded send
+//! queue), a client left, a frame arrived. A UDP client, a TCP client or a serial port is one
+//! client; a UDP server has one client per peer address and a TCP server one per connection.
+//!
+//! The [`Router`] (owned by the app's loop, next to the vehicle) then applies the rules:
+//! - the sender's (system, component) is learnt as living behind that client, and forgotten
+//!   after [`crate::config::MavlinkConfig::route_timeout_s`] without a message;
+//! - a message with a target system goes only to clients where that target was seen
+//!   (exact component if known, else any component of the system); target 0 and untargeted
+//!   messages go to every client;
+//! - a message is never sent back to the client it came from;
+//! - messages for the vehicle's own system (or 0) and component (or 0), and broadcasts, are
+//!   also handed to the vehicle ([`Routed::to_vehicle`]).
+//!
+//! Forwarded frames keep the bytes they arrived with (sender's sequence and signature
+//! intact); the vehicle's own messages are always encoded as MAVLink 2. Each client's queue
+//! is bounded and filled with `try_send`: a slow or stuck client loses its own messages
+//! (counted in [`ClientStats`]), never slowing the others or the head link.
+//!
+//! # Layout
+//! - [`parser`]: the incremental v1/v2 frame parser (no IO) and the v2 encoder.
+//! - [`endpoints`]: the endpoint tasks (UDP client/server, TCP client/server, serial).
+
+pub mod endpoints;
+pub mod parser;
+
+use std::collections::{BTreeMap, HashMap};
+use std::fmt;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use bytes::Bytes;
+use mavlink::MavHeader;
+use mavlink::dialects::development::MavMessage;
+use tokio::sync::mpsc;
+
+pub use parser::{MavParser, ParserCounters, RawFrame, encode_v2};
+
+use crate::vehicle::{Dest, EndpointId};
+
+/// What the endpoint tasks tell the router.
+#[derive(Debug)]
+pub enum RouterEvent {
+    /// A client appeared.
+    Added {
+        /// Its id, unique for the gateway's lifetime.
+        id: EndpointId,
+        /// Its description for logs (`tcp-server 127.0.0.1:5760 client 127.0.0.1:40112`).
+        name: String,
+        /// Its bounded send queue.
+        tx: mpsc::Sender<Bytes>,
+        /// Its counters.
+        stats: Arc<ClientStats>,
+    },
+    /// A client left (TCP closed, UDP peer silent for too long).
+    Removed {
+        /// Its id.
+        id: EndpointId,
+    },
+    /// A good frame arrived from a client.
+    Frame {
+        /// The client.
+        id: EndpointId,
+        /// The frame (boxed: a decoded message is large).
+        frame: Box<RawFrame>,
+    },
+}
+
+/// Counters of one client (all monotonic), shared by its tasks and the router.
+#[derive(Debug, Default)]
+pub struct ClientStats {
+    rx_frames: AtomicU64,
+    rx_garbage_bytes: AtomicU64,
+    rx_bad_crc: AtomicU64,
+    rx_unknown_id: AtomicU64,
+    rx_bad_other: AtomicU64,
+    tx_frames: AtomicU64,
+    tx_dropped: AtomicU64,
+}
+
+/// A copy of [`ClientStats`] at one instant.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ClientStatsSnapshot {
+    /// Good frames received.
+    pub rx_frames: u64,
+    /// Received bytes that were not part of any frame.
+    pub rx_garbage_bytes: u64,
+    /// Received frames with a wrong CRC.
+    pub rx_bad_crc: u64,
+    /// Received frames with a message id the dialect does not know.
+    pub rx_unknown_id: u64,
+    /// Received frames rejected otherwise (bad payload, unsupported flags).
+    pub rx_bad_other: u64,
+    /// Frames queued for sending.
+    pub tx_frames: u64,
+    /// Frames dropped because the client's queue was full.
+    pub tx_dropped: u64,
+}
+
+impl ClientStats {
+    /// Stores the parser's counters (called by the reading task after each read).
+    pub fn set_parser(&self, c: &ParserCounters) {
+        self.rx_frames.store(c.frames, Ordering::Relaxed);
+        self.rx_garbage_bytes
+            .store(c.garbage_bytes, Ordering::Relaxed);
+        self.rx_bad_crc.store(c.bad_crc, Ordering::Relaxed);
+        self.rx_unknown_id.store(c.unknown_id, Ordering::Relaxed);
+        self.rx_bad_other
+            .store(c.bad_payload + c.bad_flags, Ordering::Relaxed);
+    }
+
+    /// Reads all counters.
+    pub fn snapshot(&self) -> ClientStatsSnapshot {
+        ClientStatsSnapshot {
+            rx_frames: self.rx_frames.load(Ordering::Relaxed),
+            rx_garbage_bytes: self.rx_garbage_bytes.load(Ordering::Relaxed),
+            rx_bad_crc: self.rx_bad_crc.load(Ordering::Relaxed),
+            rx_unknown_id: self.rx_unknown_id.load(Ordering::Relaxed),
+            rx_bad_other: self.rx_bad_other.load(Ordering::Relaxed),
+            tx_frames: self.tx_frames.load(Ordering::Relaxed),
+            tx_dropped: self.tx_dropped.load(Ordering::Relaxed),
+        }
+    }
+}
+
+impl fmt::Display for ClientStatsSnapshot {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "rx {} frames, {} garbage bytes, {} bad CRC, {} unknown id, {} bad other; tx {} frames, {} dropped",
+            self.rx_frames,
+            self.rx_garbage_bytes,
+            self.rx_bad_crc,
+            self.rx_unknown_id,
+            self.rx_bad_other,
+            self.tx_frames,
+            self.tx_dropped
+        )
+    }
+}
+
+/// A client's heartbeat as last seen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ClientHeartbeat {
+    /// Sender system.
+    pub system_id: u8,
+    /// Sender component.
+    pub component_id: u8,
+    /// `MAV_TYPE` as a number.
+    pub mav_type: u8,
+    /// When, µs on the router's clock.
+    pub last_us: u64,
+    /// Currently considered alive.
+    pub alive: bool,
+}
+
+struct Client {
+    name: String,
+    tx: mpsc::Sender<Bytes>,
+    stats: Arc<ClientStats>,
+    heartbeats: BTreeMap<(u8, u8), ClientHeartbeat>,
+}
+
+/// What [`Router::route`] decided for one frame.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct Routed {
+    /// The vehicle should handle the message.
+    pub to_vehicle: bool,
+    /// The clients it was queued for.
+    pub forwarded_to: Vec<EndpointId>,
+}
+
+/// Router-wide counters.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct RouterCounters {
+    /// Targeted messages whose target lives behind no client (and is not the vehicle).
+    pub unroutable: u64,
+    /// Routes forgotten because they went stale.
+    pub routes_expired: u64,
+}
+
+/// The routing table and the clients' send queues.
+pub struct Router {
+    own_system: u8,
+    own_component: u8,
+    route_timeout_us: u64,
+    heartbeat_timeout_us: u64,
+    clients: BTreeMap<EndpointId, Client>,
+    routes: HashMap<(u8, u8), (EndpointId, u64)>,
+    counters: RouterCounters,
+    sequence: u8,
+}
+
+impl Router {
+    /// A router for a vehicle with ids `own_system`/`own_component`.
+    pub fn new(
+        own_system: u8,
+        own_component: u8,
+        route_timeout_us: u64,
+        heartbeat_timeout_us: u64,
+    ) -> Self {
+        Self {
+            own_system,
+            own_component,
+            route_timeout_us,
+            heartbeat_timeout_us,
+            clients: BTreeMap::new(),
+            routes: HashMap::new(),
+            counters: RouterCounters::default(),
+            sequence: 0,
+        }
+    }
+
+    /// Registers a client.
+    pub fn add(
+        &mut self,
+        id: EndpointId,
+        name: String,
+        tx: mpsc::Sender<Bytes>,
+        stats: Arc<ClientStats>,
+    ) {
+        self.clients.insert(
+            id,
+            Client {
+                name,
+                tx,
+                stats,
+                heartbeats: BTreeMap::new(),
+            },
+        );
+    }
+
+    /// Forgets a client and its routes; returns its name and final counters.
+    pub fn remove(&mut self, id: EndpointId) -> Option<(String, ClientStatsSnapshot)> {
+        self.routes.retain(|_, (e, _)| *e != id);
+        self.clients
+            .remove(&id)
+            .map(|c| (c.name, c.stats.snapshot()))
+    }
+
+    /// The clients, with names and counters.
+    pub fn clients(&self) -> impl Iterator<Item = (EndpointId, &str, ClientStatsSnapshot)> {
+        self.clients
+            .iter()
+            .map(|(id, c)| (*id, c.name.as_str(), c.stats.snapshot()))
+    }
+
+    /// A client's name.
+    pub fn name(&self, id: EndpointId) -> &str {
+        self.clients.get(&id).map_or("?", |c| c.name.as_str())
+    }
+
+    /// Heartbeats seen on a client.
+    pub fn heartbeats(&self, id: EndpointId) -> Vec<ClientHeartbeat> {
+        self.clients
+            .get(&id)
+            .map(|c| c.heartbeats.values().copied().collect())
+            .unwrap_or_default()
+    }
+
+    /// Router-wide counters.
+    pub fn counters(&self) -> RouterCounters {
+        self.counters
+    }
+
+    /// Which client a (system, component) was last heard on.
+    pub fn route_of(&self, system: u8, component: u8) -> Option<EndpointId> {
+        self.routes.get(&(system, component)).map(|(e, _)| *e)
+    }
+
+    /// Learns the sender's route, forwards the frame to where it should go and says whether
+    /// the vehicle should handle it.
+    pub fn route(&mut self, from: EndpointId, frame: &RawFrame, now_us: u64) -> Routed {
+        // Frames from 32-bit system ids cannot occur (the parser rejects that flag).
+        let sender = (frame.header.system_id as u8, frame.header.component_id);
+        self.routes.insert(sender, (from, now_us));
+        if let MavMessage::HEARTBEAT(hb) = &frame.msg {
+            self.note_heartbeat(from, sender, hb.mavtype as u8, now_us);
+        }
+        let mut routed = Routed::default();
+        let targets: Vec<EndpointId> = match frame.target_system() {
+            None | Some(0) => {
+                routed.to_vehicle = true;
+                self.clients
+                    .keys()
+                    .copied()
+                    .filter(|&e| e != from)
+                    .collect()
+            }
+            Some(sys) => {
+                let comp = frame.target_component().unwrap_or(0);
+                routed.to_vehicle =
+                    sys == self.own_system && (comp == 0 || comp == self.own_component);
+                let exact: Vec<EndpointId> = if comp == 0 {
+                    Vec::new()
+                } else {
+                    self.routes
+                        .get(&(sys, comp))
+                        .map(|(e, _)| *e)
+                        .into_iter()
+                        .collect()
+                };
+                let mut t = if exact.is_empty() {
+                    let mut any: Vec<EndpointId> = self
+                        .routes
+                        .iter()
+                        .filter(|((s, _), _)| *s == sys)
+                        .map(|(_, (e, _))| *e)
+                        .collect();
+                    any.sort();
+                    any.dedup();
+                    // A component of our own system behind a client is only a candidate when
+                    // the message is not the vehicle's alone.
+                    if routed.to_vehicle && comp != 0 {
+                        any.clear();
+                    }
+                    any
+                } else {
+                    exact
+                };
+                t.retain(|&e| e != from);
+                if t.is_empty() && !routed.to_vehicle {
+                    self.counters.unroutable += 1;
+                }
+                t
+            }
+        };
+        for e in targets {
+            if self.queue(e, frame.bytes.clone()) {
+                routed.forwarded_to.push(e);
+            }
+        }
+        routed
+    }
+
+    fn note_heartbeat(&mut self, from: EndpointId, sender: (u8, u8), mav_type: u8, now_us: u64) {
+        let Some(client) = self.clients.get_mut(&from) else {
+            return;
+        };
+        let entry = client.heartbeats.entry(sender).or_insert(ClientHeartbeat {
+            system_id: sender.0,
+            component_id: sender.1,
+            mav_type,
+            last_us: now_us,
+            alive: false,
+        });
+        if !entry.alive {
+            tracing::info!(
+                client = %client.name,
+                system = sender.0,
+                component = sender.1,
+                mav_type,
+                "heartbeat from a client's system"
+            );
+        }
+        entry.alive = true;
+        entry.last_us = now_us;
+        entry.mav_type = mav_type;
+    }
+
+    /// Queues `bytes` for client `e`; `false` (and counted) if its queue is full or gone.
+    fn queue(&self, e: EndpointId, bytes: Bytes) -> bool {
+        let Some(c) = self.clients.get(&e) else {
+            return false;
+        };
+        match c.tx.try_send(bytes) {
+            Ok(()) => {
+                c.stats.tx_frames.fetch_add(1, Ordering::Relaxed);
+                true
+            }
+            Err(_) => {
+                c.stats.tx_dropped.fetch_add(1, Ordering::Relaxed);
+                false
+            }
+        }
+    }
+
+    /// Encodes one of the vehicle's messages as MAVLink 2 and queues it for `dest`.
+    pub fn send(&mut self, dest: Dest, msg: &MavMessage) {
+        let header = MavHeader {
+            system_id: u32::from(self.own_system),
+            component_id: self.own_component,
+            sequence: self.sequence,
+        };
+        self.sequence = self.sequence.wrapping_add(1);
+        let bytes = encode_v2(header, msg);
+        match dest {
+            Dest::All => {
+                for &e in self.clients.keys() {
+                    self.queue(e, bytes.clone());
+                }
+            }
+            Dest::Only(e) => {
+                self.queue(e, bytes);
+            }
+        }
+    }
+
+    /// Forgets stale routes and reports lost heartbeats.
+    pub fn expire(&mut self, now_us: u64) {
+        let timeout = self.route_timeout_us;
+        let before = self.routes.len();
+        self.routes
+            .retain(|_, (_, seen)| now_us.saturating_sub(*seen) <= timeout);
+        self.counters.routes_expired += (before - self.routes.len()) as u64;
+        for c in self.clients.values_mut() {
+            for hb in c.heartbeats.values_mut() {
+                if hb.alive && now_us.saturating_sub(hb.last_us) > self.heartbeat_timeout_us {
+                    hb.alive = false;
+                    tracing::info!(
+                        client = %c.name,
+                        system = hb.system_id,
+                        component = hb.component_id,
+                        "client heartbeat lost"
+                    );
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mavlink::dialects::development::{
+        COMMAND_LONG_DATA, HEARTBEAT_DATA, MavCmd, PARAM_REQUEST_LIST_DATA,
+    };
+
+    fn frame(sys: u8, comp: u8, msg: MavMessage) -> RawFrame {
+        let bytes = encode_v2(
+            MavHeader {
+                system_id: u32::from(sys),
+                component_id: comp,
+                sequence: 0,
+            },
+            &msg,
+        );
+        let mut p = MavParser::new();
+        p.push(&bytes);
+        p.next_frame().unwrap()
+    }
+
+    fn hb() -> MavMessage {
+        MavMessage::HEARTBEAT(HEARTBEAT_DATA::default())
+    }
+
+    fn cmd(sys: u8, comp: u8) -> MavMessage {
+        MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            target_system: sys,
+            target_component: comp,
+            command: MavCmd::MAV_CMD_REQUEST_MESSAGE,
+            ..Default::default()
+        })
+    }
+
+    struct Fixture {
+        router: Router,
+        rx: Vec<mpsc::Receiver<Bytes>>,
+        stats: Vec<Arc<ClientStats>>,
+    }
+
+    fn fixture(n: u32, queue: usize) -> Fixture {
+        let mut router = Router::new(1, 1, 1_000_000, 3_500_000);
+        let mut rx = Vec::new();
+        let mut stats = Vec::new();
+        for i in 0..n {
+            let (t, r) = mpsc::channel(queue);
+            let s = Arc::new(ClientStats::default());
+            router.add(EndpointId(i), format!("c{i}"), t, s.clone());
+            rx.push(r);
+            stats.push(s);
+        }
+        Fixture { router, rx, stats }
+    }
+
+    fn pending(r: &mut mpsc::Receiver<Bytes>) -> usize {
+        let mut n = 0;
+        while r.try_recv().is_ok() {
+            n += 1;
+        }
+        n
+    }
+
+    #[test]
+    fn broadcast_reaches_everyone_but_its_origin_and_the_vehicle() {
+        let mut f = fixture(3, 8);
+        let r = f.router.route(EndpointId(0), &frame(255, 190, hb()), 0);
+        assert!(r.to_vehicle);
+        assert_eq!(r.forwarded_to, [EndpointId(1), EndpointId(2)]);
+        assert_eq!(pending(&mut f.rx[0]), 0);
+        assert_eq!(pending(&mut f.rx[1]), 1);
+    }
+
+    #[test]
+    fn targeted_goes_only_where_the_target_lives() {
+        let mut f = fixture(3, 8);
+        f.router.route(EndpointId(1), &frame(42, 1, hb()), 0);
+        f.router.route(EndpointId(2), &frame(43, 1, hb()), 0);
+        for r in &mut f.rx {
+            pending(r);
+        }
+        let r = f
+            .router
+            .route(EndpointId(0), &frame(255, 190, cmd(42, 1)), 10);
+        assert!(!r.to_vehicle);
+        assert_eq!(r.forwarded_to, [EndpointId(1)]);
+        // Component not heard yet: any client with that system.
+        let r = f
+            .router
+            .route(EndpointId(0), &frame(255, 190, cmd(43, 100)), 10);
+        assert_eq!(r.forwarded_to, [EndpointId(2)]);
+        // Unknown system: nowhere, counted.
+        let r = f
+            .router
+            .route(EndpointId(0), &frame(255, 190, cmd(99, 1)), 10);
+        assert!(r.forwarded_to.is_empty());
+        assert_eq!(f.router.counters().unroutable, 1);
+    }
+
+    #[test]
+    fn messages_for_the_vehicle_stay_with_the_vehicle() {
+        let mut f = fixture(2, 8);
+        f.router.route(EndpointId(1), &frame(255, 190, hb()), 0);
+        for (sys, comp, vehicle) in [(1, 1, true), (1, 0, true), (0, 0, true), (1, 2, false)] {
+            let msg = MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA {
+                target_system: sys,
+                target_component: comp,
+            });
+            let r = f.router.route(EndpointId(0), &frame(254, 190, msg), 0);
+            assert_eq!(r.to_vehicle, vehicle, "{sys}/{comp}");
+            if sys == 1 {
+                assert!(r.forwarded_to.is_empty(), "{sys}/{comp}");
+            } else {
+                assert_eq!(r.forwarded_to, [EndpointId(1)]);
+            }
+        }
+    }
+
+    #[test]
+    fn stale_routes_are_forgotten() {
+        let mut f = fixture(2, 8);
+        f.router.route(EndpointId(1), &frame(42, 1, hb()), 0);
+        assert_eq!(f.router.route_of(42, 1), Some(EndpointId(1)));
+        f.router.expire(500_000);
+        assert_eq!(f.router.route_of(42, 1), Some(EndpointId(1)));
+        f.router.expire(1_500_001);
+        assert_eq!(f.router.route_of(42, 1), None);
+        assert_eq!(f.router.counters().routes_expired, 1);
+        let r = f
+            .router
+            .route(EndpointId(0), &frame(255, 190, cmd(42, 1)), 1_600_000);
+        assert!(r.forwarded_to.is_empty());
+    }
+
+    #[test]
+    fn removed_client_takes_its_routes() {
+        let mut f = fixture(2, 8);
+        f.router.route(EndpointId(1), &frame(42, 1, hb()), 0);
+        f.router.remove(EndpointId(1)).unwrap();
+        assert_eq!(f.router.route_of(42, 1), None);
+    }
+
+    #[test]
+    fn a_full_queue_drops_only_its_own_messages() {
+        let mut f = fixture(2, 2);
+        for _ in 0..10 {
+            f.router.send(Dest::All, &hb());
+            pending(&mut f.rx[1]);
+        }
+        let stuck = f.stats[0].snapshot();
+        let ok = f.stats[1].snapshot();
+        assert_eq!((stuck.tx_frames, stuck.tx_dropped), (2, 8));
+        assert_eq!((ok.tx_frames, ok.tx_dropped), (10, 0));
+    }
+
+    #[test]
+    fn vehicle_messages_are_v2_from_its_ids_with_rising_sequence() {
+        let mut f = fixture(1, 8);
+        f.router.send(Dest::Only(EndpointId(0)), &hb());
+        f.router.send(Dest::Only(EndpointId(0)), &hb());
+        let mut p = MavParser::new();
+        p.push(&f.rx[0].try_recv().unwrap());
+        p.push(&f.rx[0].try_recv().unwrap());
+        let a = p.next_frame().unwrap();
+        let b = p.next_frame().unwrap();
+        assert_eq!(a.version, mavlink::MavlinkVersion::V2);
+        assert_eq!((a.header.system_id, a.header.component_id), (1, 1));
+        assert_eq!(b.header.sequence, a.header.sequence.wrapping_add(1));
+    }
+
+    #[test]
+    fn heartbeat_tracked_and_lost() {
+        let mut f = fixture(1, 8);
+        f.router.route(EndpointId(0), &frame(255, 190, hb()), 0);
+        assert!(f.router.heartbeats(EndpointId(0))[0].alive);
+        f.router.expire(4_000_000);
+        assert!(!f.router.heartbeats(EndpointId(0))[0].alive);
+    }
+}
