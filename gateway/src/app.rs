@@ -25,7 +25,7 @@ use crate::config::Config;
 use crate::head::{self, HeadError};
 use crate::router::endpoints::{self, BoundEndpoint, EndpointOptions};
 use crate::router::{Router, RouterEvent};
-use crate::vehicle::{Outgoing, Vehicle, VehicleError};
+use crate::vehicle::{Outgoing, Vehicle, VehicleError, VehicleEvent};
 
 /// Why the gateway could not start.
 #[derive(Debug, thiserror::Error)]
@@ -129,7 +129,7 @@ pub async fn run(
             event = head_events.recv() => {
                 if let Some(event) = event {
                     tracing::info!(?event, "head event");
-                    vehicle.on_head_event(&event, &mut out);
+                    vehicle.on_head_event(&vehicle_event(&event), &mut out);
                 }
             }
             () = tokio::time::sleep_until(deadline) => {
@@ -152,7 +152,11 @@ pub async fn run(
         let request = vehicle.head_request();
         if request != last_request {
             last_request = request;
-            head_request.send_replace(request);
+            head_request.send_replace(head::HeadRequest {
+                mode: request.mode,
+                actuator_us: request.actuator_us,
+                command: request.command,
+            });
         }
     }
     tracing::info!("shutting down");
@@ -161,6 +165,15 @@ pub async fn run(
     drop(router_events);
     let _ = tokio::time::timeout(Duration::from_secs(2), futures::future::join_all(tasks)).await;
     Ok(())
+}
+
+/// The vehicle's view of a head event (STATUSTEXT material).
+fn vehicle_event(event: &head::HeadEvent) -> VehicleEvent {
+    match event {
+        head::HeadEvent::LinkLost => VehicleEvent::HeadLinkLost {
+            reason: "no frames".into(),
+        },
+    }
 }
 
 fn log_stats(router: &Router) {

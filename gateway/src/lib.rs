@@ -14,6 +14,8 @@
 //! # Layout
 //! - [`state`]: [`state::VehicleState`], the one snapshot of the aircraft that the head side
 //!   produces (once per 50 Hz frame) and the MAVLink side reads. SI units, NED/FRD.
+//! - [`vehicle`]: the MAVLink vehicle as clients see it (heartbeat, streams, parameters,
+//!   commands, missions), pure logic with time passed in.
 
 pub mod app;
 pub mod config;
@@ -25,8 +27,4 @@ mod head {
     pub use crate::pending::head::*;
     pub use crate::pending::head_api::*;
 }
-#[allow(unreachable_pub)]
-mod vehicle {
-    pub use crate::pending::vehicle::*;
-    pub use crate::pending::vehicle_api::*;
-}
+pub mod vehicle;
