@@ -169,10 +169,44 @@ pub async fn run(
 
 /// The vehicle's view of a head event (STATUSTEXT material).
 fn vehicle_event(event: &head::HeadEvent) -> VehicleEvent {
+    use head::HeadEvent as H;
+    use mavlink::dialects::development::MavSeverity;
+    let notice = |severity, text: String| VehicleEvent::Notice { severity, text };
     match event {
-        head::HeadEvent::LinkLost => VehicleEvent::HeadLinkLost {
-            reason: "no frames".into(),
+        H::LinkUp { describe } => VehicleEvent::HeadLinkUp {
+            describe: describe.clone(),
         },
+        H::LinkLost { reason } => VehicleEvent::HeadLinkLost {
+            reason: reason.clone(),
+        },
+        H::VersionMismatch {
+            head_version,
+            gateway_version,
+        } => notice(
+            MavSeverity::MAV_SEVERITY_CRITICAL,
+            format!("head protocol v{head_version}, gateway v{gateway_version}"),
+        ),
+        H::FrameErrors {
+            new_errors,
+            total_errors,
+            ..
+        } => notice(
+            MavSeverity::MAV_SEVERITY_WARNING,
+            format!("head: {new_errors} bad frames ({total_errors} total)"),
+        ),
+        H::TimeSourceChanged { source } => notice(
+            MavSeverity::MAV_SEVERITY_NOTICE,
+            format!("head timing: {source:?}"),
+        ),
+        H::CommandAck { command, result } => notice(
+            MavSeverity::MAV_SEVERITY_INFO,
+            format!("head: {command:?} {result:?}"),
+        ),
+        H::SelectorChanged { auto_active } => notice(
+            MavSeverity::MAV_SEVERITY_NOTICE,
+            format!("selector: {}", if *auto_active { "AUTO" } else { "MANUAL" }),
+        ),
+        H::Sim { message } => notice(MavSeverity::MAV_SEVERITY_INFO, message.clone()),
     }
 }
 

@@ -25,7 +25,7 @@ use std::time::Duration;
 
 use serde::Deserialize;
 
-use crate::head::{AttitudeConfig, HeadConfig};
+use crate::head::{AttitudeConfig, HeadConfig, SimHeadConfig};
 use crate::vehicle::VehicleConfig;
 
 /// Why a configuration could not be loaded.
@@ -115,7 +115,9 @@ impl Config {
                 let from = span.as_ref().map_or(0, |s| s.start);
                 if let Some(at) = find_key(text, from, field) {
                     span = Some(at..at + field.len());
-                    key = format!("{key}.{field}");
+                    if !key.ends_with(field) {
+                        key = format!("{key}.{field}");
+                    }
                 }
             }
             invalid(key, span, message)
@@ -165,14 +167,21 @@ impl Config {
 /// # Errors
 /// [`ConfigError::Invalid`] if the scenario cannot be used.
 pub fn head_with_scenario(head: &HeadConfig, path: &Path) -> Result<HeadConfig, ConfigError> {
-    let _ = head;
-    Err(ConfigError::Invalid {
+    if let HeadConfig::Link(endpoint) = head {
+        tracing::info!(%endpoint, "--scenario: the simulated head replaces the configured head");
+    }
+    // Checked now, so that a bad scenario stops start-up with its own message.
+    crate::head::Scenario::from_file(path).map_err(|e| ConfigError::Invalid {
         path: path.to_owned(),
         key: "--scenario".into(),
         line: 0,
         column: 0,
-        message: "scenarios need the simulated head".into(),
-    })
+        message: e.to_string(),
+    })?;
+    Ok(HeadConfig::Sim(SimHeadConfig {
+        scenario_file: Some(path.to_owned()),
+        ..SimHeadConfig::default()
+    }))
 }
 
 /// The key named by serde's "unknown field `x`" message.

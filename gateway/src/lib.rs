@@ -16,15 +16,18 @@
 //!   produces (once per 50 Hz frame) and the MAVLink side reads. SI units, NED/FRD.
 //! - [`vehicle`]: the MAVLink vehicle as clients see it (heartbeat, streams, parameters,
 //!   commands, missions), pure logic with time passed in.
+//! - [`head`]: the head side: [`head::spawn`] starts the simulated or real head link and
+//!   returns a [`head::HeadHandle`] (state, requests, events); scenarios for the simulated head.
+//! - [`adapter`]: frames → estimator samples → filter → [`state::VehicleState`].
+//! - [`config`]: the typed TOML configuration ([`config::Config`]), validated at start-up.
+//! - [`router`]: MAVLink endpoints (UDP client/server, TCP client/server, serial) and routing
+//!   with mavlink-router semantics.
+//! - [`app`]: [`app::run`] wires head, vehicle and router together until shutdown.
 
+pub mod adapter;
 pub mod app;
 pub mod config;
-mod pending;
+pub mod head;
 pub mod router;
 pub mod state;
-#[allow(unreachable_pub)]
-mod head {
-    pub use crate::pending::head::*;
-    pub use crate::pending::head_api::*;
-}
 pub mod vehicle;
