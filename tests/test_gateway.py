@@ -1,0 +1,282 @@
+"""The gateway as a MAVLink vehicle, through real sockets, against the release binary."""
+
+import math
+import socket
+import time
+
+from pymavlink import mavutil
+
+from conftest import gcs_heartbeat, recv
+
+ML = mavutil.mavlink
+
+
+def rate_hz(m, msg_type, seconds):
+    """Messages of `msg_type` per second over `seconds`, from arrival times."""
+    times = []
+    deadline = time.time() + seconds
+    while time.time() < deadline:
+        msg = m.recv_match(type=msg_type, blocking=True, timeout=0.2)
+        if msg is not None:
+            times.append(time.time())
+    assert len(times) >= 3, f"{msg_type}: only {len(times)} in {seconds} s"
+    return (len(times) - 1) / (times[-1] - times[0])
+
+
+def rates_hz(m, seconds):
+    """Per-type rates of everything received over `seconds`."""
+    times = {}
+    deadline = time.time() + seconds
+    while time.time() < deadline:
+        msg = m.recv_match(blocking=True, timeout=0.2)
+        if msg is not None and msg.get_type() != "BAD_DATA":
+            times.setdefault(msg.get_type(), []).append(time.time())
+    return {
+        k: (len(v) - 1) / (v[-1] - v[0]) for k, v in times.items() if len(v) >= 3 and v[-1] > v[0]
+    }
+
+
+def test_heartbeat_fields(gateway):
+    g = gateway()
+    m = g.udp_client()
+    hb = recv(m, "HEARTBEAT", cond=lambda h: h.get_srcSystem() == 1)
+    assert hb is not None
+    assert hb.get_srcComponent() == 1
+    assert hb.type == ML.MAV_TYPE_FIXED_WING
+    assert hb.autopilot == ML.MAV_AUTOPILOT_GENERIC
+    assert hb.base_mode & ML.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    assert hb.custom_mode in (0, 10)  # ArduPlane MANUAL / AUTO
+    assert hb.get_msgbuf()[0] == 0xFD, "not MAVLink 2"
+    # About 1 Hz.
+    assert 0.9 <= rate_hz(m, "HEARTBEAT", 4.5) <= 1.1
+
+
+def test_every_stream_at_its_rate_and_set_message_interval(gateway):
+    g = gateway()
+    m = g.udp_client()
+    assert recv(m, "HEARTBEAT") is not None
+    expected = {
+        "ATTITUDE": 50.0,
+        "ATTITUDE_QUATERNION": 10.0,
+        "GPS_RAW_INT": 5.0,
+        "GLOBAL_POSITION_INT": 5.0,
+        "RC_CHANNELS": 5.0,
+        "SERVO_OUTPUT_RAW": 5.0,
+        "ACTUATOR_OUTPUT_STATUS": 5.0,
+        "SCALED_IMU": 10.0,
+        "RAW_IMU": 10.0,
+        "SCALED_PRESSURE": 5.0,
+        "VFR_HUD": 10.0,
+        "SYS_STATUS": 1.0,
+        "SYSTEM_TIME": 1.0,
+        "EXTENDED_SYS_STATE": 1.0,
+    }
+    measured = rates_hz(m, 8.0)
+    for name, want in expected.items():
+        assert name in measured, f"{name} missing; got {sorted(measured)}"
+        assert abs(measured[name] - want) <= 0.1 * want, f"{name}: {measured[name]:.2f} Hz, want {want}"
+
+    # 10 Hz ATTITUDE on this link only.
+    other = g.tcp_client()
+    m.mav.command_long_send(1, 1, ML.MAV_CMD_SET_MESSAGE_INTERVAL, 0, ML.MAVLINK_MSG_ID_ATTITUDE, 100_000, 0, 0, 0, 0, 0)
+    ack = recv(m, "COMMAND_ACK", cond=lambda a: a.command == ML.MAV_CMD_SET_MESSAGE_INTERVAL)
+    assert ack is not None and ack.result == ML.MAV_RESULT_ACCEPTED
+    assert abs(rate_hz(m, "ATTITUDE", 4.0) - 10.0) <= 1.0
+    # The other client still gets 50 Hz.
+    assert abs(rate_hz(other, "ATTITUDE", 3.0) - 50.0) <= 5.0
+
+
+def fetch_params(m, timeout=10.0):
+    m.mav.param_request_list_send(1, 0)
+    got = {}
+    count = None
+    deadline = time.time() + timeout
+    while time.time() < deadline and (count is None or len(got) < count):
+        p = m.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.5)
+        if p is None:
+            continue
+        count = p.param_count
+        got[p.param_index] = p
+    return count, got
+
+
+def test_param_list_set_and_restart(gateway, tmp_path):
+    params = tmp_path / "params.toml"
+    extra = f'[vehicle]\nparams_path = "{params}"\n'
+    g = gateway(extra_toml=extra)
+    m = g.udp_client()
+    count, got = fetch_params(m)
+    assert count and count > 10
+    assert sorted(got) == list(range(count)), "gaps in the parameter list"
+    assert all(p.param_type == ML.MAV_PARAM_TYPE_REAL32 for p in got.values())
+    names = {p.param_id: p for p in got.values()}
+    assert "ACT1_MIN" in names
+    m.mav.param_set_send(1, 1, b"ACT1_MIN", 1111.0, ML.MAV_PARAM_TYPE_REAL32)
+    echo = recv(m, "PARAM_VALUE", cond=lambda p: p.param_id == "ACT1_MIN")
+    assert echo is not None and echo.param_value == 1111.0
+    g.stop()
+
+    g2 = gateway(extra_toml=extra)
+    m2 = g2.udp_client()
+    m2.mav.param_request_read_send(1, 1, b"ACT1_MIN", -1)
+    again = recv(m2, "PARAM_VALUE", cond=lambda p: p.param_id == "ACT1_MIN")
+    assert again is not None and again.param_value == 1111.0
+
+
+def test_ack_for_every_command_and_unsupported(gateway):
+    g = gateway()
+    m = g.udp_client()
+    commands = [
+        (ML.MAV_CMD_REQUEST_MESSAGE, [ML.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0]),
+        (ML.MAV_CMD_REQUEST_MESSAGE, [ML.MAVLINK_MSG_ID_ATTITUDE, 0, 0, 0, 0, 0, 0]),
+        (ML.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, [1, 0, 0, 0, 0, 0, 0]),
+        (ML.MAV_CMD_SET_MESSAGE_INTERVAL, [ML.MAVLINK_MSG_ID_VFR_HUD, 200_000, 0, 0, 0, 0, 0]),
+        (ML.MAV_CMD_GET_HOME_POSITION, [0] * 7),
+        (ML.MAV_CMD_COMPONENT_ARM_DISARM, [1, 0, 0, 0, 0, 0, 0]),
+        (ML.MAV_CMD_COMPONENT_ARM_DISARM, [0, 0, 0, 0, 0, 0, 0]),
+        (31337, [0] * 7),
+    ]
+    for cmd, p in commands:
+        t0 = time.time()
+        m.mav.command_long_send(1, 1, cmd, 0, *p)
+        ack = recv(m, "COMMAND_ACK", timeout=2.0, cond=lambda a: a.command == cmd)
+        assert ack is not None, f"no ACK for {cmd}"
+        assert time.time() - t0 < 0.5
+        assert ack.get_srcComponent() == 1
+        if cmd == 31337:
+            assert ack.result == ML.MAV_RESULT_UNSUPPORTED
+        elif cmd != ML.MAV_CMD_GET_HOME_POSITION:
+            assert ack.result == ML.MAV_RESULT_ACCEPTED, (cmd, ack.result)
+    # COMMAND_INT too.
+    m.mav.command_int_send(1, 1, 0, 31338, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+    ack = recv(m, "COMMAND_ACK", cond=lambda a: a.command == 31338)
+    assert ack is not None and ack.result == ML.MAV_RESULT_UNSUPPORTED
+    # The AUTOPILOT_VERSION requested above advertises MAVLink 2 and the *_INT protocols.
+    m.mav.command_long_send(1, 1, ML.MAV_CMD_REQUEST_MESSAGE, 0, ML.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
+    v = recv(m, "AUTOPILOT_VERSION")
+    assert v is not None
+    for bit in (ML.MAV_PROTOCOL_CAPABILITY_MAVLINK2, ML.MAV_PROTOCOL_CAPABILITY_MISSION_INT,
+                ML.MAV_PROTOCOL_CAPABILITY_COMMAND_INT, ML.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT):
+        assert v.capabilities & bit, bit
+
+
+def test_mission_upload_download_clear(gateway):
+    g = gateway()
+    m = g.udp_client()
+    items = [(38.70 + i * 0.001, -9.10 - i * 0.001, 100.0 + i) for i in range(3)]
+    m.mav.mission_count_send(1, 1, len(items), ML.MAV_MISSION_TYPE_MISSION)
+    for _ in items:
+        req = recv(m, ["MISSION_REQUEST_INT", "MISSION_REQUEST"])
+        assert req is not None, "no MISSION_REQUEST_INT"
+        lat, lon, alt = items[req.seq]
+        m.mav.mission_item_int_send(
+            1, 1, req.seq, ML.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, ML.MAV_CMD_NAV_WAYPOINT,
+            0, 1, 0, 0, 0, 0, int(lat * 1e7), int(lon * 1e7), alt, ML.MAV_MISSION_TYPE_MISSION,
+        )
+    ack = recv(m, "MISSION_ACK")
+    assert ack is not None and ack.type == ML.MAV_MISSION_ACCEPTED
+
+    m.mav.mission_request_list_send(1, 1, ML.MAV_MISSION_TYPE_MISSION)
+    count = recv(m, "MISSION_COUNT")
+    assert count is not None and count.count == len(items)
+    for seq in range(len(items)):
+        m.mav.mission_request_int_send(1, 1, seq, ML.MAV_MISSION_TYPE_MISSION)
+        it = recv(m, "MISSION_ITEM_INT", cond=lambda x: x.seq == seq)
+        assert it is not None
+        assert it.x == int(items[seq][0] * 1e7) and it.y == int(items[seq][1] * 1e7)
+        assert abs(it.z - items[seq][2]) < 1e-3
+    m.mav.mission_ack_send(1, 1, ML.MAV_MISSION_ACCEPTED, ML.MAV_MISSION_TYPE_MISSION)
+
+    m.mav.mission_clear_all_send(1, 1, ML.MAV_MISSION_TYPE_MISSION)
+    ack = recv(m, "MISSION_ACK")
+    assert ack is not None and ack.type == ML.MAV_MISSION_ACCEPTED
+    m.mav.mission_request_list_send(1, 1, ML.MAV_MISSION_TYPE_MISSION)
+    count = recv(m, "MISSION_COUNT")
+    assert count is not None and count.count == 0
+
+
+def test_two_clients_get_telemetry_and_see_each_other(gateway):
+    g = gateway()
+    a = g.udp_client(source_system=255)
+    b = g.tcp_client(source_system=254)
+    assert recv(a, "ATTITUDE") is not None
+    assert recv(b, "ATTITUDE") is not None
+    gcs_heartbeat(a)
+    gcs_heartbeat(b)
+    assert recv(b, "HEARTBEAT", cond=lambda h: h.get_srcSystem() == 255) is not None
+    assert recv(a, "HEARTBEAT", cond=lambda h: h.get_srcSystem() == 254) is not None
+    # A message targeted at the other client's system reaches it, and only it.
+    c = g.udp_client(source_system=253)
+    gcs_heartbeat(c)
+    time.sleep(0.2)
+    a.mav.param_request_read_send(254, 190, b"SOMETHING", -1)
+    got = recv(b, "PARAM_REQUEST_READ", cond=lambda p: p.get_srcSystem() == 255)
+    assert got is not None and got.target_system == 254
+    assert recv(c, "PARAM_REQUEST_READ", timeout=1.0) is None
+    # Never echoed to its origin.
+    b.mav.statustext_send(ML.MAV_SEVERITY_INFO, b"from b")
+    assert recv(a, "STATUSTEXT", cond=lambda s: s.text == "from b") is not None
+    assert recv(b, "STATUSTEXT", timeout=1.0, cond=lambda s: s.text == "from b") is None
+
+
+def attitude_deg(m, seconds):
+    """(time_boot_ms, roll, pitch) samples over `seconds`."""
+    out = []
+    deadline = time.time() + seconds
+    while time.time() < deadline:
+        a = m.recv_match(type="ATTITUDE", blocking=True, timeout=0.2)
+        if a is not None:
+            out.append((a.time_boot_ms, math.degrees(a.roll), math.degrees(a.pitch)))
+    return out
+
+
+def test_attitude_agrees_with_the_heads_own_estimate(gateway):
+    """The simulator's truth is not visible over MAVLink, so the gateway's filter (mEKF-7s
+    tuned) is compared with the simulated DSP's own mEKF-7s on the same sensor data, both
+    flying the same deterministic scenario in two gateways started together."""
+    ours = gateway()
+    head = gateway(extra_toml='[attitude]\nsource = "head"\n')
+    a = ours.udp_client()
+    b = head.udp_client()
+    time.sleep(3.0)  # let both filters converge
+    sa = attitude_deg(a, 5.0)
+    sb = attitude_deg(b, 5.0)
+    assert len(sa) > 200 and len(sb) > 200
+    # Match by time since each gateway started (both sims start with their gateway).
+    sb_by_t = {t // 20: (r, p) for t, r, p in sb}
+    diffs = []
+    for t, r, p in sa:
+        other = sb_by_t.get(t // 20)
+        if other:
+            diffs.append(max(abs(r - other[0]), abs(p - other[1])))
+    assert len(diffs) > 100
+    diffs.sort()
+    # Start-up offsets between the two processes are a few frames at most; allow 5 degrees.
+    assert diffs[len(diffs) // 2] < 5.0, diffs[len(diffs) // 2]
+
+
+def test_bad_input_on_every_endpoint_is_counted_and_survived(gateway):
+    g = gateway()
+    a = g.udp_client()
+    b = g.tcp_client()
+    good = a.mav.heartbeat_encode(ML.MAV_TYPE_GCS, ML.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(a.mav)
+    bad_crc = bytearray(good)
+    bad_crc[-1] ^= 0xFF
+    for m in (a, b):
+        m.write(b"\x00garbage\xfe\xfd" * 20)
+        m.write(bytes(bad_crc))
+        m.write(good[: len(good) // 2])  # truncated
+    # Raw socket on the UDP server too: a datagram of noise.
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.sendto(bytes(range(256)), ("127.0.0.1", g.udp_port))
+    time.sleep(0.5)
+    # Both clients still served.
+    for m in (a, b):
+        m.mav.command_long_send(1, 1, ML.MAV_CMD_REQUEST_MESSAGE, 0, ML.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
+        assert recv(m, "COMMAND_ACK", cond=lambda x: x.command == ML.MAV_CMD_REQUEST_MESSAGE) is not None
+    log = g.stop()
+    assert "bad MAVLink input" in log
+    # Per-client counters in the shutdown summary.
+    lines = [l for l in log.splitlines() if "bad CRC" in l and "garbage bytes" in l]
+    assert any("tcp-server" in l and " 0 bad CRC" not in l for l in lines), "\n".join(lines)
+    assert any("udp-server" in l and " 0 bad CRC" not in l for l in lines), "\n".join(lines)
