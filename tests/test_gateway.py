@@ -82,7 +82,8 @@ def test_every_stream_at_its_rate_and_set_message_interval(gateway):
     ack = recv(m, "COMMAND_ACK", cond=lambda a: a.command == ML.MAV_CMD_SET_MESSAGE_INTERVAL)
     assert ack is not None and ack.result == ML.MAV_RESULT_ACCEPTED
     assert abs(rate_hz(m, "ATTITUDE", 4.0) - 10.0) <= 1.0
-    # The other client still gets 50 Hz.
+    # The other client still gets 50 Hz (after reading what queued while it was not looking).
+    rates_hz(other, 1.0)
     assert abs(rate_hz(other, "ATTITUDE", 3.0) - 50.0) <= 5.0
 
 

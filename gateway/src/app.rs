@@ -117,6 +117,9 @@ pub async fn run(
                             tracing::info!(client = %name, "client gone: {stats}");
                         }
                     }
+                    RouterEvent::UnknownCommand { id, command } => {
+                        router.route_unknown_command(id, &command, now_us());
+                    }
                     RouterEvent::Frame { id, frame } => {
                         let t = now_us();
                         let routed = router.route(id, &frame, t);

@@ -185,6 +185,23 @@ impl Reader {
         }
     }
 
+    /// Called when no bytes came for [`STALL`] while a frame was unfinished.
+    async fn stalled(&mut self, events: &mpsc::Sender<RouterEvent>) -> bool {
+        for frame in self.parser.resync() {
+            if events
+                .send(RouterEvent::Frame {
+                    id: self.id,
+                    frame: Box::new(frame),
+                })
+                .await
+                .is_err()
+            {
+                return false;
+            }
+        }
+        self.feed(&[], false, events).await
+    }
+
     /// Parses `data`; `datagram` resets the parser after it (a datagram holds whole frames).
     /// Returns `false` if the router is gone.
     async fn feed(
@@ -199,6 +216,18 @@ impl Reader {
                 .send(RouterEvent::Frame {
                     id: self.id,
                     frame: Box::new(frame),
+                })
+                .await
+                .is_err()
+            {
+                return false;
+            }
+        }
+        for command in self.parser.take_unknown_commands() {
+            if events
+                .send(RouterEvent::UnknownCommand {
+                    id: self.id,
+                    command,
                 })
                 .await
                 .is_err()
@@ -254,7 +283,17 @@ async fn run_link(endpoint: EndpointConfig, name: String, ctx: Ctx) {
         return;
     }
     let mut reader = Reader::new(id, name.clone(), stats);
-    while let Some(event) = link.rx.recv().await {
+    loop {
+        let event = tokio::select! {
+            event = link.rx.recv() => event,
+            () = stall_timer(reader.parser.pending() > 0) => {
+                if !reader.stalled(&ctx.events).await {
+                    break;
+                }
+                continue;
+            }
+        };
+        let Some(event) = event else { break };
         match event {
             LinkEvent::Data(bytes) => {
                 if !reader.feed(&bytes, false, &ctx.events).await {
@@ -269,6 +308,19 @@ async fn run_link(endpoint: EndpointConfig, name: String, ctx: Ctx) {
         }
     }
     let _ = ctx.events.send(RouterEvent::Removed { id }).await;
+}
+
+/// A stream reader that waited this long in the middle of a frame gives up on it
+/// ([`MavParser::resync`]); the longest frame takes 49 ms at 57600 baud.
+const STALL: Duration = Duration::from_millis(250);
+
+/// A future that fires [`STALL`] from now if the reader has an unfinished frame, else never.
+async fn stall_timer(pending: bool) {
+    if pending {
+        tokio::time::sleep(STALL).await;
+    } else {
+        std::future::pending::<()>().await;
+    }
 }
 
 struct UdpPeer {
@@ -422,6 +474,11 @@ async fn run_tcp_client(stream: TcpStream, name: String, ctx: Ctx) {
     loop {
         tokio::select! {
             _ = done.cancelled() => break,
+            () = stall_timer(reader.parser.pending() > 0) => {
+                if !reader.stalled(&ctx.events).await {
+                    break;
+                }
+            }
             n = read.read(&mut buf) => match n {
                 Ok(0) | Err(_) => break,
                 Ok(n) => {

@@ -38,7 +38,7 @@ use mavlink::MavHeader;
 use mavlink::dialects::development::MavMessage;
 use tokio::sync::mpsc;
 
-pub use parser::{MavParser, ParserCounters, RawFrame, encode_v2};
+pub use parser::{MavParser, ParserCounters, RawFrame, UnknownCommand, command_ack_v2, encode_v2};
 
 use crate::vehicle::{Dest, EndpointId};
 
@@ -60,6 +60,13 @@ pub enum RouterEvent {
     Removed {
         /// Its id.
         id: EndpointId,
+    },
+    /// A COMMAND_LONG/COMMAND_INT with a command number the dialect does not know arrived.
+    UnknownCommand {
+        /// The client.
+        id: EndpointId,
+        /// The command.
+        command: UnknownCommand,
     },
     /// A good frame arrived from a client.
     Frame {
@@ -277,12 +284,61 @@ impl Router {
     pub fn route(&mut self, from: EndpointId, frame: &RawFrame, now_us: u64) -> Routed {
         // Frames from 32-bit system ids cannot occur (the parser rejects that flag).
         let sender = (frame.header.system_id as u8, frame.header.component_id);
-        self.routes.insert(sender, (from, now_us));
         if let MavMessage::HEARTBEAT(hb) = &frame.msg {
             self.note_heartbeat(from, sender, hb.mavtype as u8, now_us);
         }
+        let target = frame
+            .target_system()
+            .map(|s| (s, frame.target_component().unwrap_or(0)));
+        self.deliver(from, sender, target, &frame.bytes, now_us)
+    }
+
+    /// Routes a command the dialect cannot decode like any targeted message; if it is for
+    /// the vehicle, answers it with COMMAND_ACK UNSUPPORTED (every command gets an ACK).
+    pub fn route_unknown_command(
+        &mut self,
+        from: EndpointId,
+        cmd: &UnknownCommand,
+        now_us: u64,
+    ) -> Routed {
+        let sender = (cmd.header.system_id as u8, cmd.header.component_id);
+        let target = Some((cmd.target_system, cmd.target_component));
+        let routed = self.deliver(from, sender, target, &cmd.bytes, now_us);
+        if routed.to_vehicle {
+            let header = self.next_header();
+            let ack = command_ack_v2(
+                header,
+                cmd.command,
+                mavlink::dialects::development::MavResult::MAV_RESULT_UNSUPPORTED as u8,
+                sender.0,
+                sender.1,
+            );
+            self.queue(from, ack);
+        }
+        routed
+    }
+
+    fn next_header(&mut self) -> MavHeader {
+        let header = MavHeader {
+            system_id: u32::from(self.own_system),
+            component_id: self.own_component,
+            sequence: self.sequence,
+        };
+        self.sequence = self.sequence.wrapping_add(1);
+        header
+    }
+
+    fn deliver(
+        &mut self,
+        from: EndpointId,
+        sender: (u8, u8),
+        target: Option<(u8, u8)>,
+        bytes: &Bytes,
+        now_us: u64,
+    ) -> Routed {
+        self.routes.insert(sender, (from, now_us));
         let mut routed = Routed::default();
-        let targets: Vec<EndpointId> = match frame.target_system() {
+        let targets: Vec<EndpointId> = match target.map(|t| t.0) {
             None | Some(0) => {
                 routed.to_vehicle = true;
                 self.clients
@@ -292,7 +348,7 @@ impl Router {
                     .collect()
             }
             Some(sys) => {
-                let comp = frame.target_component().unwrap_or(0);
+                let comp = target.map_or(0, |t| t.1);
                 routed.to_vehicle =
                     sys == self.own_system && (comp == 0 || comp == self.own_component);
                 let exact: Vec<EndpointId> = if comp == 0 {
@@ -330,7 +386,7 @@ impl Router {
             }
         };
         for e in targets {
-            if self.queue(e, frame.bytes.clone()) {
+            if self.queue(e, bytes.clone()) {
                 routed.forwarded_to.push(e);
             }
         }
@@ -381,12 +437,7 @@ impl Router {
 
     /// Encodes one of the vehicle's messages as MAVLink 2 and queues it for `dest`.
     pub fn send(&mut self, dest: Dest, msg: &MavMessage) {
-        let header = MavHeader {
-            system_id: u32::from(self.own_system),
-            component_id: self.own_component,
-            sequence: self.sequence,
-        };
-        self.sequence = self.sequence.wrapping_add(1);
+        let header = self.next_header();
         let bytes = encode_v2(header, msg);
         match dest {
             Dest::All => {

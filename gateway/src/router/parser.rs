@@ -42,6 +42,63 @@ impl RawFrame {
     }
 }
 
+/// A COMMAND_LONG or COMMAND_INT whose command number this dialect does not know: the
+/// frame checks out but cannot be decoded (the command is an enum), yet the sender must get a
+/// COMMAND_ACK (UNSUPPORTED) and the frame may be for someone else.
+#[derive(Debug, Clone)]
+pub struct UnknownCommand {
+    /// The frame's bytes as received.
+    pub bytes: Bytes,
+    /// Sender and sequence.
+    pub header: MavHeader,
+    /// The command number.
+    pub command: u16,
+    /// Target system.
+    pub target_system: u8,
+    /// Target component.
+    pub target_component: u8,
+}
+
+const MSG_ID_COMMAND_INT: u32 = 75;
+const MSG_ID_COMMAND_LONG: u32 = 76;
+const MSG_ID_COMMAND_ACK: u32 = 77;
+
+/// A COMMAND_ACK from `header` answering `command` (any number, known or not) with `result`
+/// (a `MAV_RESULT`) to `target_system`/`target_component`, as MAVLink 2 bytes.
+pub fn command_ack_v2(
+    header: MavHeader,
+    command: u16,
+    result: u8,
+    target_system: u8,
+    target_component: u8,
+) -> Bytes {
+    // Payload: command u16, result u8, progress u8, result_param2 i32, target sys, target comp.
+    let mut payload = [0u8; 10];
+    payload[..2].copy_from_slice(&command.to_le_bytes());
+    payload[2] = result;
+    payload[8] = target_system;
+    payload[9] = target_component;
+    let mut len = payload.len();
+    while len > 1 && payload[len - 1] == 0 {
+        len -= 1;
+    }
+    let mut out = Vec::with_capacity(12 + len);
+    out.extend_from_slice(&[
+        STX_V2,
+        len as u8,
+        0,
+        0,
+        header.sequence,
+        header.system_id as u8,
+        header.component_id,
+    ]);
+    out.extend_from_slice(&MSG_ID_COMMAND_ACK.to_le_bytes()[..3]);
+    out.extend_from_slice(&payload[..len]);
+    let crc = mavlink::calculate_crc(&out[1..], MavMessage::extra_crc(MSG_ID_COMMAND_ACK));
+    out.extend_from_slice(&crc.to_le_bytes());
+    Bytes::from(out)
+}
+
 /// What the parser threw away, by reason (all monotonic).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct ParserCounters {
@@ -56,6 +113,9 @@ pub struct ParserCounters {
     pub unknown_id: u64,
     /// Frames whose CRC matched but whose payload did not decode (e.g. a bad enum value).
     pub bad_payload: u64,
+    /// COMMAND_LONG / COMMAND_INT with a command number the dialect does not know (handed
+    /// out as [`UnknownCommand`], not rejected).
+    pub unknown_commands: u64,
     /// v2 frames with incompatibility flags this parser does not support.
     pub bad_flags: u64,
 }
@@ -72,6 +132,7 @@ impl ParserCounters {
 pub struct MavParser {
     buf: BytesMut,
     counters: ParserCounters,
+    unknown_commands: Vec<UnknownCommand>,
 }
 
 /// Largest frame: v2 header 10 + payload 255 + CRC 2 + signature 13.
@@ -93,6 +154,32 @@ impl MavParser {
     pub fn reset(&mut self) {
         self.counters.garbage_bytes += self.buf.len() as u64;
         self.buf.clear();
+    }
+
+    /// Takes the commands with unknown numbers found so far.
+    pub fn take_unknown_commands(&mut self) -> Vec<UnknownCommand> {
+        std::mem::take(&mut self.unknown_commands)
+    }
+
+    /// Bytes waiting for the rest of a frame.
+    pub fn pending(&self) -> usize {
+        self.buf.len()
+    }
+
+    /// Gives up on an unfinished frame that stalled (on a stream, a truncated frame would
+    /// otherwise swallow the next good one until more bytes come): skips its start marker and
+    /// returns every good frame found in the rest; what remains unfinished is dropped as
+    /// garbage.
+    pub fn resync(&mut self) -> Vec<RawFrame> {
+        let mut frames = Vec::new();
+        while !self.buf.is_empty() {
+            self.buf.advance(1);
+            self.counters.garbage_bytes += 1;
+            while let Some(f) = self.next_frame() {
+                frames.push(f);
+            }
+        }
+        frames
     }
 
     /// Counters so far.
@@ -120,6 +207,7 @@ impl MavParser {
             match self.try_frame() {
                 Step::NeedMore => return None,
                 Step::Frame(f) => return Some(f),
+                Step::NeedMoreOrNext => {}
                 Step::Skip => {
                     // Not a frame here; move on one byte and look again.
                     self.buf.advance(1);
@@ -185,6 +273,28 @@ impl MavParser {
                     msg,
                 })
             }
+            Err(_) if msgid == MSG_ID_COMMAND_LONG || msgid == MSG_ID_COMMAND_INT => {
+                // Both messages have command, target system, target component at 28..32
+                // (v2 may truncate trailing zeros).
+                let mut p = [0u8; 32];
+                let payload = &b[header_len..crc_at];
+                let n = payload.len().min(32);
+                p[..n].copy_from_slice(&payload[..n]);
+                self.counters.unknown_commands += 1;
+                let bytes = self.buf.split_to(total).freeze();
+                self.unknown_commands.push(UnknownCommand {
+                    bytes,
+                    header: MavHeader {
+                        system_id: u32::from(sys),
+                        component_id: comp,
+                        sequence: seq,
+                    },
+                    command: u16::from_le_bytes([p[28], p[29]]),
+                    target_system: p[30],
+                    target_component: p[31],
+                });
+                Step::NeedMoreOrNext
+            }
             Err(_) => {
                 self.counters.bad_payload += 1;
                 Step::Skip
@@ -196,6 +306,8 @@ impl MavParser {
 #[allow(clippy::large_enum_variant)] // short-lived, never stored
 enum Step {
     NeedMore,
+    /// A frame was consumed but not returned; look for the next.
+    NeedMoreOrNext,
     Frame(RawFrame),
     Skip,
 }
@@ -290,6 +402,75 @@ mod tests {
         let c = p.counters();
         assert!(c.bad_crc >= 1, "{c:?}");
         assert!(c.garbage_bytes >= 7, "{c:?}");
+    }
+
+    #[test]
+    fn unknown_command_is_handed_out_and_acked() {
+        let known = MavMessage::COMMAND_LONG(mavlink::dialects::development::COMMAND_LONG_DATA {
+            target_system: 1,
+            target_component: 1,
+            command: mavlink::dialects::development::MavCmd::MAV_CMD_REQUEST_MESSAGE,
+            ..Default::default()
+        });
+        let mut raw = encode_v2(header(255, 5), &known).to_vec();
+        // Patch the command to 31337 and fix the CRC.
+        let len = usize::from(raw[1]);
+        raw[10 + 28..10 + 30].copy_from_slice(&31337u16.to_le_bytes());
+        let crc = mavlink::calculate_crc(&raw[1..10 + len], MavMessage::extra_crc(76));
+        raw[10 + len..10 + len + 2].copy_from_slice(&crc.to_le_bytes());
+        let mut p = MavParser::new();
+        p.push(&raw);
+        p.push(&encode_v2(header(255, 6), &hb()));
+        assert_eq!(drain(&mut p).len(), 1);
+        let u = p.take_unknown_commands();
+        assert_eq!(u.len(), 1);
+        assert_eq!(
+            (u[0].command, u[0].target_system, u[0].target_component),
+            (31337, 1, 1)
+        );
+        // An ACK for an unknown number has a good CRC (only the enum fails to decode here).
+        let mut q = MavParser::new();
+        q.push(&command_ack_v2(header(1, 0), 31337, 3, 255, 190));
+        assert!(q.next_frame().is_none());
+        assert_eq!((q.counters().bad_crc, q.counters().bad_payload), (0, 1));
+        // For a known number it decodes to what was asked.
+        q.push(&command_ack_v2(header(1, 0), 512, 3, 255, 190));
+        let f = q.next_frame().expect("the crafted ACK parses");
+        let MavMessage::COMMAND_ACK(a) = f.msg else {
+            panic!("{:?}", f.msg)
+        };
+        assert_eq!(
+            a.command,
+            mavlink::dialects::development::MavCmd::MAV_CMD_REQUEST_MESSAGE
+        );
+        assert_eq!(
+            a.result,
+            mavlink::dialects::development::MavResult::MAV_RESULT_UNSUPPORTED
+        );
+        assert_eq!((a.target_system, a.target_component), (255, 190));
+    }
+
+    #[test]
+    fn resync_recovers_a_frame_swallowed_by_a_truncated_one() {
+        let good = encode_v2(header(9, 0), &hb());
+        let long = encode_v2(
+            header(9, 1),
+            &MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+                target_system: 1,
+                target_component: 1,
+                param_index: -1,
+                param_id: mavlink::types::CharArray::new(*b"ABCDEFGHIJKLMNOP"),
+            }),
+        );
+        let mut p = MavParser::new();
+        p.push(&long[..6]); // a truncated frame longer than the good one
+        p.push(&good);
+        // The good frame is inside what the truncated one still waits for.
+        assert!(drain(&mut p).is_empty());
+        let frames = p.resync();
+        assert_eq!(frames.len(), 1);
+        assert_eq!(frames[0].bytes, good);
+        assert_eq!(p.pending(), 0);
     }
 
     #[test]

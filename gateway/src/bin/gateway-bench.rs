@@ -1,0 +1,420 @@
+//! `gateway-bench`: figures for the README (issue 4 §5). Prints, does not assert.
+//!
+//! ```text
+//! gateway-bench latency   [--seconds 20]   frame sent to the gateway → its ATTITUDE datagram: p50/p99
+//! gateway-bench resources [--seconds 30]   CPU per second and RSS of the release binary, 50 Hz sim head, 3 clients
+//! gateway-bench routing   [--seconds 5]    UDP client → UDP client through the gateway and through MAVProxy
+//! ```
+//!
+//! `latency` and `routing` start the release `gateway` binary next to this one
+//! (`cargo build --release -p gateway --bins` first); `routing` also needs `mavproxy.py` on the
+//! PATH (pip MAVProxy) for the side-by-side figure.
+
+use std::net::{SocketAddr, UdpSocket};
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context as _, bail};
+use clap::{Parser, Subcommand};
+use gateway::head::Scenario;
+use gateway::head::sim::SimHead;
+use gateway::router::{MavParser, encode_v2};
+use links::frame::Frame;
+use mavlink::MavHeader;
+use mavlink::dialects::development::{HEARTBEAT_DATA, MavMessage, NAMED_VALUE_FLOAT_DATA};
+
+#[derive(Debug, Parser)]
+#[command(about = "Gateway benchmarks: latency, resources, routing throughput")]
+struct Args {
+    #[command(subcommand)]
+    what: What,
+}
+
+#[derive(Debug, Subcommand)]
+enum What {
+    /// Latency from a head frame's arrival to its ATTITUDE datagram.
+    Latency {
+        /// Measurement time, s.
+        #[arg(long, default_value_t = 20)]
+        seconds: u64,
+    },
+    /// CPU and memory of nominal running (embedded 50 Hz sim head, three UDP clients).
+    Resources {
+        /// Measurement time, s.
+        #[arg(long, default_value_t = 30)]
+        seconds: u64,
+    },
+    /// Routing throughput and latency between two UDP clients, gateway vs MAVProxy.
+    Routing {
+        /// Measurement time per router and load, s.
+        #[arg(long, default_value_t = 5)]
+        seconds: u64,
+    },
+}
+
+fn main() -> anyhow::Result<()> {
+    match Args::parse().what {
+        What::Latency { seconds } => latency(seconds),
+        What::Resources { seconds } => resources(seconds),
+        What::Routing { seconds } => routing(seconds),
+    }
+}
+
+fn release_bin(name: &str) -> anyhow::Result<PathBuf> {
+    let me = std::env::current_exe()?;
+    let path = me.with_file_name(name);
+    if !path.exists() {
+        bail!(
+            "{} not found: run cargo build --release -p gateway --bins",
+            path.display()
+        );
+    }
+    Ok(path)
+}
+
+fn free_udp_port() -> anyhow::Result<u16> {
+    Ok(UdpSocket::bind("127.0.0.1:0")?.local_addr()?.port())
+}
+
+struct Running(Child);
+
+impl Drop for Running {
+    fn drop(&mut self) {
+        // SIGINT would be kinder, but std has no portable signal; the gateway holds no state
+        // here that matters.
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn start_gateway(config: &str) -> anyhow::Result<Running> {
+    let dir = std::env::temp_dir().join(format!("gateway-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let path = dir.join(format!("{}.toml", free_udp_port()?));
+    std::fs::write(&path, config)?;
+    let child = Command::new(release_bin("gateway")?)
+        .arg("--config")
+        .arg(&path)
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .context("cannot start the gateway")?;
+    std::thread::sleep(Duration::from_millis(500));
+    Ok(Running(child))
+}
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let i = ((sorted.len() - 1) as f64 * p).round() as usize;
+    sorted[i]
+}
+
+fn latency(seconds: u64) -> anyhow::Result<()> {
+    let head_port = free_udp_port()?;
+    let gcs = UdpSocket::bind("127.0.0.1:0")?;
+    let gcs_port = gcs.local_addr()?.port();
+    let _gw = start_gateway(&format!(
+        "[head]\nlink = \"udp-listen:127.0.0.1:{head_port}\"\n\n\
+         [vehicle.streams]\nattitude_quaternion = 0.0\n\n\
+         [[mavlink.endpoints]]\nkind = \"udp-client\"\naddress = \"127.0.0.1:{gcs_port}\"\n"
+    ))?;
+    let head = UdpSocket::bind("127.0.0.1:0")?;
+    head.connect(("127.0.0.1", head_port))?;
+    gcs.set_read_timeout(Some(Duration::from_millis(2)))?;
+    let mut sim = SimHead::new(&Scenario::default())?;
+    let mut buf = [0u8; links::frame::MAX_FRAME_LEN];
+    let mut rx = [0u8; 65_536];
+    let mut samples = Vec::new();
+    let start = Instant::now();
+    let mut next = start;
+    let mut warm = 0;
+    while start.elapsed() < Duration::from_secs(seconds + 2) {
+        let c = sim.cycle();
+        let n = Frame::Uplink(c.uplink).encode(&mut buf)?;
+        // Drain what is left from the previous cycle.
+        while gcs.recv(&mut rx).is_ok() {}
+        let sent = Instant::now();
+        head.send(&buf[..n])?;
+        next += Duration::from_millis(20);
+        let mut got = None;
+        let mut parser = MavParser::new();
+        while Instant::now() < next && got.is_none() {
+            if let Ok(len) = gcs.recv(&mut rx) {
+                parser.push(&rx[..len]);
+                while let Some(f) = parser.next_frame() {
+                    if matches!(f.msg, MavMessage::ATTITUDE(_)) && got.is_none() {
+                        got = Some(sent.elapsed());
+                    }
+                }
+                parser.reset();
+            }
+        }
+        warm += 1;
+        if let Some(d) = got {
+            if warm > 100 {
+                samples.push(d.as_secs_f64() * 1e6);
+            }
+        }
+        if let Some(wait) = next.checked_duration_since(Instant::now()) {
+            std::thread::sleep(wait);
+        }
+    }
+    samples.sort_by(f64::total_cmp);
+    println!(
+        "latency frame sent -> ATTITUDE received (loopback UDP both ways), {} frames: p50 {:.0} us, p99 {:.0} us, max {:.0} us",
+        samples.len(),
+        percentile(&samples, 0.5),
+        percentile(&samples, 0.99),
+        samples.last().copied().unwrap_or(f64::NAN)
+    );
+    Ok(())
+}
+
+fn proc_cpu_s(pid: u32) -> anyhow::Result<f64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat"))?;
+    let after = stat.rsplit_once(')').map(|(_, r)| r).unwrap_or("");
+    let f: Vec<&str> = after.split_whitespace().collect();
+    // Fields 14 and 15 (utime, stime) are at 11 and 12 after the command name.
+    let ticks: f64 = f[11].parse::<f64>()? + f[12].parse::<f64>()?;
+    Ok(ticks / 100.0)
+}
+
+fn proc_rss_kb(pid: u32) -> anyhow::Result<u64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status"))?;
+    for line in status.lines() {
+        if let Some(v) = line.strip_prefix("VmRSS:") {
+            return Ok(v.trim().trim_end_matches("kB").trim().parse()?);
+        }
+    }
+    bail!("no VmRSS")
+}
+
+fn resources(seconds: u64) -> anyhow::Result<()> {
+    let clients: Vec<UdpSocket> = (0..3)
+        .map(|_| UdpSocket::bind("127.0.0.1:0"))
+        .collect::<Result<_, _>>()?;
+    let mut config = String::from("[head.sim]\n");
+    for c in &clients {
+        config += &format!(
+            "\n[[mavlink.endpoints]]\nkind = \"udp-client\"\naddress = \"{}\"\n",
+            c.local_addr()?
+        );
+    }
+    let gw = start_gateway(&config)?;
+    let pid = gw.0.id();
+    // Clients read everything in background threads, as a GCS would.
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let counts: Vec<_> = clients
+        .into_iter()
+        .map(|c| {
+            let stop = stop.clone();
+            std::thread::spawn(move || {
+                c.set_read_timeout(Some(Duration::from_millis(100))).ok();
+                let mut buf = [0u8; 65_536];
+                let mut n = 0u64;
+                while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                    if c.recv(&mut buf).is_ok() {
+                        n += 1;
+                    }
+                }
+                n
+            })
+        })
+        .collect();
+    std::thread::sleep(Duration::from_secs(3));
+    let cpu0 = proc_cpu_s(pid)?;
+    let t0 = Instant::now();
+    std::thread::sleep(Duration::from_secs(seconds));
+    let cpu1 = proc_cpu_s(pid)?;
+    let wall = t0.elapsed().as_secs_f64();
+    let rss = proc_rss_kb(pid)?;
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let received: Vec<u64> = counts.into_iter().map(|h| h.join().unwrap_or(0)).collect();
+    println!(
+        "resources over {wall:.0} s (embedded 50 Hz sim head + filter, 3 UDP clients): CPU {:.2} % of one core, RSS {:.1} MB; datagrams per client {:?}",
+        100.0 * (cpu1 - cpu0) / wall,
+        rss as f64 / 1024.0,
+        received
+    );
+    Ok(())
+}
+
+/// One routing measurement: A sends NAMED_VALUE_FLOAT at `rate` (0 = as fast as possible)
+/// to `a_to`, B listens on `b`; B first announces itself to `b_to` if given.
+fn measure_routing(
+    a: &UdpSocket,
+    a_to: SocketAddr,
+    b: &UdpSocket,
+    b_to: Option<SocketAddr>,
+    seconds: u64,
+    rate: u32,
+) -> anyhow::Result<(f64, f64, f64, u64, u64)> {
+    let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA::default());
+    let header = |sys: u8, seq: u8| MavHeader {
+        system_id: u32::from(sys),
+        component_id: 190,
+        sequence: seq,
+    };
+    // Announce both (servers learn peers from their first datagram).
+    for _ in 0..3 {
+        a.send_to(&encode_v2(header(200, 0), &hb), a_to)?;
+        if let Some(to) = b_to {
+            b.send_to(&encode_v2(header(201, 0), &hb), to)?;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    b.set_read_timeout(Some(Duration::from_millis(200)))?;
+    let mut buf = [0u8; 65_536];
+    while b.recv(&mut buf).is_ok() {}
+    let epoch = Instant::now();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let reader = {
+        let b = b.try_clone()?;
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            let mut parser = MavParser::new();
+            let mut lat = Vec::new();
+            let mut n = 0u64;
+            let mut buf = [0u8; 65_536];
+            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                if let Ok(len) = b.recv(&mut buf) {
+                    parser.push(&buf[..len]);
+                    while let Some(f) = parser.next_frame() {
+                        if let MavMessage::NAMED_VALUE_FLOAT(v) = f.msg {
+                            if f.header.system_id == 200 {
+                                n += 1;
+                                let now = epoch.elapsed().as_micros() as u64;
+                                lat.push(now.saturating_sub(u64::from(v.time_boot_ms)) as f64);
+                            }
+                        }
+                    }
+                }
+            }
+            (n, lat)
+        })
+    };
+    let start = Instant::now();
+    let mut sent = 0u64;
+    let period = if rate > 0 {
+        Duration::from_secs_f64(1.0 / f64::from(rate))
+    } else {
+        Duration::ZERO
+    };
+    let mut next = Instant::now();
+    while start.elapsed() < Duration::from_secs(seconds) {
+        // µs since the epoch in time_boot_ms: wraps after 71 minutes, far beyond a run.
+        let t = epoch.elapsed().as_micros() as u32;
+        let msg = MavMessage::NAMED_VALUE_FLOAT(NAMED_VALUE_FLOAT_DATA {
+            time_boot_ms: t,
+            value: sent as f32,
+            name: mavlink::types::CharArray::new(*b"bench\0\0\0\0\0"),
+        });
+        a.send_to(&encode_v2(header(200, sent as u8), &msg), a_to)?;
+        sent += 1;
+        if rate > 0 {
+            next += period;
+            if let Some(w) = next.checked_duration_since(Instant::now()) {
+                std::thread::sleep(w);
+            }
+        } else if sent % 64 == 0 {
+            // Yield so the router and the reader get the CPU on a small machine.
+            std::thread::yield_now();
+        }
+    }
+    let elapsed = start.elapsed().as_secs_f64();
+    std::thread::sleep(Duration::from_millis(500));
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let (received, mut lat) = reader
+        .join()
+        .map_err(|_| anyhow::anyhow!("reader panicked"))?;
+    lat.sort_by(f64::total_cmp);
+    Ok((
+        received as f64 / elapsed,
+        percentile(&lat, 0.5),
+        percentile(&lat, 0.99),
+        sent,
+        received,
+    ))
+}
+
+fn routing(seconds: u64) -> anyhow::Result<()> {
+    let a = UdpSocket::bind("127.0.0.1:0")?;
+    let b = UdpSocket::bind("127.0.0.1:0")?;
+    let mut rows = Vec::new();
+
+    // The gateway: A and B are both peers of its UDP server.
+    let port = free_udp_port()?;
+    let server: SocketAddr = format!("127.0.0.1:{port}").parse()?;
+    {
+        let _gw = start_gateway(&format!(
+            "[head.sim]\n\n[vehicle.streams]\nattitude = 0.0\nattitude_quaternion = 0.0\ngps_raw_int = 0.0\nglobal_position_int = 0.0\nrc_channels = 0.0\nservo_output_raw = 0.0\nactuator_output_status = 0.0\nscaled_imu = 0.0\nraw_imu = 0.0\nscaled_pressure = 0.0\nvfr_hud = 0.0\nsys_status = 0.0\nsystem_time = 0.0\nhome_position = 0.0\nextended_sys_state = 0.0\nmission_current = 0.0\n\n\
+             [mavlink]\nqueue_len = 1024\n\n[[mavlink.endpoints]]\nkind = \"udp-server\"\nbind = \"{server}\"\n"
+        ))?;
+        for rate in [1000, 0] {
+            let r = measure_routing(&a, server, &b, Some(server), seconds, rate)?;
+            rows.push(("gateway", rate, r));
+        }
+    }
+
+    // MAVProxy: A is its master (udpin), B one of its outputs.
+    let mp_port = free_udp_port()?;
+    let master: SocketAddr = format!("127.0.0.1:{mp_port}").parse()?;
+    let mp = Command::new("mavproxy.py")
+        .args([
+            "--master",
+            &format!("udpin:{master}"),
+            "--out",
+            &format!("udpout:{}", b.local_addr()?),
+            "--daemon",
+            "--non-interactive",
+            "--nowait",
+        ])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn();
+    match mp {
+        Ok(child) => {
+            let _mp = Running(child);
+            std::thread::sleep(Duration::from_secs(4));
+            for rate in [1000, 0] {
+                let r = measure_routing(&a, master, &b, None, seconds, rate)?;
+                rows.push(("MAVProxy", rate, r));
+            }
+        }
+        Err(e) => println!("MAVProxy not run ({e}); pip install MAVProxy for the comparison"),
+    }
+
+    println!("routing UDP client A -> UDP client B, NAMED_VALUE_FLOAT, {seconds} s per row:");
+    println!(
+        "{:<9} {:>9} {:>12} {:>10} {:>10} {:>10} {:>10}",
+        "router", "offered", "delivered/s", "p50 us", "p99 us", "sent", "received"
+    );
+    for (name, rate, (mps, p50, p99, sent, received)) in &rows {
+        let offered = if *rate == 0 {
+            "max".to_string()
+        } else {
+            format!("{rate}/s")
+        };
+        println!(
+            "{name:<9} {offered:>9} {mps:>12.0} {p50:>10.0} {p99:>10.0} {sent:>10} {received:>10}"
+        );
+    }
+    let best = |who: &str| {
+        rows.iter()
+            .filter(|r| r.0 == who && r.1 == 0)
+            .map(|r| r.2.0)
+            .next()
+    };
+    if let (Some(g), Some(m)) = (best("gateway"), best("MAVProxy")) {
+        println!(
+            "throughput ratio gateway / MAVProxy at max load: {:.1}",
+            g / m
+        );
+    }
+    Ok(())
+}
