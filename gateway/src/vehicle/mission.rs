@@ -61,6 +61,23 @@ impl MissionKind {
         self as usize
     }
 
+    /// Whether an item with `command` belongs in this list: fence lists take the fence
+    /// commands, rally lists rally points, missions anything.
+    pub fn accepts(self, command: MavCmd) -> bool {
+        match self {
+            MissionKind::Mission => true,
+            MissionKind::Fence => matches!(
+                command,
+                MavCmd::MAV_CMD_NAV_FENCE_RETURN_POINT
+                    | MavCmd::MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
+                    | MavCmd::MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION
+                    | MavCmd::MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION
+                    | MavCmd::MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION
+            ),
+            MissionKind::Rally => command == MavCmd::MAV_CMD_NAV_RALLY_POINT,
+        }
+    }
+
     fn word(self) -> &'static str {
         match self {
             MissionKind::Mission => "mission",
@@ -257,6 +274,33 @@ impl Missions {
     /// The current mission item.
     pub fn current(&self) -> u16 {
         self.current
+    }
+
+    /// Make `seq` the current mission item; `false` (and no change) if there is no such item.
+    pub fn set_current(&mut self, seq: u16) -> bool {
+        let ok = usize::from(seq) < self.lists[MissionKind::Mission.index()].len();
+        if ok {
+            self.current = seq;
+        }
+        ok
+    }
+
+    /// MISSION_CURRENT as of now.
+    pub fn mission_current(&self) -> MavMessage {
+        let len = self.lists[MissionKind::Mission.index()].len();
+        MavMessage::MISSION_CURRENT(dialect::MISSION_CURRENT_DATA {
+            seq: self.current,
+            total: len.min(usize::from(u16::MAX)) as u16,
+            mission_state: if len == 0 {
+                dialect::MissionState::MISSION_STATE_NO_MISSION
+            } else {
+                dialect::MissionState::MISSION_STATE_NOT_STARTED
+            },
+            mission_mode: 0,
+            mission_id: 0,
+            fence_id: 0,
+            rally_points_id: 0,
+        })
     }
 
     /// When the upload in progress (if any) next needs attention, µs (`u64::MAX` if none).
@@ -513,10 +557,8 @@ impl Missions {
                 });
             }
             MavMessage::MISSION_SET_CURRENT(s) => {
-                let len = self.lists[MissionKind::Mission.index()].len();
-                if usize::from(s.seq) < len {
-                    self.current = s.seq;
-                } else {
+                if !self.set_current(s.seq) {
+                    let len = self.lists[MissionKind::Mission.index()].len();
                     out.push(Outgoing {
                         dest: reply,
                         msg: super::telemetry::statustext(
@@ -528,19 +570,7 @@ impl Missions {
                 // The spec: MISSION_CURRENT follows whether or not the item changed.
                 out.push(Outgoing {
                     dest: Dest::All,
-                    msg: MavMessage::MISSION_CURRENT(dialect::MISSION_CURRENT_DATA {
-                        seq: self.current,
-                        total: len.min(usize::from(u16::MAX)) as u16,
-                        mission_state: if len == 0 {
-                            dialect::MissionState::MISSION_STATE_NO_MISSION
-                        } else {
-                            dialect::MissionState::MISSION_STATE_NOT_STARTED
-                        },
-                        mission_mode: 0,
-                        mission_id: 0,
-                        fence_id: 0,
-                        rally_points_id: 0,
-                    }),
+                    msg: self.mission_current(),
                 });
             }
             MavMessage::MISSION_ACK(a) => {
@@ -581,6 +611,21 @@ impl Missions {
             return;
         }
         let expected = up.items.len() as u16;
+        if seq == expected && !up.kind.accepts(item.command) {
+            // A fence list holds fence commands, a rally list rally points: refuse the
+            // upload (the spec's MAV_MISSION_UNSUPPORTED) rather than store nonsense.
+            let kind = up.kind;
+            self.upload = None;
+            out.push(Outgoing {
+                dest: Dest::Only(from),
+                msg: ack(
+                    partner,
+                    kind.to_mav(),
+                    MavMissionResult::MAV_MISSION_UNSUPPORTED,
+                ),
+            });
+            return;
+        }
         if seq == expected {
             up.items.push(item);
             up.retries_left = self.retries;

@@ -12,6 +12,26 @@
 //! - [`params`]: the REAL32 parameter table and its file.
 //! - [`commands`]: COMMAND_LONG / COMMAND_INT → COMMAND_ACK (+ replies).
 //! - [`mission`]: the mission protocol for mission, fence and rally items, and their file.
+//!
+//! # Use
+//! The app calls [`Vehicle::endpoint_added`] / [`Vehicle::endpoint_removed`] as clients come
+//! and go, [`Vehicle::update_state`] and then [`Vehicle::poll`] for every head frame (the
+//! head-driven streams leave right then), [`Vehicle::handle_message`] for every message the
+//! router finds addressed to the vehicle, and [`Vehicle::poll`] again at
+//! [`Vehicle::next_poll_us`] for the clock-driven messages (heartbeat, SYS_STATUS, …).
+//!
+//! ```
+//! use gateway::vehicle::{Dest, EndpointId, Vehicle, VehicleConfig};
+//! use mavlink::dialects::development::MavMessage;
+//!
+//! let mut vehicle = Vehicle::new(VehicleConfig::default())?;
+//! vehicle.endpoint_added(EndpointId(1), 0);
+//! let mut out = Vec::new();
+//! vehicle.poll(0, &mut out);
+//! assert!(out.iter().any(|o| o.dest == Dest::All && matches!(o.msg, MavMessage::HEARTBEAT(_))));
+//! assert_eq!(vehicle.next_poll_us(), 1_000_000);
+//! # Ok::<(), gateway::vehicle::VehicleError>(())
+//! ```
 
 // Clients still send the legacy messages (REQUEST_DATA_STREAM, PING, SET_MODE, MISSION_ITEM,
 // MISSION_REQUEST, MISSION_SET_CURRENT, GET_HOME_POSITION…): answering them is the point.
@@ -106,6 +126,14 @@ pub enum VehicleError {
         /// The configured component id.
         component_id: u8,
     },
+    /// A configured stream rate is not a number in 0–50 Hz.
+    #[error("vehicle.streams.{key} = {hz}: expected a rate in Hz from 0 (off) to 50")]
+    InvalidRate {
+        /// The stream's key in `[vehicle.streams]`.
+        key: &'static str,
+        /// The configured value.
+        hz: f32,
+    },
     /// The parameter file is unreadable or corrupt.
     #[error(transparent)]
     Params(#[from] params::ParamsError),
@@ -173,6 +201,31 @@ pub struct Vehicle {
     /// Texts raised outside `poll` (e.g. by `update_state`), sent on the next poll.
     pending_text: Vec<(dialect::MavSeverity, String)>,
     next_poll_us: u64,
+    /// A head frame arrived since the last poll.
+    fresh_state: bool,
+    /// Parameter values the streams use, looked up once per change rather than per message.
+    derived: Derived,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Derived {
+    batt_v_empty: f32,
+    batt_v_full: f32,
+    throttle_channel: usize,
+    throttle_range_us: (f32, f32),
+}
+
+impl Derived {
+    fn from_params(p: &params::Params) -> Self {
+        let throttle_channel = p.value(params::THR_CHAN).unwrap_or(3.0) as usize;
+        let (lo, hi) = params::actuator_range_names(throttle_channel);
+        Derived {
+            batt_v_empty: p.value(params::BATT_V_EMPTY).unwrap_or(0.0),
+            batt_v_full: p.value(params::BATT_V_FULL).unwrap_or(0.0),
+            throttle_channel,
+            throttle_range_us: (p.value(lo).unwrap_or(1000.0), p.value(hi).unwrap_or(2000.0)),
+        }
+    }
 }
 
 impl std::fmt::Debug for Vehicle {
@@ -190,6 +243,7 @@ impl Vehicle {
     ///
     /// # Errors
     /// [`VehicleError::InvalidIds`] for system id 0/255 or component id 0;
+    /// [`VehicleError::InvalidRate`] for a configured stream rate outside 0–50 Hz;
     /// [`VehicleError::Params`] / [`VehicleError::Mission`] for an unreadable or corrupt file
     /// (naming the file and the line).
     pub fn new(config: VehicleConfig) -> Result<Self, VehicleError> {
@@ -198,6 +252,15 @@ impl Vehicle {
                 system_id: config.system_id,
                 component_id: config.component_id,
             });
+        }
+        for id in StreamId::ALL {
+            let hz = config.stream_rates_hz.get(id);
+            if !(0.0..=streams::MAX_RATE_HZ).contains(&hz) {
+                return Err(VehicleError::InvalidRate {
+                    key: id.config_key(),
+                    hz,
+                });
+            }
         }
         let params = params::Params::load(
             params::table(&config.stream_rates_hz),
@@ -215,6 +278,7 @@ impl Vehicle {
             config.mission_retries,
         )?;
         Ok(Vehicle {
+            derived: Derived::from_params(&params),
             config,
             params,
             rates,
@@ -226,6 +290,7 @@ impl Vehicle {
             missions,
             pending_text: Vec::with_capacity(8),
             next_poll_us: 0,
+            fresh_state: false,
         })
     }
 
@@ -237,6 +302,12 @@ impl Vehicle {
     /// The parameter store.
     pub fn params(&self) -> &params::Params {
         &self.params
+    }
+
+    /// The attitude filter settings the `ATT_*` parameters describe (for the head side at
+    /// start-up; see [`params::filter_settings`]).
+    pub fn filter_settings(&self) -> estimator::filters::FilterSettings {
+        params::filter_settings(&self.params)
     }
 
     /// The effective default stream rates, Hz.
@@ -416,7 +487,9 @@ impl Vehicle {
         self.next_poll_us = self.next_poll_us.min(self.missions.next_deadline_us());
     }
 
-    /// Take in the latest snapshot of the aircraft.
+    /// Take in the latest snapshot of the aircraft (once per head frame). The head-driven
+    /// streams that are due go out on the next [`Vehicle::poll`], which the caller should
+    /// make right away ([`Vehicle::next_poll_us`] is 0 after this).
     pub fn update_state(&mut self, state: &VehicleState) {
         if self.home.is_none()
             && matches!(
@@ -433,9 +506,14 @@ impl Vehicle {
                 ),
             ));
             self.home = Some(home);
+            // Send the text on the very next poll.
+            self.next_poll_us = 0;
         }
         self.head_link_up = state.link.connected;
         self.state = Some(*state);
+        // Head-driven streams go out on the next poll (the app polls right after this).
+        self.fresh_state = true;
+        self.next_poll_us = 0;
     }
 
     /// Announce a head-side event to every endpoint (STATUSTEXT).
@@ -461,8 +539,11 @@ impl Vehicle {
     /// Send what is due at `now_us`: heartbeats (1 Hz), every stream per endpoint, pending
     /// texts, and mission upload retries.
     pub fn poll(&mut self, now_us: u64, out: &mut Vec<Outgoing>) {
-        for (severity, text) in std::mem::take(&mut self.pending_text) {
-            out.push(self.statustext_to(Dest::All, severity, &text));
+        for (severity, text) in self.pending_text.drain(..) {
+            out.push(Outgoing {
+                dest: Dest::All,
+                msg: telemetry::statustext(severity, &text),
+            });
         }
         self.missions.poll(now_us, out);
 
@@ -482,11 +563,15 @@ impl Vehicle {
                 now_us,
             );
         }
-        // Streams.
+        // Streams: head-driven ones only when a frame came in since the last poll.
+        let fresh = std::mem::take(&mut self.fresh_state);
         for id in StreamId::ALL {
+            if id.follows_head() && !fresh {
+                continue;
+            }
             let mut due_count = 0;
             for ep in self.endpoints.values() {
-                due_count += usize::from(ep.schedule.is_due(id, now_us));
+                due_count += usize::from(ep.schedule.is_due(id, &self.rates, now_us));
             }
             if due_count == 0 {
                 continue;
@@ -512,7 +597,10 @@ impl Vehicle {
             .endpoints
             .values()
             .map(|e| e.schedule.next_due())
-            .fold(self.missions.next_deadline_us(), u64::min);
+            .fold(self.missions.next_deadline_us(), u64::min)
+            // Never further than a second ahead (no endpoints: nothing scheduled), so the
+            // caller's timer stays in range.
+            .min(now_us.saturating_add(streams::HEARTBEAT_INTERVAL_US));
         if !self.pending_text.is_empty() {
             self.next_poll_us = now_us;
         }
@@ -548,7 +636,8 @@ impl Vehicle {
         }
     }
 
-    /// When [`Vehicle::poll`] next has something to send, µs.
+    /// When [`Vehicle::poll`] next has something to send, µs: at most a second after the
+    /// last poll, 0 (= now) after [`Vehicle::update_state`] or a new endpoint.
     pub fn next_poll_us(&self) -> u64 {
         self.next_poll_us
     }
@@ -596,18 +685,12 @@ impl Vehicle {
             state: self.state.as_ref(),
             home: self.home.as_ref(),
             armed: self.armed,
+            head_link_up: self.head_link_up,
             now_us,
-            batt_v_empty: self.params.value(params::BATT_V_EMPTY).unwrap_or(0.0),
-            batt_v_full: self.params.value(params::BATT_V_FULL).unwrap_or(0.0),
-            throttle_channel: self.params.value(params::THR_CHAN).unwrap_or(3.0) as usize,
-            throttle_range_us: {
-                let ch = self.params.value(params::THR_CHAN).unwrap_or(3.0) as usize;
-                let (lo, hi) = params::actuator_range_names(ch);
-                (
-                    self.params.value(lo).unwrap_or(1000.0),
-                    self.params.value(hi).unwrap_or(2000.0),
-                )
-            },
+            batt_v_empty: self.derived.batt_v_empty,
+            batt_v_full: self.derived.batt_v_full,
+            throttle_channel: self.derived.throttle_channel,
+            throttle_range_us: self.derived.throttle_range_us,
             mission_current: self.missions.current(),
             mission_count: self.missions.items(mission::MissionKind::Mission).len() as u16,
         };
@@ -647,6 +730,7 @@ impl Vehicle {
         let name = param_name(&s.param_id);
         match self.params.set(name, s.param_value) {
             Ok(index) => {
+                self.derived = Derived::from_params(&self.params);
                 if let Some(id) = StreamId::ALL.into_iter().find(|id| id.param_name() == name) {
                     self.rates.set(id, s.param_value);
                     for ep in self.endpoints.values_mut() {
@@ -719,4 +803,59 @@ impl Vehicle {
 /// A parameter name from a 16-byte MAVLink id (NUL-terminated unless 16 long).
 fn param_name(id: &mavlink::types::CharArray<16>) -> &str {
     id.to_str().unwrap_or("")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn config_from_toml_keeps_defaults_and_rejects_unknown_keys() {
+        let c: VehicleConfig = toml::from_str(
+            "system_id = 3\nparams_path = \"/tmp/p.params\"\n[streams]\nattitude = 25.0\n",
+        )
+        .unwrap();
+        assert_eq!(c.system_id, 3);
+        assert_eq!(c.component_id, 1);
+        assert_eq!(c.stream_rates_hz.attitude, 25.0);
+        assert_eq!(c.stream_rates_hz.gps_raw_int, 5.0);
+        assert_eq!(
+            c.params_path.as_deref(),
+            Some(std::path::Path::new("/tmp/p.params"))
+        );
+        let err = toml::from_str::<VehicleConfig>("[streams]\nattitud = 1.0\n").unwrap_err();
+        assert!(err.to_string().contains("attitud"), "{err}");
+    }
+
+    #[test]
+    fn bad_stream_rates_name_their_key() {
+        for hz in [-1.0, 51.0, f32::NAN] {
+            let mut config = VehicleConfig::default();
+            config.stream_rates_hz.vfr_hud = hz;
+            let err = Vehicle::new(config).unwrap_err();
+            assert!(matches!(
+                err,
+                VehicleError::InvalidRate { key: "vfr_hud", .. }
+            ));
+            assert!(err.to_string().contains("vehicle.streams.vfr_hud"), "{err}");
+        }
+        // Every key is the serde name.
+        for id in StreamId::ALL {
+            let text = format!("[streams]\n{} = 2.5\n", id.config_key());
+            let c: VehicleConfig = toml::from_str(&text).unwrap();
+            assert_eq!(c.stream_rates_hz.get(id), 2.5, "{id:?}");
+        }
+    }
+
+    #[test]
+    fn stream_groups_cover_every_stream() {
+        for id in StreamId::ALL {
+            let in_group = [1u8, 2, 3, 6, 10, 11, 12]
+                .iter()
+                .any(|&g| StreamId::group(g).contains(&id));
+            assert!(in_group, "{id:?} is in no REQUEST_DATA_STREAM group");
+            assert_eq!(StreamId::from_message_id(id.message_id()), Some(id));
+            assert_eq!(StreamId::ALL[id.index()], id);
+        }
+    }
 }

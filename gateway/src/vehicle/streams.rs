@@ -5,6 +5,11 @@
 //! `REQUEST_DATA_STREAM` (ArduPilot's per-link rates: one client asking for 4 Hz does not
 //! slow another). Due times lie on a grid of multiples of the interval, so endpoints at the
 //! same rate fall due together and share one [`super::Dest::All`] message.
+//!
+//! Streams of head data ([`StreamId::follows_head`]) are sent from the poll right after a
+//! head frame, when due, so ATTITUDE leaves with the frame it reports instead of waiting for
+//! a clock tick; the others (SYS_STATUS, SYSTEM_TIME, HOME_POSITION, EXTENDED_SYS_STATE,
+//! MISSION_CURRENT) and the heartbeat run on the clock and keep going without the head.
 
 use serde::Deserialize;
 
@@ -74,6 +79,19 @@ impl StreamId {
         self as usize
     }
 
+    /// Whether this stream reports head data: it is sent when a head frame arrives (and is
+    /// due), so its message leaves right after the frame; the others run on the clock.
+    pub fn follows_head(self) -> bool {
+        !matches!(
+            self,
+            StreamId::SysStatus
+                | StreamId::SystemTime
+                | StreamId::HomePosition
+                | StreamId::ExtendedSysState
+                | StreamId::MissionCurrent
+        )
+    }
+
     /// The MAVLink message id this stream sends.
     pub fn message_id(self) -> u32 {
         match self {
@@ -101,6 +119,28 @@ impl StreamId {
         Self::ALL.into_iter().find(|s| s.message_id() == id)
     }
 
+    /// The key of this stream's rate in [`StreamRates`] (and the config's `[vehicle.streams]`).
+    pub fn config_key(self) -> &'static str {
+        match self {
+            StreamId::Attitude => "attitude",
+            StreamId::AttitudeQuaternion => "attitude_quaternion",
+            StreamId::GpsRawInt => "gps_raw_int",
+            StreamId::GlobalPositionInt => "global_position_int",
+            StreamId::RcChannels => "rc_channels",
+            StreamId::ServoOutputRaw => "servo_output_raw",
+            StreamId::ActuatorOutputStatus => "actuator_output_status",
+            StreamId::ScaledImu => "scaled_imu",
+            StreamId::RawImu => "raw_imu",
+            StreamId::ScaledPressure => "scaled_pressure",
+            StreamId::VfrHud => "vfr_hud",
+            StreamId::SysStatus => "sys_status",
+            StreamId::SystemTime => "system_time",
+            StreamId::HomePosition => "home_position",
+            StreamId::ExtendedSysState => "extended_sys_state",
+            StreamId::MissionCurrent => "mission_current",
+        }
+    }
+
     /// The parameter holding this stream's default rate, Hz (≤ 16 characters).
     pub fn param_name(self) -> &'static str {
         match self {
@@ -125,6 +165,14 @@ impl StreamId {
 
     /// The streams of ArduPilot's `REQUEST_DATA_STREAM` group `stream_id`
     /// (`MAV_DATA_STREAM_*`; 0 = all). Unknown groups have no streams.
+    ///
+    /// As ArduPilot's `STREAM_*_msgs` tables group them (RAW_SENSORS: RAW_IMU,
+    /// SCALED_PRESSURE; EXTENDED_STATUS: SYS_STATUS, MISSION_CURRENT, GPS_RAW_INT;
+    /// RC_CHANNELS: SERVO_OUTPUT_RAW, RC_CHANNELS; POSITION: GLOBAL_POSITION_INT; EXTRA1:
+    /// ATTITUDE; EXTRA2: VFR_HUD; EXTRA3: SYSTEM_TIME); the messages ArduPilot does not
+    /// stream join their nearest group (SCALED_IMU with RAW_IMU, EXTENDED_SYS_STATE with
+    /// SYS_STATUS, ACTUATOR_OUTPUT_STATUS with SERVO_OUTPUT_RAW, ATTITUDE_QUATERNION with
+    /// ATTITUDE, HOME_POSITION in EXTRA3).
     pub fn group(stream_id: u8) -> &'static [StreamId] {
         match stream_id {
             0 => &StreamId::ALL,
@@ -137,25 +185,24 @@ impl StreamId {
             // EXTENDED_STATUS
             2 => &[
                 StreamId::SysStatus,
-                StreamId::GpsRawInt,
                 StreamId::MissionCurrent,
-                StreamId::SystemTime,
+                StreamId::GpsRawInt,
                 StreamId::ExtendedSysState,
             ],
             // RC_CHANNELS
             3 => &[
-                StreamId::RcChannels,
                 StreamId::ServoOutputRaw,
+                StreamId::RcChannels,
                 StreamId::ActuatorOutputStatus,
             ],
             // POSITION
             6 => &[StreamId::GlobalPositionInt],
             // EXTRA1
-            10 => &[StreamId::Attitude],
+            10 => &[StreamId::Attitude, StreamId::AttitudeQuaternion],
             // EXTRA2
             11 => &[StreamId::VfrHud],
             // EXTRA3
-            12 => &[StreamId::AttitudeQuaternion, StreamId::HomePosition],
+            12 => &[StreamId::SystemTime, StreamId::HomePosition],
             _ => &[],
         }
     }
@@ -362,26 +409,33 @@ impl EndpointSchedule {
     }
 
     /// Whether `id` is due at `now_us`; if so, advance it to its next grid point.
+    ///
+    /// Head-driven streams ([`StreamId::follows_head`]) are checked when a frame arrives,
+    /// and frames jitter around the grid: such a stream counts as due up to
+    /// [`HEAD_SLACK_US`] (at most half its interval) early, and its next due time is
+    /// counted from there, so it neither skips a frame that came a little early nor goes
+    /// out twice for two frames either side of a grid point.
     pub fn take_due(&mut self, id: StreamId, defaults: &StreamRates, now_us: u64) -> bool {
         let i = id.index();
-        if now_us < self.next_due_us[i] {
+        let Some(interval) = self.interval_for(id, defaults) else {
+            self.next_due_us[i] = u64::MAX;
+            return false;
+        };
+        let t = now_us + slack_us(id, interval);
+        if t < self.next_due_us[i] {
             return false;
         }
-        match self.interval_for(id, defaults) {
-            Some(interval) => {
-                self.next_due_us[i] = next_on_grid(now_us, interval);
-                true
-            }
-            None => {
-                self.next_due_us[i] = u64::MAX;
-                false
-            }
-        }
+        self.next_due_us[i] = next_on_grid(t, interval);
+        true
     }
 
-    /// Whether `id` is due at `now_us` (without advancing it).
-    pub fn is_due(&self, id: StreamId, now_us: u64) -> bool {
-        now_us >= self.next_due_us[id.index()]
+    /// Whether `id` is due at `now_us` (without advancing it; same rule as
+    /// [`EndpointSchedule::take_due`]).
+    pub fn is_due(&self, id: StreamId, defaults: &StreamRates, now_us: u64) -> bool {
+        match self.interval_for(id, defaults) {
+            Some(interval) => now_us + slack_us(id, interval) >= self.next_due_us[id.index()],
+            None => false,
+        }
     }
 
     /// Whether the heartbeat is due at `now_us` (without advancing it).
@@ -399,12 +453,25 @@ impl EndpointSchedule {
         }
     }
 
-    /// The earliest time anything of this endpoint falls due, µs.
+    /// The earliest time anything clock-driven of this endpoint falls due, µs (head-driven
+    /// streams wait for the next frame instead).
     pub fn next_due(&self) -> u64 {
-        self.next_due_us
+        StreamId::ALL
             .iter()
-            .copied()
+            .filter(|id| !id.follows_head())
+            .map(|id| self.next_due_us[id.index()])
             .fold(self.next_heartbeat_us, u64::min)
+    }
+}
+
+/// How early a head-driven stream may go out: half a head frame (50 Hz).
+pub const HEAD_SLACK_US: u64 = 10_000;
+
+fn slack_us(id: StreamId, interval_us: u64) -> u64 {
+    if id.follows_head() {
+        HEAD_SLACK_US.min(interval_us / 2)
+    } else {
+        0
     }
 }
 
