@@ -19,8 +19,15 @@
 //! - [`head`]: the head side: [`head::spawn`] starts the simulated or real head link and
 //!   returns a [`head::HeadHandle`] (state, requests, events); scenarios for the simulated head.
 //! - [`adapter`]: frames → estimator samples → filter → [`state::VehicleState`].
+//! - [`config`]: the typed TOML configuration ([`config::Config`]), validated at start-up.
+//! - [`router`]: MAVLink endpoints (UDP client/server, TCP client/server, serial) and routing
+//!   with mavlink-router semantics.
+//! - [`app`]: [`app::run`] wires head, vehicle and router together until shutdown.
 
 pub mod adapter;
+pub mod app;
+pub mod config;
 pub mod head;
+pub mod router;
 pub mod state;
 pub mod vehicle;
