@@ -51,8 +51,10 @@ fn main() -> anyhow::Result<()> {
     }
     init_tracing(&config.logging.level)?;
 
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
+    // One thread does it all: every task is small and never blocks (SPI transfers run on
+    // the blocking pool), and a single thread saves the cross-thread wake-ups that cost
+    // more CPU than the work itself at 50 Hz (measured with gateway-bench resources).
+    let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
         .context("cannot start the tokio runtime")?;

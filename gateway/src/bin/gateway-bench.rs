@@ -39,7 +39,8 @@ enum What {
         #[arg(long, default_value_t = 20)]
         seconds: u64,
     },
-    /// CPU and memory of nominal running (embedded 50 Hz sim head, three UDP clients).
+    /// CPU and memory of nominal running (50 Hz head embedded, then external; three UDP
+    /// clients).
     Resources {
         /// Measurement time, s.
         #[arg(long, default_value_t = 30)]
@@ -194,10 +195,30 @@ fn proc_rss_kb(pid: u32) -> anyhow::Result<u64> {
 }
 
 fn resources(seconds: u64) -> anyhow::Result<()> {
+    resources_with(seconds, HeadKind::Embedded)?;
+    resources_with(seconds, HeadKind::External)
+}
+
+/// Where the 50 Hz head runs during a resources measurement.
+#[derive(Clone, Copy, PartialEq)]
+enum HeadKind {
+    /// Inside the gateway process (the simulated aircraft, its sensors and its own filter
+    /// are counted in the gateway's CPU).
+    Embedded,
+    /// In a separate `sensorhead-sim` process, sending frames over loopback UDP as a real
+    /// head on a serial or network link would: only the gateway's own work is counted.
+    External,
+}
+
+fn resources_with(seconds: u64, head: HeadKind) -> anyhow::Result<()> {
     let clients: Vec<UdpSocket> = (0..3)
         .map(|_| UdpSocket::bind("127.0.0.1:0"))
         .collect::<Result<_, _>>()?;
-    let mut config = String::from("[head.sim]\n");
+    let head_port = free_udp_port()?;
+    let mut config = match head {
+        HeadKind::Embedded => String::from("[head.sim]\n"),
+        HeadKind::External => format!("[head]\nlink = \"udp-listen:127.0.0.1:{head_port}\"\n"),
+    };
     for c in &clients {
         config += &format!(
             "\n[[mavlink.endpoints]]\nkind = \"udp-client\"\naddress = \"{}\"\n",
@@ -205,6 +226,19 @@ fn resources(seconds: u64) -> anyhow::Result<()> {
         );
     }
     let gw = start_gateway(&config)?;
+    let _head = match head {
+        HeadKind::Embedded => None,
+        HeadKind::External => Some(Running(
+            Command::new(release_bin("sensorhead-sim")?)
+                .arg("--endpoint")
+                .arg(format!("udp:127.0.0.1:{head_port}"))
+                .env("RUST_LOG", "warn")
+                .stdout(Stdio::null())
+                .stderr(Stdio::inherit())
+                .spawn()
+                .context("cannot start sensorhead-sim")?,
+        )),
+    };
     let pid = gw.0.id();
     // Clients read everything in background threads, as a GCS would.
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
@@ -234,8 +268,12 @@ fn resources(seconds: u64) -> anyhow::Result<()> {
     let rss = proc_rss_kb(pid)?;
     stop.store(true, std::sync::atomic::Ordering::Relaxed);
     let received: Vec<u64> = counts.into_iter().map(|h| h.join().unwrap_or(0)).collect();
+    let what = match head {
+        HeadKind::Embedded => "embedded 50 Hz sim head + its filter, in the gateway process",
+        HeadKind::External => "50 Hz head in a separate sensorhead-sim process, over UDP",
+    };
     println!(
-        "resources over {wall:.0} s (embedded 50 Hz sim head + filter, 3 UDP clients): CPU {:.2} % of one core, RSS {:.1} MB; datagrams per client {:?}",
+        "resources over {wall:.0} s ({what}; 3 UDP clients): gateway CPU {:.2} % of one core, RSS {:.1} MB; datagrams per client {:?}",
         100.0 * (cpu1 - cpu0) / wall,
         rss as f64 / 1024.0,
         received
