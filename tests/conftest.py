@@ -18,7 +18,8 @@ os.environ.setdefault("MAVLINK20", "1")  # pymavlink sends MAVLink 2 (must prece
 from pymavlink import mavutil  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
-RELEASE = ROOT / "target" / "release"
+# Where cargo puts the binaries: CARGO_TARGET_DIR if set (relative to the repo), else target/.
+RELEASE = (ROOT / os.environ.get("CARGO_TARGET_DIR", "target")).resolve() / "release"
 
 
 @pytest.fixture(scope="session")
