@@ -143,9 +143,10 @@ fn gateway_attitude_tracks_the_simulated_truth_through_flight_3() {
             expected[k]
         );
     }
-    // And absolutely: every angle within a few degrees (the estimator README's flight-3 table
-    // gives 2.2 / 2.8 / 1.3° for this filter), for the gateway's estimate and the head's own.
-    assert!(rms.iter().all(|&e| e < 4.0), "{rms:?}");
+    // And absolutely: the gateway's default filter (robust, estimator/ROBUST.md: ≈1.3° on
+    // every angle of flight 3) within 2.5°, the head's own mEKF-7s (estimator README: 1.6 /
+    // 2.1 / 1.3°) within 4°.
+    assert!(rms.iter().all(|&e| e < 2.5), "{rms:?}");
     assert!(head_rms.iter().all(|&e| e < 4.0), "{head_rms:?}");
 }
 

@@ -99,9 +99,10 @@ pub struct AttitudeConfig {
     pub declination_deg: Option<f64>,
 }
 
-/// The filter the gateway runs by default: the best of the thesis's filters (Tables 4.7/4.8),
-/// the mEKF-7s with the process noise tuned by innovation whiteness.
-pub const DEFAULT_FILTER: &str = "mekf7s-tuned";
+/// The filter the gateway runs by default: the project's own `robust` filter
+/// (`estimator/ROBUST.md`), which beats the thesis's filters on every simulated flight and VQF
+/// on the real BROAD trials.
+pub const DEFAULT_FILTER: &str = "robust";
 
 impl Default for AttitudeConfig {
     fn default() -> Self {
