@@ -50,11 +50,14 @@ if [ -d links/fuzz ]; then
   # of every target for a few seconds from its committed seeds prove the targets build and run.
   command -v cargo-fuzz >/dev/null 2>&1 || cargo install --locked cargo-fuzz
   (cd links && cargo fuzz build -s none)
+  # Where cargo put them (CARGO_TARGET_DIR moves them).
+  fuzz_target_dir=$(cargo metadata --manifest-path links/fuzz/Cargo.toml --no-deps --format-version 1 \
+    | python3 -c 'import json, sys; print(json.load(sys.stdin)["target_directory"])')
   for t in $(cd links && cargo fuzz list); do
     corpus=$(mktemp -d)
     seeds="links/fuzz/seeds/$t"
     [ -d "$seeds" ] || seeds=""
-    "links/fuzz/target/x86_64-unknown-linux-gnu/release/$t" "$corpus" $seeds \
+    "$fuzz_target_dir/x86_64-unknown-linux-gnu/release/$t" "$corpus" $seeds \
       -max_total_time="${FUZZ_SECONDS:-20}" -max_len=1024 >"$corpus.log" 2>&1 \
       || { tail -40 "$corpus.log"; echo "fuzz target $t failed"; exit 1; }
     echo "fuzz $t: $(grep -E 'DONE' "$corpus.log" | tail -1)"
