@@ -5,6 +5,7 @@
 
 use nalgebra::{Matrix3, Matrix4, RowSVector, SMatrix, SVector, UnitQuaternion, Vector3, Vector4};
 
+use crate::filter::{FilterStatus, ImuSample};
 use crate::math::{quat_from_wxyz, quat_to_wxyz};
 
 /// A step longer than this (a gap in the data) is shortened to it, s.
@@ -13,14 +14,27 @@ pub(crate) const MAX_DT_S: f64 = 0.5;
 /// Smallest accelerometer norm, m/s², that still defines "down" (free fall gives nothing).
 pub(crate) const MIN_ACCEL_NORM_M_S2: f64 = 0.5;
 
-/// The step from the previous sample, s: `None` on the first sample or when time does not
-/// advance; gaps are shortened to [`MAX_DT_S`].
-pub(crate) fn step_dt_s(prev_t_us: Option<u64>, t_us: u64) -> Option<f64> {
-    let prev = prev_t_us?;
+/// The step from the previous sample, s, moving `last_t_us` on to `t_us`: `None` (and
+/// `last_t_us` left alone) on the first sample or when time does not advance; gaps are
+/// shortened to [`MAX_DT_S`].
+pub(crate) fn advance_clock(last_t_us: &mut Option<u64>, t_us: u64) -> Option<f64> {
+    let prev = (*last_t_us)?;
     if t_us <= prev {
         return None;
     }
+    *last_t_us = Some(t_us);
     Some(((t_us - prev) as f64 * 1e-6).min(MAX_DT_S))
+}
+
+/// Whether an IMU sample can be used (gyro and accelerometer finite); if not, the status
+/// says that no correction was applied.
+pub(crate) fn usable_sample(sample: &ImuSample, status: &mut FilterStatus) -> bool {
+    let usable = finite3(&sample.gyro_rad_s) && finite3(&sample.accel_m_s2);
+    if !usable {
+        status.accel_used = false;
+        status.mag_used = false;
+    }
+    usable
 }
 
 /// `true` when every component is finite.

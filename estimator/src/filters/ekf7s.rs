@@ -5,8 +5,8 @@ use nalgebra::{UnitQuaternion, Vector3};
 
 use super::Ekf7sSettings;
 use super::common::{
-    QuatEkf, attitude_from_vectors, finite3, gravity_specific_force, heading_from_field, pitch_of,
-    roll_of, step_dt_s, yaw_of,
+    QuatEkf, advance_clock, attitude_from_vectors, finite3, gravity_specific_force,
+    heading_from_field, pitch_of, roll_of, usable_sample, yaw_of,
 };
 use crate::filter::{AttitudeFilter, FilterStatus, ImuSample};
 use crate::math::{GRAVITY_M_S2, wrap_pi};
@@ -62,19 +62,16 @@ impl AttitudeFilter for Ekf7s {
     }
 
     fn update_imu(&mut self, sample: &ImuSample) {
-        if !finite3(&sample.gyro_rad_s) || !finite3(&sample.accel_m_s2) {
-            self.status.accel_used = false;
-            self.status.mag_used = false;
+        if !usable_sample(sample, &mut self.status) {
             return;
         }
         if !self.status.initialised {
             self.init(sample);
             return;
         }
-        let Some(dt) = step_dt_s(self.last_t_us, sample.t_us) else {
+        let Some(dt) = advance_clock(&mut self.last_t_us, sample.t_us) else {
             return;
         };
-        self.last_t_us = Some(sample.t_us);
         self.ekf
             .predict(&sample.gyro_rad_s, dt, &self.settings.process.si());
 

@@ -7,8 +7,8 @@ use nalgebra::{Matrix3, SMatrix, UnitQuaternion, Vector3};
 
 use super::MekfSettings;
 use super::common::{
-    MIN_ACCEL_NORM_M_S2, QuatEkf, attitude_from_vectors, finite3, heading_from_field, pitch_of,
-    roll_of, step_dt_s, tilt_from_specific_force, yaw_of,
+    MIN_ACCEL_NORM_M_S2, QuatEkf, advance_clock, attitude_from_vectors, finite3,
+    heading_from_field, pitch_of, roll_of, tilt_from_specific_force, usable_sample, yaw_of,
 };
 use crate::filter::{AttitudeFilter, FilterStatus, GpsSample, ImuSample};
 use crate::math::wrap_pi;
@@ -279,19 +279,16 @@ impl<const N: usize> AttitudeFilter for Mekf<N> {
     }
 
     fn update_imu(&mut self, sample: &ImuSample) {
-        if !finite3(&sample.gyro_rad_s) || !finite3(&sample.accel_m_s2) {
-            self.status.accel_used = false;
-            self.status.mag_used = false;
+        if !usable_sample(sample, &mut self.status) {
             return;
         }
         if !self.status.initialised {
             self.init(sample);
             return;
         }
-        let Some(dt) = step_dt_s(self.last_t_us, sample.t_us) else {
+        let Some(dt) = advance_clock(&mut self.last_t_us, sample.t_us) else {
             return;
         };
-        self.last_t_us = Some(sample.t_us);
         self.ekf
             .predict(&sample.gyro_rad_s, dt, &self.settings.process.si());
         let (tilt, compensated) = self.tilt_measurement(sample, dt);

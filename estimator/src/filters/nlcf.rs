@@ -4,7 +4,7 @@
 use nalgebra::{UnitQuaternion, Vector3};
 
 use super::NlcfSettings;
-use super::common::{attitude_from_vectors, finite3, measured_dcm, step_dt_s};
+use super::common::{advance_clock, attitude_from_vectors, finite3, measured_dcm, usable_sample};
 use crate::filter::{AttitudeFilter, FilterStatus, ImuSample};
 
 /// The NLCF. Each step builds the measured DCM `C` from accelerometer and magnetometer by
@@ -64,9 +64,7 @@ impl AttitudeFilter for Nlcf {
     }
 
     fn update_imu(&mut self, sample: &ImuSample) {
-        if !finite3(&sample.gyro_rad_s) || !finite3(&sample.accel_m_s2) {
-            self.status.accel_used = false;
-            self.status.mag_used = false;
+        if !usable_sample(sample, &mut self.status) {
             return;
         }
         if !self.status.initialised {
@@ -87,10 +85,9 @@ impl AttitudeFilter for Nlcf {
             }
             return;
         }
-        let Some(dt) = step_dt_s(self.last_t_us, sample.t_us) else {
+        let Some(dt) = advance_clock(&mut self.last_t_us, sample.t_us) else {
             return;
         };
-        self.last_t_us = Some(sample.t_us);
         let (s, accel_used, mag_used) = self.correction(sample);
         let w_hat = sample.gyro_rad_s - self.bias - s * self.settings.k_p_rad_s;
         self.bias += s * (self.settings.k_i_per_s * dt);
