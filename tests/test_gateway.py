@@ -220,40 +220,47 @@ def test_two_clients_get_telemetry_and_see_each_other(gateway):
     assert recv(b, "STATUSTEXT", timeout=1.0, cond=lambda s: s.text == "from b") is None
 
 
-def attitude_deg(m, seconds):
-    """(time_boot_ms, roll, pitch) samples over `seconds`."""
-    out = []
-    deadline = time.time() + seconds
+def wrap_deg(a):
+    return (a + 180.0) % 360.0 - 180.0
+
+
+def test_attitude_agrees_with_the_simulators_truth(gateway):
+    """ATTITUDE (the gateway's default filter on the head's raw samples) against SIM_STATE,
+    the embedded simulator's true attitude for the same head frame (both leave in the same
+    poll, ATTITUDE first). The robust filter's expected error on Flight 3 is about 1.3 deg RMS
+    per angle (estimator README); 3 deg RMS leaves room for the start-up transient only."""
+    g = gateway()
+    m = g.udp_client()
+    m.mav.command_long_send(1, 1, ML.MAV_CMD_SET_MESSAGE_INTERVAL, 0, ML.MAVLINK_MSG_ID_SIM_STATE, 20_000, 0, 0, 0, 0, 0)
+    ack = recv(m, "COMMAND_ACK", cond=lambda a: a.command == ML.MAV_CMD_SET_MESSAGE_INTERVAL)
+    assert ack is not None and ack.result == ML.MAV_RESULT_ACCEPTED
+    time.sleep(5.0)  # let the filter converge
+    while m.recv_match(blocking=False) is not None:
+        pass
+    errors = []
+    truth = []
+    last_att = None
+    deadline = time.time() + 10.0
     while time.time() < deadline:
-        a = m.recv_match(type="ATTITUDE", blocking=True, timeout=0.2)
-        if a is not None:
-            out.append((a.time_boot_ms, math.degrees(a.roll), math.degrees(a.pitch)))
-    return out
-
-
-def test_attitude_agrees_with_the_heads_own_estimate(gateway):
-    """The simulator's truth is not visible over MAVLink, so the gateway's filter (mEKF-7s
-    tuned) is compared with the simulated DSP's own mEKF-7s on the same sensor data, both
-    flying the same deterministic scenario in two gateways started together."""
-    ours = gateway()
-    head = gateway(extra_toml='[attitude]\nsource = "head"\n')
-    a = ours.udp_client()
-    b = head.udp_client()
-    time.sleep(3.0)  # let both filters converge
-    sa = attitude_deg(a, 5.0)
-    sb = attitude_deg(b, 5.0)
-    assert len(sa) > 200 and len(sb) > 200
-    # Match by time since each gateway started (both sims start with their gateway).
-    sb_by_t = {t // 20: (r, p) for t, r, p in sb}
-    diffs = []
-    for t, r, p in sa:
-        other = sb_by_t.get(t // 20)
-        if other:
-            diffs.append(max(abs(r - other[0]), abs(p - other[1])))
-    assert len(diffs) > 100
-    diffs.sort()
-    # Start-up offsets between the two processes are a few frames at most; allow 5 degrees.
-    assert diffs[len(diffs) // 2] < 5.0, diffs[len(diffs) // 2]
+        msg = m.recv_match(type=["ATTITUDE", "SIM_STATE"], blocking=True, timeout=0.2)
+        if msg is None:
+            continue
+        if msg.get_type() == "ATTITUDE":
+            last_att = msg
+        elif last_att is not None:
+            truth.append((math.degrees(msg.roll), math.degrees(msg.pitch)))
+            errors.append(
+                [wrap_deg(math.degrees(a - b)) for a, b in
+                 ((last_att.roll, msg.roll), (last_att.pitch, msg.pitch), (last_att.yaw, msg.yaw))]
+            )
+            last_att = None
+    assert len(errors) > 300, len(errors)
+    rms = [math.sqrt(sum(e[i] ** 2 for e in errors) / len(errors)) for i in range(3)]
+    print(f"ATTITUDE vs SIM_STATE RMS roll/pitch/yaw {rms} deg over {len(errors)} frames")
+    assert all(r < 3.0 for r in rms), f"roll/pitch/yaw RMS {rms}"
+    # The truth moves (Flight 3 manoeuvres), so agreement is not two constants matching.
+    spread = max(max(t[i] for t in truth) - min(t[i] for t in truth) for i in range(2))
+    assert spread > 5.0, spread
 
 
 def test_bad_input_on_every_endpoint_is_counted_and_survived(gateway):

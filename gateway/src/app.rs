@@ -59,6 +59,7 @@ pub async fn run(
         state: mut head_state,
         request: head_request,
         events: mut head_events,
+        sim_truth,
     } = head::spawn(&config.head, &config.attitude, shutdown.clone()).await?;
 
     let (event_tx, mut router_events) = mpsc::channel(ROUTER_EVENTS);
@@ -99,7 +100,12 @@ pub async fn run(
                     head_alive = false;
                     continue;
                 }
-                let state = *head_state.borrow_and_update();
+                let mut state = *head_state.borrow_and_update();
+                if let Some(truth) = &sim_truth {
+                    let truth = *truth.borrow();
+                    // Only this frame's own truth: never pair an estimate with another cycle.
+                    state.sim_truth = (truth.cycle == state.cycle).then_some(truth);
+                }
                 vehicle.update_state(&state);
                 vehicle.poll(now_us(), &mut out);
             }

@@ -196,4 +196,48 @@ pub struct VehicleState {
     pub ir_horizon_v: [f64; 2],
     /// The head link's health.
     pub link: HeadLinkStatus,
+    /// The simulated aircraft's true state for this frame, when the head is the embedded
+    /// simulator (`None` for a real head). Streamed as SIM_STATE for tests and users who
+    /// want to compare the estimate with the truth.
+    pub sim_truth: Option<SimTruth>,
+}
+
+/// The simulated aircraft's true state at one head cycle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimTruth {
+    /// The head cycle this truth belongs to ([`VehicleState::cycle`]).
+    pub cycle: u32,
+    /// Attitude, body → NED.
+    pub attitude: UnitQuaternion<f64>,
+    /// The same as ZYX Euler angles.
+    pub euler: Euler,
+    /// Body rates, rad/s.
+    pub rate_body_rad_s: Vector3<f64>,
+    /// Specific force, body axes, m/s².
+    pub specific_force_body_m_s2: Vector3<f64>,
+    /// Latitude, degrees.
+    pub lat_deg: f64,
+    /// Longitude, degrees.
+    pub lon_deg: f64,
+    /// Altitude above mean sea level, m.
+    pub alt_msl_m: f64,
+    /// Ground velocity, NED, m/s.
+    pub vel_ned_m_s: Vector3<f64>,
+}
+
+impl SimTruth {
+    /// The truth of one simulator state, for head cycle `cycle`.
+    pub fn from_truth(cycle: u32, t: &estimator::sim::TruthState) -> Self {
+        SimTruth {
+            cycle,
+            attitude: t.attitude,
+            euler: t.euler,
+            rate_body_rad_s: t.rate_body_rad_s,
+            specific_force_body_m_s2: t.specific_force_body_m_s2,
+            lat_deg: t.lat_deg,
+            lon_deg: t.lon_deg,
+            alt_msl_m: t.alt_msl_m,
+            vel_ned_m_s: t.vel_ned_m_s,
+        }
+    }
 }

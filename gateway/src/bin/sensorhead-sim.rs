@@ -97,6 +97,14 @@ async fn main() -> ExitCode {
         tracing::info!("interrupted; stopping");
         stop.cancel();
     });
-    run(sim, link, RunOptions { speed: args.speed }, shutdown, None).await;
+    run(
+        sim,
+        link,
+        RunOptions { speed: args.speed },
+        shutdown,
+        None,
+        None,
+    )
+    .await;
     ExitCode::SUCCESS
 }

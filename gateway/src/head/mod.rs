@@ -282,6 +282,8 @@ pub struct HeadHandle {
     pub request: watch::Sender<HeadRequest>,
     /// Notable events for STATUSTEXT.
     pub events: mpsc::Receiver<HeadEvent>,
+    /// The embedded simulator's true state, one value per cycle (`None` for a real head).
+    pub sim_truth: Option<watch::Receiver<crate::state::SimTruth>>,
 }
 
 /// Capacity of [`HeadHandle::events`]; events beyond it are dropped (and logged).
@@ -330,6 +332,7 @@ pub async fn spawn_with(
     let (state_tx, state_rx) = watch::channel(VehicleState::default());
     let (request_tx, request_rx) = watch::channel(HeadRequest::default());
     let (event_tx, event_rx) = mpsc::channel(EVENT_CAPACITY);
+    let mut sim_truth = None;
     let link_handle = match head {
         HeadConfig::Sim(_) => {
             let options = links::transport::LinkOptions::default();
@@ -339,12 +342,16 @@ pub async fn spawn_with(
                 unreachable!("a simulated head was built above for HeadConfig::Sim");
             };
             sim.set_battery_gains(gains.0, gains.1);
+            let (truth_tx, truth_rx) =
+                watch::channel(crate::state::SimTruth::from_truth(0, sim.truth()));
+            sim_truth = Some(truth_rx);
             tokio::spawn(sim::run(
                 sim,
                 head_end,
                 sim::RunOptions::default(),
                 shutdown.clone(),
                 Some(event_tx.clone()),
+                Some(truth_tx),
             ));
             gateway_end
         }
@@ -372,6 +379,7 @@ pub async fn spawn_with(
         state: state_rx,
         request: request_tx,
         events: event_rx,
+        sim_truth,
     })
 }
 

@@ -20,11 +20,12 @@
 use std::time::Duration;
 
 use bytes::Bytes;
-use tokio::sync::mpsc;
+use tokio::sync::{mpsc, watch};
 
 use super::HeadEvent;
 use super::scenario::{DspState, Event, LinkState, Presence, Scenario, SwitchPosition};
 use crate::adapter::{BatteryGains, unix_ms_to_gps};
+use crate::state::SimTruth;
 use estimator::filter::{AttitudeFilter, GpsSample, ImuSample};
 use estimator::filters::FilterSettings;
 use estimator::flights::{Flight, FlightError};
@@ -765,13 +766,14 @@ impl Default for RunOptions {
 
 /// Drives `sim` on its own clock over `link` (the head's end) until `shutdown`: one uplink
 /// frame per cycle, downlink bytes fed back. Scenario notes go to the log and, if given, to
-/// `events`.
+/// `events`; each cycle's true state, if given, to `truth`.
 pub async fn run(
     mut sim: SimHead,
     mut link: LinkHandle,
     options: RunOptions,
     shutdown: CancellationToken,
     events: Option<mpsc::Sender<HeadEvent>>,
+    truth: Option<watch::Sender<SimTruth>>,
 ) {
     let speed = if options.speed.is_finite() && options.speed > 0.0 {
         options.speed
@@ -798,6 +800,11 @@ pub async fn run(
                     if let Some(tx) = &events {
                         let _ = tx.try_send(HeadEvent::Sim { message: n.clone() });
                     }
+                }
+                if let Some(tx) = &truth {
+                    // Published before the frame leaves, so the gateway finds this cycle's
+                    // truth when it has decoded this cycle's frame.
+                    tx.send_replace(SimTruth::from_truth(c.uplink.timing.cycle, &c.truth));
                 }
                 if c.send {
                     let mut out = Vec::with_capacity(c.corrupt_bytes as usize + buf.len());

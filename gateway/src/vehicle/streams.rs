@@ -48,11 +48,14 @@ pub enum StreamId {
     ExtendedSysState,
     /// MISSION_CURRENT (42).
     MissionCurrent,
+    /// SIM_STATE (108): the simulated aircraft's true state, only with the embedded
+    /// simulated head (off by default).
+    SimState,
 }
 
 impl StreamId {
     /// Every stream, in the order of [`StreamId::index`].
-    pub const ALL: [StreamId; 16] = [
+    pub const ALL: [StreamId; 17] = [
         StreamId::Attitude,
         StreamId::AttitudeQuaternion,
         StreamId::GpsRawInt,
@@ -69,6 +72,7 @@ impl StreamId {
         StreamId::HomePosition,
         StreamId::ExtendedSysState,
         StreamId::MissionCurrent,
+        StreamId::SimState,
     ];
 
     /// How many streams there are.
@@ -111,6 +115,7 @@ impl StreamId {
             StreamId::HomePosition => 242,
             StreamId::ExtendedSysState => 245,
             StreamId::MissionCurrent => 42,
+            StreamId::SimState => 108,
         }
     }
 
@@ -138,6 +143,7 @@ impl StreamId {
             StreamId::HomePosition => "home_position",
             StreamId::ExtendedSysState => "extended_sys_state",
             StreamId::MissionCurrent => "mission_current",
+            StreamId::SimState => "sim_state",
         }
     }
 
@@ -160,6 +166,7 @@ impl StreamId {
             StreamId::HomePosition => "SR_HOME_HZ",
             StreamId::ExtendedSysState => "SR_EXT_STATE_HZ",
             StreamId::MissionCurrent => "SR_MIS_CUR_HZ",
+            StreamId::SimState => "SR_SIM_STATE_HZ",
         }
     }
 
@@ -172,7 +179,7 @@ impl StreamId {
     /// ATTITUDE; EXTRA2: VFR_HUD; EXTRA3: SYSTEM_TIME); the messages ArduPilot does not
     /// stream join their nearest group (SCALED_IMU with RAW_IMU, EXTENDED_SYS_STATE with
     /// SYS_STATUS, ACTUATOR_OUTPUT_STATUS with SERVO_OUTPUT_RAW, ATTITUDE_QUATERNION with
-    /// ATTITUDE, HOME_POSITION in EXTRA3).
+    /// ATTITUDE, HOME_POSITION in EXTRA3); SIM_STATE is in EXTRA1 as ArduPlane's SITL has it.
     pub fn group(stream_id: u8) -> &'static [StreamId] {
         match stream_id {
             0 => &StreamId::ALL,
@@ -198,7 +205,11 @@ impl StreamId {
             // POSITION
             6 => &[StreamId::GlobalPositionInt],
             // EXTRA1
-            10 => &[StreamId::Attitude, StreamId::AttitudeQuaternion],
+            10 => &[
+                StreamId::Attitude,
+                StreamId::AttitudeQuaternion,
+                StreamId::SimState,
+            ],
             // EXTRA2
             11 => &[StreamId::VfrHud],
             // EXTRA3
@@ -245,6 +256,8 @@ pub struct StreamRates {
     pub extended_sys_state: f32,
     /// MISSION_CURRENT.
     pub mission_current: f32,
+    /// SIM_STATE (simulated head only).
+    pub sim_state: f32,
 }
 
 impl Default for StreamRates {
@@ -266,6 +279,7 @@ impl Default for StreamRates {
             home_position: 0.5,
             extended_sys_state: 1.0,
             mission_current: 1.0,
+            sim_state: 0.0,
         }
     }
 }
@@ -290,6 +304,7 @@ impl StreamRates {
             StreamId::HomePosition => self.home_position,
             StreamId::ExtendedSysState => self.extended_sys_state,
             StreamId::MissionCurrent => self.mission_current,
+            StreamId::SimState => self.sim_state,
         }
     }
 
@@ -312,6 +327,7 @@ impl StreamRates {
             StreamId::HomePosition => &mut self.home_position,
             StreamId::ExtendedSysState => &mut self.extended_sys_state,
             StreamId::MissionCurrent => &mut self.mission_current,
+            StreamId::SimState => &mut self.sim_state,
         };
         *slot = hz;
     }

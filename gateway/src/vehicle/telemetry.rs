@@ -503,6 +503,38 @@ pub fn build(id: StreamId, ctx: &Context<'_>) -> Option<MavMessage> {
                 climb: (-s.gps.vel_ned_m_s.z) as f32,
             })
         }
+        StreamId::SimState => {
+            let t = s.sim_truth.as_ref()?;
+            let q = t.attitude.quaternion();
+            let vel = t.vel_ned_m_s;
+            let f = t.specific_force_body_m_s2;
+            let w = t.rate_body_rad_s;
+            MavMessage::SIM_STATE(dialect::SIM_STATE_DATA {
+                q1: q.w as f32,
+                q2: q.i as f32,
+                q3: q.j as f32,
+                q4: q.k as f32,
+                roll: t.euler.roll_rad as f32,
+                pitch: t.euler.pitch_rad as f32,
+                yaw: t.euler.yaw_rad as f32,
+                xacc: f.x as f32,
+                yacc: f.y as f32,
+                zacc: f.z as f32,
+                xgyro: w.x as f32,
+                ygyro: w.y as f32,
+                zgyro: w.z as f32,
+                lat: t.lat_deg as f32,
+                lon: t.lon_deg as f32,
+                alt: t.alt_msl_m as f32,
+                std_dev_horz: 0.0,
+                std_dev_vert: 0.0,
+                vn: vel.x as f32,
+                ve: vel.y as f32,
+                vd: vel.z as f32,
+                lat_int: deg_e7(t.lat_deg),
+                lon_int: deg_e7(t.lon_deg),
+            })
+        }
         StreamId::SysStatus
         | StreamId::SystemTime
         | StreamId::HomePosition
