@@ -45,25 +45,26 @@ cargo test --workspace --doc
 
 step "benchmarks and fuzz targets build"
 cargo bench --workspace --no-run
-if [ -d links/fuzz ]; then
-  # cargo-fuzz on the stable toolchain, without a sanitizer (-s none): coverage-guided runs
-  # of every target for a few seconds from its committed seeds prove the targets build and run.
+# cargo-fuzz on the stable toolchain, without a sanitizer (-s none): coverage-guided runs of
+# every target for a few seconds from its committed seeds prove the targets build and run.
+for crate in links gateway; do
+  [ -d "$crate/fuzz" ] || continue
   command -v cargo-fuzz >/dev/null 2>&1 || cargo install --locked cargo-fuzz
-  (cd links && cargo fuzz build -s none)
+  (cd "$crate" && cargo fuzz build -s none)
   # Where cargo put them (CARGO_TARGET_DIR moves them).
-  fuzz_target_dir=$(cargo metadata --manifest-path links/fuzz/Cargo.toml --no-deps --format-version 1 \
+  fuzz_target_dir=$(cargo metadata --manifest-path "$crate/fuzz/Cargo.toml" --no-deps --format-version 1 \
     | python3 -c 'import json, sys; print(json.load(sys.stdin)["target_directory"])')
-  for t in $(cd links && cargo fuzz list); do
+  for t in $(cd "$crate" && cargo fuzz list); do
     corpus=$(mktemp -d)
-    seeds="links/fuzz/seeds/$t"
+    seeds="$crate/fuzz/seeds/$t"
     [ -d "$seeds" ] || seeds=""
     "$fuzz_target_dir/x86_64-unknown-linux-gnu/release/$t" "$corpus" $seeds \
       -max_total_time="${FUZZ_SECONDS:-20}" -max_len=1024 >"$corpus.log" 2>&1 \
-      || { tail -40 "$corpus.log"; echo "fuzz target $t failed"; exit 1; }
-    echo "fuzz $t: $(grep -E 'DONE' "$corpus.log" | tail -1)"
+      || { tail -40 "$corpus.log"; echo "fuzz target $crate/$t failed"; exit 1; }
+    echo "fuzz $crate/$t: $(grep -E 'DONE' "$corpus.log" | tail -1)"
     rm -rf "$corpus" "$corpus.log"
   done
-fi
+done
 
 step "python tests"
 if compgen -G "tests/test_*.py" >/dev/null; then
