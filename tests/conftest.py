@@ -58,6 +58,10 @@ class Gateway:
                 f'[[mavlink.endpoints]]\nkind = "tcp-server"\nbind = "127.0.0.1:{self.tcp_port}"\n'
             )
         self.config = self.workdir / f"gateway-{self.udp_port}.toml"
+        # Every gateway records a tlog; keep it in the test's directory unless the test says.
+        self.tlog_dir = self.workdir / f"tlogs-{self.udp_port}"
+        if "[tlog]" not in extra_toml:
+            extra_toml += f'\n[tlog]\ndirectory = "{self.tlog_dir}"\n'
         self.config.write_text(head_toml + "\n" + extra_toml + "\n" + eps)
         self.log_path = self.workdir / f"gateway-{self.udp_port}.log"
         self.proc = None

@@ -14,6 +14,9 @@
 //! - head events become STATUSTEXT (through the vehicle); the vehicle's head request is
 //!   published on the head's request watch whenever it changes.
 //!
+//! Every packet the router handles is also recorded in the tlog ([`crate::tlog`]) when
+//! `[tlog] enabled`.
+//!
 //! The loop ends when the shutdown token is cancelled; every task stops on the same token.
 
 use std::time::{Duration, Instant};
@@ -25,6 +28,7 @@ use crate::config::Config;
 use crate::head::{self, HeadError};
 use crate::router::endpoints::{self, BoundEndpoint, EndpointOptions};
 use crate::router::{Router, RouterEvent};
+use crate::tlog;
 use crate::vehicle::{Outgoing, Vehicle, VehicleError, VehicleEvent};
 
 /// Why the gateway could not start.
@@ -73,6 +77,7 @@ pub async fn run(
         config.mavlink.route_timeout().as_micros() as u64,
         config.mavlink.heartbeat_timeout().as_micros() as u64,
     );
+    let tlog = start_tlog(&config.tlog, &mut router);
     tracing::info!(
         endpoints = tasks.len(),
         system_id = config.vehicle.system_id,
@@ -167,7 +172,46 @@ pub async fn run(
     // Endpoint tasks blocked on a full event channel see it closed and end.
     drop(router_events);
     let _ = tokio::time::timeout(Duration::from_secs(2), futures::future::join_all(tasks)).await;
+    // The router holds the tlog tap: dropping it lets the writer flush and end.
+    drop(router);
+    if let Some(handle) = tlog {
+        finish_tlog(handle).await;
+    }
     Ok(())
+}
+
+/// Starts the tlog writer and gives its tap to the router (if `[tlog] enabled`). A writer
+/// that cannot start is logged; the gateway runs on without a tlog.
+fn start_tlog(config: &tlog::TlogConfig, router: &mut Router) -> Option<tlog::TlogHandle> {
+    if !config.enabled {
+        return None;
+    }
+    match tlog::start(config) {
+        Ok((tap, handle)) => {
+            router.set_tlog(tap);
+            Some(handle)
+        }
+        Err(e) => {
+            tracing::error!("tlog: cannot start the writer thread: {e}; no telemetry log");
+            None
+        }
+    }
+}
+
+/// Waits (at most 2 s) for the tlog writer to flush, and logs what it wrote.
+async fn finish_tlog(handle: tlog::TlogHandle) {
+    let join = tokio::task::spawn_blocking(move || handle.finish());
+    match tokio::time::timeout(Duration::from_secs(2), join).await {
+        Ok(Ok(summary)) => tracing::info!(
+            packets = summary.packets,
+            bytes = summary.bytes,
+            files = summary.files.len(),
+            dropped = summary.dropped,
+            stopped_by_error = summary.error.is_some(),
+            "tlog closed"
+        ),
+        _ => tracing::warn!("tlog: the writer did not finish within 2 s"),
+    }
 }
 
 /// The vehicle's view of a head event (STATUSTEXT material).

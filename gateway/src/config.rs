@@ -16,6 +16,8 @@
 //! address = "127.0.0.1:14550"
 //! [logging]
 //! level = "info"
+//! [tlog]            # telemetry logs (crate::tlog::TlogConfig)
+//! directory = "tlogs"
 //! ```
 
 use std::fmt;
@@ -26,6 +28,7 @@ use std::time::Duration;
 use serde::Deserialize;
 
 use crate::head::{AttitudeConfig, HeadConfig, SimHeadConfig};
+use crate::tlog::TlogConfig;
 use crate::vehicle::VehicleConfig;
 
 /// Why a configuration could not be loaded.
@@ -70,6 +73,8 @@ pub struct Config {
     pub mavlink: MavlinkConfig,
     /// Logging.
     pub logging: LoggingConfig,
+    /// Telemetry logs (tlog files of every packet routed).
+    pub tlog: TlogConfig,
 }
 
 impl Config {
@@ -158,6 +163,7 @@ impl Config {
                 return Err((name.into(), format!("expected seconds > 0, got {value}")));
             }
         }
+        self.tlog.validate()?;
         Ok(())
     }
 }
@@ -475,6 +481,20 @@ mod tests {
                 "udp-server 0.0.0.0:14555"
             ]
         );
+    }
+
+    #[test]
+    fn tlog_keys_parse_and_are_checked() {
+        let c =
+            parse("[tlog]\ndirectory = \"/var/log/gw\"\nmax_file_bytes = 100000\nfiles_kept = 3\n")
+                .unwrap();
+        assert_eq!(c.tlog.directory, PathBuf::from("/var/log/gw"));
+        assert_eq!((c.tlog.max_file_bytes, c.tlog.files_kept), (100_000, 3));
+        assert!(c.tlog.enabled);
+        let err = parse("[tlog]\nmax_file_bytes = 10\n").unwrap_err();
+        assert!(err.to_string().contains("tlog.max_file_bytes"), "{err}");
+        let err = parse("[tlog]\nfiles = 3\n").unwrap_err();
+        assert!(err.to_string().contains("files_kept"), "{err}");
     }
 
     #[test]

@@ -22,6 +22,8 @@
 //! - [`config`]: the typed TOML configuration ([`config::Config`]), validated at start-up.
 //! - [`router`]: MAVLink endpoints (UDP client/server, TCP client/server, serial) and routing
 //!   with mavlink-router semantics.
+//! - [`tlog`]: telemetry logs: every routed packet recorded as a standard tlog (size-based
+//!   rotation, one error and stop on a full disk), and [`tlog::replay`].
 //! - [`app`]: [`app::run`] wires head, vehicle and router together until shutdown.
 
 pub mod adapter;
@@ -30,4 +32,5 @@ pub mod config;
 pub mod head;
 pub mod router;
 pub mod state;
+pub mod tlog;
 pub mod vehicle;

@@ -5,13 +5,16 @@
 //! gateway --config FILE       configs/*.toml
 //! gateway --scenario FILE     script the simulated head
 //! gateway --list-ports        serial ports present
+//! gateway replay FILE --to udp:HOST:PORT [--speed X] [--source-system N]
+//!                             play a tlog to an endpoint (X: 1 = as recorded, 0 = flat out)
 //! ```
 
 use std::path::PathBuf;
 
 use anyhow::Context as _;
-use clap::Parser;
+use clap::{Parser, Subcommand};
 use gateway::config::Config;
+use gateway::tlog;
 use links::transport::CancellationToken;
 
 /// The MAVLink companion gateway for the sensor head.
@@ -28,10 +31,62 @@ struct Args {
     /// List the serial ports present and exit.
     #[arg(long)]
     list_ports: bool,
+    /// Something else than running the gateway.
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Play a tlog (the gateway's or any other) to an endpoint, one UDP datagram per packet.
+    Replay {
+        /// The tlog file.
+        file: PathBuf,
+        /// Where to send: udp:HOST:PORT.
+        #[arg(long, value_name = "udp:HOST:PORT")]
+        to: String,
+        /// Time factor: 1 = as recorded, 10 = ten times faster, 0 = as fast as possible.
+        #[arg(long, default_value_t = 1.0)]
+        speed: f64,
+        /// Only packets from this MAVLink system (e.g. 1 = the vehicle's side of the log).
+        #[arg(long, value_name = "N")]
+        source_system: Option<u8>,
+    },
+}
+
+fn replay(
+    file: &std::path::Path,
+    to: &str,
+    speed: f64,
+    source_system: Option<u8>,
+) -> anyhow::Result<()> {
+    let target = tlog::ReplayTarget::parse(to)?;
+    let options = tlog::ReplayOptions {
+        speed,
+        source_system,
+    };
+    let stats = tlog::replay(file, target, &options)?;
+    println!(
+        "replayed {} packets ({:.1} s recorded, {} skipped) from {} to {to}",
+        stats.packets,
+        stats.recorded_us as f64 / 1e6,
+        stats.skipped,
+        file.display()
+    );
+    Ok(())
 }
 
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
+    if let Some(Command::Replay {
+        file,
+        to,
+        speed,
+        source_system,
+    }) = &args.command
+    {
+        return replay(file, to, *speed, *source_system);
+    }
     if args.list_ports {
         let ports = links::transport::ports::available_ports();
         if ports.is_empty() {

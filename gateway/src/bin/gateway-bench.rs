@@ -92,8 +92,17 @@ impl Drop for Running {
 fn start_gateway(config: &str) -> anyhow::Result<Running> {
     let dir = std::env::temp_dir().join(format!("gateway-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
-    let path = dir.join(format!("{}.toml", free_udp_port()?));
-    std::fs::write(&path, config)?;
+    let port = free_udp_port()?;
+    let path = dir.join(format!("{port}.toml"));
+    // The default config records a tlog (as measured); keep it out of the working directory.
+    let tlog = dir.join(format!("tlogs-{port}"));
+    std::fs::write(
+        &path,
+        format!(
+            "{config}\n[tlog]\ndirectory = {:?}\n",
+            tlog.display().to_string()
+        ),
+    )?;
     let child = Command::new(release_bin("gateway")?)
         .arg("--config")
         .arg(&path)

@@ -200,6 +200,8 @@ pub struct Router {
     routes: HashMap<(u8, u8), (EndpointId, u64)>,
     counters: RouterCounters,
     sequence: u8,
+    /// tlog hook (issue 6 §5): see [`Router::set_tlog`].
+    tlog: Option<crate::tlog::TlogTap>,
 }
 
 impl Router {
@@ -219,6 +221,21 @@ impl Router {
             routes: HashMap::new(),
             counters: RouterCounters::default(),
             sequence: 0,
+            tlog: None,
+        }
+    }
+
+    /// tlog hook (issue 6 §5): from now on every packet the router handles (each frame from a
+    /// client once, each of the vehicle's messages once) is also given to `tap`, which never
+    /// blocks.
+    pub fn set_tlog(&mut self, tap: crate::tlog::TlogTap) {
+        self.tlog = Some(tap);
+    }
+
+    /// tlog hook (issue 6 §5): the one place packets are handed to the tlog.
+    fn tlog_record(&self, bytes: &Bytes) {
+        if let Some(tap) = &self.tlog {
+            tap.record(bytes);
         }
     }
 
@@ -313,6 +330,7 @@ impl Router {
                 sender.0,
                 sender.1,
             );
+            self.tlog_record(&ack); // tlog hook (issue 6 §5)
             self.queue(from, ack);
         }
         routed
@@ -336,6 +354,7 @@ impl Router {
         bytes: &Bytes,
         now_us: u64,
     ) -> Routed {
+        self.tlog_record(bytes); // tlog hook (issue 6 §5)
         self.routes.insert(sender, (from, now_us));
         let mut routed = Routed::default();
         let targets: Vec<EndpointId> = match target.map(|t| t.0) {
@@ -439,6 +458,7 @@ impl Router {
     pub fn send(&mut self, dest: Dest, msg: &MavMessage) {
         let header = self.next_header();
         let bytes = encode_v2(header, msg);
+        self.tlog_record(&bytes); // tlog hook (issue 6 §5)
         match dest {
             Dest::All => {
                 for &e in self.clients.keys() {

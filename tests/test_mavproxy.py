@@ -1,0 +1,181 @@
+"""MAVProxy (PyPI, headless) through the gateway (issue 6 §3), over UDP and over the serial
+radio path: parameter download without the ~11 s MAVLink-FTP wait, `mode MANUAL` accepted,
+`mode AUTO` refused with the gateway's STATUSTEXT, and the telemetry in MAVProxy's own tlog.
+
+MAVProxy runs in its ordinary interactive mode with commands written to its stdin (with
+`--non-interactive` it never reads stdin, and `--cmd` runs before the link is up), with its
+state, logs and HOME in the test's temporary directory and no GUI modules."""
+
+import os
+import queue
+import shutil
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from pymavlink import mavutil
+
+from conftest import Gateway, free_port
+
+ML = mavutil.mavlink
+MAVPROXY = Path(sys.executable).parent / "mavproxy.py"
+
+
+class MavProxy:
+    """One MAVProxy process; its output lines are collected with arrival times."""
+
+    def __init__(self, master, workdir, baud=None):
+        self.workdir = Path(workdir)
+        self.workdir.mkdir(parents=True, exist_ok=True)
+        self.tlog = self.workdir / "mav.tlog"
+        args = [sys.executable, str(MAVPROXY), f"--master={master}", "--source-system=255",
+                f"--state-basedir={self.workdir}", f"--logfile={self.tlog}", "--show-errors"]
+        if baud:
+            args.append(f"--baudrate={baud}")
+        env = dict(os.environ, HOME=str(self.workdir), PYTHONUNBUFFERED="1")
+        env.pop("DISPLAY", None)
+        self.proc = subprocess.Popen(
+            args, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+            text=True, env=env, cwd=self.workdir,
+        )
+        self.lines = queue.Queue()
+        self.all = []
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self):
+        for line in self.proc.stdout:
+            item = (time.time(), line.rstrip("\n"))
+            self.all.append(item)
+            self.lines.put(item)
+
+    def wait_for(self, text, timeout):
+        """The time the first line containing `text` (after those already read) arrived."""
+        deadline = time.time() + timeout
+        while time.time() < deadline:
+            try:
+                t, line = self.lines.get(timeout=0.1)
+            except queue.Empty:
+                assert self.proc.poll() is None, "MAVProxy exited:\n" + self.output()
+                continue
+            if text in line:
+                return t
+        raise AssertionError(f"no {text!r} within {timeout} s:\n" + self.output())
+
+    def command(self, line):
+        self.proc.stdin.write(line + "\n")
+        self.proc.stdin.flush()
+
+    def output(self):
+        return "\n".join(l for _, l in self.all)
+
+    def stop(self):
+        if self.proc.poll() is None:
+            try:
+                self.command("exit")
+                self.proc.wait(timeout=10)
+            except (BrokenPipeError, subprocess.TimeoutExpired):
+                self.proc.terminate()
+                try:
+                    self.proc.wait(timeout=5)
+                except subprocess.TimeoutExpired:
+                    self.proc.kill()
+        return self.output()
+
+
+def read_tlog(path):
+    """Every message in a tlog, with pymavlink (development dialect)."""
+    mlog = mavutil.mavlink_connection(str(path), dialect="development")
+    out = []
+    while True:
+        m = mlog.recv_match()
+        if m is None:
+            return out
+        out.append(m)
+
+
+def session(mp, g):
+    """The MAVProxy session every transport must pass; returns the tlog's messages."""
+    t_vehicle = mp.wait_for("Detected vehicle 1:1", timeout=60)
+    t_params = mp.wait_for("Received", timeout=30)
+    params_line = [l for _, l in mp.all if l.startswith("Received") and "parameters" in l]
+    assert params_line and "(ftp)" not in params_line[0], mp.output()
+    # The FTP attempt is NAKed at once, so PARAM_REQUEST_LIST follows within about a
+    # second (MAVProxy's parameter check runs once a second); MAVProxy's FTP timeouts
+    # would take ~11 s.
+    assert t_params - t_vehicle < 5.0, (t_params - t_vehicle, mp.output())
+    count = int(params_line[0].split()[1])
+    assert count > 10
+
+    mp.command("mode MANUAL")
+    mp.wait_for("DO_SET_MODE: ACCEPTED", timeout=10)
+    mp.command("mode AUTO")
+    mp.wait_for("DO_SET_MODE: DENIED", timeout=10)
+    time.sleep(1.5)  # telemetry keeps flowing into the tlog
+    mp.stop()
+    return read_tlog(mp.tlog), count
+
+
+def check_tlog(msgs, count):
+    by_type = {}
+    for m in msgs:
+        by_type.setdefault(m.get_type(), []).append(m)
+    for t in ("HEARTBEAT", "ATTITUDE", "GLOBAL_POSITION_INT", "GPS_RAW_INT", "SYS_STATUS",
+              "VFR_HUD", "PARAM_VALUE", "COMMAND_ACK", "STATUSTEXT", "FILE_TRANSFER_PROTOCOL"):
+        assert t in by_type, f"{t} missing from MAVProxy's tlog: {sorted(by_type)}"
+    vehicle_hb = [h for h in by_type["HEARTBEAT"] if h.get_srcSystem() == 1]
+    assert vehicle_hb and all(h.type == ML.MAV_TYPE_FIXED_WING for h in vehicle_hb)
+    assert vehicle_hb[-1].custom_mode == 0  # still MANUAL
+    acks = [(a.command, a.result) for a in by_type["COMMAND_ACK"] if a.command == ML.MAV_CMD_DO_SET_MODE]
+    assert (ML.MAV_CMD_DO_SET_MODE, ML.MAV_RESULT_ACCEPTED) in acks
+    assert (ML.MAV_CMD_DO_SET_MODE, ML.MAV_RESULT_DENIED) in acks
+    texts = [s.text for s in by_type["STATUSTEXT"] if s.get_srcSystem() == 1]
+    assert any("AUTO" in t for t in texts), texts
+    # Every parameter index arrived.
+    indices = {p.param_index for p in by_type["PARAM_VALUE"]}
+    assert indices >= set(range(count))
+    # The vehicle's FTP answers are NAKs (opcode 129) or session ACKs, never silence.
+    ftp = [f for f in by_type["FILE_TRANSFER_PROTOCOL"] if f.get_srcSystem() == 1]
+    assert ftp and all(f.payload[3] in (128, 129) for f in ftp)
+    # Attitude is alive: many samples, changing.
+    att = by_type["ATTITUDE"]
+    assert len(att) > 50 and len({round(a.roll, 4) for a in att}) > 10
+
+
+def test_mavproxy_over_udp(binaries, tmp_path):
+    port = free_port()
+    g = Gateway(
+        binaries["gateway"], tmp_path,
+        endpoints=f'[[mavlink.endpoints]]\nkind = "udp-client"\naddress = "127.0.0.1:{port}"\n',
+    ).start()
+    mp = MavProxy(f"udpin:127.0.0.1:{port}", tmp_path / "mavproxy-udp")
+    try:
+        msgs, count = session(mp, g)
+    finally:
+        mp.stop()
+        g.stop()
+    check_tlog(msgs, count)
+
+
+@pytest.mark.skipif(shutil.which("socat") is None, reason="socat not installed")
+def test_mavproxy_over_the_serial_radio(binaries, tmp_path):
+    from test_gateway_serial import pty_pair
+
+    socat, gw_dev, gcs_dev = pty_pair(tmp_path, "radio")
+    try:
+        g = Gateway(
+            binaries["gateway"], tmp_path,
+            endpoints=f'[[mavlink.endpoints]]\nkind = "serial"\npath = "{gw_dev}"\nbaud = 57600\n',
+        ).start()
+        mp = MavProxy(str(gcs_dev), tmp_path / "mavproxy-serial", baud=57600)
+        try:
+            msgs, count = session(mp, g)
+        finally:
+            mp.stop()
+            g.stop()
+        check_tlog(msgs, count)
+    finally:
+        socat.terminate()
+        socat.wait(timeout=5)
