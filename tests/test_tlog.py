@@ -103,8 +103,9 @@ def test_files_rotate_by_size_and_old_ones_are_deleted(gateway, tmp_path):
     files = tlogs(directory)
     assert len(files) == 3, files
     indices = [int(NAME.match(p.name).group(1)) for p in files]
-    # About 150 packets/s of ~40 bytes: dozens of 4 KiB files were written, the newest kept.
-    assert indices == list(range(indices[0], indices[0] + 3)) and indices[0] > 5, indices
+    # About 150 packets/s of ~45 bytes for 4 s: several 4 KiB files were written, the
+    # oldest deleted, the newest three kept.
+    assert indices == list(range(indices[0], indices[0] + 3)) and indices[0] >= 2, indices
     for p in files:
         assert p.stat().st_size <= 4096
     for p in files[:-1]:
@@ -153,7 +154,7 @@ def test_replay_rejects_bad_input(binaries, tmp_path):
         ([str(bad), "--to", "udp:127.0.0.1:9"], "not a tlog: byte 8"),
         ([str(tmp_path / "none.tlog"), "--to", "udp:127.0.0.1:9"], "none.tlog"),
         ([str(bad), "--to", "tcp:127.0.0.1:9"], "expected udp:HOST:PORT"),
-        ([str(bad), "--to", "udp:127.0.0.1:9", "--speed", "-2"], "bad replay speed"),
+        ([str(bad), "--to", "udp:127.0.0.1:9", "--speed=-2"], "bad replay speed"),
     ]:
         r = subprocess.run([str(binaries["gateway"]), "replay", *args],
                            capture_output=True, text=True, timeout=30)

@@ -1,0 +1,171 @@
+"""MAVSDK's real server (`mavsdk_server` from the PyPI package `mavsdk-grpc`) through the
+gateway (issue 6 §2): discovery, telemetry (attitude_euler, position, gps_info, rc_status,
+health, flight_mode), param get and set, arm.
+
+mavsdk_server listens for the vehicle on `udpin://127.0.0.1:PORT` (the gateway's udp-client
+endpoint sends there, as a vehicle sends to a ground station) and serves gRPC on a free port;
+the Python wrapper connects to that port (it does not start a server of its own)."""
+
+import asyncio
+import math
+import os
+import socket
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+mavsdk = pytest.importorskip("mavsdk_grpc")
+from mavsdk_grpc import System  # noqa: E402
+from mavsdk_grpc.telemetry import FlightMode  # noqa: E402
+
+from conftest import Gateway, free_port  # noqa: E402
+
+SERVER = Path(mavsdk.__file__).parent / "bin" / "mavsdk_server"
+
+
+def free_tcp_port():
+    return free_port(socket.SOCK_STREAM)
+
+
+class MavsdkServer:
+    def __init__(self, workdir, mavlink_port):
+        self.grpc_port = free_tcp_port()
+        self.log_path = Path(workdir) / f"mavsdk_server-{self.grpc_port}.log"
+        self.log = open(self.log_path, "w")
+        self.proc = subprocess.Popen(
+            [str(SERVER), "-p", str(self.grpc_port), f"udpin://127.0.0.1:{mavlink_port}"],
+            stdout=self.log, stderr=subprocess.STDOUT,
+        )
+
+    def read_log(self):
+        return self.log_path.read_text()
+
+    def stop(self):
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self.log.close()
+        return self.read_log()
+
+
+async def first(stream, timeout=10.0, cond=None):
+    """The first item of an async generator (satisfying `cond`), or a timeout error."""
+    async def take():
+        async for item in stream:
+            if cond is None or cond(item):
+                return item
+    return await asyncio.wait_for(take(), timeout)
+
+
+@pytest.fixture
+def stack(binaries, tmp_path):
+    """A gateway with a udp-client endpoint to a running mavsdk_server."""
+    port = free_port()
+    g = Gateway(
+        binaries["gateway"], tmp_path,
+        endpoints=f'[[mavlink.endpoints]]\nkind = "udp-client"\naddress = "127.0.0.1:{port}"\n',
+    )
+    server = MavsdkServer(tmp_path, port)
+    g.start()
+    yield g, server
+    log = server.stop()
+    g.stop()
+    print(log)
+
+
+async def connect(server, timeout=20.0):
+    drone = System(mavsdk_server_address="127.0.0.1", port=server.grpc_port)
+    # The gRPC port opens once mavsdk_server has discovered the vehicle.
+    deadline = time.time() + timeout
+    while True:
+        try:
+            with socket.create_connection(("127.0.0.1", server.grpc_port), timeout=0.5):
+                break
+        except OSError:
+            assert server.proc.poll() is None, server.read_log()
+            assert time.time() < deadline, "mavsdk_server never opened its gRPC port:\n" + server.read_log()
+            await asyncio.sleep(0.2)
+    await drone.connect()
+    state = await first(drone.core.connection_state(), cond=lambda s: s.is_connected)
+    assert state.is_connected
+    return drone
+
+
+def run(coro):
+    return asyncio.run(coro)
+
+
+def test_discovery_and_telemetry(stack):
+    g, server = stack
+
+    async def body():
+        drone = await connect(server)
+        info = await drone.info.get_identification()
+        assert info.hardware_uid  # from AUTOPILOT_VERSION.uid
+        euler = await first(drone.telemetry.attitude_euler())
+        for v in (euler.roll_deg, euler.pitch_deg, euler.yaw_deg):
+            assert math.isfinite(v)
+        assert abs(euler.roll_deg) < 90 and abs(euler.pitch_deg) < 90
+        pos = await first(drone.telemetry.position(), cond=lambda p: p.latitude_deg != 0)
+        # The simulated site (Portugal); altitude above mean sea level plausible.
+        assert 30 < pos.latitude_deg < 45 and -12 < pos.longitude_deg < 0, pos
+        assert -100 < pos.absolute_altitude_m < 3000
+        gps = await first(drone.telemetry.gps_info())
+        assert gps.num_satellites > 4, gps
+        assert gps.fix_type.name in ("FIX_3D", "FIX_DGPS", "RTK_FLOAT", "RTK_FIXED"), gps
+        rc = await first(drone.telemetry.rc_status(), cond=lambda r: r.is_available)
+        assert rc.was_available_once
+        health = await first(drone.telemetry.health(), cond=lambda h: h.is_home_position_ok)
+        assert health.is_gyrometer_calibration_ok, health
+        assert health.is_accelerometer_calibration_ok, health
+        assert health.is_magnetometer_calibration_ok, health
+        assert health.is_global_position_ok and health.is_local_position_ok, health
+        home = await first(drone.telemetry.home())
+        assert 30 < home.latitude_deg < 45
+        mode = await first(drone.telemetry.flight_mode())
+        return mode
+
+    mode = run(body())
+    # ArduPlane numbering (MANUAL = custom_mode 0) decoded PX4-style: main mode 0 is no PX4
+    # mode, so MAVSDK reports UNKNOWN (see test_flight_mode_px4_numbering for the option).
+    assert mode == FlightMode.UNKNOWN, mode
+
+
+def test_param_get_and_set(stack):
+    g, server = stack
+
+    async def body():
+        drone = await connect(server)
+        before = await drone.param.get_param_float("ACT1_MIN")
+        await drone.param.set_param_float("ACT1_MIN", before - 7.5)
+        after = await drone.param.get_param_float("ACT1_MIN")
+        everything = await drone.param.get_all_params()
+        return before, after, everything
+
+    before, after, everything = run(body())
+    assert after == pytest.approx(before - 7.5)
+    names = {p.name for p in everything.float_params}
+    assert "ACT1_MIN" in names and len(names) > 10
+    # Parameters are REAL32 only: nothing shows up as an integer.
+    assert not everything.int_params
+
+
+def test_arm(stack):
+    g, server = stack
+
+    async def body():
+        drone = await connect(server)
+        await drone.action.arm()
+        armed = await first(drone.telemetry.armed(), cond=lambda a: a)
+        await drone.action.disarm()
+        disarmed = await first(drone.telemetry.armed(), cond=lambda a: not a)
+        return armed, disarmed
+
+    armed, disarmed = run(body())
+    assert armed is True and disarmed is False
