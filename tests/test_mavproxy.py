@@ -74,7 +74,9 @@ class MavProxy:
     def stop(self):
         if self.proc.poll() is None:
             try:
-                self.command("exit")
+                # End of input stops MAVProxy's input loop, and MAVProxy with it ("exit" is
+                # only a command with `set requireexit`).
+                self.proc.stdin.close()
                 self.proc.wait(timeout=10)
             except (BrokenPipeError, subprocess.TimeoutExpired):
                 self.proc.terminate()
@@ -105,6 +107,7 @@ def session(mp, g):
     # The FTP attempt is NAKed at once, so PARAM_REQUEST_LIST follows within about a
     # second (MAVProxy's parameter check runs once a second); MAVProxy's FTP timeouts
     # would take ~11 s.
+    print(f"parameters {t_params - t_vehicle:.2f} s after the vehicle was detected")
     assert t_params - t_vehicle < 5.0, (t_params - t_vehicle, mp.output())
     count = int(params_line[0].split()[1])
     assert count > 10
