@@ -14,13 +14,12 @@ import subprocess
 import time
 from pathlib import Path
 
+import mavsdk_grpc as mavsdk
 import pytest
+from mavsdk_grpc import System
+from mavsdk_grpc.telemetry import FlightMode
 
-mavsdk = pytest.importorskip("mavsdk_grpc")
-from mavsdk_grpc import System  # noqa: E402
-from mavsdk_grpc.telemetry import FlightMode  # noqa: E402
-
-from conftest import Gateway, free_port  # noqa: E402
+from conftest import Gateway, free_port, recv
 
 SERVER = Path(mavsdk.__file__).parent / "bin" / "mavsdk_server"
 
@@ -67,9 +66,11 @@ async def first(stream, timeout=10.0, cond=None):
 def stack(binaries, tmp_path):
     """A gateway with a udp-client endpoint to a running mavsdk_server."""
     port = free_port()
-    g = Gateway(
-        binaries["gateway"], tmp_path,
-        endpoints=f'[[mavlink.endpoints]]\nkind = "udp-client"\naddress = "127.0.0.1:{port}"\n',
+    g = Gateway(binaries["gateway"], tmp_path)
+    # Plus a udp-server for a pymavlink client that checks what MAVSDK reports.
+    g.config.write_text(
+        g.config.read_text()
+        + f'\n[[mavlink.endpoints]]\nkind = "udp-client"\naddress = "127.0.0.1:{port}"\n'
     )
     server = MavsdkServer(tmp_path, port)
     g.start()
@@ -106,6 +107,7 @@ def test_discovery_and_telemetry(stack):
 
     async def body():
         drone = await connect(server)
+        m = g.udp_client()
         info = await drone.info.get_identification()
         assert info.hardware_uid  # from AUTOPILOT_VERSION.uid
         euler = await first(drone.telemetry.attitude_euler())
@@ -113,9 +115,13 @@ def test_discovery_and_telemetry(stack):
             assert math.isfinite(v)
         assert abs(euler.roll_deg) < 90 and abs(euler.pitch_deg) < 90
         pos = await first(drone.telemetry.position(), cond=lambda p: p.latitude_deg != 0)
-        # The simulated site (Portugal); altitude above mean sea level plausible.
-        assert 30 < pos.latitude_deg < 45 and -12 < pos.longitude_deg < 0, pos
-        assert -100 < pos.absolute_altitude_m < 3000
+        # What the gateway sends, straight from the wire, at nearly the same time (the
+        # aircraft flies at ~20 m/s: 0.001 deg is ~100 m).
+        gpi = recv(m, "GLOBAL_POSITION_INT", cond=lambda x: x.lat != 0)
+        assert abs(pos.latitude_deg - gpi.lat * 1e-7) < 1e-3, (pos.latitude_deg, gpi)
+        assert abs(pos.longitude_deg - gpi.lon * 1e-7) < 1e-3, (pos.longitude_deg, gpi)
+        assert abs(pos.absolute_altitude_m - gpi.alt * 1e-3) < 10, (pos.absolute_altitude_m, gpi)
+        assert abs(pos.relative_altitude_m - gpi.relative_alt * 1e-3) < 10
         gps = await first(drone.telemetry.gps_info())
         assert gps.num_satellites > 4, gps
         assert gps.fix_type.name in ("FIX_3D", "FIX_DGPS", "RTK_FLOAT", "RTK_FIXED"), gps
@@ -126,8 +132,11 @@ def test_discovery_and_telemetry(stack):
         assert health.is_accelerometer_calibration_ok, health
         assert health.is_magnetometer_calibration_ok, health
         assert health.is_global_position_ok and health.is_local_position_ok, health
+        assert health.is_armable, health
+        assert await first(drone.telemetry.health_all_ok())
         home = await first(drone.telemetry.home())
-        assert 30 < home.latitude_deg < 45
+        hp = recv(m, "HOME_POSITION", timeout=5)
+        assert abs(home.latitude_deg - hp.latitude * 1e-7) < 1e-6, (home.latitude_deg, hp)
         mode = await first(drone.telemetry.flight_mode())
         return mode
 
