@@ -10,6 +10,7 @@
 //! [head]            # where the sensor head is (crate::head::HeadConfig)
 //! [attitude]        # which attitude estimate is reported (crate::head::AttitudeConfig)
 //! [vehicle]         # the MAVLink vehicle (crate::vehicle::VehicleConfig)
+//! [selector]        # the software gate in front of the head's selector (crate::selector::SelectorConfig)
 //! [mavlink]         # routing tunables
 //! [[mavlink.endpoints]]
 //! kind = "udp-client"          # or udp-server, tcp-server, tcp-client, serial
@@ -66,6 +67,8 @@ pub struct Config {
     pub attitude: AttitudeConfig,
     /// The MAVLink vehicle: ids, stream rates, parameter and mission files.
     pub vehicle: VehicleConfig,
+    /// The software gate in front of the head's selector (gates, timeouts, failsafe).
+    pub selector: crate::selector::SelectorConfig,
     /// MAVLink endpoints and routing.
     pub mavlink: MavlinkConfig,
     /// Logging.
@@ -138,6 +141,17 @@ impl Config {
                     self.attitude.filter,
                     estimator::filters::NAMES.join(", ")
                 ),
+            ));
+        }
+        if let Err(crate::selector::SelectorConfigError::OutOfRange {
+            key,
+            value,
+            expected,
+        }) = self.selector.validate()
+        {
+            return Err((
+                format!("selector.{key}"),
+                format!("{value}: expected {expected}"),
             ));
         }
         if self.mavlink.queue_len == 0 {

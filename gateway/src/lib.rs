@@ -18,6 +18,8 @@
 //!   commands, missions), pure logic with time passed in.
 //! - [`head`]: the head side: [`head::spawn`] starts the simulated or real head link and
 //!   returns a [`head::HeadHandle`] (state, requests, events); scenarios for the simulated head.
+//! - [`selector`]: the software gate in front of the head's hardware selector (gates, Auto
+//!   entry and fallback), pure logic on virtual time.
 //! - [`adapter`]: frames → estimator samples → filter → [`state::VehicleState`].
 //! - [`config`]: the typed TOML configuration ([`config::Config`]), validated at start-up.
 //! - [`router`]: MAVLink endpoints (UDP client/server, TCP client/server, serial) and routing
@@ -29,5 +31,6 @@ pub mod app;
 pub mod config;
 pub mod head;
 pub mod router;
+pub mod selector;
 pub mod state;
 pub mod vehicle;

@@ -39,6 +39,7 @@
 
 pub mod commands;
 pub mod mission;
+pub mod modes;
 pub mod params;
 pub mod streams;
 pub mod telemetry;
@@ -96,6 +97,11 @@ pub struct VehicleConfig {
     pub mission_retries: u8,
     /// A unique id for AUTOPILOT_VERSION.uid (0 = derive from the system id).
     pub uid: u64,
+    /// How HEARTBEAT, CURRENT_MODE and AVAILABLE_MODES number the modes: `"ardupilot"`
+    /// (MANUAL 0, AUTO 10; pymavlink's `flightmode` reads the names) or `"px4"` (main mode in
+    /// bits 16–23; MAVSDK's `flight_mode` reads Manual / Mission). Requests are accepted in
+    /// both shapes either way.
+    pub mode_numbering: modes::ModeNumbering,
 }
 
 impl Default for VehicleConfig {
@@ -109,6 +115,7 @@ impl Default for VehicleConfig {
             mission_item_timeout_ms: 1500,
             mission_retries: 5,
             uid: 0,
+            mode_numbering: modes::ModeNumbering::Ardupilot,
         }
     }
 }
