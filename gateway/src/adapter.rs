@@ -258,6 +258,7 @@ impl Adapter {
         s.t_us = t_us;
         s.cycle = frame.timing.cycle;
         s.time_source = frame.timing.source;
+        s.source_switched = frame.timing.source_switched;
         s.head_heartbeat = frame.timing.heartbeat;
         s.selector = frame.selector;
         s.sensors_ok = frame.health.sensor_ok;

@@ -54,7 +54,7 @@ pub async fn run(
     let clock = Instant::now();
     let now_us = move || clock.elapsed().as_micros() as u64;
 
-    let mut vehicle = Vehicle::new(config.vehicle.clone())?;
+    let mut vehicle = Vehicle::with_selector(config.vehicle.clone(), config.selector.clone())?;
     let head::HeadHandle {
         state: mut head_state,
         request: head_request,
@@ -100,8 +100,9 @@ pub async fn run(
                     continue;
                 }
                 let state = *head_state.borrow_and_update();
-                vehicle.update_state(&state);
-                vehicle.poll(now_us(), &mut out);
+                let t = now_us();
+                vehicle.update_state_at(&state, t);
+                vehicle.poll(t, &mut out);
             }
             event = router_events.recv() => {
                 let Some(event) = event else { break };

@@ -377,6 +377,16 @@ impl Selector {
         })
     }
 
+    /// New settings (timeouts take effect at once; the mode stays).
+    ///
+    /// # Errors
+    /// [`SelectorConfigError`] for a value out of range; the old settings stay.
+    pub fn set_config(&mut self, config: SelectorConfig) -> Result<(), SelectorConfigError> {
+        config.validate()?;
+        self.config = config;
+        Ok(())
+    }
+
     /// The configuration.
     pub fn config(&self) -> &SelectorConfig {
         &self.config
@@ -428,6 +438,12 @@ impl Selector {
     /// The controlling client's HEARTBEAT arrived at `now_us`.
     pub fn on_controller_heartbeat(&mut self, now_us: u64) {
         self.controller_heartbeat_us = Some(now_us);
+    }
+
+    /// Replaces when the controlling client's HEARTBEAT was last seen (`None` = never): the
+    /// vehicle switches gate (c) to another client this way.
+    pub fn set_controller_heartbeat(&mut self, at_us: Option<u64>) {
+        self.controller_heartbeat_us = at_us;
     }
 
     /// An actuator command was accepted at `now_us`.

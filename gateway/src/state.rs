@@ -163,6 +163,8 @@ pub struct VehicleState {
     pub cycle: u32,
     /// What timed the head's cycle.
     pub time_source: TimeSource,
+    /// The time source switched at this cycle (the frame's own flag).
+    pub source_switched: bool,
     /// The DSP software heartbeat counter.
     pub head_heartbeat: u8,
     /// The attitude estimate the gateway reports.

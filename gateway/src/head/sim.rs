@@ -9,7 +9,10 @@
 //! - parses the NMEA GGA and VTG sentences its simulated GPS receiver writes;
 //! - runs its own attitude filter (the thesis's mEKF-7s) and reports it in the frame;
 //! - drives the servo outputs through the heartbeat-gated selector of Table 3.3: Auto only
-//!   while the DSP heartbeat lives and the pilot's RC switch asks for Auto; in Manual,
+//!   while the DSP heartbeat pin lives and the pilot's RC switch asks for Auto. The DSP
+//!   toggles the pin only while its main routine runs and a fresh downlink (5 cycles) asks
+//!   for Auto, so the gateway's Manual request, or its silence, is Manual in hardware; the
+//!   frame's heartbeat counter counts main-routine cycles either way. In Manual,
 //!   outputs 1–4 come from the RC receiver (here the scripted autopilot's own commands, as
 //!   a safety pilot flying the script would give), in Auto from the gateway's downlink;
 //!   outputs 5–8 always come from the downlink. The outputs 1–4 fly the simulated aircraft.
@@ -138,6 +141,8 @@ pub struct SimHead {
     rc_present: bool,
     pulse_present: bool,
     dsp_alive: bool,
+    /// The heartbeat pin as the selector hardware sees it (main routine alive and Auto wanted).
+    pin_alive: bool,
     gps_present: bool,
     link_up: bool,
     // DSP state.
@@ -218,6 +223,7 @@ impl SimHead {
             rc_present: true,
             pulse_present: true,
             dsp_alive: true,
+            pin_alive: false,
             gps_present: true,
             link_up: true,
             cycle: 0,
@@ -275,6 +281,16 @@ impl SimHead {
     /// Moves the RC switch (tests; scenarios use events).
     pub fn set_rc_switch(&mut self, position: SwitchPosition) {
         self.rc_switch = position;
+    }
+
+    /// The DSP's main routine runs or is stalled (tests; scenarios use events).
+    pub fn set_dsp_alive(&mut self, alive: bool) {
+        self.dsp_alive = alive;
+    }
+
+    /// The RC receiver's signal is there or not (tests; scenarios use events).
+    pub fn set_rc_signal(&mut self, present: bool) {
+        self.rc_present = present;
     }
 
     /// The TIMEPULSE2 is there or not (tests; scenarios use events).
@@ -404,7 +420,13 @@ impl SimHead {
         let downlink = self.downlink.filter(|_| fresh);
         // No RC pulse on the switch channel reads as Manual.
         let switch_manual = self.rc_switch == SwitchPosition::Manual || !self.rc_present;
-        let auto_active = self.dsp_alive && !switch_manual;
+        // The DSP's side of the selector: it toggles the heartbeat pin only while its main
+        // routine runs *and* a fresh downlink asks for Auto, so that the gateway's Manual
+        // request (or its silence) forces the hardware to Manual: the hardware itself only
+        // ANDs the pin with the pilot's switch (Table 3.3).
+        let wants_auto = downlink.is_some_and(|d| d.requested_mode == RequestedMode::Auto);
+        self.pin_alive = self.dsp_alive && wants_auto;
+        let auto_active = self.pin_alive && !switch_manual;
         let actuators = downlink.map_or([None; 8], |d| d.actuator_us);
         for i in 0..4 {
             let from = if auto_active { actuators[i] } else { None };
@@ -730,7 +752,7 @@ impl SimHead {
             rc_in_us,
             servo_out_us: self.outputs_us,
             selector: SelectorState {
-                heartbeat_ok: self.dsp_alive,
+                heartbeat_ok: self.pin_alive,
                 rc_switch_manual: self.rc_switch == SwitchPosition::Manual || !self.rc_present,
                 auto_active,
                 auto_requested: downlink.is_some_and(|d| d.requested_mode == RequestedMode::Auto),

@@ -100,19 +100,11 @@ pub fn autopilot_version(uid: u64) -> MavMessage {
     })
 }
 
-/// The modes AVAILABLE_MODES lists: (custom_mode, name).
-pub const MODES: [(u32, &str); 2] = [(super::MODE_MANUAL, "MANUAL"), (super::MODE_AUTO, "AUTO")];
+/// The modes AVAILABLE_MODES lists, in `mode_index` order.
+pub use super::control::MODES;
 
-fn available_mode(index: usize) -> MavMessage {
-    let (custom_mode, name) = MODES[index];
-    MavMessage::AVAILABLE_MODES(dialect::AVAILABLE_MODES_DATA {
-        custom_mode,
-        properties: dialect::MavModeProperty::empty(),
-        number_modes: MODES.len() as u8,
-        mode_index: index as u8 + 1,
-        standard_mode: dialect::MavStandardMode::MAV_STANDARD_MODE_NON_STANDARD,
-        mode_name: name.into(),
-    })
+fn available_mode(v: &Vehicle, index: usize) -> Option<MavMessage> {
+    super::control::available_mode(index, v.config.mode_numbering)
 }
 
 /// MAVLink-FTP opcodes and NAK error codes this vehicle uses.
@@ -187,14 +179,13 @@ pub(super) fn handle(
                                 msg: ack(cmd.command, MavResult::MAV_RESULT_ACCEPTED, header),
                             });
                             for i in 0..MODES.len() {
-                                out.push(Outgoing {
-                                    dest: reply,
-                                    msg: available_mode(i),
-                                });
+                                if let Some(msg) = available_mode(v, i) {
+                                    out.push(Outgoing { dest: reply, msg });
+                                }
                             }
                             return;
                         } else if which <= MODES.len() {
-                            follow[0] = Some(available_mode(which - 1));
+                            follow[0] = available_mode(v, which - 1);
                             MavResult::MAV_RESULT_ACCEPTED
                         } else {
                             MavResult::MAV_RESULT_DENIED
@@ -277,22 +268,41 @@ pub(super) fn handle(
             _ => MavResult::MAV_RESULT_DENIED,
         },
         MavCmd::MAV_CMD_DO_SET_MODE => {
-            let base = p[0] as u32;
-            if base & u32::from(dialect::MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED.bits()) == 0
-            {
-                text = Some((
-                    dialect::MavSeverity::MAV_SEVERITY_WARNING,
-                    "Mode change needs a custom mode".into(),
-                    reply,
-                ));
-                MavResult::MAV_RESULT_DENIED
-            } else {
-                let (result, why) = v.mode_request(p[1] as u32);
-                if let Some(why) = why {
-                    text = Some((dialect::MavSeverity::MAV_SEVERITY_WARNING, why, reply));
-                }
-                result
+            let mode = super::modes::parse_do_set_mode(p[0], p[1], p[2], v.config.mode_numbering);
+            let (result, why) = v.mode_request(mode, header, now_us);
+            text = why.map(|(s, t)| (s, t, reply));
+            if result == MavResult::MAV_RESULT_ACCEPTED {
+                // The heartbeat that follows shows the mode the head is in (the change
+                // follows on the next head frame).
+                follow[0] = Some(v.heartbeat());
             }
+            result
+        }
+        MavCmd::MAV_CMD_DO_SET_SERVO => {
+            let output = p[0];
+            let cmds = if (1.0..=8.0).contains(&output) && output.fract() == 0.0 {
+                Ok(vec![super::actuators::OutputCommand {
+                    output: output as u8,
+                    us: p[1],
+                }])
+            } else {
+                Err(super::actuators::ActuatorError::NoSuchOutput(
+                    if output.is_finite() {
+                        output.clamp(0.0, 1e6) as u32
+                    } else {
+                        0
+                    },
+                ))
+            };
+            let (result, why) = v.actuator_request(cmds, &[], now_us);
+            text = why.map(|(s, t)| (s, t, reply));
+            result
+        }
+        MavCmd::MAV_CMD_DO_SET_ACTUATOR => {
+            let cmds = super::actuators::from_set_actuator(&p, |o| v.output_limits(o));
+            let (result, why) = v.actuator_request(cmds, &[], now_us);
+            text = why.map(|(s, t)| (s, t, reply));
+            result
         }
         MavCmd::MAV_CMD_DO_SET_MISSION_CURRENT => {
             let seq = p[0];
@@ -308,12 +318,10 @@ pub(super) fn handle(
             }
         }
         MavCmd::MAV_CMD_DO_SET_STANDARD_MODE => {
-            text = Some((
-                dialect::MavSeverity::MAV_SEVERITY_WARNING,
-                "Standard modes unsupported: MANUAL 0, AUTO 10".into(),
-                reply,
-            ));
-            MavResult::MAV_RESULT_DENIED
+            let mode = super::modes::parse_standard_mode(p[0]);
+            let (result, why) = v.mode_request(mode, header, now_us);
+            text = why.map(|(s, t)| (s, t, reply));
+            result
         }
         _ => MavResult::MAV_RESULT_UNSUPPORTED,
     };
@@ -373,11 +381,8 @@ impl Vehicle {
             ),
             148 => Some(Ok(autopilot_version(self.uid()))),
             300 => Some(Ok(protocol_version())),
-            436 => Some(Ok(MavMessage::CURRENT_MODE(dialect::CURRENT_MODE_DATA {
-                custom_mode: self.custom_mode(),
-                intended_custom_mode: self.custom_mode(),
-                standard_mode: dialect::MavStandardMode::MAV_STANDARD_MODE_NON_STANDARD,
-            }))),
+            436 => Some(Ok(self.current_mode())),
+            350 => Some(Ok(self.cycle_stats_message(now_us))),
             244 => Some(Ok(self.message_interval_any(param2 as u32))),
             _ => {
                 let stream = StreamId::from_message_id(id)?;
@@ -393,13 +398,9 @@ impl Vehicle {
         self.stream_message(StreamId::HomePosition, now_us)
     }
 
-    /// The ArduPlane mode number the head is in.
+    /// The `custom_mode` of the mode the head is in, in the configured numbering.
     pub fn custom_mode(&self) -> u32 {
-        if self.state.is_some_and(|s| s.selector.auto_active) {
-            super::MODE_AUTO
-        } else {
-            super::MODE_MANUAL
-        }
+        super::modes::custom_mode(self.reported_mode(), self.config.mode_numbering)
     }
 
     /// MESSAGE_INTERVAL for `message_id` as seen by endpoint `from`.

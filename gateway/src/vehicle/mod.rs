@@ -12,6 +12,10 @@
 //! - [`params`]: the REAL32 parameter table and its file.
 //! - [`commands`]: COMMAND_LONG / COMMAND_INT → COMMAND_ACK (+ replies).
 //! - [`mission`]: the mission protocol for mission, fence and rally items, and their file.
+//! - [`modes`]: MANUAL / AUTO and the two numberings clients use (ArduPlane, PX4).
+//! - [`control`]: mode and actuator commands through the selector ([`crate::selector`]).
+//! - [`actuators`]: actuator command messages → limited, slew-rate-limited pulse widths.
+//! - [`timing`]: statistics of the head's cycle period as received.
 //!
 //! # Use
 //! The app calls [`Vehicle::endpoint_added`] / [`Vehicle::endpoint_removed`] as clients come
@@ -37,12 +41,15 @@
 // MISSION_REQUEST, MISSION_SET_CURRENT, GET_HOME_POSITION…): answering them is the point.
 #![allow(deprecated)]
 
+pub mod actuators;
 pub mod commands;
+pub mod control;
 pub mod mission;
 pub mod modes;
 pub mod params;
 pub mod streams;
 pub mod telemetry;
+pub mod timing;
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -147,6 +154,31 @@ pub enum VehicleError {
     /// The mission file is unreadable or corrupt.
     #[error(transparent)]
     Mission(#[from] mission::MissionError),
+    /// A selector setting is out of range.
+    #[error(transparent)]
+    Selector(#[from] crate::selector::SelectorConfigError),
+}
+
+/// The selector settings with the `SEL_*` parameters applied where they differ from their
+/// defaults.
+fn selector_from_params(
+    mut s: crate::selector::SelectorConfig,
+    p: &params::Params,
+) -> Result<crate::selector::SelectorConfig, crate::selector::SelectorConfigError> {
+    let changed = |name: &str| {
+        p.index_of(name)
+            .and_then(|i| p.get(i))
+            .filter(|x| x.value != x.default)
+            .map(|x| x.value)
+    };
+    if let Some(v) = changed(params::SEL_HB_CYCLES) {
+        s.head_heartbeat_cycles = v.round() as u32;
+    }
+    if let Some(v) = changed(params::SEL_GCS_TMO_S) {
+        s.controller_timeout_ms = (v * 1000.0).round() as u32;
+    }
+    s.validate()?;
+    Ok(s)
 }
 
 /// Something the head side reports that clients should hear of (STATUSTEXT), mapped by
@@ -212,6 +244,8 @@ pub struct Vehicle {
     fresh_state: bool,
     /// Parameter values the streams use, looked up once per change rather than per message.
     derived: Derived,
+    /// Modes, actuators, the selector and the cycle statistics.
+    control: control::Control,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -254,6 +288,20 @@ impl Vehicle {
     /// [`VehicleError::Params`] / [`VehicleError::Mission`] for an unreadable or corrupt file
     /// (naming the file and the line).
     pub fn new(config: VehicleConfig) -> Result<Self, VehicleError> {
+        Self::with_selector(config, crate::selector::SelectorConfig::default())
+    }
+
+    /// [`Vehicle::new`] with the selector's settings (`[selector]`). The parameters
+    /// `SEL_HB_CYCLES` and `SEL_GCS_TMO_S`, when stored with a value other than their default
+    /// (or set by a client later), take precedence over `head_heartbeat_cycles` and
+    /// `controller_timeout_ms`.
+    ///
+    /// # Errors
+    /// As [`Vehicle::new`], and [`VehicleError::Selector`] for a selector value out of range.
+    pub fn with_selector(
+        config: VehicleConfig,
+        selector: crate::selector::SelectorConfig,
+    ) -> Result<Self, VehicleError> {
         if config.system_id == 0 || config.system_id == 255 || config.component_id == 0 {
             return Err(VehicleError::InvalidIds {
                 system_id: config.system_id,
@@ -284,7 +332,9 @@ impl Vehicle {
             u64::from(config.mission_item_timeout_ms) * 1000,
             config.mission_retries,
         )?;
+        let selector = crate::selector::Selector::new(selector_from_params(selector, &params)?)?;
         Ok(Vehicle {
+            control: control::Control::new(selector, &params),
             derived: Derived::from_params(&params),
             config,
             params,
@@ -475,17 +525,7 @@ impl Vehicle {
                     });
                 }
             }
-            MavMessage::SET_MODE(m) => {
-                let (result, text) = self.mode_request(m.custom_mode);
-                if let Some(text) = text {
-                    out.push(self.statustext_to(
-                        reply,
-                        dialect::MavSeverity::MAV_SEVERITY_WARNING,
-                        &text,
-                    ));
-                }
-                let _ = result;
-            }
+            other if self.handle_control_message(from, header, other, now_us, out) => {}
             other => {
                 self.missions
                     .handle(from, header, other, now_us, out, &self.config);
@@ -498,6 +538,13 @@ impl Vehicle {
     /// streams that are due go out on the next [`Vehicle::poll`], which the caller should
     /// make right away ([`Vehicle::next_poll_us`] is 0 after this).
     pub fn update_state(&mut self, state: &VehicleState) {
+        self.update_state_at(state, state.t_us);
+    }
+
+    /// [`Vehicle::update_state`] at `now_us` on the vehicle's own clock (the selector's
+    /// timeouts run on it).
+    pub fn update_state_at(&mut self, state: &VehicleState, now_us: u64) {
+        self.control_on_state(state, now_us);
         if self.home.is_none()
             && matches!(
                 state.gps.fix,
@@ -553,6 +600,7 @@ impl Vehicle {
             });
         }
         self.missions.poll(now_us, out);
+        self.control_poll(now_us, out);
 
         let all_count = self.endpoints.len();
         // Heartbeats.
@@ -605,6 +653,7 @@ impl Vehicle {
             .values()
             .map(|e| e.schedule.next_due())
             .fold(self.missions.next_deadline_us(), u64::min)
+            .min(self.control_deadline_us())
             // Never further than a second ahead (no endpoints: nothing scheduled), so the
             // caller's timer stays in range.
             .min(now_us.saturating_add(streams::HEARTBEAT_INTERVAL_US));
@@ -649,9 +698,10 @@ impl Vehicle {
         self.next_poll_us
     }
 
-    /// What to ask the head for: Manual and no actuators until the selector (next issue).
+    /// What to ask the head for: the selector's mode and the actuator outputs (outputs 1–4
+    /// only while Auto is requested).
     pub fn head_request(&self) -> VehicleRequest {
-        VehicleRequest::default()
+        self.control_head_request()
     }
 
     /// The HEARTBEAT as of now.
@@ -677,7 +727,7 @@ impl Vehicle {
             dialect::MavState::MAV_STATE_STANDBY
         };
         MavMessage::HEARTBEAT(dialect::HEARTBEAT_DATA {
-            custom_mode: if auto { MODE_AUTO } else { MODE_MANUAL },
+            custom_mode: self.custom_mode(),
             mavtype: dialect::MavType::MAV_TYPE_FIXED_WING,
             autopilot: dialect::MavAutopilot::MAV_AUTOPILOT_GENERIC,
             base_mode,
@@ -700,6 +750,7 @@ impl Vehicle {
             throttle_range_us: self.derived.throttle_range_us,
             mission_current: self.missions.current(),
             mission_count: self.missions.items(mission::MissionKind::Mission).len() as u16,
+            control: self.control_status(now_us),
         };
         telemetry::build(id, &ctx)
     }
@@ -738,6 +789,21 @@ impl Vehicle {
         match self.params.set(name, s.param_value) {
             Ok(index) => {
                 self.derived = Derived::from_params(&self.params);
+                self.control_params_changed();
+                if name == params::SEL_HB_CYCLES || name == params::SEL_GCS_TMO_S {
+                    let mut c = self.control.selector.config().clone();
+                    c.head_heartbeat_cycles = self
+                        .params
+                        .value(params::SEL_HB_CYCLES)
+                        .unwrap_or(5.0)
+                        .round() as u32;
+                    c.controller_timeout_ms =
+                        (self.params.value(params::SEL_GCS_TMO_S).unwrap_or(5.0) * 1000.0).round()
+                            as u32;
+                    if let Err(e) = self.control.selector.set_config(c) {
+                        tracing::warn!("{e}");
+                    }
+                }
                 if let Some(id) = StreamId::ALL.into_iter().find(|id| id.param_name() == name) {
                     self.rates.set(id, s.param_value);
                     for ep in self.endpoints.values_mut() {
@@ -776,22 +842,6 @@ impl Vehicle {
         Outgoing {
             dest,
             msg: telemetry::statustext(severity, text),
-        }
-    }
-
-    /// What a mode request (ArduPlane `custom_mode`) gets: MANUAL is accepted (the head is
-    /// in Manual until the selector arrives), AUTO and others denied with a reason.
-    fn mode_request(&self, custom_mode: u32) -> (dialect::MavResult, Option<String>) {
-        match custom_mode {
-            MODE_MANUAL => (dialect::MavResult::MAV_RESULT_ACCEPTED, None),
-            MODE_AUTO => (
-                dialect::MavResult::MAV_RESULT_DENIED,
-                Some("AUTO denied: no mode selector yet".to_string()),
-            ),
-            other => (
-                dialect::MavResult::MAV_RESULT_DENIED,
-                Some(format!("Mode {other} unknown: MANUAL 0, AUTO 10")),
-            ),
         }
     }
 

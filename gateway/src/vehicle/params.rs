@@ -158,6 +158,8 @@ pub fn table(rates: &StreamRates) -> Vec<Param> {
         t.push(p(ACT_TRIM[i], 1500.0, 800.0, 2200.0));
     }
     t.push(p(THR_CHAN, 3.0, 1.0, 8.0));
+    // Slew-rate limit of every commanded output, µs/s (0 = none): full travel in 0.25 s.
+    t.push(p(super::control::ACT_SLEW, 4000.0, 0.0, 100_000.0));
     let f = estimator::filters::FilterSettings::thesis();
     t.push(p(ATT_NLCF_KP, f.nlcf.k_p_rad_s as f32, 0.0, 50.0));
     t.push(p(ATT_NLCF_KI, f.nlcf.k_i_per_s as f32, 0.0, 10.0));

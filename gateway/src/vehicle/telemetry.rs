@@ -60,6 +60,25 @@ pub struct Context<'a> {
     pub mission_current: u16,
     /// Mission items stored.
     pub mission_count: u16,
+    /// The selector and the head's timing, for SYS_STATUS.
+    pub control: ControlStatus,
+}
+
+/// What SYS_STATUS reports of the selector and the head's timing, in its autopilot-specific
+/// error counters: `errors_count1` = the selector's closed gates (bit 0 head heartbeat, 1 RC
+/// switch, 2 RC signal, 3 controller heartbeat, 4 attitude, 5 actuator commands; 0 = all open),
+/// `errors_count2` = time-source switches, `errors_count3` = missed head cycles, `errors_count4`
+/// = the current time source (0 TIMEPULSE2, 1 TIMER).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ControlStatus {
+    /// Closed gates, [`crate::selector::GateSet::bits`].
+    pub closed_gates: u8,
+    /// Time-source switches seen.
+    pub time_switches: u64,
+    /// Head cycles missing from the counter sequence.
+    pub missed_cycles: u64,
+    /// The head's cycle is timed by the internal TIMER.
+    pub timer: bool,
 }
 
 impl Context<'_> {
@@ -171,10 +190,10 @@ fn sys_status(ctx: &Context<'_>) -> MavMessage {
         current_battery,
         drop_rate_comm,
         errors_comm,
-        errors_count1: 0,
-        errors_count2: 0,
-        errors_count3: 0,
-        errors_count4: 0,
+        errors_count1: u16::from(ctx.control.closed_gates),
+        errors_count2: ctx.control.time_switches.min(u64::from(u16::MAX)) as u16,
+        errors_count3: ctx.control.missed_cycles.min(u64::from(u16::MAX)) as u16,
+        errors_count4: u16::from(ctx.control.timer),
         battery_remaining,
         onboard_control_sensors_present_extended: dialect::MavSysStatusSensorExtended::empty(),
         onboard_control_sensors_enabled_extended: dialect::MavSysStatusSensorExtended::empty(),

@@ -1,0 +1,617 @@
+//! Mode and actuator commands, and the selector that gates them: the vehicle's side of the
+//! manual/auto selector ([`crate::selector`]).
+//!
+//! - Mode requests (SET_MODE, MAV_CMD_DO_SET_MODE, MAV_CMD_DO_SET_STANDARD_MODE) go to the
+//!   selector: Manual is always obeyed; Auto only while every gate is open, else
+//!   COMMAND_ACK DENIED and a STATUSTEXT naming the gate.
+//! - The client whose Auto request was accepted is the **controlling client**: gate (c)
+//!   follows its HEARTBEAT only. In Manual any ground station or companion (a HEARTBEAT from
+//!   MAV_TYPE_GCS, MAV_TYPE_ONBOARD_CONTROLLER or MAV_AUTOPILOT_INVALID) keeps gate (c) open.
+//! - Actuator commands ([`super::actuators`]) for outputs 1–4 are refused in Manual and never
+//!   reach the head; accepted ones feed the actuator-command timeout.
+//! - When a gate closes in Auto: Manual at once, outputs 1–4 released, a STATUSTEXT naming the
+//!   gate, and HEARTBEAT and SYS_STATUS sent right away.
+
+use std::collections::BTreeMap;
+
+use mavlink::MavHeader;
+use mavlink::dialects::development::{self as dialect, MavMessage, MavResult, MavSeverity};
+
+use super::actuators::{self, ActuatorError, Actuators, Limits, OutputCommand};
+use super::modes::{self, FlightMode};
+use super::timing::{self, CycleStats};
+use super::{Dest, Outgoing, Vehicle, params, telemetry};
+use crate::selector::{GateSet, HeadObservation, Selector, Transition};
+use crate::state::VehicleState;
+
+/// Refusal and clamp texts are sent at most this often, µs (a client streaming commands in
+/// Manual must not flood the link with STATUSTEXT).
+pub const TEXT_INTERVAL_US: u64 = 1_000_000;
+/// The cycle statistics go out this often, µs.
+pub const STATS_INTERVAL_US: u64 = 1_000_000;
+
+/// The slew-rate parameter, µs/s (0 = no limit).
+pub const ACT_SLEW: &str = "ACT_SLEW";
+
+/// The vehicle's control state.
+#[derive(Debug, Clone)]
+pub(super) struct Control {
+    pub(super) selector: Selector,
+    pub(super) actuators: Actuators,
+    pub(super) timing: CycleStats,
+    heartbeats: BTreeMap<(u8, u8), u64>,
+    controller: Option<(u8, u8)>,
+    last_refusal_text_us: Option<u64>,
+    last_clamp_text_us: Option<u64>,
+    reported_auto: Option<bool>,
+    next_stats_us: u64,
+    /// Send HEARTBEAT and SYS_STATUS on the next poll (a mode or gate change).
+    status_now: bool,
+}
+
+impl Control {
+    pub(super) fn new(selector: Selector, p: &params::Params) -> Self {
+        Control {
+            selector,
+            actuators: Actuators::new(limits_from(p), p.value(ACT_SLEW).unwrap_or(0.0)),
+            timing: CycleStats::new(),
+            heartbeats: BTreeMap::new(),
+            controller: None,
+            last_refusal_text_us: None,
+            last_clamp_text_us: None,
+            reported_auto: None,
+            next_stats_us: 0,
+            status_now: false,
+        }
+    }
+
+    fn any_heartbeat_us(&self) -> Option<u64> {
+        self.heartbeats.values().copied().max()
+    }
+
+    fn text_due(last: &mut Option<u64>, now_us: u64) -> bool {
+        if last.is_some_and(|t| now_us.saturating_sub(t) < TEXT_INTERVAL_US) {
+            return false;
+        }
+        *last = Some(now_us);
+        true
+    }
+}
+
+/// Output limits from the `ACTn_MIN/MAX/TRIM` parameters.
+pub(super) fn limits_from(p: &params::Params) -> [Limits; actuators::OUTPUTS] {
+    std::array::from_fn(|i| {
+        let n = i + 1;
+        let d = Limits::default();
+        Limits {
+            min_us: p.value(&format!("ACT{n}_MIN")).unwrap_or(d.min_us),
+            max_us: p.value(&format!("ACT{n}_MAX")).unwrap_or(d.max_us),
+            trim_us: p.value(&format!("ACT{n}_TRIM")).unwrap_or(d.trim_us),
+        }
+    })
+}
+
+/// Whether a HEARTBEAT comes from something that may control the vehicle: a ground station
+/// or a companion controller.
+pub fn is_controller_heartbeat(h: &dialect::HEARTBEAT_DATA) -> bool {
+    h.mavtype == dialect::MavType::MAV_TYPE_GCS
+        || h.mavtype == dialect::MavType::MAV_TYPE_ONBOARD_CONTROLLER
+        || h.autopilot == dialect::MavAutopilot::MAV_AUTOPILOT_INVALID
+}
+
+fn sender(header: &MavHeader) -> (u8, u8) {
+    (header.system_id.min(255) as u8, header.component_id)
+}
+
+/// "MANUAL: gate, gate" cut to what fits a STATUSTEXT (50 characters).
+fn gates_text(prefix: &str, closed: GateSet) -> String {
+    let mut text = prefix.to_owned();
+    for (i, g) in closed.iter().enumerate() {
+        let part = if i == 0 {
+            g.describe().to_owned()
+        } else {
+            format!(", {}", g.describe())
+        };
+        if text.len() + part.len() > 50 {
+            if i == 0 {
+                text.push_str(&part[..part.len().min(50 - text.len().min(50))]);
+            }
+            break;
+        }
+        text.push_str(&part);
+    }
+    text
+}
+
+impl Vehicle {
+    /// The mode the gateway asks the head for.
+    pub fn requested_mode(&self) -> FlightMode {
+        if self.control.selector.request().is_auto() {
+            FlightMode::Auto
+        } else {
+            FlightMode::Manual
+        }
+    }
+
+    /// The mode the head reports it is in (what HEARTBEAT and CURRENT_MODE say).
+    pub fn reported_mode(&self) -> FlightMode {
+        if self.state.is_some_and(|s| s.selector.auto_active) {
+            FlightMode::Auto
+        } else {
+            FlightMode::Manual
+        }
+    }
+
+    /// The controlling client (system, component), while Auto is granted to one.
+    pub fn controller(&self) -> Option<(u8, u8)> {
+        self.control.controller
+    }
+
+    /// The selector's gates closed at `now_us`.
+    pub fn closed_gates(&self, now_us: u64) -> GateSet {
+        self.control.selector.closed_gates(now_us)
+    }
+
+    /// The cycle-period statistics of the head's frames as received.
+    pub fn cycle_stats(&self) -> &CycleStats {
+        &self.control.timing
+    }
+
+    pub(super) fn control_on_state(&mut self, state: &VehicleState, now_us: u64) {
+        let c = &mut self.control;
+        c.selector.on_head_frame(
+            &HeadObservation {
+                heartbeat: state.head_heartbeat,
+                rc_switch_manual: state.selector.rc_switch_manual,
+                rc_present: state.selector.rc_present
+                    && state.sensors_ok.has(links::frame::SensorBits::RC),
+                rc_in_us: state.rc_in_us,
+                attitude_healthy: state.attitude.healthy,
+            },
+            now_us,
+        );
+        c.actuators.advance(now_us);
+        if !state.link.connected {
+            return;
+        }
+        if let Some(sw) = c.timing.on_frame(
+            state.t_us,
+            state.cycle,
+            state.time_source,
+            state.source_switched,
+        ) {
+            let source = match sw.source {
+                links::frame::TimeSource::TimePulse => "TIMEPULSE2",
+                links::frame::TimeSource::Timer => "TIMER",
+            };
+            let step = sw
+                .step_us
+                .map_or_else(|| "unknown".to_owned(), |s| format!("{s:+.0} us"));
+            tracing::warn!(
+                source,
+                cycle = sw.cycle,
+                step_us = sw.step_us,
+                mean_us = c.timing.mean_us(),
+                std_us = c.timing.std_us(),
+                max_jitter_us = c.timing.max_jitter_us(),
+                missed = c.timing.missed_cycles(),
+                switches = c.timing.switches(),
+                "head cycle timing switched"
+            );
+            self.pending_text.push((
+                MavSeverity::MAV_SEVERITY_NOTICE,
+                format!("Cycle timed by {source}, period step {step}"),
+            ));
+            c.status_now = true;
+        }
+    }
+
+    /// Evaluates the selector and sends what changed (called from `poll`).
+    pub(super) fn control_poll(&mut self, now_us: u64, out: &mut Vec<Outgoing>) {
+        if self.control.controller.is_none() {
+            let t = self.control.any_heartbeat_us();
+            self.control.selector.set_controller_heartbeat(t);
+        }
+        let d = self.control.selector.evaluate(now_us);
+        match d.transition {
+            Some(Transition::FellToManual { closed }) => {
+                self.control.actuators.release_selected();
+                self.control.controller = None;
+                let t = self.control.any_heartbeat_us();
+                self.control.selector.set_controller_heartbeat(t);
+                let text = gates_text("MANUAL: ", closed);
+                tracing::warn!(gates = %closed, "selector fell back to Manual");
+                out.push(self.statustext_to(Dest::All, MavSeverity::MAV_SEVERITY_CRITICAL, &text));
+                self.control.status_now = true;
+            }
+            Some(Transition::TrimFailsafe) => {
+                self.control.actuators.all_to_trim();
+                tracing::warn!("actuator commands timed out: outputs to trim");
+                out.push(self.statustext_to(
+                    Dest::All,
+                    MavSeverity::MAV_SEVERITY_WARNING,
+                    "Actuator commands timed out: outputs to trim",
+                ));
+            }
+            Some(Transition::CommandsBack) => {
+                out.push(self.statustext_to(
+                    Dest::All,
+                    MavSeverity::MAV_SEVERITY_INFO,
+                    "Actuator commands back",
+                ));
+            }
+            None => {}
+        }
+        let auto = self.state.is_some_and(|s| s.selector.auto_active);
+        if self.control.reported_auto != Some(auto) && self.state.is_some() {
+            if self.control.reported_auto.is_some() {
+                out.push(Outgoing {
+                    dest: Dest::All,
+                    msg: self.current_mode(),
+                });
+                self.control.status_now = true;
+            }
+            self.control.reported_auto = Some(auto);
+        }
+        if std::mem::take(&mut self.control.status_now) && !self.endpoints.is_empty() {
+            out.push(Outgoing {
+                dest: Dest::All,
+                msg: self.heartbeat(),
+            });
+            if let Some(msg) = self.stream_message(super::StreamId::SysStatus, now_us) {
+                out.push(Outgoing {
+                    dest: Dest::All,
+                    msg,
+                });
+            }
+        }
+        if now_us >= self.control.next_stats_us && self.state.is_some() {
+            self.control.next_stats_us = now_us + STATS_INTERVAL_US;
+            if !self.endpoints.is_empty() {
+                out.push(Outgoing {
+                    dest: Dest::All,
+                    msg: self.cycle_stats_message(now_us),
+                });
+            }
+        }
+    }
+
+    /// When the control side next needs a poll, µs.
+    pub(super) fn control_deadline_us(&self) -> u64 {
+        let stats = if self.state.is_some() {
+            self.control.next_stats_us
+        } else {
+            u64::MAX
+        };
+        self.control
+            .selector
+            .next_deadline_us()
+            .map_or(stats, |d| d.min(stats))
+    }
+
+    /// DEBUG_FLOAT_ARRAY `CYCLE` (layout: [`CycleStats::to_array`]).
+    pub fn cycle_stats_message(&self, now_us: u64) -> MavMessage {
+        let mut data = [0.0f32; 58];
+        data[..timing::ARRAY_LEN].copy_from_slice(&self.control.timing.to_array());
+        MavMessage::DEBUG_FLOAT_ARRAY(dialect::DEBUG_FLOAT_ARRAY_DATA {
+            time_usec: now_us,
+            array_id: timing::DEBUG_ARRAY_ID,
+            name: timing::DEBUG_ARRAY_NAME.into(),
+            data,
+        })
+    }
+
+    /// CURRENT_MODE as of now: the mode the head is in, and the one requested.
+    pub fn current_mode(&self) -> MavMessage {
+        let n = self.config.mode_numbering;
+        let mode = self.reported_mode();
+        MavMessage::CURRENT_MODE(dialect::CURRENT_MODE_DATA {
+            custom_mode: modes::custom_mode(mode, n),
+            intended_custom_mode: modes::custom_mode(self.requested_mode(), n),
+            standard_mode: standard_mode(mode),
+        })
+    }
+
+    /// A HEARTBEAT from a client.
+    pub(super) fn on_client_heartbeat(
+        &mut self,
+        header: &MavHeader,
+        h: &dialect::HEARTBEAT_DATA,
+        now_us: u64,
+    ) {
+        if !is_controller_heartbeat(h) {
+            return;
+        }
+        let who = sender(header);
+        self.control.heartbeats.insert(who, now_us);
+        match self.control.controller {
+            Some(c) if c == who => self.control.selector.on_controller_heartbeat(now_us),
+            Some(_) => {}
+            None => self.control.selector.on_controller_heartbeat(now_us),
+        }
+        // Forget clients silent for a minute (the map stays small).
+        self.control
+            .heartbeats
+            .retain(|_, t| now_us.saturating_sub(*t) < 60_000_000);
+    }
+
+    /// A mode request from the sender of `header`: the result for COMMAND_ACK and a text for
+    /// the requester.
+    pub(super) fn mode_request(
+        &mut self,
+        mode: Result<FlightMode, modes::ModeError>,
+        header: &MavHeader,
+        now_us: u64,
+    ) -> (MavResult, Option<(MavSeverity, String)>) {
+        let mode = match mode {
+            Ok(m) => m,
+            Err(e) => {
+                return (
+                    MavResult::MAV_RESULT_DENIED,
+                    Some((MavSeverity::MAV_SEVERITY_WARNING, e.to_string())),
+                );
+            }
+        };
+        let who = sender(header);
+        match mode {
+            FlightMode::Manual => {
+                let was_auto = self.control.selector.request().is_auto();
+                let _ = self.control.selector.request_mode(false, now_us);
+                self.control.actuators.release_selected();
+                self.control.controller = None;
+                self.control.status_now = true;
+                if was_auto {
+                    tracing::info!(system = who.0, component = who.1, "MANUAL requested");
+                }
+                (
+                    MavResult::MAV_RESULT_ACCEPTED,
+                    was_auto.then(|| (MavSeverity::MAV_SEVERITY_INFO, "MANUAL".to_owned())),
+                )
+            }
+            FlightMode::Auto => {
+                let hb = self.control.heartbeats.get(&who).copied();
+                let previous = self.control.controller;
+                self.control.selector.set_controller_heartbeat(hb);
+                match self.control.selector.request_mode(true, now_us) {
+                    Ok(_) => {
+                        self.control.controller = Some(who);
+                        self.control.status_now = true;
+                        tracing::info!(system = who.0, component = who.1, "AUTO granted");
+                        (
+                            MavResult::MAV_RESULT_ACCEPTED,
+                            Some((
+                                MavSeverity::MAV_SEVERITY_INFO,
+                                format!("AUTO: controlled by {}/{}", who.0, who.1),
+                            )),
+                        )
+                    }
+                    Err(refused) => {
+                        // Still as before: restore gate (c)'s source.
+                        let t = match previous {
+                            Some(c) => self.control.heartbeats.get(&c).copied(),
+                            None => self.control.any_heartbeat_us(),
+                        };
+                        self.control.selector.set_controller_heartbeat(t);
+                        tracing::info!(gates = %refused.closed, "AUTO denied");
+                        (
+                            MavResult::MAV_RESULT_DENIED,
+                            Some((
+                                MavSeverity::MAV_SEVERITY_WARNING,
+                                gates_text("AUTO denied: ", refused.closed),
+                            )),
+                        )
+                    }
+                }
+            }
+        }
+    }
+
+    /// Output commands from a client: refused for outputs 1–4 unless the gateway asks the
+    /// head for Auto; clamped to the limits. Returns the ACK result and a text for the sender.
+    pub(super) fn actuator_request(
+        &mut self,
+        commands: Result<Vec<OutputCommand>, ActuatorError>,
+        released: &[u8],
+        now_us: u64,
+    ) -> (MavResult, Option<(MavSeverity, String)>) {
+        let auto = self.control.selector.request().is_auto();
+        let commands = match commands {
+            Ok(c) => c,
+            Err(e) => {
+                return (
+                    MavResult::MAV_RESULT_DENIED,
+                    Some((MavSeverity::MAV_SEVERITY_WARNING, e.to_string())),
+                );
+            }
+        };
+        // Releasing 1–4 in Manual is a no-op (they are not commanded then): allowed.
+        match self.control.actuators.command(&commands, auto) {
+            Ok(applied) => {
+                for &o in released {
+                    self.control.actuators.release(o);
+                }
+                if auto && !commands.is_empty() {
+                    self.control.selector.on_actuator_command(now_us);
+                }
+                let clamped: Vec<_> = applied.iter().filter(|a| a.clamped).collect();
+                let text = match clamped.first() {
+                    Some(a) if Control::text_due(&mut self.control.last_clamp_text_us, now_us) => {
+                        let orig = commands
+                            .iter()
+                            .find(|c| c.output == a.output)
+                            .map_or(a.target_us, |c| c.us);
+                        tracing::info!(
+                            output = a.output,
+                            requested_us = orig,
+                            clamped_us = a.target_us,
+                            "actuator command clamped"
+                        );
+                        Some((
+                            MavSeverity::MAV_SEVERITY_NOTICE,
+                            format!(
+                                "Output {}: {:.0} us clamped to {:.0}",
+                                a.output, orig, a.target_us
+                            ),
+                        ))
+                    }
+                    _ => None,
+                };
+                (MavResult::MAV_RESULT_ACCEPTED, text)
+            }
+            Err(e) => {
+                let text = Control::text_due(&mut self.control.last_refusal_text_us, now_us)
+                    .then(|| (MavSeverity::MAV_SEVERITY_WARNING, e.to_string()));
+                if text.is_some() {
+                    tracing::info!(error = %e, "actuator command refused");
+                }
+                (MavResult::MAV_RESULT_DENIED, text)
+            }
+        }
+    }
+
+    /// The limits of output `n` (1–8) as the parameters set them.
+    pub(super) fn output_limits(&self, output: u8) -> Limits {
+        self.control.actuators.limits(output).unwrap_or_default()
+    }
+
+    /// Output limits and slew rate changed with a parameter.
+    pub(super) fn control_params_changed(&mut self) {
+        let limits = limits_from(&self.params);
+        let slew = self.params.value(ACT_SLEW).unwrap_or(0.0);
+        self.control.actuators.set_limits(limits, slew);
+    }
+
+    /// The downlink request for the head as of now.
+    pub(super) fn control_head_request(&self) -> super::VehicleRequest {
+        let request = self.control.selector.request();
+        super::VehicleRequest {
+            mode: if request.is_auto() {
+                links::frame::RequestedMode::Auto
+            } else {
+                links::frame::RequestedMode::Manual
+            },
+            actuator_us: self.control.actuators.downlink_us(request.is_auto()),
+            command: None,
+        }
+    }
+
+    /// What SYS_STATUS says of the selector and the timing.
+    pub(super) fn control_status(&self, now_us: u64) -> telemetry::ControlStatus {
+        telemetry::ControlStatus {
+            closed_gates: self.control.selector.closed_gates(now_us).bits(),
+            time_switches: self.control.timing.switches(),
+            missed_cycles: self.control.timing.missed_cycles(),
+            timer: self.control.timing.source() == links::frame::TimeSource::Timer,
+        }
+    }
+
+    /// Handle a message that commands actuators or modes; `true` if it was one.
+    pub(super) fn handle_control_message(
+        &mut self,
+        from: super::EndpointId,
+        header: &MavHeader,
+        msg: &MavMessage,
+        now_us: u64,
+        out: &mut Vec<Outgoing>,
+    ) -> bool {
+        let reply = Dest::Only(from);
+        let (result, text) = match msg {
+            MavMessage::HEARTBEAT(h) => {
+                self.on_client_heartbeat(header, h, now_us);
+                return true;
+            }
+            MavMessage::SET_MODE(m) => {
+                let (r, t) =
+                    self.mode_request(modes::parse_custom_mode(m.custom_mode), header, now_us);
+                (Some(r), t)
+            }
+            MavMessage::SET_ACTUATOR_CONTROL_TARGET(t) => {
+                let cmds = actuators::from_control_target(t.group_mlx, &t.controls, |o| {
+                    self.output_limits(o)
+                });
+                let (r, t) = self.actuator_request(cmds, &[], now_us);
+                (Some(r), t)
+            }
+            MavMessage::RC_CHANNELS_OVERRIDE(o) => {
+                let (cmds, released) = actuators::from_rc_override([
+                    o.chan1_raw,
+                    o.chan2_raw,
+                    o.chan3_raw,
+                    o.chan4_raw,
+                    o.chan5_raw,
+                    o.chan6_raw,
+                    o.chan7_raw,
+                    o.chan8_raw,
+                ]);
+                let (r, t) = self.actuator_request(Ok(cmds), &released, now_us);
+                (Some(r), t)
+            }
+            MavMessage::MANUAL_CONTROL(m) => {
+                if m.target != 0 && m.target != self.config.system_id {
+                    return true;
+                }
+                let cmds =
+                    actuators::from_manual_control(m.x, m.y, m.z, m.r, |o| self.output_limits(o));
+                let (r, t) = self.actuator_request(Ok(cmds), &[], now_us);
+                (Some(r), t)
+            }
+            _ => return false,
+        };
+        let _ = result;
+        if let Some((severity, text)) = text {
+            out.push(self.statustext_to(reply, severity, &text));
+        }
+        true
+    }
+}
+
+/// The standard mode of `mode` (AVAILABLE_MODES, CURRENT_MODE).
+pub fn standard_mode(mode: FlightMode) -> dialect::MavStandardMode {
+    match mode {
+        FlightMode::Manual => dialect::MavStandardMode::MAV_STANDARD_MODE_NON_STANDARD,
+        FlightMode::Auto => dialect::MavStandardMode::MAV_STANDARD_MODE_MISSION,
+    }
+}
+
+/// The modes AVAILABLE_MODES lists, in `mode_index` order (1-based on the wire).
+pub const MODES: [FlightMode; 2] = [FlightMode::Manual, FlightMode::Auto];
+
+/// AVAILABLE_MODES for `index` (0-based) of [`MODES`].
+pub fn available_mode(index: usize, numbering: modes::ModeNumbering) -> Option<MavMessage> {
+    let mode = *MODES.get(index)?;
+    Some(MavMessage::AVAILABLE_MODES(dialect::AVAILABLE_MODES_DATA {
+        custom_mode: modes::custom_mode(mode, numbering),
+        properties: dialect::MavModeProperty::empty(),
+        number_modes: MODES.len() as u8,
+        mode_index: index as u8 + 1,
+        standard_mode: standard_mode(mode),
+        mode_name: mode.name().into(),
+    }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::selector::Gate;
+
+    #[test]
+    fn gate_texts_fit_statustext() {
+        let mut all = GateSet::EMPTY;
+        for g in Gate::ENTRY {
+            all.insert(g);
+        }
+        all.insert(Gate::ActuatorCommands);
+        for prefix in ["MANUAL: ", "AUTO denied: "] {
+            let t = gates_text(prefix, all);
+            assert!(t.len() <= 50, "{t}");
+            assert!(t.starts_with(prefix));
+            assert!(t.contains("head heartbeat lost"), "{t}");
+        }
+        let mut one = GateSet::EMPTY;
+        one.insert(Gate::RcSwitch);
+        assert_eq!(
+            gates_text("AUTO denied: ", one),
+            "AUTO denied: RC switch in MANUAL"
+        );
+    }
+}
