@@ -63,21 +63,32 @@ async def first(stream, timeout=10.0, cond=None):
 
 
 @pytest.fixture
-def stack(binaries, tmp_path):
-    """A gateway with a udp-client endpoint to a running mavsdk_server."""
-    port = free_port()
-    g = Gateway(binaries["gateway"], tmp_path)
-    # Plus a udp-server for a pymavlink client that checks what MAVSDK reports.
-    g.config.write_text(
-        g.config.read_text()
-        + f'\n[[mavlink.endpoints]]\nkind = "udp-client"\naddress = "127.0.0.1:{port}"\n'
-    )
-    server = MavsdkServer(tmp_path, port)
-    g.start()
-    yield g, server
-    log = server.stop()
-    g.stop()
-    print(log)
+def make_stack(binaries, tmp_path):
+    """Starts a gateway with a udp-client endpoint to a running mavsdk_server (and a
+    udp-server for a pymavlink client that checks what MAVSDK reports)."""
+    started = []
+
+    def make(**gateway_kw):
+        port = free_port()
+        g = Gateway(binaries["gateway"], tmp_path, **gateway_kw)
+        g.config.write_text(
+            g.config.read_text()
+            + f'\n[[mavlink.endpoints]]\nkind = "udp-client"\naddress = "127.0.0.1:{port}"\n'
+        )
+        server = MavsdkServer(tmp_path, port)
+        started.append((g, server))
+        g.start()
+        return g, server
+
+    yield make
+    for g, server in started:
+        print(server.stop())
+        g.stop()
+
+
+@pytest.fixture
+def stack(make_stack):
+    return make_stack()
 
 
 async def connect(server, timeout=20.0):
@@ -178,3 +189,25 @@ def test_arm(stack):
 
     armed, disarmed = run(body())
     assert armed is True and disarmed is False
+
+
+def test_flight_mode_px4_numbering(make_stack):
+    """With `[vehicle] mode_numbering = "px4"` MAVSDK decodes the modes: MANUAL, and MISSION
+    once MAVSDK asks for it (start_mission: DO_SET_MODE main 4 sub 4) while the selector's
+    gates are open (the pilot's switch on Auto in the scenario, MAVSDK's own heartbeat as the
+    controlling client's)."""
+    g, server = make_stack(
+        head_toml='[head.sim]\n[head.sim.scenario]\nrc_switch = "auto"\n',
+        extra_toml='[vehicle]\nmode_numbering = "px4"\n',
+    )
+
+    async def body():
+        drone = await connect(server)
+        manual = await first(drone.telemetry.flight_mode())
+        await drone.mission.start_mission()
+        auto = await first(drone.telemetry.flight_mode(), cond=lambda m: m != FlightMode.MANUAL)
+        return manual, auto
+
+    manual, auto = run(body())
+    assert manual == FlightMode.MANUAL
+    assert auto == FlightMode.MISSION
