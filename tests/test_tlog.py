@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 from pymavlink import mavutil
 
 from conftest import free_port, gcs_heartbeat, recv
@@ -202,3 +203,45 @@ def test_directory_lost_mid_session_one_error(gateway, tmp_path):
     kept = tlogs(tmp_path / "moved")
     assert kept and mavlogdump(kept[0])
     assert os.path.getsize(kept[0]) <= 4096
+
+
+def mount_tiny_tmpfs(path, size="16k"):
+    """Mounts a tmpfs of `size` at `path`; False if this machine does not allow it."""
+    path.mkdir()
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(path)],
+                       capture_output=True, text=True)
+    return r.returncode == 0
+
+
+def test_full_disk_one_error_and_the_gateway_carries_on(gateway, tmp_path):
+    disk = tmp_path / "disk"
+    if not mount_tiny_tmpfs(disk):
+        pytest.skip("cannot mount a tmpfs here (needs root); the full-disk path is covered by "
+                    "the Rust test on /dev/full")
+    try:
+        g = gateway(extra_toml=f'[tlog]\ndirectory = "{disk}"\n')
+        m = g.udp_client()
+        assert recv(m, "HEARTBEAT", timeout=5) is not None
+        # ~7 KB/s of telemetry fills 16 KiB within a few seconds; keep talking past that.
+        deadline = time.time() + 20
+        while time.time() < deadline and not error_lines(g.read_log()):
+            m.recv_match(blocking=True, timeout=0.2)
+        time.sleep(1.0)
+        m.mav.command_long_send(1, 1, 31337, 0, 0, 0, 0, 0, 0, 0, 0)
+        ack = recv(m, "COMMAND_ACK", cond=lambda a: a.command == 31337)
+        assert ack is not None and ack.result == ML.MAV_RESULT_UNSUPPORTED
+        assert recv(m, "ATTITUDE") is not None
+        log = g.stop()
+        errors = error_lines(log)
+        assert len(errors) == 1, log
+        assert "No space left on device" in errors[0] and "telemetry logging stopped" in errors[0]
+        # What fitted is readable up to the last whole record.
+        kept = tlogs(disk)
+        assert len(kept) == 1
+        mlog = mavutil.mavlink_connection(str(kept[0]), dialect="development")
+        good = 0
+        while (msg := mlog.recv_match()) is not None:
+            good += msg.get_type() != "BAD_DATA"
+        assert good > 50
+    finally:
+        subprocess.run(["umount", "-l", str(disk)], check=False)

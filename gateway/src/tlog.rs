@@ -45,6 +45,8 @@ pub const MAX_PACKET_LEN: usize = 280;
 pub const MIN_FILE_BYTES: u64 = 4096;
 /// The writer flushes its buffer when no packet arrived for this long.
 const IDLE_FLUSH: Duration = Duration::from_millis(250);
+/// Packets dropped because the writer was behind are reported at most this often.
+const DROP_REPORT_EVERY: Duration = Duration::from_secs(10);
 /// File names: `gateway-<UTC stamp>-<index>.tlog`.
 const FILE_PREFIX: &str = "gateway-";
 const FILE_SUFFIX: &str = ".tlog";
@@ -300,7 +302,21 @@ fn write_loop(mut writer: TlogWriter, rx: Receiver<(u64, Bytes)>, shared: &Share
     let mut result = writer.open_first();
     if result.is_ok() {
         tracing::info!(file = %writer.current_path().display(), "tlog: recording");
+        let mut drops_reported = 0;
+        let mut last_report: Option<Instant> = None;
         loop {
+            let dropped = shared.dropped.load(Ordering::Relaxed);
+            if dropped > drops_reported
+                && last_report.is_none_or(|t| t.elapsed() >= DROP_REPORT_EVERY)
+            {
+                tracing::warn!(
+                    dropped_total = dropped,
+                    "tlog: the writer fell behind, {} packets not recorded",
+                    dropped - drops_reported
+                );
+                drops_reported = dropped;
+                last_report = Some(Instant::now());
+            }
             let step = match rx.recv_timeout(IDLE_FLUSH) {
                 Ok((t_us, packet)) => writer.write(t_us, &packet),
                 Err(RecvTimeoutError::Timeout) => writer.flush(),
