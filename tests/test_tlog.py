@@ -36,6 +36,15 @@ def mavlogdump(path):
     return [json.loads(line) for line in out.splitlines() if line.startswith("{")]
 
 
+def read_tlog(path):
+    """Every message in a tlog, read with pymavlink."""
+    mlog = mavutil.mavlink_connection(str(path), dialect="development")
+    out = []
+    while (msg := mlog.recv_match()) is not None:
+        out.append(msg)
+    return out
+
+
 def error_lines(log):
     return [l for l in log.splitlines() if " ERROR " in l and "tlog" in l]
 
@@ -82,17 +91,10 @@ def test_session_tlog_reads_with_mavlogdump(gateway):
     assert t_start - 1.0 <= stamps[0] and stamps[-1] <= t_end + 1.0
     # Every record is exactly timestamp + packet: pymavlink's own reader finds no bad data
     # and the byte count matches.
-    mlog = mavutil.mavlink_connection(str(files[0]), dialect="development")
-    n = size = 0
-    while True:
-        msg = mlog.recv_match()
-        if msg is None:
-            break
-        assert msg.get_type() != "BAD_DATA"
-        n += 1
-        size += 8 + len(msg.get_msgbuf())
-    assert n == len(dump)
-    assert size == files[0].stat().st_size
+    msgs = read_tlog(files[0])
+    assert all(m.get_type() != "BAD_DATA" for m in msgs)
+    assert len(msgs) == len(dump)
+    assert sum(8 + len(m.get_msgbuf()) for m in msgs) == files[0].stat().st_size
 
 
 def test_files_rotate_by_size_and_old_ones_are_deleted(gateway, tmp_path):
@@ -119,7 +121,8 @@ def test_replay_into_a_pymavlink_listener(gateway, binaries):
     exercise(g, seconds=2.0)
     g.stop()
     path = tlogs(g.tlog_dir)[0]
-    recorded = [d for d in mavlogdump(path) if d["meta"]["srcSystem"] == 1]
+    recorded = [m.get_msgbuf() for m in read_tlog(path) if m.get_srcSystem() == 1]
+    assert len(recorded) > 100
     port = free_port()
     listener = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", dialect="development")
     proc = subprocess.Popen(
@@ -140,12 +143,11 @@ def test_replay_into_a_pymavlink_listener(gateway, binaries):
     out = proc.communicate(timeout=10)[0]
     assert proc.returncode == 0, out
     assert f"replayed {len(recorded)} packets" in out, out
-    # Loopback UDP: everything arrives, in the recorded order, from the vehicle only.
+    # Loopback UDP: everything arrives, byte for byte, in the recorded order, from the
+    # vehicle only.
     assert len(got) == len(recorded), (len(got), len(recorded))
-    assert [m.get_type() for m in got] == [d["meta"]["type"] for d in recorded]
+    assert [bytes(m.get_msgbuf()) for m in got] == [bytes(b) for b in recorded]
     assert {m.get_srcSystem() for m in got} == {1}
-    seqs = [m.get_seq() for m in got]
-    assert all((b - a) % 256 == 1 for a, b in zip(seqs, seqs[1:])), "sequence gaps"
 
 
 def test_replay_rejects_bad_input(binaries, tmp_path):

@@ -207,14 +207,14 @@ pub struct TlogTap {
 }
 
 impl TlogTap {
-    /// Records `packet` (raw MAVLink bytes) with the current time; drops and counts it if the
-    /// writer is behind, ignores it if the writer has stopped.
-    pub fn record(&self, packet: &Bytes) {
+    /// Records `packet` (raw MAVLink bytes, copied) with the current time; drops and counts
+    /// it if the writer is behind, ignores it if the writer has stopped.
+    pub fn record(&self, packet: &[u8]) {
         if self.shared.stopped.load(Ordering::Relaxed) {
             return;
         }
         let t_us = self.epoch_us + self.start.elapsed().as_micros() as u64;
-        match self.tx.try_send((t_us, packet.clone())) {
+        match self.tx.try_send((t_us, Bytes::copy_from_slice(packet))) {
             Ok(()) => {}
             Err(TrySendError::Full(_)) => {
                 self.shared.dropped.fetch_add(1, Ordering::Relaxed);

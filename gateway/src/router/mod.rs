@@ -233,7 +233,7 @@ impl Router {
     }
 
     /// tlog hook (issue 6 §5): the one place packets are handed to the tlog.
-    fn tlog_record(&self, bytes: &Bytes) {
+    fn tlog_record(&self, bytes: &[u8]) {
         if let Some(tap) = &self.tlog {
             tap.record(bytes);
         }
