@@ -160,6 +160,14 @@ def test_mavproxy_over_udp(binaries, tmp_path):
         mp.stop()
         g.stop()
     check_tlog(msgs, count)
+    # The gateway's replay reads MAVProxy's tlog (same format) record for record.
+    r = subprocess.run(
+        [str(binaries["gateway"]), "replay", str(mp.tlog), "--to", f"udp:127.0.0.1:{free_port()}",
+         "--speed", "0"],
+        capture_output=True, text=True, timeout=60,
+    )
+    assert r.returncode == 0, r.stderr
+    assert f"replayed {len(msgs)} packets" in r.stdout, (r.stdout, len(msgs))
 
 
 @pytest.mark.skipif(shutil.which("socat") is None, reason="socat not installed")
