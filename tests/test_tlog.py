@@ -245,5 +245,12 @@ def test_full_disk_one_error_and_the_gateway_carries_on(gateway, tmp_path):
         while (msg := mlog.recv_match()) is not None:
             good += msg.get_type() != "BAD_DATA"
         assert good > 50
+        # And it replays: every whole record sent, the cut-off end noted, exit 0.
+        r = subprocess.run([str(g.binary), "replay", str(kept[0]), "--to",
+                            f"udp:127.0.0.1:{free_port()}", "--speed", "0"],
+                           capture_output=True, text=True, timeout=60)
+        assert r.returncode == 0, r.stderr
+        sent = int(r.stdout.split()[1])
+        assert sent == good, (r.stdout, good)
     finally:
         subprocess.run(["umount", "-l", str(disk)], check=False)

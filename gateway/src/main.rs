@@ -66,6 +66,12 @@ fn replay(
         source_system,
     };
     let stats = tlog::replay(file, target, &options)?;
+    if let Some(offset) = stats.truncated_at {
+        eprintln!(
+            "note: {} ends inside a record at byte {offset} (cut short); stopped there",
+            file.display()
+        );
+    }
     println!(
         "replayed {} packets ({:.1} s recorded, {} skipped) from {} to {to}",
         stats.packets,

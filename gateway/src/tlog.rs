@@ -778,6 +778,9 @@ pub struct ReplayStats {
     pub skipped: u64,
     /// Recorded time spanned by the sent packets, µs.
     pub recorded_us: u64,
+    /// The file ended inside a record at this offset (a log cut short by a full disk or a
+    /// power loss); everything before it was sent.
+    pub truncated_at: Option<u64>,
 }
 
 /// The wall-clock delay of a record `dt_us` after the first one at `speed` (0 = none).
@@ -790,11 +793,13 @@ pub fn replay_delay(dt_us: u64, speed: f64) -> Duration {
 }
 
 /// Plays the tlog at `path` to `to`, pacing packets by their timestamps divided by
-/// `options.speed` (timestamps that go back are sent at once). Blocks until done.
+/// `options.speed` (timestamps that go back are sent at once). Blocks until done. A last
+/// record cut short ends the replay normally ([`ReplayStats::truncated_at`]).
 ///
 /// # Errors
-/// [`TlogError::BadSpeed`], [`TlogError::Read`] if the file cannot be opened, the reader's
-/// errors for a malformed file (packets before it have been sent), [`TlogError::Send`].
+/// [`TlogError::BadSpeed`], [`TlogError::Read`] if the file cannot be opened or read,
+/// [`TlogError::BadMarker`] for a file that is not a tlog (packets before it have been sent),
+/// [`TlogError::Send`].
 pub fn replay(
     path: &Path,
     to: ReplayTarget,
@@ -820,10 +825,15 @@ pub fn replay(
     let mut first_us: Option<u64> = None;
     let wall_start = Instant::now();
     for record in TlogReader::new(io::BufReader::new(file)) {
-        let record = record.map_err(|e| match e {
-            TlogError::Read { source, .. } => read_err(source),
-            other => other,
-        })?;
+        let record = match record {
+            Ok(r) => r,
+            Err(TlogError::Truncated { offset, .. }) => {
+                stats.truncated_at = Some(offset);
+                break;
+            }
+            Err(TlogError::Read { source, .. }) => return Err(read_err(source)),
+            Err(other) => return Err(other),
+        };
         if options
             .source_system
             .is_some_and(|s| s != record.system_id())
@@ -1209,6 +1219,25 @@ mod tests {
         )
         .unwrap();
         assert_eq!((stats.packets, stats.skipped), (3, 2));
+        assert_eq!(stats.truncated_at, None);
+        // A log cut short inside its last record: the whole records are sent, the cut noted.
+        let cut = dir.join("cut.tlog");
+        let bytes = fs::read(&path).unwrap();
+        fs::write(&cut, &bytes[..bytes.len() - 3]).unwrap();
+        let stats = replay(
+            &cut,
+            to,
+            &ReplayOptions {
+                speed: 0.0,
+                source_system: None,
+            },
+        )
+        .unwrap();
+        let record_len = (bytes.len() / 5) as u64;
+        assert_eq!(
+            (stats.packets, stats.truncated_at),
+            (4, Some(4 * record_len))
+        );
         let err = replay(
             &path,
             to,
