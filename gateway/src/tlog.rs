@@ -615,12 +615,14 @@ pub struct TlogRecord {
 }
 
 impl TlogRecord {
-    /// The sender's system id (v1 and v2 headers).
+    /// The sender's system id (v1 and v2 headers); 0 for a packet too short to have one.
     pub fn system_id(&self) -> u8 {
-        match self.packet.first() {
-            Some(0xFE) => self.packet[3],
-            _ => self.packet[5],
-        }
+        let at = if self.packet.first() == Some(&0xFE) {
+            3
+        } else {
+            5
+        };
+        self.packet.get(at).copied().unwrap_or(0)
     }
 }
 
@@ -1122,6 +1124,11 @@ mod tests {
         assert_eq!(records[1].packet, v1.to_vec());
         assert_eq!(records[1].system_id(), 42);
         assert_eq!(records[2].packet, signed);
+        let short = TlogRecord {
+            t_us: 0,
+            packet: vec![0xFD, 0],
+        };
+        assert_eq!(short.system_id(), 0);
 
         let cut = &data[..data.len() - 5];
         let err = TlogReader::new(cut).last().unwrap().unwrap_err();
