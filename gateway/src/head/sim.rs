@@ -788,64 +788,107 @@ impl Default for RunOptions {
 /// Drives `sim` on its own clock over `link` (the head's end) until `shutdown`: one uplink
 /// frame per cycle, downlink bytes fed back. Scenario notes go to the log and, if given, to
 /// `events`.
+///
+/// The head runs on a thread of its own, sleeping with the operating system's
+/// high-resolution timer rather than tokio's millisecond timer wheel: each cycle is computed
+/// about a millisecond early and its frame leaves at the cycle's start, so that the frame's
+/// arrival times carry the head's own period (the 20.1 ms TIMEOUT cycle and the pulse's return
+/// are each 100 µs off the 20.0 ms rhythm, which a 1 ms timer would hide).
 pub async fn run(
-    mut sim: SimHead,
-    mut link: LinkHandle,
+    sim: SimHead,
+    link: LinkHandle,
     options: RunOptions,
     shutdown: CancellationToken,
     events: Option<mpsc::Sender<HeadEvent>>,
+) {
+    let (done_tx, done_rx) = tokio::sync::oneshot::channel();
+    let stop = shutdown.clone();
+    let spawned = std::thread::Builder::new()
+        .name("sim-head".into())
+        .spawn(move || {
+            run_blocking(sim, link, options, &stop, events.as_ref());
+            let _ = done_tx.send(());
+        });
+    match spawned {
+        Ok(_) => {
+            let _ = done_rx.await;
+        }
+        Err(e) => tracing::error!(error = %e, "simulated head thread not started"),
+    }
+}
+
+/// How early a cycle is computed before its frame is due.
+const COMPUTE_AHEAD: Duration = Duration::from_millis(2);
+
+fn sleep_until(deadline: std::time::Instant, shutdown: &CancellationToken) {
+    loop {
+        let now = std::time::Instant::now();
+        if now >= deadline || shutdown.is_cancelled() {
+            return;
+        }
+        // Wake at least every 50 ms to notice a shutdown.
+        std::thread::sleep((deadline - now).min(Duration::from_millis(50)));
+    }
+}
+
+fn run_blocking(
+    mut sim: SimHead,
+    mut link: LinkHandle,
+    options: RunOptions,
+    shutdown: &CancellationToken,
+    events: Option<&mpsc::Sender<HeadEvent>>,
 ) {
     let speed = if options.speed.is_finite() && options.speed > 0.0 {
         options.speed
     } else {
         1.0
     };
-    let t0 = tokio::time::Instant::now();
+    let t0 = std::time::Instant::now();
     let at = |head_us: u64| t0 + Duration::from_secs_f64(head_us as f64 * 1e-6 / speed);
-    let mut next = at(sim.next_start_us());
     let mut buf = [0u8; links::frame::MAX_FRAME_LEN];
     let mut garbage_state: u32 = 0x9E37_79B9;
-    loop {
-        tokio::select! {
-            () = shutdown.cancelled() => break,
-            ev = link.rx.recv() => match ev {
-                Some(LinkEvent::Data(bytes)) => sim.on_downlink_bytes(&bytes),
-                Some(_) => {}
-                None => break,
-            },
-            () = tokio::time::sleep_until(next) => {
-                let c = sim.cycle();
-                for n in &c.notes {
-                    tracing::info!(event = %n, t_s = c.truth.t_us as f64 * 1e-6, "simulated head");
-                    if let Some(tx) = &events {
-                        let _ = tx.try_send(HeadEvent::Sim { message: n.clone() });
-                    }
-                }
-                if c.send {
-                    let mut out = Vec::with_capacity(c.corrupt_bytes as usize + buf.len());
-                    for _ in 0..c.corrupt_bytes {
-                        // xorshift: garbage that is not all zeros, deterministic.
-                        garbage_state ^= garbage_state << 13;
-                        garbage_state ^= garbage_state >> 17;
-                        garbage_state ^= garbage_state << 5;
-                        out.push(garbage_state as u8);
-                    }
-                    match Frame::Uplink(c.uplink).encode(&mut buf) {
-                        Ok(n) => {
-                            let from = out.len();
-                            out.extend_from_slice(&buf[..n]);
-                            if c.corrupt_bytes > 0 {
-                                // Damage this cycle's frame too (a payload byte: bad CRC).
-                                out[from + links::frame::HEADER_LEN + 3] ^= 0x5A;
-                            }
-                        }
-                        Err(e) => tracing::error!(error = %e, "uplink frame not encoded"),
-                    }
-                    // A full queue means the gateway is not reading: drop this cycle's frame.
-                    let _ = link.tx.try_send(Bytes::from(out));
-                }
-                next = at(sim.next_start_us());
+    while !shutdown.is_cancelled() {
+        let due = at(sim.next_start_us());
+        sleep_until(due.checked_sub(COMPUTE_AHEAD).unwrap_or(due), shutdown);
+        loop {
+            match link.rx.try_recv() {
+                Ok(LinkEvent::Data(bytes)) => sim.on_downlink_bytes(&bytes),
+                Ok(_) => {}
+                Err(mpsc::error::TryRecvError::Empty) => break,
+                Err(mpsc::error::TryRecvError::Disconnected) => return,
             }
         }
+        let c = sim.cycle();
+        for n in &c.notes {
+            tracing::info!(event = %n, t_s = c.truth.t_us as f64 * 1e-6, "simulated head");
+            if let Some(tx) = events {
+                let _ = tx.try_send(HeadEvent::Sim { message: n.clone() });
+            }
+        }
+        if !c.send {
+            continue;
+        }
+        let mut out = Vec::with_capacity(c.corrupt_bytes as usize + buf.len());
+        for _ in 0..c.corrupt_bytes {
+            // xorshift: garbage that is not all zeros, deterministic.
+            garbage_state ^= garbage_state << 13;
+            garbage_state ^= garbage_state >> 17;
+            garbage_state ^= garbage_state << 5;
+            out.push(garbage_state as u8);
+        }
+        match Frame::Uplink(c.uplink).encode(&mut buf) {
+            Ok(n) => {
+                let from = out.len();
+                out.extend_from_slice(&buf[..n]);
+                if c.corrupt_bytes > 0 {
+                    // Damage this cycle's frame too (a payload byte: bad CRC).
+                    out[from + links::frame::HEADER_LEN + 3] ^= 0x5A;
+                }
+            }
+            Err(e) => tracing::error!(error = %e, "uplink frame not encoded"),
+        }
+        sleep_until(due, shutdown);
+        // A full queue means the gateway is not reading: drop this cycle's frame.
+        let _ = link.tx.try_send(Bytes::from(out));
     }
 }

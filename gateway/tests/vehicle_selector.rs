@@ -1,0 +1,528 @@
+//! The vehicle's selector on virtual time: Auto granted and refused, each gate's loss drops
+//! to Manual with a text naming it, actuator commands refused in Manual and never in the
+//! downlink, accepted, clamped and slew-limited in Auto, the actuator timeout, both mode
+//! numberings, CURRENT_MODE / AVAILABLE_MODES.
+#![allow(deprecated)]
+
+mod vehicle_support;
+
+use gateway::state::VehicleState;
+use gateway::vehicle::modes::ModeNumbering;
+use gateway::vehicle::{Outgoing, Vehicle, VehicleConfig};
+use links::frame::RequestedMode;
+use mavlink::dialects::development::{self as dialect, MavCmd, MavMessage, MavResult};
+use vehicle_support::*;
+
+/// The simulated world around the vehicle: head frames at 50 Hz and a GCS heartbeating.
+struct World {
+    t_us: u64,
+    heartbeat: u8,
+    /// The head's hardware would be in Auto if the gateway asks (switch Auto, DSP alive).
+    switch_auto: bool,
+    rc_present: bool,
+    attitude_healthy: bool,
+    dsp_alive: bool,
+    frames: bool,
+    gcs: bool,
+    out: Vec<Outgoing>,
+}
+
+impl World {
+    fn new() -> Self {
+        World {
+            t_us: 0,
+            heartbeat: 0,
+            switch_auto: true,
+            rc_present: true,
+            attitude_healthy: true,
+            dsp_alive: true,
+            frames: true,
+            gcs: true,
+            out: Vec::new(),
+        }
+    }
+
+    fn state(&self, v: &Vehicle) -> VehicleState {
+        let mut s = flying_state(self.t_us);
+        s.head_heartbeat = self.heartbeat;
+        s.cycle = (self.t_us / FRAME_US) as u32;
+        s.attitude.healthy = self.attitude_healthy;
+        s.selector.rc_switch_manual = !self.switch_auto || !self.rc_present;
+        s.selector.rc_present = self.rc_present;
+        s.selector.heartbeat_ok = self.dsp_alive;
+        // The head does what the gateway asked, within Table 3.3.
+        let asked = v.head_request().mode == RequestedMode::Auto;
+        s.selector.auto_active = asked && self.dsp_alive && self.switch_auto && self.rc_present;
+        s
+    }
+
+    /// Runs the world for `ms` milliseconds.
+    fn run(&mut self, v: &mut Vehicle, ms: u64) {
+        let end = self.t_us + ms * 1000;
+        while self.t_us < end {
+            self.t_us += FRAME_US;
+            if self.gcs && self.t_us % 1_000_000 == 0 {
+                let hb = MavMessage::HEARTBEAT(dialect::HEARTBEAT_DATA {
+                    custom_mode: 0,
+                    mavtype: dialect::MavType::MAV_TYPE_GCS,
+                    autopilot: dialect::MavAutopilot::MAV_AUTOPILOT_INVALID,
+                    base_mode: dialect::MavModeFlag::empty(),
+                    system_status: dialect::MavState::MAV_STATE_ACTIVE,
+                    mavlink_version: 3,
+                });
+                v.handle_message(A, &GCS, &hb, self.t_us, &mut self.out);
+            }
+            // Polls due between frames (the selector's deadlines among them).
+            while v.next_poll_us() < self.t_us {
+                let t = v.next_poll_us();
+                v.poll(t, &mut self.out);
+            }
+            if self.frames {
+                if self.dsp_alive {
+                    self.heartbeat = self.heartbeat.wrapping_add(1);
+                }
+                let s = self.state(v);
+                v.update_state_at(&s, self.t_us);
+            }
+            v.poll(self.t_us, &mut self.out);
+        }
+    }
+
+    fn texts(&mut self) -> Vec<String> {
+        self.out
+            .drain(..)
+            .filter_map(|o| match o.msg {
+                MavMessage::STATUSTEXT(t) => Some(t.text.to_str().unwrap_or("").to_owned()),
+                _ => None,
+            })
+            .collect()
+    }
+
+    fn command(&mut self, v: &mut Vehicle, cmd: MavCmd, p: [f32; 7]) -> MavResult {
+        let out = send(v, A, command_long(cmd, p), self.t_us);
+        let ack = acks(&out);
+        self.out.extend(out);
+        ack[0].result
+    }
+
+    fn set_auto(&mut self, v: &mut Vehicle) -> MavResult {
+        self.command(
+            v,
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            [1.0, 10.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        )
+    }
+}
+
+fn servo(output: f32, us: f32) -> [f32; 7] {
+    [output, us, 0.0, 0.0, 0.0, 0.0, 0.0]
+}
+
+fn in_auto() -> (Vehicle, World) {
+    let mut v = vehicle();
+    v.endpoint_added(A, 0);
+    let mut w = World::new();
+    w.run(&mut v, 1500);
+    assert_eq!(
+        w.set_auto(&mut v),
+        MavResult::MAV_RESULT_ACCEPTED,
+        "{:?}",
+        w.texts()
+    );
+    assert_eq!(
+        w.command(&mut v, MavCmd::MAV_CMD_DO_SET_SERVO, servo(2.0, 1700.0)),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    w.run(&mut v, 100);
+    assert_eq!(v.head_request().mode, RequestedMode::Auto);
+    assert_eq!(v.reported_mode(), gateway::vehicle::modes::FlightMode::Auto);
+    w.texts();
+    (v, w)
+}
+
+#[test]
+fn auto_is_refused_while_a_gate_is_closed_and_says_which() {
+    // Nothing yet: head heartbeat and controller both missing.
+    let mut v = vehicle();
+    v.endpoint_added(A, 0);
+    let mut w = World::new();
+    assert_eq!(w.set_auto(&mut v), MavResult::MAV_RESULT_DENIED);
+    let t = w.texts();
+    assert!(
+        t.iter()
+            .any(|t| t.starts_with("AUTO denied: head heartbeat lost")),
+        "{t:?}"
+    );
+
+    type Setup = fn(&mut World);
+    let cases: [(Setup, &str); 4] = [
+        (|w| w.switch_auto = false, "RC switch in MANUAL"),
+        (|w| w.rc_present = false, "RC signal lost"),
+        (|w| w.attitude_healthy = false, "attitude unhealthy"),
+        (|w| w.dsp_alive = false, "head heartbeat lost"),
+    ];
+    for (setup, why) in cases {
+        let mut v = vehicle();
+        v.endpoint_added(A, 0);
+        let mut w = World::new();
+        setup(&mut w);
+        w.run(&mut v, 1500);
+        w.texts();
+        assert_eq!(w.set_auto(&mut v), MavResult::MAV_RESULT_DENIED, "{why}");
+        let t = w.texts();
+        assert!(
+            t.iter()
+                .any(|t| t.starts_with("AUTO denied") && t.contains(why)),
+            "{why}: {t:?}"
+        );
+        assert_eq!(v.head_request().mode, RequestedMode::Manual);
+    }
+    // No GCS heartbeat.
+    let mut v = vehicle();
+    v.endpoint_added(A, 0);
+    let mut w = World::new();
+    w.gcs = false;
+    w.run(&mut v, 1500);
+    assert_eq!(w.set_auto(&mut v), MavResult::MAV_RESULT_DENIED);
+    assert!(
+        w.texts()
+            .iter()
+            .any(|t| t.contains("no GCS/controller heartbeat"))
+    );
+}
+
+#[test]
+fn each_gate_loss_drops_to_manual_at_once_and_says_why() {
+    type Break = fn(&mut World);
+    let cases: [(Break, &str, u64); 6] = [
+        (
+            |w| w.dsp_alive = false,
+            "head heartbeat lost",
+            5 * FRAME_US + FRAME_US,
+        ),
+        (
+            |w| w.frames = false,
+            "head heartbeat lost",
+            5 * FRAME_US + FRAME_US,
+        ),
+        (|w| w.switch_auto = false, "RC switch in MANUAL", FRAME_US),
+        (|w| w.rc_present = false, "RC signal lost", FRAME_US),
+        (
+            |w| w.attitude_healthy = false,
+            "attitude unhealthy",
+            FRAME_US,
+        ),
+        (|w| w.gcs = false, "no GCS/controller heartbeat", 4_000_000),
+    ];
+    for (brk, why, bound_us) in cases {
+        let (mut v, mut w) = in_auto();
+        // Keep commanding so the actuator timeout stays out of it.
+        let t0 = w.t_us;
+        brk(&mut w);
+        let mut fell_at = None;
+        while w.t_us < t0 + 6_000_000 {
+            let _ = w.command(&mut v, MavCmd::MAV_CMD_DO_SET_SERVO, servo(2.0, 1700.0));
+            w.run(&mut v, 100);
+            if v.head_request().mode == RequestedMode::Manual {
+                fell_at = Some(w.t_us);
+                break;
+            }
+        }
+        let fell_at = fell_at.unwrap_or_else(|| panic!("{why}: still Auto"));
+        assert!(
+            fell_at - t0 <= bound_us + 100_000,
+            "{why}: after {} µs",
+            fell_at - t0
+        );
+        let t = w.texts();
+        assert!(
+            t.iter()
+                .any(|t| t.starts_with("MANUAL: ") && t.contains(why)),
+            "{why}: {t:?}"
+        );
+        // Outputs 1–4 leave the downlink at once.
+        assert_eq!(v.head_request().actuator_us[..4], [None; 4], "{why}");
+        // Auto does not come back by itself.
+        w.run(&mut v, 300);
+        assert_eq!(v.head_request().mode, RequestedMode::Manual, "{why}");
+    }
+}
+
+#[test]
+fn the_controllers_heartbeat_counts_not_anyone_elses() {
+    let (mut v, mut w) = in_auto();
+    assert_eq!(v.controller(), Some((255, 190)));
+    // Another GCS keeps heartbeating; the controller goes silent.
+    w.gcs = false;
+    let other = mavlink::MavHeader {
+        system_id: 250,
+        component_id: 190,
+        sequence: 0,
+    };
+    let t0 = w.t_us;
+    while w.t_us < t0 + 5_000_000 && v.head_request().mode == RequestedMode::Auto {
+        let hb = MavMessage::HEARTBEAT(dialect::HEARTBEAT_DATA {
+            custom_mode: 0,
+            mavtype: dialect::MavType::MAV_TYPE_GCS,
+            autopilot: dialect::MavAutopilot::MAV_AUTOPILOT_INVALID,
+            base_mode: dialect::MavModeFlag::empty(),
+            system_status: dialect::MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        });
+        v.handle_message(B, &other, &hb, w.t_us, &mut w.out);
+        let _ = w.command(&mut v, MavCmd::MAV_CMD_DO_SET_SERVO, servo(2.0, 1700.0));
+        w.run(&mut v, 200);
+    }
+    assert_eq!(v.head_request().mode, RequestedMode::Manual);
+    assert!(
+        w.texts()
+            .iter()
+            .any(|t| t.contains("no GCS/controller heartbeat"))
+    );
+}
+
+#[test]
+fn actuator_commands_in_manual_are_refused_and_never_reach_the_head() {
+    let mut v = vehicle();
+    v.endpoint_added(A, 0);
+    let mut w = World::new();
+    w.run(&mut v, 1500);
+    for o in 1..=4 {
+        assert_eq!(
+            w.command(
+                &mut v,
+                MavCmd::MAV_CMD_DO_SET_SERVO,
+                servo(o as f32, 1700.0)
+            ),
+            MavResult::MAV_RESULT_DENIED
+        );
+    }
+    let mut act = [f32::NAN; 7];
+    act[1] = 0.5;
+    act[6] = 0.0;
+    assert_eq!(
+        w.command(&mut v, MavCmd::MAV_CMD_DO_SET_ACTUATOR, act),
+        MavResult::MAV_RESULT_DENIED
+    );
+    let mut out = Vec::new();
+    for msg in [
+        MavMessage::RC_CHANNELS_OVERRIDE(dialect::RC_CHANNELS_OVERRIDE_DATA {
+            chan2_raw: 1900,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        }),
+        MavMessage::MANUAL_CONTROL(dialect::MANUAL_CONTROL_DATA {
+            x: 1000,
+            y: 500,
+            z: 800,
+            r: 0,
+            target: 1,
+            ..Default::default()
+        }),
+        MavMessage::SET_ACTUATOR_CONTROL_TARGET(dialect::SET_ACTUATOR_CONTROL_TARGET_DATA {
+            controls: [0.5, 0.5, 0.5, 0.5, f32::NAN, f32::NAN, f32::NAN, f32::NAN],
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        }),
+    ] {
+        v.handle_message(A, &GCS, &msg, w.t_us, &mut out);
+        w.run(&mut v, 100);
+        assert_eq!(v.head_request().actuator_us[..4], [None; 4], "{msg:?}");
+    }
+    // One refusal text per second at most, naming Manual.
+    let texts: Vec<_> = out
+        .iter()
+        .filter_map(|o| match &o.msg {
+            MavMessage::STATUSTEXT(t) => Some(t.text.to_str().unwrap_or("").to_owned()),
+            _ => None,
+        })
+        .collect();
+    assert!(texts.len() <= 1, "{texts:?}");
+    // Outputs 5–8 are allowed in Manual.
+    assert_eq!(
+        w.command(&mut v, MavCmd::MAV_CMD_DO_SET_SERVO, servo(6.0, 1300.0)),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    w.run(&mut v, 500);
+    assert_eq!(v.head_request().actuator_us[5], Some(1300));
+    assert_eq!(v.head_request().actuator_us[..4], [None; 4]);
+}
+
+#[test]
+fn actuator_commands_in_auto_are_clamped_slewed_and_time_out() {
+    let (mut v, mut w) = in_auto();
+    // The elevator slews from trim (1500) at ACT_SLEW = 4000 µs/s to 1700.
+    w.run(&mut v, 100);
+    assert_eq!(v.head_request().actuator_us[1], Some(1700));
+    // Out of range: clamped to ACT2_MAX and said so.
+    assert_eq!(
+        w.command(&mut v, MavCmd::MAV_CMD_DO_SET_SERVO, servo(2.0, 2500.0)),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    let t = w.texts();
+    assert!(
+        t.iter().any(|t| t == "Output 2: 2500 us clamped to 2000"),
+        "{t:?}"
+    );
+    w.run(&mut v, 20);
+    let step = v.head_request().actuator_us[1].unwrap();
+    assert!(
+        step > 1700 && step <= 1700 + 80 + 1,
+        "slewed by {}",
+        step - 1700
+    );
+    w.run(&mut v, 300);
+    assert_eq!(v.head_request().actuator_us[1], Some(2000));
+    // No output beyond 8.
+    assert_eq!(
+        w.command(&mut v, MavCmd::MAV_CMD_DO_SET_SERVO, servo(9.0, 1500.0)),
+        MavResult::MAV_RESULT_DENIED
+    );
+    // Silence: the failsafe (Manual) after 500 ms, and it says so.
+    assert_eq!(
+        w.command(&mut v, MavCmd::MAV_CMD_DO_SET_SERVO, servo(2.0, 2000.0)),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    let t0 = w.t_us;
+    while v.head_request().mode == RequestedMode::Auto && w.t_us < t0 + 2_000_000 {
+        w.run(&mut v, 20);
+    }
+    let after = w.t_us - t0;
+    assert!((480_000..=560_000).contains(&after), "after {after} µs");
+    assert!(
+        w.texts()
+            .iter()
+            .any(|t| t.contains("actuator commands timed out"))
+    );
+}
+
+#[test]
+fn a_manual_request_is_always_obeyed() {
+    let (mut v, mut w) = in_auto();
+    let r = w.command(
+        &mut v,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(v.head_request().mode, RequestedMode::Manual);
+    assert_eq!(v.head_request().actuator_us[..4], [None; 4]);
+    // SET_MODE in PX4's layout works too, both ways.
+    let (mut v, mut w) = in_auto();
+    let msg = MavMessage::SET_MODE(dialect::SET_MODE_DATA {
+        custom_mode: 1 << 16,
+        target_system: 1,
+        base_mode: dialect::MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    });
+    let _ = send(&mut v, A, msg, w.t_us);
+    assert_eq!(v.head_request().mode, RequestedMode::Manual);
+    w.run(&mut v, 100);
+    let msg = MavMessage::SET_MODE(dialect::SET_MODE_DATA {
+        custom_mode: (4 << 16) | (4 << 24),
+        target_system: 1,
+        base_mode: dialect::MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    });
+    let _ = send(&mut v, A, msg, w.t_us);
+    assert_eq!(v.head_request().mode, RequestedMode::Auto);
+    // DO_SET_STANDARD_MODE MISSION is Auto; others are refused.
+    let r = w.command(
+        &mut v,
+        MavCmd::MAV_CMD_DO_SET_STANDARD_MODE,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_DENIED);
+}
+
+#[test]
+fn reported_mode_is_the_heads_in_the_configured_numbering() {
+    for (numbering, manual, auto) in [
+        (ModeNumbering::Ardupilot, 0u32, 10u32),
+        (ModeNumbering::Px4, 1 << 16, (4 << 16) | (4 << 24)),
+    ] {
+        let config = VehicleConfig {
+            mode_numbering: numbering,
+            ..Default::default()
+        };
+        let mut v = Vehicle::new(config).unwrap();
+        v.endpoint_added(A, 0);
+        let mut w = World::new();
+        w.run(&mut v, 1500);
+        let custom = |v: &Vehicle| match v.heartbeat() {
+            MavMessage::HEARTBEAT(h) => h.custom_mode,
+            _ => unreachable!(),
+        };
+        assert_eq!(custom(&v), manual);
+        w.out.clear();
+        assert_eq!(w.set_auto(&mut v), MavResult::MAV_RESULT_ACCEPTED);
+        let _ = w.command(&mut v, MavCmd::MAV_CMD_DO_SET_SERVO, servo(2.0, 1600.0));
+        w.run(&mut v, 100);
+        assert_eq!(custom(&v), auto);
+        // CURRENT_MODE went out on the change, naming MISSION as the standard mode.
+        let cm = w
+            .out
+            .iter()
+            .find_map(|o| match &o.msg {
+                MavMessage::CURRENT_MODE(c) => Some(c.clone()),
+                _ => None,
+            })
+            .expect("CURRENT_MODE on change");
+        assert_eq!(cm.custom_mode, auto);
+        assert_eq!(
+            cm.standard_mode,
+            dialect::MavStandardMode::MAV_STANDARD_MODE_MISSION
+        );
+        // The head in Manual while Auto is asked for: HEARTBEAT says Manual.
+        w.switch_auto = false;
+        w.run(&mut v, 40);
+        assert_eq!(custom(&v), manual);
+        // AVAILABLE_MODES lists both in this numbering, 1..number_modes.
+        let out = send(
+            &mut v,
+            A,
+            command_long(
+                MavCmd::MAV_CMD_REQUEST_MESSAGE,
+                [435.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            ),
+            w.t_us,
+        );
+        let modes: Vec<_> = out
+            .iter()
+            .filter_map(|o| match &o.msg {
+                MavMessage::AVAILABLE_MODES(m) => {
+                    Some((m.mode_index, m.number_modes, m.custom_mode))
+                }
+                _ => None,
+            })
+            .collect();
+        assert_eq!(modes, vec![(1, 2, manual), (2, 2, auto)]);
+    }
+}
+
+#[test]
+fn garbage_mode_and_actuator_input_never_panics() {
+    let (mut v, mut w) = in_auto();
+    for p in [f32::NAN, f32::INFINITY, -1.0, 1e30, 255.5, 65536.0, 4e9] {
+        for cmd in [
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            MavCmd::MAV_CMD_DO_SET_STANDARD_MODE,
+            MavCmd::MAV_CMD_DO_SET_SERVO,
+            MavCmd::MAV_CMD_DO_SET_ACTUATOR,
+        ] {
+            let _ = w.command(&mut v, cmd, [p; 7]);
+            let _ = w.command(&mut v, cmd, [1.0, p, p, 0.0, 0.0, 0.0, 0.0]);
+        }
+        let msg = MavMessage::SET_MODE(dialect::SET_MODE_DATA {
+            custom_mode: p as u32,
+            target_system: 1,
+            base_mode: dialect::MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+        });
+        let _ = send(&mut v, A, msg, w.t_us);
+    }
+    w.run(&mut v, 100);
+    let head = v.head_request();
+    for us in head.actuator_us.into_iter().flatten() {
+        assert!((800..=2200).contains(&us), "{us}");
+    }
+}
