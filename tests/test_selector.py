@@ -1,0 +1,500 @@
+"""The manual/auto selector, mode and actuator commands and the 50 Hz timing, end to end:
+pymavlink against the release gateway flying scripted scenarios of the simulated head.
+
+Every test writes its scenario to a file and starts the gateway with `--scenario FILE`
+(the sensorhead-sim path is covered by test_scenario_keys_in_sensorhead_sim). Scenario times are
+simulated seconds from the head's start, which is the gateway's start within a few ms; the
+tests never rely on that offset for a bound: each bound is measured between two messages the
+gateway sends (the head's own scenario note, "Sim: ..." as STATUSTEXT, and the fallback).
+"""
+
+import os
+import statistics
+import subprocess
+import time
+
+import pytest
+from pymavlink import mavutil
+
+from conftest import Gateway, free_port, gcs_heartbeat, recv
+
+ML = mavutil.mavlink
+MANUAL, AUTO = 0, 10  # ArduPlane numbers (the gateway's default mode_numbering)
+
+BASE_SCENARIO = """
+flight = "circuit"
+seed = 3
+utc_start_unix_s = 1700000000
+"""
+
+
+class ScenarioGateway(Gateway):
+    """A gateway started with `--scenario FILE`."""
+
+    def __init__(self, binary, workdir, scenario, **kw):
+        super().__init__(binary, workdir, **kw)
+        self.scenario = self.workdir / f"scenario-{self.udp_port}.toml"
+        self.scenario.write_text(scenario)
+
+    def start(self):
+        self.log = open(self.log_path, "w")
+        env = dict(os.environ, RUST_LOG=os.environ.get("GATEWAY_TEST_LOG", "info"), NO_COLOR="1")
+        self.proc = subprocess.Popen(
+            [str(self.binary), "--config", str(self.config), "--scenario", str(self.scenario)],
+            stdout=self.log,
+            stderr=subprocess.STDOUT,
+            env=env,
+        )
+        deadline = time.time() + 20
+        while time.time() < deadline:
+            assert self.proc.poll() is None, self.read_log()
+            if "gateway running" in self.read_log():
+                return self
+            time.sleep(0.05)
+        raise AssertionError("gateway did not start:\n" + self.read_log())
+
+
+@pytest.fixture
+def scenario_gateway(binaries, tmp_path):
+    started = []
+
+    def make(scenario, **kw):
+        g = ScenarioGateway(binaries["gateway"], tmp_path, BASE_SCENARIO + scenario, **kw).start()
+        started.append(g)
+        return g
+
+    yield make
+    for g in started:
+        g.stop()
+
+
+class Client:
+    """A pymavlink GCS that heartbeats at 1 Hz and (optionally) streams an actuator command
+    at 20 Hz while it waits, and remembers every message it saw."""
+
+    def __init__(self, m):
+        self.m = m
+        self.heartbeats = True
+        self.command = None  # callable sending one actuator command
+        self.last_hb = 0.0
+        self.last_cmd = 0.0
+        self.texts = []  # (arrival time, text)
+        self.last = {}  # type -> latest message
+
+    def _tick(self):
+        now = time.time()
+        if self.heartbeats and now - self.last_hb >= 1.0:
+            gcs_heartbeat(self.m)
+            self.last_hb = now
+        if self.command is not None and now - self.last_cmd >= 0.05:
+            self.command()
+            self.last_cmd = now
+
+    def pump(self, seconds, until=None):
+        """Receive for up to `seconds`; returns the first message satisfying `until`."""
+        deadline = time.time() + seconds
+        while time.time() < deadline:
+            self._tick()
+            msg = self.m.recv_match(blocking=True, timeout=0.02)
+            if msg is None or msg.get_type() == "BAD_DATA":
+                continue
+            if msg.get_srcSystem() != 1:
+                continue
+            self.last[msg.get_type()] = msg
+            if msg.get_type() == "STATUSTEXT":
+                self.texts.append((time.time(), msg.text))
+            if until is not None and until(msg):
+                return msg
+        return None
+
+    def text_time(self, fragment):
+        for t, text in self.texts:
+            if fragment in text:
+                return t
+        return None
+
+    def wait_text(self, fragment, seconds):
+        if self.text_time(fragment) is not None:
+            return self.text_time(fragment)
+        msg = self.pump(seconds, lambda m: m.get_type() == "STATUSTEXT" and fragment in m.text)
+        assert msg is not None, f"no STATUSTEXT with {fragment!r}; got {[t for _, t in self.texts]}"
+        return self.text_time(fragment)
+
+    def command_long(self, command, *params, timeout=3.0):
+        p = list(params) + [0.0] * (7 - len(params))
+        self.m.mav.command_long_send(1, 1, command, 0, *p)
+        ack = self.pump(timeout, lambda m: m.get_type() == "COMMAND_ACK" and m.command == command)
+        assert ack is not None, f"no COMMAND_ACK for {command}"
+        return ack.result
+
+    def set_mode(self, custom_mode):
+        return self.command_long(ML.MAV_CMD_DO_SET_MODE, 1, custom_mode)
+
+    def wait_mode(self, custom_mode, seconds=3.0):
+        hb = self.pump(
+            seconds,
+            lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == custom_mode,
+        )
+        return hb
+
+    def wait_healthy(self, seconds=20.0):
+        """Until SYS_STATUS says the attitude is healthy and every gate but (b) can open."""
+        msg = self.pump(
+            seconds,
+            lambda m: m.get_type() == "SYS_STATUS"
+            and m.onboard_control_sensors_health & ML.MAV_SYS_STATUS_AHRS
+            and not m.errors_count1 & 0b1_1001,  # head heartbeat, controller, attitude gates
+        )
+        assert msg is not None, f"never healthy: {self.last.get('SYS_STATUS')}"
+
+    def servo(self, n):
+        s = self.pump(2.0, lambda m: m.get_type() == "SERVO_OUTPUT_RAW")
+        assert s is not None
+        return getattr(s, f"servo{n}_raw")
+
+
+def elevator_command(m, us):
+    return lambda: m.mav.command_long_send(1, 1, ML.MAV_CMD_DO_SET_SERVO, 0, 2, us, 0, 0, 0, 0, 0)
+
+
+def control_target(m, pitch):
+    controls = [float("nan")] * 8
+    controls[1] = pitch
+    return lambda: m.mav.set_actuator_control_target_send(0, 0, 1, 1, controls)
+
+
+def client(g):
+    c = Client(g.udp_client())
+    c.last_hb = time.time()
+    return c
+
+
+def engage_auto(c):
+    """Auto with an actuator command streaming (the actuator timeout stays quiet)."""
+    c.wait_healthy()
+    c.command = control_target(c.m, 0.0)
+    c.pump(0.3)
+    assert c.set_mode(AUTO) == ML.MAV_RESULT_ACCEPTED, [t for _, t in c.texts]
+    assert c.wait_mode(AUTO) is not None, "HEARTBEAT never showed AUTO"
+
+
+# --- Table 3.3 ---------------------------------------------------------------------------------
+
+
+def test_table_3_3_heartbeat_alive_switch_manual_is_manual(scenario_gateway):
+    g = scenario_gateway('rc_switch = "manual"\n')
+    c = client(g)
+    c.wait_healthy()
+    assert c.set_mode(AUTO) == ML.MAV_RESULT_DENIED
+    c.wait_text("AUTO denied: RC switch in MANUAL", 2.0)
+    assert c.wait_mode(MANUAL) is not None
+    # Outputs 1-4 are the RC receiver's (the pilot's) in every SERVO_OUTPUT_RAW.
+    for _ in range(5):
+        s = c.pump(2.0, lambda m: m.get_type() == "SERVO_OUTPUT_RAW")
+        r = c.last.get("RC_CHANNELS")
+        if r is not None and r.time_boot_ms * 1000 // 20000 == s.time_usec // 20000:
+            assert [s.servo1_raw, s.servo2_raw, s.servo3_raw, s.servo4_raw] == [
+                r.chan1_raw,
+                r.chan2_raw,
+                r.chan3_raw,
+                r.chan4_raw,
+            ]
+
+
+def test_table_3_3_heartbeat_alive_switch_auto_is_auto(scenario_gateway):
+    g = scenario_gateway('rc_switch = "auto"\n')
+    c = client(g)
+    engage_auto(c)
+    assert c.m.flightmode == "AUTO"
+    c.wait_text("selector: AUTO", 2.0)
+
+
+@pytest.mark.parametrize("switch", ["manual", "auto"])
+def test_table_3_3_heartbeat_stalled_is_manual(scenario_gateway, switch):
+    g = scenario_gateway(f'rc_switch = "{switch}"\n[[event]]\nat_s = 0.5\ndsp = "stalled"\n')
+    c = client(g)
+    c.wait_text("DSP Stalled", 5.0)
+    c.pump(1.0)
+    assert c.set_mode(AUTO) == ML.MAV_RESULT_DENIED
+    c.wait_text("AUTO denied: head heartbeat lost", 2.0)
+    assert c.wait_mode(MANUAL) is not None
+    assert c.m.flightmode == "MANUAL"
+
+
+# --- each gate's loss --------------------------------------------------------------------------
+
+# (scenario event at 12 s, the head's own note, the gate's text, bound in s from note to fallback)
+GATE_LOSSES = [
+    ('dsp = "stalled"', "DSP Stalled", "MANUAL: head heartbeat lost", 0.5),
+    ('link = "down"', "head link Down", "MANUAL: head heartbeat lost", 0.5),
+    ('rc_switch = "manual"', "RC switch to Manual", "MANUAL: RC switch in MANUAL", 0.3),
+    ('rc_signal = "lost"', "RC signal Lost", "MANUAL: RC signal lost", 0.3),
+]
+
+
+@pytest.mark.parametrize("event,note,why,bound_s", GATE_LOSSES, ids=[g[1] for g in GATE_LOSSES])
+def test_each_gate_loss_drops_to_manual_within_its_bound(scenario_gateway, event, note, why, bound_s):
+    g = scenario_gateway(f'rc_switch = "auto"\n[[event]]\nat_s = 12.0\n{event}\n')
+    c = client(g)
+    engage_auto(c)
+    t_note = c.wait_text(note, 20.0)
+    t_fell = c.wait_text(why, 3.0)
+    assert t_fell - t_note <= bound_s, f"{why}: {t_fell - t_note:.3f} s after {note}"
+    assert c.wait_mode(MANUAL) is not None
+    # SYS_STATUS names the closed gate in errors_count1.
+    s = c.pump(3.0, lambda m: m.get_type() == "SYS_STATUS" and m.errors_count1 != 0)
+    assert s is not None
+    # Auto is refused now, naming the same gate.
+    assert c.set_mode(AUTO) == ML.MAV_RESULT_DENIED
+    c.wait_text("AUTO denied: " + why.removeprefix("MANUAL: "), 2.0)
+
+
+def test_losing_the_controllers_heartbeat_in_auto_falls_to_manual(scenario_gateway):
+    g = scenario_gateway('rc_switch = "auto"\n')
+    c = client(g)
+    engage_auto(c)
+    c.pump(1.2)
+    c.heartbeats = False
+    t_last = c.last_hb
+    t_fell = c.wait_text("MANUAL: no GCS/controller heartbeat", 6.0)
+    # controller_timeout_ms = 3000 by default.
+    assert 2.8 <= t_fell - t_last <= 3.8, f"{t_fell - t_last:.2f} s after the last heartbeat"
+    assert c.wait_mode(MANUAL) is not None
+
+
+def test_auto_refused_without_a_heartbeat_of_its_own(scenario_gateway):
+    g = scenario_gateway('rc_switch = "auto"\n')
+    c = client(g)
+    c.wait_healthy()
+    # A second client that never heartbeats asks for Auto: refused, although the first
+    # client's heartbeat keeps gate (c) open for itself.
+    silent = mavutil.mavlink_connection(
+        f"udpout:127.0.0.1:{g.udp_port}", source_system=200, source_component=191, dialect="development"
+    )
+    silent.mav.command_long_send(1, 1, ML.MAV_CMD_DO_SET_MODE, 0, 1, AUTO, 0, 0, 0, 0, 0)
+    ack = recv(silent, "COMMAND_ACK", timeout=3.0)
+    assert ack is not None and ack.result == ML.MAV_RESULT_DENIED
+    txt = recv(silent, "STATUSTEXT", timeout=2.0, cond=lambda t: "AUTO denied" in t.text)
+    assert txt is not None and "no GCS/controller heartbeat" in txt.text
+
+
+# --- actuators ----------------------------------------------------------------------------------
+
+
+def mean_pitch_deg(c, seconds):
+    vals = []
+    deadline = time.time() + seconds
+    while time.time() < deadline:
+        a = c.pump(0.5, lambda m: m.get_type() == "ATTITUDE")
+        if a is not None:
+            vals.append(a.pitch * 57.29578)
+    return statistics.mean(vals)
+
+
+def test_actuators_refused_in_manual_accepted_in_auto_and_the_aircraft_responds(scenario_gateway):
+    g = scenario_gateway('rc_switch = "auto"\n')
+    c = client(g)
+    c.wait_healthy()
+    # Manual: outputs 1-4 refused (ACK DENIED) and absent from what the head drives.
+    assert c.command_long(ML.MAV_CMD_DO_SET_SERVO, 2, 1111) == ML.MAV_RESULT_DENIED
+    c.wait_text("Output 2 refused: MANUAL", 2.0)
+    mask = [float("nan")] * 6 + [0.0]
+    mask[1] = -0.778
+    assert c.command_long(ML.MAV_CMD_DO_SET_ACTUATOR, *mask) == ML.MAV_RESULT_DENIED
+    for _ in range(3):
+        c.m.mav.rc_channels_override_send(1, 1, 0, 1111, 0, 0, 0, 0, 0, 0)
+        c.m.mav.manual_control_send(1, -1000, 0, 500, 0, 0)
+        c.pump(0.2)
+    seen = set()
+    deadline = time.time() + 2.0
+    while time.time() < deadline:
+        s = c.pump(0.5, lambda m: m.get_type() == "SERVO_OUTPUT_RAW")
+        if s is not None:
+            seen.add(s.servo2_raw)
+    assert 1111 not in seen and 1000 not in seen, seen
+    # Outputs 5-8 are the gateway's in Manual too.
+    assert c.command_long(ML.MAV_CMD_DO_SET_SERVO, 6, 1234) == ML.MAV_RESULT_ACCEPTED
+    assert c.pump(3.0, lambda m: m.get_type() == "SERVO_OUTPUT_RAW" and m.servo6_raw == 1234)
+
+    # Auto: the elevator follows the command and the aircraft pitches.
+    engage_auto(c)
+    base = mean_pitch_deg(c, 1.0)
+    c.command = elevator_command(c.m, 1100)  # trailing edge up: nose up
+    assert c.command_long(ML.MAV_CMD_DO_SET_SERVO, 2, 1100) == ML.MAV_RESULT_ACCEPTED
+    s = c.pump(3.0, lambda m: m.get_type() == "SERVO_OUTPUT_RAW" and m.servo2_raw == 1100)
+    assert s is not None, f"servo2 never 1100: {c.last.get('SERVO_OUTPUT_RAW')}"
+    up = mean_pitch_deg(c, 1.0)
+    c.command = elevator_command(c.m, 1900)  # trailing edge down: nose down
+    down_min = min(mean_pitch_deg(c, 0.5) for _ in range(3))
+    assert up - base > 3.0, f"pitch {base:.1f} -> {up:.1f} deg with the elevator up"
+    assert up - down_min > 6.0, f"pitch {up:.1f} -> {down_min:.1f} deg with the elevator down"
+    # Clamped and said so.
+    c.command = None
+    assert c.command_long(ML.MAV_CMD_DO_SET_SERVO, 2, 2500) == ML.MAV_RESULT_ACCEPTED
+    c.wait_text("Output 2: 2500 us clamped to 2000", 2.0)
+    # Back to Manual: the pilot's outputs again, commands refused.
+    assert c.set_mode(MANUAL) == ML.MAV_RESULT_ACCEPTED
+    assert c.wait_mode(MANUAL) is not None
+    assert c.command_long(ML.MAV_CMD_DO_SET_SERVO, 2, 1111) == ML.MAV_RESULT_DENIED
+
+
+def test_actuator_timeout_falls_back_to_manual(scenario_gateway):
+    g = scenario_gateway('rc_switch = "auto"\n')
+    c = client(g)
+    engage_auto(c)
+    c.pump(0.5)
+    c.command = None
+    t_stop = time.time()
+    t_fell = c.wait_text("MANUAL: actuator commands timed out", 3.0)
+    assert 0.35 <= t_fell - t_stop <= 1.0, f"{t_fell - t_stop:.2f} s"
+    assert c.wait_mode(MANUAL) is not None
+
+
+# --- timing ------------------------------------------------------------------------------------
+
+
+def test_timepulse_lost_and_back_switches_both_ways_with_a_100_us_step(scenario_gateway):
+    events = ""
+    for k in range(3):
+        events += f'[[event]]\nat_s = {3.0 + 4 * k}\ntimepulse = "lost"\n'
+        events += f'[[event]]\nat_s = {5.0 + 4 * k}\ntimepulse = "ok"\n'
+    g = scenario_gateway(events)
+    c = client(g)
+    steps = {"TIMER": [], "TIMEPULSE2": []}
+    deadline = time.time() + 25
+    while time.time() < deadline and min(len(v) for v in steps.values()) < 3:
+        msg = c.pump(1.0, lambda m: m.get_type() == "STATUSTEXT" and "Cycle timed by" in m.text)
+        if msg is None:
+            continue
+        # "Cycle timed by TIMER, period step +103 us"
+        words = msg.text.split()
+        source, step = words[3].rstrip(","), words[6]
+        if step != "unknown":
+            steps[source].append(float(step))
+    assert c.text_time("time pulse lost, TIMER") or c.text_time("head timing: Timer")
+    assert min(len(v) for v in steps.values()) >= 2, steps
+    # The TIMEOUT cycle is 100 us long, the pulse's return 100 us short (medians: one late
+    # frame on a busy machine must not decide).
+    assert 40 <= statistics.median(steps["TIMER"]) <= 250, steps
+    assert -250 <= statistics.median(steps["TIMEPULSE2"]) <= -40, steps
+    # The statistics message: switches counted, mean period 20 ms, jitter and missed cycles.
+    d = c.pump(3.0, lambda m: m.get_type() == "DEBUG_FLOAT_ARRAY" and m.name == "CYCLE")
+    assert d is not None
+    data = list(d.data)
+    assert data[6] >= 4  # switches
+    assert abs(data[1] - 20000) < 200, data[:14]  # mean period, us
+    assert data[2] > 0 and data[3] > 0  # std dev, max jitter
+    assert data[4] >= 0
+    s = c.pump(3.0, lambda m: m.get_type() == "SYS_STATUS")
+    assert s.errors_count2 >= 4  # time-source switches
+
+
+# --- scenario keys through sensorhead-sim --------------------------------------------------------
+
+ALL_KEYS = """
+rc_switch = "manual"
+[[event]]
+at_s = 2.0
+rc_switch = "auto"
+[[event]]
+at_s = 4.0
+rc_signal = "lost"
+[[event]]
+at_s = 5.0
+rc_signal = "ok"
+[[event]]
+at_s = 6.0
+timepulse = "lost"
+[[event]]
+at_s = 7.0
+timepulse = "ok"
+[[event]]
+at_s = 8.0
+gps = "lost"
+[[event]]
+at_s = 9.5
+gps = "ok"
+[[event]]
+at_s = 11.0
+dsp = "stalled"
+[[event]]
+at_s = 12.0
+dsp = "ok"
+[[event]]
+at_s = 13.0
+link = "down"
+[[event]]
+at_s = 14.5
+link = "up"
+"""
+
+
+def check_all_keys(c):
+    """What the gateway shows for each key of ALL_KEYS, in order."""
+    c.wait_text("RC switch to Auto", 10.0)
+    s = c.pump(3.0, lambda m: m.get_type() == "SYS_STATUS" and not m.errors_count1 & 0b10)
+    assert s is not None, "RC switch gate never opened"
+    c.wait_text("RC signal Lost", 5.0)
+    r = c.pump(2.0, lambda m: m.get_type() == "RC_CHANNELS" and m.rssi == 0)
+    assert r is not None, c.last.get("RC_CHANNELS")
+    c.wait_text("RC signal Ok", 3.0)
+    c.wait_text("TIMEPULSE2 Lost", 3.0)
+    c.wait_text("Cycle timed by TIMER", 2.0)
+    c.wait_text("Cycle timed by TIMEPULSE2", 3.0)
+    c.wait_text("GPS Lost", 3.0)
+    gps = c.pump(3.0, lambda m: m.get_type() == "GPS_RAW_INT" and m.fix_type < 3)
+    assert gps is not None, c.last.get("GPS_RAW_INT")
+    c.wait_text("GPS Ok", 3.0)
+    c.wait_text("DSP Stalled", 4.0)
+    s = c.pump(2.0, lambda m: m.get_type() == "SYS_STATUS" and m.errors_count1 & 0b1)
+    assert s is not None, "head heartbeat gate never closed"
+    c.wait_text("DSP Ok", 3.0)
+    c.wait_text("Head link lost", 4.0)
+    c.wait_text("Head link up", 4.0)
+
+
+def test_scenario_keys_in_gateway(scenario_gateway):
+    g = scenario_gateway(ALL_KEYS)
+    check_all_keys(client(g))
+
+
+def test_scenario_keys_in_sensorhead_sim(binaries, tmp_path):
+    head_port = free_port()
+    g = Gateway(
+        binaries["gateway"],
+        tmp_path,
+        head_toml=f'[head]\nlink = "udp-listen:127.0.0.1:{head_port}"\n',
+    ).start()
+    scenario = tmp_path / "all-keys.toml"
+    scenario.write_text(BASE_SCENARIO + ALL_KEYS)
+    sim_log = open(tmp_path / "sim.log", "w")
+    sim = subprocess.Popen(
+        [
+            str(binaries["sensorhead-sim"]),
+            "--endpoint",
+            f"udp:127.0.0.1:{head_port}",
+            "--scenario",
+            str(scenario),
+        ],
+        stdout=sim_log,
+        stderr=subprocess.STDOUT,
+    )
+    try:
+        c = client(g)
+        # The sim's notes stay in its own log; the gateway shows their effects.
+        c.pump(15.5)
+        texts = [t for _, t in c.texts]
+        assert any("Cycle timed by TIMER" in t for t in texts), texts
+        assert any("Cycle timed by TIMEPULSE2" in t for t in texts), texts
+        assert any("Head link lost" in t for t in texts), texts
+        log = (tmp_path / "sim.log").read_text()
+        for note in ["RC switch to Auto", "RC signal Lost", "TIMEPULSE2 Lost", "GPS Lost", "DSP Stalled", "head link Down", "head link Up"]:
+            assert note in log, f"{note!r} not in the sim's log:\n{log}"
+    finally:
+        sim.send_signal(2)
+        try:
+            sim.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            sim.kill()
+        sim_log.close()
+        g.stop()
