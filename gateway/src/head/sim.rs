@@ -9,7 +9,10 @@
 //! - parses the NMEA GGA and VTG sentences its simulated GPS receiver writes;
 //! - runs its own attitude filter (the thesis's mEKF-7s) and reports it in the frame;
 //! - drives the servo outputs through the heartbeat-gated selector of Table 3.3: Auto only
-//!   while the DSP heartbeat lives and the pilot's RC switch asks for Auto; in Manual,
+//!   while the DSP heartbeat pin lives and the pilot's RC switch asks for Auto. The DSP
+//!   toggles the pin only while its main routine runs and a fresh downlink (5 cycles) asks
+//!   for Auto, so the gateway's Manual request, or its silence, is Manual in hardware; the
+//!   frame's heartbeat counter counts main-routine cycles either way. In Manual,
 //!   outputs 1–4 come from the RC receiver (here the scripted autopilot's own commands, as
 //!   a safety pilot flying the script would give), in Auto from the gateway's downlink;
 //!   outputs 5–8 always come from the downlink. The outputs 1–4 fly the simulated aircraft.
@@ -139,6 +142,8 @@ pub struct SimHead {
     rc_present: bool,
     pulse_present: bool,
     dsp_alive: bool,
+    /// The heartbeat pin as the selector hardware sees it (main routine alive and Auto wanted).
+    pin_alive: bool,
     gps_present: bool,
     link_up: bool,
     // DSP state.
@@ -219,6 +224,7 @@ impl SimHead {
             rc_present: true,
             pulse_present: true,
             dsp_alive: true,
+            pin_alive: false,
             gps_present: true,
             link_up: true,
             cycle: 0,
@@ -276,6 +282,16 @@ impl SimHead {
     /// Moves the RC switch (tests; scenarios use events).
     pub fn set_rc_switch(&mut self, position: SwitchPosition) {
         self.rc_switch = position;
+    }
+
+    /// The DSP's main routine runs or is stalled (tests; scenarios use events).
+    pub fn set_dsp_alive(&mut self, alive: bool) {
+        self.dsp_alive = alive;
+    }
+
+    /// The RC receiver's signal is there or not (tests; scenarios use events).
+    pub fn set_rc_signal(&mut self, present: bool) {
+        self.rc_present = present;
     }
 
     /// The TIMEPULSE2 is there or not (tests; scenarios use events).
@@ -405,7 +421,13 @@ impl SimHead {
         let downlink = self.downlink.filter(|_| fresh);
         // No RC pulse on the switch channel reads as Manual.
         let switch_manual = self.rc_switch == SwitchPosition::Manual || !self.rc_present;
-        let auto_active = self.dsp_alive && !switch_manual;
+        // The DSP's side of the selector: it toggles the heartbeat pin only while its main
+        // routine runs *and* a fresh downlink asks for Auto, so that the gateway's Manual
+        // request (or its silence) forces the hardware to Manual: the hardware itself only
+        // ANDs the pin with the pilot's switch (Table 3.3).
+        let wants_auto = downlink.is_some_and(|d| d.requested_mode == RequestedMode::Auto);
+        self.pin_alive = self.dsp_alive && wants_auto;
+        let auto_active = self.pin_alive && !switch_manual;
         let actuators = downlink.map_or([None; 8], |d| d.actuator_us);
         for i in 0..4 {
             let from = if auto_active { actuators[i] } else { None };
@@ -731,7 +753,7 @@ impl SimHead {
             rc_in_us,
             servo_out_us: self.outputs_us,
             selector: SelectorState {
-                heartbeat_ok: self.dsp_alive,
+                heartbeat_ok: self.pin_alive,
                 rc_switch_manual: self.rc_switch == SwitchPosition::Manual || !self.rc_present,
                 auto_active,
                 auto_requested: downlink.is_some_and(|d| d.requested_mode == RequestedMode::Auto),
@@ -767,70 +789,114 @@ impl Default for RunOptions {
 /// Drives `sim` on its own clock over `link` (the head's end) until `shutdown`: one uplink
 /// frame per cycle, downlink bytes fed back. Scenario notes go to the log and, if given, to
 /// `events`; each cycle's true state, if given, to `truth`.
+///
+/// The head runs on a thread of its own, sleeping with the operating system's
+/// high-resolution timer rather than tokio's millisecond timer wheel: each cycle is computed
+/// about a millisecond early and its frame leaves at the cycle's start, so that the frame's
+/// arrival times carry the head's own period (the 20.1 ms TIMEOUT cycle and the pulse's return
+/// are each 100 µs off the 20.0 ms rhythm, which a 1 ms timer would hide).
 pub async fn run(
-    mut sim: SimHead,
-    mut link: LinkHandle,
+    sim: SimHead,
+    link: LinkHandle,
     options: RunOptions,
     shutdown: CancellationToken,
     events: Option<mpsc::Sender<HeadEvent>>,
     truth: Option<watch::Sender<SimTruth>>,
+) {
+    let (done_tx, done_rx) = tokio::sync::oneshot::channel();
+    let stop = shutdown.clone();
+    let spawned = std::thread::Builder::new()
+        .name("sim-head".into())
+        .spawn(move || {
+            run_blocking(sim, link, options, &stop, events.as_ref(), truth.as_ref());
+            let _ = done_tx.send(());
+        });
+    match spawned {
+        Ok(_) => {
+            let _ = done_rx.await;
+        }
+        Err(e) => tracing::error!(error = %e, "simulated head thread not started"),
+    }
+}
+
+/// How early a cycle is computed before its frame is due.
+const COMPUTE_AHEAD: Duration = Duration::from_millis(2);
+
+fn sleep_until(deadline: std::time::Instant, shutdown: &CancellationToken) {
+    loop {
+        let now = std::time::Instant::now();
+        if now >= deadline || shutdown.is_cancelled() {
+            return;
+        }
+        // Wake at least every 50 ms to notice a shutdown.
+        std::thread::sleep((deadline - now).min(Duration::from_millis(50)));
+    }
+}
+
+fn run_blocking(
+    mut sim: SimHead,
+    mut link: LinkHandle,
+    options: RunOptions,
+    shutdown: &CancellationToken,
+    events: Option<&mpsc::Sender<HeadEvent>>,
+    truth: Option<&watch::Sender<SimTruth>>,
 ) {
     let speed = if options.speed.is_finite() && options.speed > 0.0 {
         options.speed
     } else {
         1.0
     };
-    let t0 = tokio::time::Instant::now();
+    let t0 = std::time::Instant::now();
     let at = |head_us: u64| t0 + Duration::from_secs_f64(head_us as f64 * 1e-6 / speed);
-    let mut next = at(sim.next_start_us());
     let mut buf = [0u8; links::frame::MAX_FRAME_LEN];
     let mut garbage_state: u32 = 0x9E37_79B9;
-    loop {
-        tokio::select! {
-            () = shutdown.cancelled() => break,
-            ev = link.rx.recv() => match ev {
-                Some(LinkEvent::Data(bytes)) => sim.on_downlink_bytes(&bytes),
-                Some(_) => {}
-                None => break,
-            },
-            () = tokio::time::sleep_until(next) => {
-                let c = sim.cycle();
-                for n in &c.notes {
-                    tracing::info!(event = %n, t_s = c.truth.t_us as f64 * 1e-6, "simulated head");
-                    if let Some(tx) = &events {
-                        let _ = tx.try_send(HeadEvent::Sim { message: n.clone() });
-                    }
-                }
-                if let Some(tx) = &truth {
-                    // Published before the frame leaves, so the gateway finds this cycle's
-                    // truth when it has decoded this cycle's frame.
-                    tx.send_replace(SimTruth::from_truth(c.uplink.timing.cycle, &c.truth));
-                }
-                if c.send {
-                    let mut out = Vec::with_capacity(c.corrupt_bytes as usize + buf.len());
-                    for _ in 0..c.corrupt_bytes {
-                        // xorshift: garbage that is not all zeros, deterministic.
-                        garbage_state ^= garbage_state << 13;
-                        garbage_state ^= garbage_state >> 17;
-                        garbage_state ^= garbage_state << 5;
-                        out.push(garbage_state as u8);
-                    }
-                    match Frame::Uplink(c.uplink).encode(&mut buf) {
-                        Ok(n) => {
-                            let from = out.len();
-                            out.extend_from_slice(&buf[..n]);
-                            if c.corrupt_bytes > 0 {
-                                // Damage this cycle's frame too (a payload byte: bad CRC).
-                                out[from + links::frame::HEADER_LEN + 3] ^= 0x5A;
-                            }
-                        }
-                        Err(e) => tracing::error!(error = %e, "uplink frame not encoded"),
-                    }
-                    // A full queue means the gateway is not reading: drop this cycle's frame.
-                    let _ = link.tx.try_send(Bytes::from(out));
-                }
-                next = at(sim.next_start_us());
+    while !shutdown.is_cancelled() {
+        let due = at(sim.next_start_us());
+        sleep_until(due.checked_sub(COMPUTE_AHEAD).unwrap_or(due), shutdown);
+        loop {
+            match link.rx.try_recv() {
+                Ok(LinkEvent::Data(bytes)) => sim.on_downlink_bytes(&bytes),
+                Ok(_) => {}
+                Err(mpsc::error::TryRecvError::Empty) => break,
+                Err(mpsc::error::TryRecvError::Disconnected) => return,
             }
         }
+        let c = sim.cycle();
+        if let Some(tx) = truth {
+            // Published before the frame leaves, so the gateway finds this cycle's truth when
+            // it has decoded this cycle's frame.
+            tx.send_replace(SimTruth::from_truth(c.uplink.timing.cycle, &c.truth));
+        }
+        for n in &c.notes {
+            tracing::info!(event = %n, t_s = c.truth.t_us as f64 * 1e-6, "simulated head");
+            if let Some(tx) = events {
+                let _ = tx.try_send(HeadEvent::Sim { message: n.clone() });
+            }
+        }
+        if !c.send {
+            continue;
+        }
+        let mut out = Vec::with_capacity(c.corrupt_bytes as usize + buf.len());
+        for _ in 0..c.corrupt_bytes {
+            // xorshift: garbage that is not all zeros, deterministic.
+            garbage_state ^= garbage_state << 13;
+            garbage_state ^= garbage_state >> 17;
+            garbage_state ^= garbage_state << 5;
+            out.push(garbage_state as u8);
+        }
+        match Frame::Uplink(c.uplink).encode(&mut buf) {
+            Ok(n) => {
+                let from = out.len();
+                out.extend_from_slice(&buf[..n]);
+                if c.corrupt_bytes > 0 {
+                    // Damage this cycle's frame too (a payload byte: bad CRC).
+                    out[from + links::frame::HEADER_LEN + 3] ^= 0x5A;
+                }
+            }
+            Err(e) => tracing::error!(error = %e, "uplink frame not encoded"),
+        }
+        sleep_until(due, shutdown);
+        // A full queue means the gateway is not reading: drop this cycle's frame.
+        let _ = link.tx.try_send(Bytes::from(out));
     }
 }
