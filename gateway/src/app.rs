@@ -73,6 +73,7 @@ pub async fn run(
         config.mavlink.route_timeout().as_micros() as u64,
         config.mavlink.heartbeat_timeout().as_micros() as u64,
     );
+    router.set_max_batch(config.mavlink.batch_bytes);
     tracing::info!(
         endpoints = tasks.len(),
         system_id = config.vehicle.system_id,
@@ -152,6 +153,8 @@ pub async fn run(
         for o in out.drain(..) {
             router.send(o.dest, &o.msg);
         }
+        // What this iteration produced leaves now, one datagram/write per client.
+        router.flush();
         let request = vehicle.head_request();
         if request != last_request {
             last_request = request;

@@ -146,6 +146,15 @@ impl Config {
                 "expected at least 1 message".into(),
             ));
         }
+        if self.mavlink.batch_bytes > MAX_BATCH_BYTES {
+            return Err((
+                "mavlink.batch_bytes".into(),
+                format!(
+                    "expected at most {MAX_BATCH_BYTES} bytes (one UDP datagram), got {}",
+                    self.mavlink.batch_bytes
+                ),
+            ));
+        }
         for (name, value) in [
             ("mavlink.route_timeout_s", self.mavlink.route_timeout_s),
             ("mavlink.peer_timeout_s", self.mavlink.peer_timeout_s),
@@ -217,13 +226,17 @@ fn line_column(text: &str, offset: usize) -> (usize, usize) {
     (line, column)
 }
 
+/// Largest UDP payload over IPv4, the limit of [`MavlinkConfig::batch_bytes`].
+const MAX_BATCH_BYTES: usize = 65_507;
+
 /// MAVLink endpoints and the router's tunables.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MavlinkConfig {
     /// The endpoints, each run by its own supervised task.
     pub endpoints: Vec<MavEndpointConfig>,
-    /// Send queue per client, messages; a client that does not keep up loses the excess.
+    /// Send queue per client, batches (one datagram or write each, see
+    /// [`MavlinkConfig::batch_bytes`]); a client that does not keep up loses the excess.
     pub queue_len: usize,
     /// A learnt (system, component) route is forgotten after this long without a message, s.
     pub route_timeout_s: f64,
@@ -231,6 +244,9 @@ pub struct MavlinkConfig {
     pub peer_timeout_s: f64,
     /// A client's heartbeat is reported lost after this long, s.
     pub heartbeat_timeout_s: f64,
+    /// The frames one loop iteration produces for a client leave together, as one datagram
+    /// or write of at most this many bytes; 0 sends every frame on its own.
+    pub batch_bytes: usize,
 }
 
 impl MavlinkConfig {
@@ -263,6 +279,7 @@ impl Default for MavlinkConfig {
             route_timeout_s: 30.0,
             peer_timeout_s: 30.0,
             heartbeat_timeout_s: 3.5,
+            batch_bytes: crate::router::MAX_BATCH,
         }
     }
 }

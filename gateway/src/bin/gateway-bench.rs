@@ -175,7 +175,33 @@ fn latency(seconds: u64) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// CPU time of every thread of `pid`, s, from `/proc/PID/task/*/schedstat` (nanoseconds on
+/// the CPU; the clock-tick counters of `/proc/PID/stat` are too coarse for a process that
+/// uses ~1 % of a core); falls back to `/proc/PID/stat` where schedstat is missing.
 fn proc_cpu_s(pid: u32) -> anyhow::Result<f64> {
+    let mut ns = 0u64;
+    let mut found = false;
+    if let Ok(dir) = std::fs::read_dir(format!("/proc/{pid}/task")) {
+        for task in dir.flatten() {
+            if let Ok(text) = std::fs::read_to_string(task.path().join("schedstat")) {
+                if let Some(v) = text
+                    .split_whitespace()
+                    .next()
+                    .and_then(|v| v.parse::<u64>().ok())
+                {
+                    ns += v;
+                    found = true;
+                }
+            }
+        }
+    }
+    if found {
+        return Ok(ns as f64 * 1e-9);
+    }
+    proc_stat_cpu_s(pid)
+}
+
+fn proc_stat_cpu_s(pid: u32) -> anyhow::Result<f64> {
     let stat = std::fs::read_to_string(format!("/proc/{pid}/stat"))?;
     let after = stat.rsplit_once(')').map(|(_, r)| r).unwrap_or("");
     let f: Vec<&str> = after.split_whitespace().collect();
@@ -195,8 +221,24 @@ fn proc_rss_kb(pid: u32) -> anyhow::Result<u64> {
 }
 
 fn resources(seconds: u64) -> anyhow::Result<()> {
-    resources_with(seconds, HeadKind::Embedded)?;
-    resources_with(seconds, HeadKind::External)
+    resources_with(seconds, HeadKind::Embedded, None)?;
+    // Baseline in the same run: every message in its own datagram (`batch_bytes = 0`), as
+    // before batching; alternated with the default so a change of machine load hits both.
+    let mut batched = Vec::new();
+    let mut single = Vec::new();
+    for _ in 0..2 {
+        single.push(resources_with(seconds, HeadKind::External, Some(0))?);
+        batched.push(resources_with(seconds, HeadKind::External, None)?);
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    println!(
+        "external head, mean of {} runs each: batched {:.2} %, one datagram per message {:.2} %, ratio {:.2}",
+        batched.len(),
+        mean(&batched),
+        mean(&single),
+        mean(&batched) / mean(&single)
+    );
+    Ok(())
 }
 
 /// Where the 50 Hz head runs during a resources measurement.
@@ -210,7 +252,9 @@ enum HeadKind {
     External,
 }
 
-fn resources_with(seconds: u64, head: HeadKind) -> anyhow::Result<()> {
+/// One resources measurement; `batch_bytes` overrides `mavlink.batch_bytes`. Returns the
+/// gateway's CPU, % of one core.
+fn resources_with(seconds: u64, head: HeadKind, batch_bytes: Option<usize>) -> anyhow::Result<f64> {
     let clients: Vec<UdpSocket> = (0..3)
         .map(|_| UdpSocket::bind("127.0.0.1:0"))
         .collect::<Result<_, _>>()?;
@@ -219,6 +263,9 @@ fn resources_with(seconds: u64, head: HeadKind) -> anyhow::Result<()> {
         HeadKind::Embedded => String::from("[head.sim]\n"),
         HeadKind::External => format!("[head]\nlink = \"udp-listen:127.0.0.1:{head_port}\"\n"),
     };
+    if let Some(b) = batch_bytes {
+        config += &format!("\n[mavlink]\nbatch_bytes = {b}\n");
+    }
     for c in &clients {
         config += &format!(
             "\n[[mavlink.endpoints]]\nkind = \"udp-client\"\naddress = \"{}\"\n",
@@ -272,13 +319,17 @@ fn resources_with(seconds: u64, head: HeadKind) -> anyhow::Result<()> {
         HeadKind::Embedded => "embedded 50 Hz sim head + its filter, in the gateway process",
         HeadKind::External => "50 Hz head in a separate sensorhead-sim process, over UDP",
     };
+    let batching = match batch_bytes {
+        Some(0) => "one datagram per message",
+        _ => "batched",
+    };
+    let cpu = 100.0 * (cpu1 - cpu0) / wall;
     println!(
-        "resources over {wall:.0} s ({what}; 3 UDP clients): gateway CPU {:.2} % of one core, RSS {:.1} MB; datagrams per client {:?}",
-        100.0 * (cpu1 - cpu0) / wall,
+        "resources over {wall:.0} s ({what}; 3 UDP clients, {batching}): gateway CPU {cpu:.2} % of one core, RSS {:.1} MB; datagrams per client {:?}",
         rss as f64 / 1024.0,
         received
     );
-    Ok(())
+    Ok(cpu)
 }
 
 /// One routing measurement: A sends NAMED_VALUE_FLOAT at `rate` (0 = as fast as possible)

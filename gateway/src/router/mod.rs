@@ -17,9 +17,13 @@
 //!   also handed to the vehicle ([`Routed::to_vehicle`]).
 //!
 //! Forwarded frames keep the bytes they arrived with (sender's sequence and signature
-//! intact); the vehicle's own messages are always encoded as MAVLink 2. Each client's queue
-//! is bounded and filled with `try_send`: a slow or stuck client loses its own messages
-//! (counted in [`ClientStats`]), never slowing the others or the head link.
+//! intact); the vehicle's own messages are always encoded as MAVLink 2, serialised once and
+//! copied to each client with that client's own sequence number. Frames for a client are
+//! collected in a batch and leave together at [`Router::flush`] (the app calls it once per
+//! loop iteration): one datagram or write of up to [`MAX_BATCH`] bytes by default instead of one per
+//! message. Each client's queue is bounded (in batches) and filled with `try_send`: a slow or
+//! stuck client loses its own messages (counted per frame in [`ClientStats`]), never slowing
+//! the others or the head link.
 //!
 //! # Layout
 //! - [`parser`]: the incremental v1/v2 frame parser (no IO) and the v2 encoder.
@@ -33,12 +37,15 @@ use std::fmt;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use bytes::Bytes;
-use mavlink::MavHeader;
+use bytes::{Bytes, BytesMut};
 use mavlink::dialects::development::MavMessage;
+use mavlink::{MavHeader, Message as _};
 use tokio::sync::mpsc;
 
 pub use parser::{MavParser, ParserCounters, RawFrame, UnknownCommand, command_ack_v2, encode_v2};
+
+/// COMMAND_ACK's message id.
+const MSG_ID_COMMAND_ACK: u32 = 77;
 
 use crate::vehicle::{Dest, EndpointId};
 
@@ -170,6 +177,96 @@ struct Client {
     tx: mpsc::Sender<Bytes>,
     stats: Arc<ClientStats>,
     heartbeats: BTreeMap<(u8, u8), ClientHeartbeat>,
+    /// Sequence number of the vehicle's next message on this client (per link, as
+    /// ArduPilot does, so a client that gets a subset of the streams sees no false loss).
+    sequence: u8,
+    /// Frames waiting for [`Router::flush`], back to back.
+    batch: BytesMut,
+    /// How many frames `batch` holds.
+    batch_frames: u64,
+    /// Largest batch, bytes (0: every frame alone).
+    max_batch: usize,
+}
+
+impl Client {
+    fn new(
+        name: String,
+        tx: mpsc::Sender<Bytes>,
+        stats: Arc<ClientStats>,
+        max_batch: usize,
+    ) -> Self {
+        Self {
+            name,
+            tx,
+            stats,
+            heartbeats: BTreeMap::new(),
+            sequence: 0,
+            batch: BytesMut::new(),
+            batch_frames: 0,
+            max_batch,
+        }
+    }
+
+    /// Makes room for `len` more bytes in the batch, sending it first if it would outgrow
+    /// the largest batch.
+    fn reserve(&mut self, len: usize) {
+        if !self.batch.is_empty() && self.batch.len() + len > self.max_batch {
+            self.flush();
+        }
+        if self.batch.capacity() - self.batch.len() < len {
+            self.batch.reserve(self.max_batch.max(len));
+        }
+    }
+
+    /// Appends a frame to forward unchanged.
+    fn push_forward(&mut self, bytes: &[u8]) {
+        self.reserve(bytes.len());
+        self.batch.extend_from_slice(bytes);
+        self.batch_frames += 1;
+    }
+
+    /// Appends one of the vehicle's own frames (`raw`, MAVLink 2, unsigned) with this client's
+    /// sequence number.
+    fn push_own(&mut self, raw: &[u8], extra_crc: u8) {
+        self.reserve(raw.len());
+        let at = self.batch.len();
+        self.batch.extend_from_slice(raw);
+        set_sequence(&mut self.batch[at..], self.sequence, extra_crc);
+        self.sequence = self.sequence.wrapping_add(1);
+        self.batch_frames += 1;
+    }
+
+    /// Sends the batch as one queue entry (one datagram, one write); counted per frame.
+    fn flush(&mut self) {
+        if self.batch.is_empty() {
+            return;
+        }
+        let frames = std::mem::take(&mut self.batch_frames);
+        let bytes = self.batch.split().freeze();
+        match self.tx.try_send(bytes) {
+            Ok(()) => self.stats.tx_frames.fetch_add(frames, Ordering::Relaxed),
+            Err(_) => self.stats.tx_dropped.fetch_add(frames, Ordering::Relaxed),
+        };
+    }
+}
+
+/// Default largest batch of frames sent as one datagram or write, bytes: below the 1500-byte
+/// Ethernet MTU with IP and UDP headers (ground stations and routers all parse several
+/// frames per datagram). A single larger frame is never split. See [`Router::set_max_batch`].
+pub const MAX_BATCH: usize = 1400;
+
+/// Rewrites the sequence number of the MAVLink 2 frame `frame` and its CRC.
+fn set_sequence(frame: &mut [u8], sequence: u8, extra_crc: u8) {
+    if frame.len() < 12 {
+        return;
+    }
+    frame[4] = sequence;
+    let crc_at = 10 + usize::from(frame[1]);
+    if frame.len() < crc_at + 2 {
+        return;
+    }
+    let crc = mavlink::calculate_crc(&frame[1..crc_at], extra_crc);
+    frame[crc_at..crc_at + 2].copy_from_slice(&crc.to_le_bytes());
 }
 
 /// What [`Router::route`] decided for one frame.
@@ -199,7 +296,10 @@ pub struct Router {
     clients: BTreeMap<EndpointId, Client>,
     routes: HashMap<(u8, u8), (EndpointId, u64)>,
     counters: RouterCounters,
-    sequence: u8,
+    /// Scratch buffer: each of the vehicle's messages is serialised once, then copied into
+    /// the batches of the clients it goes to.
+    scratch: Box<mavlink::MAVLinkV2MessageRaw>,
+    max_batch: usize,
 }
 
 impl Router {
@@ -218,7 +318,17 @@ impl Router {
             clients: BTreeMap::new(),
             routes: HashMap::new(),
             counters: RouterCounters::default(),
-            sequence: 0,
+            scratch: Box::new(mavlink::MAVLinkV2MessageRaw::new()),
+            max_batch: MAX_BATCH,
+        }
+    }
+
+    /// Sets the largest batch, bytes, for every client (default [`MAX_BATCH`]; 0 sends every
+    /// frame as its own datagram or write).
+    pub fn set_max_batch(&mut self, bytes: usize) {
+        self.max_batch = bytes;
+        for c in self.clients.values_mut() {
+            c.max_batch = bytes;
         }
     }
 
@@ -230,20 +340,16 @@ impl Router {
         tx: mpsc::Sender<Bytes>,
         stats: Arc<ClientStats>,
     ) {
-        self.clients.insert(
-            id,
-            Client {
-                name,
-                tx,
-                stats,
-                heartbeats: BTreeMap::new(),
-            },
-        );
+        self.clients
+            .insert(id, Client::new(name, tx, stats, self.max_batch));
     }
 
     /// Forgets a client and its routes; returns its name and final counters.
     pub fn remove(&mut self, id: EndpointId) -> Option<(String, ClientStatsSnapshot)> {
         self.routes.retain(|_, (e, _)| *e != id);
+        if let Some(c) = self.clients.get_mut(&id) {
+            c.flush();
+        }
         self.clients
             .remove(&id)
             .map(|c| (c.name, c.stats.snapshot()))
@@ -305,27 +411,27 @@ impl Router {
         let target = Some((cmd.target_system, cmd.target_component));
         let routed = self.deliver(from, sender, target, &cmd.bytes, now_us);
         if routed.to_vehicle {
-            let header = self.next_header();
             let ack = command_ack_v2(
-                header,
+                self.own_header(),
                 cmd.command,
                 mavlink::dialects::development::MavResult::MAV_RESULT_UNSUPPORTED as u8,
                 sender.0,
                 sender.1,
             );
-            self.queue(from, ack);
+            if let Some(c) = self.clients.get_mut(&from) {
+                c.push_own(&ack, MavMessage::extra_crc(MSG_ID_COMMAND_ACK));
+            }
         }
         routed
     }
 
-    fn next_header(&mut self) -> MavHeader {
-        let header = MavHeader {
+    /// The vehicle's header; the sequence number is set per client.
+    fn own_header(&self) -> MavHeader {
+        MavHeader {
             system_id: u32::from(self.own_system),
             component_id: self.own_component,
-            sequence: self.sequence,
-        };
-        self.sequence = self.sequence.wrapping_add(1);
-        header
+            sequence: 0,
+        }
     }
 
     fn deliver(
@@ -386,7 +492,8 @@ impl Router {
             }
         };
         for e in targets {
-            if self.queue(e, bytes.clone()) {
+            if let Some(c) = self.clients.get_mut(&e) {
+                c.push_forward(bytes);
                 routed.forwarded_to.push(e);
             }
         }
@@ -418,36 +525,34 @@ impl Router {
         entry.mav_type = mav_type;
     }
 
-    /// Queues `bytes` for client `e`; `false` (and counted) if its queue is full or gone.
-    fn queue(&self, e: EndpointId, bytes: Bytes) -> bool {
-        let Some(c) = self.clients.get(&e) else {
-            return false;
-        };
-        match c.tx.try_send(bytes) {
-            Ok(()) => {
-                c.stats.tx_frames.fetch_add(1, Ordering::Relaxed);
-                true
+    /// Encodes one of the vehicle's messages as MAVLink 2 (once) and adds it to the batch of
+    /// each client of `dest`, with that client's sequence number. Nothing leaves before
+    /// [`Router::flush`].
+    pub fn send(&mut self, dest: Dest, msg: &MavMessage) {
+        let header = self.own_header();
+        self.scratch.serialize_message(header, msg);
+        let raw = self.scratch.raw_bytes();
+        let extra_crc = MavMessage::extra_crc(msg.message_id());
+        match dest {
+            Dest::All => {
+                for c in self.clients.values_mut() {
+                    c.push_own(raw, extra_crc);
+                }
             }
-            Err(_) => {
-                c.stats.tx_dropped.fetch_add(1, Ordering::Relaxed);
-                false
+            Dest::Only(e) => {
+                if let Some(c) = self.clients.get_mut(&e) {
+                    c.push_own(raw, extra_crc);
+                }
             }
         }
     }
 
-    /// Encodes one of the vehicle's messages as MAVLink 2 and queues it for `dest`.
-    pub fn send(&mut self, dest: Dest, msg: &MavMessage) {
-        let header = self.next_header();
-        let bytes = encode_v2(header, msg);
-        match dest {
-            Dest::All => {
-                for &e in self.clients.keys() {
-                    self.queue(e, bytes.clone());
-                }
-            }
-            Dest::Only(e) => {
-                self.queue(e, bytes);
-            }
+    /// Sends every client's batch: what one loop iteration produced for a client leaves as
+    /// one datagram (or one write) of up to the largest batch. A full queue drops the whole
+    /// batch, counted per frame in [`ClientStats`].
+    pub fn flush(&mut self) {
+        for c in self.clients.values_mut() {
+            c.flush();
         }
     }
 
@@ -528,10 +633,15 @@ mod tests {
         Fixture { router, rx, stats }
     }
 
+    /// Frames waiting in a client's queue (after a flush).
     fn pending(r: &mut mpsc::Receiver<Bytes>) -> usize {
+        let mut p = MavParser::new();
         let mut n = 0;
-        while r.try_recv().is_ok() {
-            n += 1;
+        while let Ok(b) = r.try_recv() {
+            p.push(&b);
+            while p.next_frame().is_some() {
+                n += 1;
+            }
         }
         n
     }
@@ -540,6 +650,7 @@ mod tests {
     fn broadcast_reaches_everyone_but_its_origin_and_the_vehicle() {
         let mut f = fixture(3, 8);
         let r = f.router.route(EndpointId(0), &frame(255, 190, hb()), 0);
+        f.router.flush();
         assert!(r.to_vehicle);
         assert_eq!(r.forwarded_to, [EndpointId(1), EndpointId(2)]);
         assert_eq!(pending(&mut f.rx[0]), 0);
@@ -620,6 +731,7 @@ mod tests {
         let mut f = fixture(2, 2);
         for _ in 0..10 {
             f.router.send(Dest::All, &hb());
+            f.router.flush();
             pending(&mut f.rx[1]);
         }
         let stuck = f.stats[0].snapshot();
@@ -633,11 +745,14 @@ mod tests {
         let mut f = fixture(1, 8);
         f.router.send(Dest::Only(EndpointId(0)), &hb());
         f.router.send(Dest::Only(EndpointId(0)), &hb());
+        f.router.flush();
         let mut p = MavParser::new();
+        // Both in one batch.
         p.push(&f.rx[0].try_recv().unwrap());
-        p.push(&f.rx[0].try_recv().unwrap());
+        assert!(f.rx[0].try_recv().is_err());
         let a = p.next_frame().unwrap();
         let b = p.next_frame().unwrap();
+        assert_eq!(p.counters().rejected(), 0);
         assert_eq!(a.version, mavlink::MavlinkVersion::V2);
         assert_eq!((a.header.system_id, a.header.component_id), (1, 1));
         assert_eq!(b.header.sequence, a.header.sequence.wrapping_add(1));
@@ -650,5 +765,102 @@ mod tests {
         assert!(f.router.heartbeats(EndpointId(0))[0].alive);
         f.router.expire(4_000_000);
         assert!(!f.router.heartbeats(EndpointId(0))[0].alive);
+    }
+
+    #[test]
+    fn one_poll_leaves_as_one_batch_per_client_within_the_limit() {
+        let mut f = fixture(2, 64);
+        let text = MavMessage::STATUSTEXT(mavlink::dialects::development::STATUSTEXT_DATA {
+            severity: mavlink::dialects::development::MavSeverity::MAV_SEVERITY_INFO,
+            text: mavlink::types::CharArray::new([b'x'; 50]),
+            ..Default::default()
+        });
+        // 3 small messages: one datagram each.
+        for _ in 0..3 {
+            f.router.send(Dest::All, &hb());
+        }
+        f.router.flush();
+        for rx in &mut f.rx {
+            let b = rx.try_recv().unwrap();
+            assert_eq!(b.len(), 3 * encode_v2(MavHeader::default(), &hb()).len());
+            assert!(rx.try_recv().is_err());
+        }
+        // 100 larger ones: several batches, none above the limit, every frame intact.
+        for _ in 0..100 {
+            f.router.send(Dest::Only(EndpointId(1)), &text);
+        }
+        f.router.flush();
+        let mut p = MavParser::new();
+        let mut batches = 0;
+        while let Ok(b) = f.rx[1].try_recv() {
+            assert!(b.len() <= MAX_BATCH, "{}", b.len());
+            p.push(&b);
+            batches += 1;
+        }
+        let frames: Vec<RawFrame> = std::iter::from_fn(|| p.next_frame()).collect();
+        assert_eq!(frames.len(), 100);
+        assert!(
+            batches >= 100 * frames[0].bytes.len() / MAX_BATCH,
+            "{batches}"
+        );
+        assert_eq!(p.counters().rejected(), 0);
+        assert_eq!(f.stats[1].snapshot().tx_frames, 103);
+        assert!(f.rx[0].try_recv().is_err());
+    }
+
+    #[test]
+    fn batching_off_sends_every_frame_alone() {
+        let mut f = fixture(1, 64);
+        f.router.set_max_batch(0);
+        for _ in 0..3 {
+            f.router.send(Dest::All, &hb());
+        }
+        f.router.flush();
+        let mut n = 0;
+        while f.rx[0].try_recv().is_ok() {
+            n += 1;
+        }
+        assert_eq!(n, 3);
+    }
+
+    #[test]
+    fn sequence_numbers_are_per_client() {
+        let mut f = fixture(2, 64);
+        for i in 0..5 {
+            let dest = if i % 2 == 0 {
+                Dest::All
+            } else {
+                Dest::Only(EndpointId(1))
+            };
+            f.router.send(dest, &hb());
+        }
+        f.router.flush();
+        for (i, expect) in [(0, vec![0u8, 1, 2]), (1, vec![0, 1, 2, 3, 4])] {
+            let mut p = MavParser::new();
+            p.push(&f.rx[i].try_recv().unwrap());
+            let seqs: Vec<u8> = std::iter::from_fn(|| p.next_frame())
+                .map(|f| f.header.sequence)
+                .collect();
+            // Every CRC still checks out after the sequence was patched in.
+            assert_eq!(p.counters().rejected(), 0);
+            assert_eq!(seqs, expect, "client {i}");
+        }
+    }
+
+    #[test]
+    fn forwarded_frames_keep_their_bytes_inside_a_batch() {
+        let mut f = fixture(2, 64);
+        let a = frame(42, 1, hb());
+        let b = frame(42, 1, cmd(0, 0));
+        f.router.route(EndpointId(0), &a, 0);
+        f.router.route(EndpointId(0), &b, 0);
+        f.router.send(Dest::All, &hb());
+        f.router.flush();
+        let got = f.rx[1].try_recv().unwrap();
+        assert_eq!(&got[..a.bytes.len()], &a.bytes[..]);
+        assert_eq!(
+            &got[a.bytes.len()..a.bytes.len() + b.bytes.len()],
+            &b.bytes[..]
+        );
     }
 }
