@@ -146,6 +146,19 @@ impl Config {
                 "expected at least 1 message".into(),
             ));
         }
+        for (i, e) in self.mavlink.endpoints.iter().enumerate() {
+            if let MavEndpointConfig::Serial(c) = e {
+                if c.radio && c.radio_queue_bytes < 280 {
+                    return Err((
+                        format!("mavlink.endpoints[{i}].radio_queue_bytes"),
+                        format!(
+                            "expected at least 280 bytes (one frame), got {}",
+                            c.radio_queue_bytes
+                        ),
+                    ));
+                }
+            }
+        }
         if self.mavlink.batch_bytes > MAX_BATCH_BYTES {
             return Err((
                 "mavlink.batch_bytes".into(),
@@ -353,10 +366,48 @@ pub struct SerialEndpointConfig {
     /// Baud rate.
     #[serde(default = "default_radio_baud")]
     pub baud: u32,
+    /// Treat the port as a radio modem: a byte budget, priorities, telemetry thinning and
+    /// RADIO_STATUS back-pressure ([`crate::router::radio`]). Off: frames are written as
+    /// fast as the router produces them.
+    #[serde(default = "yes")]
+    pub radio: bool,
+    /// The radio's byte budget, bytes/s; 0 = `baud / 10` (10 bits per byte on the wire).
+    #[serde(default)]
+    pub radio_budget_bytes_s: u32,
+    /// Honour RADIO_STATUS `txbuf` from the radio (SiK) as back-pressure.
+    #[serde(default = "yes")]
+    pub radio_status: bool,
+    /// Bound of the radio's urgent and bulk queues, bytes each (a full parameter list is
+    /// about 4 kB).
+    #[serde(default = "default_radio_queue_bytes")]
+    pub radio_queue_bytes: usize,
+}
+
+impl SerialEndpointConfig {
+    /// The radio shaper's settings, `None` if [`SerialEndpointConfig::radio`] is off.
+    pub fn radio_settings(&self) -> Option<crate::router::radio::RadioSettings> {
+        self.radio.then(|| {
+            let mut s = crate::router::radio::RadioSettings::from_baud(self.baud);
+            if self.radio_budget_bytes_s > 0 {
+                s.budget_bytes_s = self.radio_budget_bytes_s;
+            }
+            s.honour_radio_status = self.radio_status;
+            s.queue_bytes = self.radio_queue_bytes;
+            s
+        })
+    }
 }
 
 fn default_radio_baud() -> u32 {
     57_600
+}
+
+fn yes() -> bool {
+    true
+}
+
+fn default_radio_queue_bytes() -> usize {
+    16_384
 }
 
 /// Logging.
@@ -492,6 +543,31 @@ mod tests {
                 "udp-server 0.0.0.0:14555"
             ]
         );
+    }
+
+    #[test]
+    fn serial_endpoints_are_radios_with_a_budget_from_their_baud() {
+        let c = parse(
+            "[[mavlink.endpoints]]\nkind = \"serial\"\npath = \"/dev/ttyUSB1\"\n\n\
+             [[mavlink.endpoints]]\nkind = \"serial\"\npath = \"/dev/ttyUSB2\"\nbaud = 115200\n\
+             radio_budget_bytes_s = 1200\nradio_status = false\n\n\
+             [[mavlink.endpoints]]\nkind = \"serial\"\npath = \"/dev/ttyUSB3\"\nradio = false\n",
+        )
+        .unwrap();
+        let radio = |i: usize| match &c.mavlink.endpoints[i] {
+            MavEndpointConfig::Serial(s) => s.radio_settings(),
+            _ => unreachable!(),
+        };
+        let a = radio(0).unwrap();
+        assert_eq!((a.budget_bytes_s, a.honour_radio_status), (5760, true));
+        let b = radio(1).unwrap();
+        assert_eq!((b.budget_bytes_s, b.honour_radio_status), (1200, false));
+        assert!(radio(2).is_none());
+        let err = parse(
+            "[[mavlink.endpoints]]\nkind = \"serial\"\npath = \"/dev/x\"\nradio_queue_bytes = 10\n",
+        )
+        .unwrap_err();
+        assert!(err.to_string().contains("radio_queue_bytes"), "{err}");
     }
 
     #[test]

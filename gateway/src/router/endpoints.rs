@@ -11,6 +11,11 @@
 //!
 //! Every reader feeds its own [`MavParser`]; rejected input is counted per client and logged
 //! at warn at most every 10 s per client.
+//!
+//! A serial endpoint marked as a radio modem gets the router's batches itself and writes
+//! them through a [`RadioShaper`] (byte budget, priorities, telemetry thinning), fed with the
+//! RADIO_STATUS frames its reader sees; the router's queue to it never fills, so the radio
+//! never holds up the router, the head link or the other endpoints.
 
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -27,6 +32,7 @@ use tokio::net::{TcpListener, TcpStream, UdpSocket};
 use tokio::sync::mpsc;
 use tokio::task::JoinHandle;
 
+use super::radio::{self, RadioSettings, RadioShaper};
 use super::{ClientStats, MavParser, RouterEvent};
 use crate::config::MavEndpointConfig;
 use crate::vehicle::EndpointId;
@@ -40,6 +46,8 @@ pub enum BoundEndpoint {
         endpoint: EndpointConfig,
         /// The endpoint as configured, for logs.
         name: String,
+        /// A serial radio modem's shaping, if any.
+        radio: Option<RadioSettings>,
     },
     /// A bound UDP server socket.
     UdpServer(UdpSocket),
@@ -90,10 +98,12 @@ pub async fn bind(configs: &[MavEndpointConfig]) -> Result<Vec<BoundEndpoint>, B
             MavEndpointConfig::UdpClient(c) => BoundEndpoint::Link {
                 endpoint: EndpointConfig::Udp(UdpConfig { peer: c.address }),
                 name: cfg.to_string(),
+                radio: None,
             },
             MavEndpointConfig::TcpClient(c) => BoundEndpoint::Link {
                 endpoint: EndpointConfig::Tcp(TcpConfig { peer: c.address }),
                 name: cfg.to_string(),
+                radio: None,
             },
             MavEndpointConfig::Serial(c) => BoundEndpoint::Link {
                 endpoint: EndpointConfig::Serial(SerialConfig {
@@ -101,6 +111,7 @@ pub async fn bind(configs: &[MavEndpointConfig]) -> Result<Vec<BoundEndpoint>, B
                     baud: c.baud,
                 }),
                 name: cfg.to_string(),
+                radio: c.radio_settings(),
             },
         });
     }
@@ -145,9 +156,11 @@ pub fn spawn_all(
                 shutdown: shutdown.clone(),
             };
             match b {
-                BoundEndpoint::Link { endpoint, name } => {
-                    tokio::spawn(run_link(endpoint, name, ctx))
-                }
+                BoundEndpoint::Link {
+                    endpoint,
+                    name,
+                    radio,
+                } => tokio::spawn(run_link(endpoint, name, radio, ctx)),
                 BoundEndpoint::UdpServer(s) => tokio::spawn(run_udp_server(s, ctx)),
                 BoundEndpoint::TcpServer(l) => tokio::spawn(run_tcp_server(l, ctx)),
             }
@@ -171,6 +184,8 @@ struct Reader {
     stats: Arc<ClientStats>,
     rejected_reported: u64,
     last_warn: Option<Instant>,
+    /// The last RADIO_STATUS received (txbuf, rssi, remrssi), until taken.
+    radio_status: Option<(u8, u8, u8)>,
 }
 
 impl Reader {
@@ -182,6 +197,7 @@ impl Reader {
             stats,
             rejected_reported: 0,
             last_warn: None,
+            radio_status: None,
         }
     }
 
@@ -212,6 +228,9 @@ impl Reader {
     ) -> bool {
         self.parser.push(data);
         while let Some(frame) = self.parser.next_frame() {
+            if let mavlink::dialects::development::MavMessage::RADIO_STATUS(r) = &frame.msg {
+                self.radio_status = Some((r.txbuf, r.rssi, r.remrssi));
+            }
             if events
                 .send(RouterEvent::Frame {
                     id: self.id,
@@ -261,7 +280,7 @@ impl Reader {
     }
 }
 
-async fn run_link(endpoint: EndpointConfig, name: String, ctx: Ctx) {
+async fn run_link(endpoint: EndpointConfig, name: String, radio: Option<RadioSettings>, ctx: Ctx) {
     let options = LinkOptions {
         channel_capacity: ctx.options.queue_len,
         ..LinkOptions::default()
@@ -269,12 +288,30 @@ async fn run_link(endpoint: EndpointConfig, name: String, ctx: Ctx) {
     let mut link = transport::spawn(endpoint, &options, ctx.shutdown.clone());
     let id = ctx.ids.next();
     let stats = Arc::new(ClientStats::default());
+    // A radio gets the router's batches itself and paces them out; other links take them
+    // straight into links' writer.
+    let (router_tx, mut radio_rx) = match radio {
+        Some(_) => {
+            let (tx, rx) = mpsc::channel(ctx.options.queue_len);
+            (tx, Some(rx))
+        }
+        None => (link.tx.clone(), None),
+    };
+    let mut shaper = radio.map(RadioShaper::new);
+    if let Some(s) = &shaper {
+        tracing::info!(
+            client = %name,
+            budget_bytes_s = s.settings().budget_bytes_s,
+            radio_status = s.settings().honour_radio_status,
+            "radio link"
+        );
+    }
     if ctx
         .events
         .send(RouterEvent::Added {
             id,
             name: name.clone(),
-            tx: link.tx.clone(),
+            tx: router_tx,
             stats: stats.clone(),
         })
         .await
@@ -282,13 +319,33 @@ async fn run_link(endpoint: EndpointConfig, name: String, ctx: Ctx) {
     {
         return;
     }
+    let clock = tokio::time::Instant::now();
+    let now_us = move || clock.elapsed().as_micros() as u64;
     let mut reader = Reader::new(id, name.clone(), stats);
+    let mut radio_log = RadioLog::default();
     loop {
+        let next_send = shaper.as_ref().and_then(|s| s.next_send_us(now_us()));
         let event = tokio::select! {
             event = link.rx.recv() => event,
             () = stall_timer(reader.parser.pending() > 0) => {
                 if !reader.stalled(&ctx.events).await {
                     break;
+                }
+                continue;
+            }
+            batch = recv_some(&mut radio_rx) => {
+                let (Some(batch), Some(s)) = (batch, shaper.as_mut()) else { break };
+                let t = now_us();
+                for frame in radio::split_frames(&batch) {
+                    s.offer(frame, t);
+                }
+                radio_send(s, &link.tx, t);
+                radio_log.maybe_log(&name, s);
+                continue;
+            }
+            () = sleep_until_us(clock, next_send) => {
+                if let Some(s) = shaper.as_mut() {
+                    radio_send(s, &link.tx, now_us());
                 }
                 continue;
             }
@@ -299,6 +356,11 @@ async fn run_link(endpoint: EndpointConfig, name: String, ctx: Ctx) {
                 if !reader.feed(&bytes, false, &ctx.events).await {
                     break;
                 }
+                if let (Some((txbuf, rssi, remrssi)), Some(s)) =
+                    (reader.radio_status.take(), shaper.as_mut())
+                {
+                    s.radio_status(txbuf, rssi, remrssi);
+                }
             }
             LinkEvent::Disconnected { .. } => reader.parser.reset(),
             LinkEvent::Connected(info) => {
@@ -307,7 +369,76 @@ async fn run_link(endpoint: EndpointConfig, name: String, ctx: Ctx) {
             LinkEvent::Listening { .. } => {}
         }
     }
+    if let Some(s) = &shaper {
+        tracing::info!(client = %name, "{}", s.stats());
+    }
     let _ = ctx.events.send(RouterEvent::Removed { id }).await;
+}
+
+/// Writes what the radio's budget allows now, as one chunk.
+fn radio_send(shaper: &mut RadioShaper, tx: &mpsc::Sender<Bytes>, now_us: u64) {
+    let frames = shaper.poll(now_us);
+    if frames.is_empty() {
+        return;
+    }
+    let chunk = if frames.len() == 1 {
+        frames.into_iter().next().unwrap_or_default()
+    } else {
+        let mut b = bytes::BytesMut::with_capacity(frames.iter().map(Bytes::len).sum());
+        for f in &frames {
+            b.extend_from_slice(f);
+        }
+        b.freeze()
+    };
+    // links counts what its writer cannot take (a stuck port).
+    let _ = tx.try_send(chunk);
+}
+
+/// Logs a radio's counters when its thinning or drops change notably, at most every 10 s.
+#[derive(Default)]
+struct RadioLog {
+    last: Option<Instant>,
+    scale: f64,
+    dropped: u64,
+}
+
+impl RadioLog {
+    fn maybe_log(&mut self, name: &str, shaper: &RadioShaper) {
+        if self
+            .last
+            .is_some_and(|t| t.elapsed() < Duration::from_secs(10))
+        {
+            return;
+        }
+        let stats = shaper.stats();
+        let first = self.last.is_none();
+        let scale_moved = (stats.scale - self.scale).abs() > 0.25 * self.scale.max(0.05);
+        let dropped = stats.dropped_total() > self.dropped;
+        if (first && stats.scale < 1.0) || (!first && (scale_moved || dropped)) {
+            tracing::info!(client = %name, "{stats}");
+            self.last = Some(Instant::now());
+            self.scale = stats.scale;
+            self.dropped = stats.dropped_total();
+        } else if first {
+            self.scale = stats.scale;
+        }
+    }
+}
+
+/// The next batch from an optional channel; never resolves without one.
+async fn recv_some(rx: &mut Option<mpsc::Receiver<Bytes>>) -> Option<Bytes> {
+    match rx {
+        Some(rx) => rx.recv().await,
+        None => std::future::pending().await,
+    }
+}
+
+/// Sleeps until `at_us` on `clock`, or for ever if `None`.
+async fn sleep_until_us(clock: tokio::time::Instant, at_us: Option<u64>) {
+    match at_us {
+        Some(t) => tokio::time::sleep_until(clock + Duration::from_micros(t)).await,
+        None => std::future::pending().await,
+    }
 }
 
 /// A stream reader that waited this long in the middle of a frame gives up on it

@@ -28,9 +28,12 @@
 //! # Layout
 //! - [`parser`]: the incremental v1/v2 frame parser (no IO) and the v2 encoder.
 //! - [`endpoints`]: the endpoint tasks (UDP client/server, TCP client/server, serial).
+//! - [`radio`]: the radio-modem shaper of serial endpoints (byte budget, priorities,
+//!   telemetry thinning, RADIO_STATUS back-pressure).
 
 pub mod endpoints;
 pub mod parser;
+pub mod radio;
 
 use std::collections::{BTreeMap, HashMap};
 use std::fmt;

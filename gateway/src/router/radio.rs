@@ -1,0 +1,783 @@
+//! The radio-modem link: a byte budget, priorities and telemetry thinning (no IO, time
+//! passed in).
+//!
+//! A radio modem such as a SiK 433/915 MHz radio carries its serial speed at best
+//! (57600 baud = 5760 bytes/s with 10 bits per byte); whatever is written faster waits in
+//! its buffer, and the ground station sees heartbeats and command acknowledgements seconds
+//! late. [`RadioShaper`] sits between the router and the serial port and never lets more
+//! than the budget out:
+//!
+//! - **Priorities.** Every frame falls in one [`Class`]: *urgent* (HEARTBEAT, COMMAND_ACK,
+//!   commands, STATUSTEXT, TIMESYNC, PING, RADIO_STATUS) before *bulk* (parameters, missions
+//!   and everything else that answers a request) before *telemetry* (the periodic streams).
+//!   Urgent and bulk wait in FIFO queues bounded in bytes; when one is full the new frame is
+//!   dropped and counted.
+//! - **Telemetry thinning.** Each telemetry message (per sender and message id) keeps only its
+//!   latest frame waiting, and is admitted at its own offered rate scaled by one factor
+//!   ([`RadioShaper::scale`]) plus ArduPilot's RADIO_STATUS slowdown. Every
+//!   [`ADAPT_INTERVAL_US`] the factor goes down by a fifth while the link is congested and
+//!   back up by a fifth while it has room (under 85 % used): ATTITUDE at 50 Hz becomes, say, 20 Hz and SYS_STATUS at 1 Hz 0.4 Hz, instead of
+//!   random losses.
+//! - **Budget.** A token bucket refilled at the budget (bytes/s) with a burst of an eighth of
+//!   a second (at least one largest frame): a frame leaves only when the bucket holds its
+//!   length, so over any interval T the bytes written stay below `budget × T + burst`.
+//! - **RADIO_STATUS** (injected by SiK radios into the serial stream, about once a second)
+//!   is honoured as ArduPilot does (`GCS_MAVLINK::handle_radio_status`): the radio's free
+//!   transmit buffer (`txbuf`, %) below 20 adds 60 ms to every telemetry interval, below 50
+//!   adds 20 ms, above 95 removes 40 ms and above 90 removes 20 ms (0–2 s).
+//!
+//! Frames thinned out and frames dropped from full queues are counted per message id
+//! ([`RadioStats`]). The shaper never blocks: it holds at most its queues' bytes plus one frame
+//! per telemetry message.
+
+use std::collections::{BTreeMap, VecDeque};
+use std::fmt;
+
+use bytes::Bytes;
+
+/// How often the telemetry scale is recomputed, µs.
+pub const ADAPT_INTERVAL_US: u64 = 500_000;
+
+/// The largest MAVLink frame, bytes (v2, 255-byte payload, signed).
+const MAX_FRAME: usize = 280;
+
+/// The RADIO_STATUS slowdown never exceeds this, µs (ArduPilot's cap).
+const MAX_SLOWDOWN_US: u64 = 2_000_000;
+
+/// The telemetry scale never drops below this (every stream keeps a trickle).
+const MIN_SCALE: f64 = 0.02;
+
+/// Settings of one radio link.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RadioSettings {
+    /// Bytes per second the link carries.
+    pub budget_bytes_s: u32,
+    /// Honour RADIO_STATUS `txbuf` as back-pressure.
+    pub honour_radio_status: bool,
+    /// Bound of the urgent and of the bulk queue, bytes each.
+    pub queue_bytes: usize,
+}
+
+impl RadioSettings {
+    /// The budget of a serial line at `baud` with 10 bits per byte (start, 8 data, stop).
+    pub fn from_baud(baud: u32) -> Self {
+        Self {
+            budget_bytes_s: (baud / 10).max(1),
+            honour_radio_status: true,
+            queue_bytes: 16_384,
+        }
+    }
+}
+
+/// Which queue a frame goes to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Class {
+    /// Heartbeats, acknowledgements, commands, texts: first.
+    Urgent,
+    /// Parameters, missions and other replies: after urgent.
+    Bulk,
+    /// Periodic streams: thinned to what the budget leaves.
+    Telemetry,
+}
+
+/// Message ids of the periodic telemetry a vehicle or a companion streams.
+const TELEMETRY_IDS: &[u32] = &[
+    1,   // SYS_STATUS
+    2,   // SYSTEM_TIME
+    24,  // GPS_RAW_INT
+    26,  // SCALED_IMU
+    27,  // RAW_IMU
+    29,  // SCALED_PRESSURE
+    30,  // ATTITUDE
+    31,  // ATTITUDE_QUATERNION
+    32,  // LOCAL_POSITION_NED
+    33,  // GLOBAL_POSITION_INT
+    35,  // RC_CHANNELS_RAW
+    36,  // SERVO_OUTPUT_RAW
+    42,  // MISSION_CURRENT
+    62,  // NAV_CONTROLLER_OUTPUT
+    65,  // RC_CHANNELS
+    74,  // VFR_HUD
+    116, // SCALED_IMU2
+    125, // POWER_STATUS
+    129, // SCALED_IMU3
+    137, // SCALED_PRESSURE2
+    147, // BATTERY_STATUS
+    230, // ESTIMATOR_STATUS
+    241, // VIBRATION
+    242, // HOME_POSITION
+    245, // EXTENDED_SYS_STATE
+    251, // NAMED_VALUE_FLOAT
+    252, // NAMED_VALUE_INT
+    254, // DEBUG
+    375, // ACTUATOR_OUTPUT_STATUS
+];
+
+/// Message ids sent before everything else.
+const URGENT_IDS: &[u32] = &[
+    0,   // HEARTBEAT
+    4,   // PING
+    11,  // SET_MODE
+    75,  // COMMAND_INT
+    76,  // COMMAND_LONG
+    77,  // COMMAND_ACK
+    109, // RADIO_STATUS
+    111, // TIMESYNC
+    253, // STATUSTEXT
+];
+
+/// The class of message `msg_id`.
+pub fn class_of(msg_id: u32) -> Class {
+    if URGENT_IDS.contains(&msg_id) {
+        Class::Urgent
+    } else if TELEMETRY_IDS.contains(&msg_id) {
+        Class::Telemetry
+    } else {
+        Class::Bulk
+    }
+}
+
+/// Sender system, sender component and message id of a whole MAVLink frame, and its length;
+/// `None` if `bytes` does not start with a complete frame header.
+pub fn frame_info(bytes: &[u8]) -> Option<(u8, u8, u32, usize)> {
+    match *bytes.first()? {
+        0xFD if bytes.len() >= 10 => {
+            let signed = bytes[2] & 0x01 != 0;
+            let len = 12 + usize::from(bytes[1]) + if signed { 13 } else { 0 };
+            let id = u32::from_le_bytes([bytes[7], bytes[8], bytes[9], 0]);
+            Some((bytes[5], bytes[6], id, len))
+        }
+        0xFE if bytes.len() >= 6 => Some((
+            bytes[3],
+            bytes[4],
+            u32::from(bytes[5]),
+            8 + usize::from(bytes[1]),
+        )),
+        _ => None,
+    }
+}
+
+/// Splits a batch of whole frames (as the router queues them) into frames; trailing bytes
+/// that are not a whole frame are returned as the last piece.
+pub fn split_frames(batch: &Bytes) -> Vec<Bytes> {
+    let mut out = Vec::new();
+    let mut at = 0;
+    while at < batch.len() {
+        let len = frame_info(&batch[at..]).map_or(batch.len() - at, |(_, _, _, l)| l);
+        let end = (at + len).min(batch.len());
+        out.push(batch.slice(at..end));
+        at = end;
+    }
+    out
+}
+
+/// Counters of one radio link.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RadioStats {
+    /// Bytes written to the link.
+    pub tx_bytes: u64,
+    /// Frames written to the link.
+    pub tx_frames: u64,
+    /// Telemetry frames left out by thinning, per message id.
+    pub thinned: BTreeMap<u32, u64>,
+    /// Frames dropped (full queue, or replaced by a newer frame of the same telemetry
+    /// message before there was room), per message id.
+    pub dropped: BTreeMap<u32, u64>,
+    /// The last RADIO_STATUS: free transmit buffer %, local RSSI, remote RSSI.
+    pub last_radio_status: Option<(u8, u8, u8)>,
+    /// The telemetry scale now (1 = every stream at its full rate).
+    pub scale: f64,
+    /// The RADIO_STATUS slowdown now, µs.
+    pub slowdown_us: u64,
+}
+
+impl RadioStats {
+    /// All thinned frames.
+    pub fn thinned_total(&self) -> u64 {
+        self.thinned.values().sum()
+    }
+
+    /// All dropped frames.
+    pub fn dropped_total(&self) -> u64 {
+        self.dropped.values().sum()
+    }
+}
+
+impl fmt::Display for RadioStats {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let list = |m: &BTreeMap<u32, u64>| {
+            m.iter()
+                .map(|(id, n)| format!("{}:{n}", message_name(*id)))
+                .collect::<Vec<_>>()
+                .join(" ")
+        };
+        write!(
+            f,
+            "radio: tx {} frames {} bytes; telemetry scale {:.2}, slowdown {} ms; thinned {} [{}]; dropped {} [{}]",
+            self.tx_frames,
+            self.tx_bytes,
+            self.scale,
+            self.slowdown_us / 1000,
+            self.thinned_total(),
+            list(&self.thinned),
+            self.dropped_total(),
+            list(&self.dropped)
+        )?;
+        if let Some((txbuf, rssi, remrssi)) = self.last_radio_status {
+            write!(
+                f,
+                "; RADIO_STATUS txbuf {txbuf} % rssi {rssi} remrssi {remrssi}"
+            )?;
+        }
+        Ok(())
+    }
+}
+
+/// The dialect's name of message `id` (the number if unknown).
+fn message_name(id: u32) -> String {
+    use mavlink::Message as _;
+    mavlink::dialects::development::MavMessage::default_message_from_id(id)
+        .map_or_else(|| id.to_string(), |m| m.message_name().to_owned())
+}
+
+/// One telemetry message of one sender.
+#[derive(Debug, Default)]
+struct Slot {
+    /// The latest admitted frame not yet sent.
+    pending: Option<Bytes>,
+    /// When `pending` was admitted, µs.
+    pending_since_us: u64,
+    /// When the last frame was admitted, µs.
+    last_admitted_us: Option<u64>,
+    /// When the last frame was offered, µs.
+    last_offered_us: Option<u64>,
+    /// Smoothed interval between offers, µs.
+    offered_interval_us: f64,
+}
+
+/// The shaper of one radio link (see the module docs).
+#[derive(Debug)]
+pub struct RadioShaper {
+    settings: RadioSettings,
+    tokens: f64,
+    burst: f64,
+    refilled_us: Option<u64>,
+    urgent: VecDeque<(u32, Bytes)>,
+    urgent_bytes: usize,
+    bulk: VecDeque<(u32, Bytes)>,
+    bulk_bytes: usize,
+    slots: BTreeMap<(u8, u8, u32), Slot>,
+    scale: f64,
+    slowdown_us: u64,
+    adapted_us: Option<u64>,
+    /// `stats.tx_bytes` and dropped frames at the last adaptation.
+    sent_at_adapt: u64,
+    dropped_at_adapt: u64,
+    stats: RadioStats,
+}
+
+impl RadioShaper {
+    /// A shaper for `settings`, with a full bucket.
+    pub fn new(settings: RadioSettings) -> Self {
+        let budget = f64::from(settings.budget_bytes_s.max(1));
+        let burst = (budget / 8.0).max(MAX_FRAME as f64);
+        Self {
+            settings,
+            tokens: burst,
+            burst,
+            refilled_us: None,
+            urgent: VecDeque::new(),
+            urgent_bytes: 0,
+            bulk: VecDeque::new(),
+            bulk_bytes: 0,
+            slots: BTreeMap::new(),
+            scale: 1.0,
+            slowdown_us: 0,
+            adapted_us: None,
+            sent_at_adapt: 0,
+            dropped_at_adapt: 0,
+            stats: RadioStats {
+                scale: 1.0,
+                ..RadioStats::default()
+            },
+        }
+    }
+
+    /// The settings.
+    pub fn settings(&self) -> &RadioSettings {
+        &self.settings
+    }
+
+    /// The telemetry scale now: every telemetry message is admitted at this fraction of its
+    /// offered rate (before the RADIO_STATUS slowdown).
+    pub fn scale(&self) -> f64 {
+        self.scale
+    }
+
+    /// The RADIO_STATUS slowdown added to every telemetry interval now, µs.
+    pub fn slowdown_us(&self) -> u64 {
+        self.slowdown_us
+    }
+
+    /// Counters so far.
+    pub fn stats(&self) -> RadioStats {
+        let mut s = self.stats.clone();
+        s.scale = self.scale;
+        s.slowdown_us = self.slowdown_us;
+        s
+    }
+
+    /// Bytes waiting (queues and telemetry slots).
+    pub fn backlog_bytes(&self) -> usize {
+        self.urgent_bytes
+            + self.bulk_bytes
+            + self
+                .slots
+                .values()
+                .filter_map(|s| s.pending.as_ref())
+                .map(Bytes::len)
+                .sum::<usize>()
+    }
+
+    /// Takes one frame the router wants sent.
+    pub fn offer(&mut self, frame: Bytes, now_us: u64) {
+        let Some((sys, comp, id, _)) = frame_info(&frame) else {
+            // Not a frame (cannot happen with the router's batches): send it as bulk.
+            self.push_queue(Class::Bulk, u32::MAX, frame);
+            return;
+        };
+        match class_of(id) {
+            Class::Telemetry => self.offer_telemetry((sys, comp, id), frame, now_us),
+            class => self.push_queue(class, id, frame),
+        }
+    }
+
+    fn push_queue(&mut self, class: Class, id: u32, frame: Bytes) {
+        let limit = self.settings.queue_bytes;
+        let (queue, bytes) = match class {
+            Class::Urgent => (&mut self.urgent, &mut self.urgent_bytes),
+            _ => (&mut self.bulk, &mut self.bulk_bytes),
+        };
+        if *bytes + frame.len() > limit {
+            *self.stats.dropped.entry(id).or_default() += 1;
+            return;
+        }
+        *bytes += frame.len();
+        queue.push_back((id, frame));
+    }
+
+    fn offer_telemetry(&mut self, key: (u8, u8, u32), frame: Bytes, now_us: u64) {
+        let scale = self.scale;
+        let slowdown = self.slowdown_us as f64;
+        let slot = self.slots.entry(key).or_default();
+        if let Some(last) = slot.last_offered_us {
+            let dt = now_us.saturating_sub(last) as f64;
+            slot.offered_interval_us = if slot.offered_interval_us == 0.0 {
+                dt
+            } else {
+                0.8 * slot.offered_interval_us + 0.2 * dt
+            };
+        }
+        slot.last_offered_us = Some(now_us);
+        let nominal = slot.offered_interval_us;
+        let allowed = nominal / scale + slowdown;
+        let admit = match slot.last_admitted_us {
+            None => true,
+            // Half a nominal interval of tolerance, so that at scale 1 every frame passes
+            // despite jitter, and at scale 0.5 every other one.
+            Some(t) => now_us.saturating_sub(t) as f64 + nominal / 2.0 >= allowed,
+        };
+        if !admit {
+            *self.stats.thinned.entry(key.2).or_default() += 1;
+            return;
+        }
+        slot.last_admitted_us = Some(now_us);
+        if slot.pending.replace(frame).is_some() {
+            *self.stats.dropped.entry(key.2).or_default() += 1;
+        } else {
+            slot.pending_since_us = now_us;
+        }
+    }
+
+    /// Handles a RADIO_STATUS from the radio (`txbuf`: free transmit buffer, %).
+    pub fn radio_status(&mut self, txbuf: u8, rssi: u8, remrssi: u8) {
+        self.stats.last_radio_status = Some((txbuf, rssi, remrssi));
+        if !self.settings.honour_radio_status {
+            return;
+        }
+        let s = &mut self.slowdown_us;
+        if txbuf < 20 && *s < MAX_SLOWDOWN_US {
+            *s += 60_000;
+        } else if txbuf < 50 && *s < MAX_SLOWDOWN_US {
+            *s += 20_000;
+        } else if txbuf > 95 && *s > 200_000 {
+            *s -= 40_000;
+        } else if txbuf > 90 && *s != 0 {
+            *s = s.saturating_sub(20_000);
+        }
+    }
+
+    fn refill(&mut self, now_us: u64) {
+        let budget = f64::from(self.settings.budget_bytes_s.max(1));
+        if let Some(t) = self.refilled_us {
+            let dt = now_us.saturating_sub(t) as f64 * 1e-6;
+            self.tokens = (self.tokens + dt * budget).min(self.burst);
+        }
+        self.refilled_us = Some(now_us);
+    }
+
+    /// Recomputes the telemetry scale if [`ADAPT_INTERVAL_US`] has passed: down by a fifth
+    /// when the link is congested (at least 90 % of the budget used, and telemetry frames
+    /// replaced before they could leave or urgent/bulk frames waiting for more than a burst),
+    /// up by a fifth when less than 85 % of the budget was used.
+    fn adapt(&mut self, now_us: u64) {
+        let Some(t) = self.adapted_us else {
+            self.adapted_us = Some(now_us);
+            return;
+        };
+        let dt_us = now_us.saturating_sub(t);
+        if dt_us < ADAPT_INTERVAL_US {
+            return;
+        }
+        self.adapted_us = Some(now_us);
+        let dt = dt_us as f64 * 1e-6;
+        let budget = f64::from(self.settings.budget_bytes_s.max(1));
+        let used = (self.stats.tx_bytes - self.sent_at_adapt) as f64 / dt / budget;
+        let replaced = self.stats.dropped_total() - self.dropped_at_adapt;
+        self.sent_at_adapt = self.stats.tx_bytes;
+        self.dropped_at_adapt = self.stats.dropped_total();
+        // Frames waiting is no congestion while the link still has room: priority traffic
+        // delays telemetry by design.
+        let waiting = replaced > 0 || (self.urgent_bytes + self.bulk_bytes) as f64 > self.burst;
+        let congested = used >= 0.9 && waiting;
+        if congested {
+            self.scale = (self.scale * 0.8).max(MIN_SCALE);
+        } else if used < 0.85 {
+            self.scale = (self.scale * 1.2).min(1.0);
+        }
+    }
+
+    /// The next frames to write at `now_us`, as many as the budget allows (urgent, then
+    /// bulk, then the longest-waiting telemetry); empty if nothing may go yet.
+    pub fn poll(&mut self, now_us: u64) -> Vec<Bytes> {
+        self.refill(now_us);
+        self.adapt(now_us);
+        let mut out = Vec::new();
+        while let Some(len) = self.head_len() {
+            if self.tokens < len as f64 {
+                break;
+            }
+            let Some(frame) = self.pop() else { break };
+            self.tokens -= frame.len() as f64;
+            self.stats.tx_bytes += frame.len() as u64;
+            self.stats.tx_frames += 1;
+            out.push(frame);
+        }
+        out
+    }
+
+    /// When [`RadioShaper::poll`] next has something to write, µs (`None`: nothing waits).
+    pub fn next_send_us(&self, now_us: u64) -> Option<u64> {
+        let len = self.head_len()? as f64;
+        let budget = f64::from(self.settings.budget_bytes_s.max(1));
+        let missing = (len - self.tokens).max(0.0);
+        Some(now_us + (missing / budget * 1e6).ceil() as u64)
+    }
+
+    /// Length of the frame that goes next.
+    fn head_len(&self) -> Option<usize> {
+        if let Some((_, f)) = self.urgent.front() {
+            return Some(f.len());
+        }
+        if let Some((_, f)) = self.bulk.front() {
+            return Some(f.len());
+        }
+        self.oldest_slot()
+            .and_then(|k| self.slots.get(&k))
+            .and_then(|s| s.pending.as_ref())
+            .map(Bytes::len)
+    }
+
+    fn oldest_slot(&self) -> Option<(u8, u8, u32)> {
+        self.slots
+            .iter()
+            .filter(|(_, s)| s.pending.is_some())
+            .min_by_key(|(_, s)| s.pending_since_us)
+            .map(|(k, _)| *k)
+    }
+
+    fn pop(&mut self) -> Option<Bytes> {
+        if let Some((_, f)) = self.urgent.pop_front() {
+            self.urgent_bytes -= f.len();
+            return Some(f);
+        }
+        if let Some((_, f)) = self.bulk.pop_front() {
+            self.bulk_bytes -= f.len();
+            return Some(f);
+        }
+        let key = self.oldest_slot()?;
+        self.slots.get_mut(&key)?.pending.take()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::router::encode_v2;
+    use mavlink::MavHeader;
+    use mavlink::dialects::development::{
+        ATTITUDE_DATA, HEARTBEAT_DATA, MavMessage, PARAM_VALUE_DATA, SYS_STATUS_DATA,
+    };
+
+    fn frame(msg: &MavMessage) -> Bytes {
+        encode_v2(
+            MavHeader {
+                system_id: 1,
+                component_id: 1,
+                sequence: 0,
+            },
+            msg,
+        )
+    }
+
+    fn attitude() -> Bytes {
+        frame(&MavMessage::ATTITUDE(ATTITUDE_DATA {
+            time_boot_ms: 1,
+            roll: 0.1,
+            pitch: 0.2,
+            yaw: 0.3,
+            rollspeed: 0.01,
+            pitchspeed: 0.02,
+            yawspeed: 0.03,
+        }))
+    }
+
+    fn param() -> Bytes {
+        frame(&MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
+            param_value: 1.5,
+            param_count: 100,
+            param_index: 7,
+            param_id: mavlink::types::CharArray::new(*b"SOME_PARAMETER\0\0"),
+            ..Default::default()
+        }))
+    }
+
+    fn heartbeat() -> Bytes {
+        frame(&MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()))
+    }
+
+    /// Runs `seconds` of a 50 Hz source (`each_tick` offers) and returns what was written
+    /// per 20 ms tick.
+    fn run(
+        shaper: &mut RadioShaper,
+        start_us: u64,
+        seconds: u64,
+        mut each_tick: impl FnMut(&mut RadioShaper, u64, u64),
+    ) -> Vec<Vec<Bytes>> {
+        let mut ticks = Vec::new();
+        for i in 0..seconds * 50 {
+            let now = start_us + i * 20_000;
+            each_tick(shaper, i, now);
+            ticks.push(shaper.poll(now));
+        }
+        ticks
+    }
+
+    fn bytes(ticks: &[Vec<Bytes>]) -> usize {
+        ticks.iter().flatten().map(Bytes::len).sum()
+    }
+
+    #[test]
+    fn classes() {
+        assert_eq!(class_of(0), Class::Urgent);
+        assert_eq!(class_of(77), Class::Urgent);
+        assert_eq!(class_of(253), Class::Urgent);
+        assert_eq!(class_of(22), Class::Bulk); // PARAM_VALUE
+        assert_eq!(class_of(73), Class::Bulk); // MISSION_ITEM_INT
+        assert_eq!(class_of(30), Class::Telemetry);
+        assert_eq!(class_of(375), Class::Telemetry);
+    }
+
+    #[test]
+    fn frames_split_back_out_of_a_batch() {
+        let mut batch = Vec::new();
+        batch.extend_from_slice(&heartbeat());
+        batch.extend_from_slice(&attitude());
+        batch.extend_from_slice(&param());
+        let parts = split_frames(&Bytes::from(batch));
+        assert_eq!(parts, [heartbeat(), attitude(), param()]);
+        assert_eq!(frame_info(&parts[1]).map(|i| i.2), Some(30));
+    }
+
+    #[test]
+    fn everything_passes_when_it_fits() {
+        let mut s = RadioShaper::new(RadioSettings::from_baud(57_600));
+        let ticks = run(&mut s, 0, 10, |s, _, now| s.offer(attitude(), now));
+        assert_eq!(ticks.iter().flatten().count(), 500);
+        assert_eq!(s.stats().thinned_total() + s.stats().dropped_total(), 0);
+        assert!((s.scale() - 1.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn telemetry_is_thinned_to_the_budget_and_recovers() {
+        // 2400 baud = 240 B/s; 50 Hz ATTITUDE alone offers ~2000 B/s.
+        let mut s = RadioShaper::new(RadioSettings::from_baud(2_400));
+        let ticks = run(&mut s, 0, 20, |s, _, now| s.offer(attitude(), now));
+        let last10 = bytes(&ticks[500..]);
+        assert!(last10 <= 240 * 10 + s.burst as usize, "{last10}");
+        assert!(last10 >= 240 * 10 / 2, "budget left unused: {last10}");
+        assert!(s.scale() < 0.2, "{}", s.scale());
+        let stats = s.stats();
+        assert!(
+            stats.thinned.get(&30).copied().unwrap_or(0) > 500,
+            "{stats}"
+        );
+        // Room returns: the source slows to 2 Hz, the scale climbs back to 1.
+        let ticks = run(&mut s, 20_000_000, 20, |s, i, now| {
+            if i % 25 == 0 {
+                s.offer(attitude(), now);
+            }
+        });
+        assert!((s.scale() - 1.0).abs() < 1e-9, "{}", s.scale());
+        assert_eq!(ticks[500..].iter().flatten().count(), 20);
+    }
+
+    #[test]
+    fn parameters_and_heartbeats_go_before_telemetry() {
+        let mut s = RadioShaper::new(RadioSettings::from_baud(9_600)); // 960 B/s
+        // A full parameter list (100 × PARAM_VALUE) while ATTITUDE streams at 50 Hz.
+        let mut got_params = 0;
+        let mut params_done_at = None;
+        let mut heartbeat_delays = Vec::new();
+        let mut hb_sent_at = None;
+        for i in 0..20 * 50u64 {
+            let now = i * 20_000;
+            s.offer(attitude(), now);
+            if i == 50 {
+                for _ in 0..100 {
+                    s.offer(param(), now);
+                }
+            }
+            if i % 50 == 10 {
+                s.offer(heartbeat(), now);
+                hb_sent_at = Some(now);
+            }
+            for f in s.poll(now) {
+                match frame_info(&f).map(|x| x.2) {
+                    Some(22) => {
+                        got_params += 1;
+                        if got_params == 100 {
+                            params_done_at = Some(now);
+                        }
+                    }
+                    Some(0) => heartbeat_delays.push(now - hb_sent_at.unwrap()),
+                    _ => {}
+                }
+            }
+        }
+        assert_eq!(got_params, 100);
+        // 100 × 37 B at 960 B/s ≈ 3.9 s; telemetry must not stretch it much.
+        let took = params_done_at.unwrap() - 1_000_000;
+        assert!(took < 5_000_000, "{took}");
+        assert_eq!(heartbeat_delays.len(), 20);
+        // A heartbeat waits at most for the bucket to hold it (plus one tick).
+        assert!(
+            heartbeat_delays.iter().all(|&d| d <= 100_000),
+            "{heartbeat_delays:?}"
+        );
+        assert_eq!(
+            s.stats().dropped_total(),
+            s.stats().dropped.get(&30).copied().unwrap_or(0)
+        );
+    }
+
+    #[test]
+    fn bytes_written_never_exceed_the_budget() {
+        let mut s = RadioShaper::new(RadioSettings::from_baud(57_600));
+        let sys = frame(&MavMessage::SYS_STATUS(SYS_STATUS_DATA::default()));
+        let ticks = run(&mut s, 0, 30, |s, i, now| {
+            for _ in 0..4 {
+                s.offer(attitude(), now);
+            }
+            s.offer(sys.clone(), now);
+            if i % 10 == 0 {
+                for _ in 0..20 {
+                    s.offer(param(), now);
+                }
+            }
+        });
+        // Every one-second window.
+        for w in ticks.windows(50) {
+            let n = bytes(w);
+            assert!(n as f64 <= 5760.0 + s.burst, "{n}");
+        }
+        let total = bytes(&ticks);
+        assert!(
+            total as f64 >= 5760.0 * 30.0 * 0.8,
+            "budget unused: {total} {}",
+            s.stats()
+        );
+    }
+
+    #[test]
+    fn a_full_queue_drops_and_counts_per_type() {
+        let mut s = RadioShaper::new(RadioSettings {
+            queue_bytes: 400,
+            ..RadioSettings::from_baud(2_400)
+        });
+        for _ in 0..100 {
+            s.offer(param(), 0);
+        }
+        let queued = 400 / param().len();
+        assert_eq!(
+            s.stats().dropped.get(&22).copied(),
+            Some(100 - queued as u64)
+        );
+        assert!(s.backlog_bytes() <= 400);
+    }
+
+    #[test]
+    fn radio_status_slows_down_and_speeds_up_like_ardupilot() {
+        let mut s = RadioShaper::new(RadioSettings::from_baud(57_600));
+        s.radio_status(10, 200, 190);
+        assert_eq!(s.slowdown_us(), 60_000);
+        s.radio_status(40, 200, 190);
+        assert_eq!(s.slowdown_us(), 80_000);
+        s.radio_status(92, 200, 190);
+        assert_eq!(s.slowdown_us(), 60_000);
+        for _ in 0..100 {
+            s.radio_status(5, 0, 0);
+        }
+        assert!(s.slowdown_us() <= MAX_SLOWDOWN_US + 60_000);
+        // With a large slowdown ATTITUDE at 50 Hz is admitted at under 1 Hz.
+        let ticks = run(&mut s, 0, 10, |s, _, now| s.offer(attitude(), now));
+        let n = ticks.iter().flatten().count();
+        assert!(n <= 10, "{n}");
+        for _ in 0..200 {
+            s.radio_status(99, 0, 0);
+        }
+        assert_eq!(s.slowdown_us(), 0);
+        assert_eq!(s.stats().last_radio_status, Some((99, 0, 0)));
+        // Ignored when configured so.
+        let mut off = RadioShaper::new(RadioSettings {
+            honour_radio_status: false,
+            ..RadioSettings::from_baud(57_600)
+        });
+        off.radio_status(0, 0, 0);
+        assert_eq!(off.slowdown_us(), 0);
+    }
+
+    #[test]
+    fn next_send_time_covers_the_missing_bytes() {
+        let mut s = RadioShaper::new(RadioSettings::from_baud(2_400));
+        assert_eq!(s.next_send_us(0), None);
+        for _ in 0..10 {
+            s.offer(param(), 0);
+        }
+        let sent = s.poll(0);
+        assert!(!sent.is_empty());
+        let at = s.next_send_us(0).unwrap();
+        assert!(at > 0);
+        assert!(!s.poll(at).is_empty());
+    }
+}
