@@ -24,7 +24,7 @@ use tokio::sync::mpsc;
 use crate::config::Config;
 use crate::head::{self, HeadError};
 use crate::router::endpoints::{self, BoundEndpoint, EndpointOptions};
-use crate::router::{Router, RouterEvent};
+use crate::router::{Router, RouterEvent, Signer};
 use crate::vehicle::{Outgoing, Vehicle, VehicleError, VehicleEvent};
 
 /// Why the gateway could not start.
@@ -36,6 +36,9 @@ pub enum AppError {
     /// The head could not be started.
     #[error("head: {0}")]
     Head(#[from] HeadError),
+    /// The signing key or timestamp file could not be read.
+    #[error("signing: {0}")]
+    Signing(#[from] crate::router::signing::SigningError),
 }
 
 /// Capacity of the channel from the endpoint tasks to the router loop, events.
@@ -55,6 +58,19 @@ pub async fn run(
     let now_us = move || clock.elapsed().as_micros() as u64;
 
     let mut vehicle = Vehicle::new(config.vehicle.clone())?;
+    // Read before anything starts, so a bad key file stops start-up cleanly.
+    let signer = match config.mavlink.signing.files() {
+        Some(files) => {
+            let signer = Signer::load(files.clone())?;
+            tracing::info!(
+                key_file = %files.key.as_deref().unwrap_or(std::path::Path::new("?")).display(),
+                key_present = signer.has_key(),
+                "MAVLink signing"
+            );
+            Some(signer)
+        }
+        None => None,
+    };
     let head::HeadHandle {
         state: mut head_state,
         request: head_request,
@@ -74,6 +90,9 @@ pub async fn run(
         config.mavlink.heartbeat_timeout().as_micros() as u64,
     );
     router.set_max_batch(config.mavlink.batch_bytes);
+    if let Some(signer) = signer {
+        router.set_signer(signer);
+    }
     tracing::info!(
         endpoints = tasks.len(),
         system_id = config.vehicle.system_id,
@@ -107,9 +126,9 @@ pub async fn run(
             event = router_events.recv() => {
                 let Some(event) = event else { break };
                 match event {
-                    RouterEvent::Added { id, name, tx, stats } => {
+                    RouterEvent::Added { id, name, tx, stats, policy } => {
                         tracing::debug!(client = %name, ?id, "client added");
-                        router.add(id, name, tx, stats);
+                        router.add_with(id, name, tx, stats, policy);
                         vehicle.endpoint_added(id, now_us());
                     }
                     RouterEvent::Removed { id } => {

@@ -26,6 +26,7 @@ use std::time::Duration;
 use serde::Deserialize;
 
 use crate::head::{AttitudeConfig, HeadConfig, SimHeadConfig};
+use crate::router::{ClientPolicy, SigningMode};
 use crate::vehicle::VehicleConfig;
 
 /// Why a configuration could not be loaded.
@@ -260,6 +261,36 @@ pub struct MavlinkConfig {
     /// The frames one loop iteration produces for a client leave together, as one datagram
     /// or write of at most this many bytes; 0 sends every frame on its own.
     pub batch_bytes: usize,
+    /// MAVLink 2 signing: where the key and the timestamps live.
+    pub signing: SigningFilesConfig,
+}
+
+/// `[mavlink.signing]`: the signing key and timestamp files.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SigningFilesConfig {
+    /// The 32-byte key: 32 raw bytes or 64 hexadecimal digits. Absent file: no key until a
+    /// SETUP_SIGNING over a secure endpoint writes one. No key: nothing is signed or checked.
+    pub key_file: Option<PathBuf>,
+    /// The last signing timestamp used (a decimal number, rewritten every 10 s and at exit);
+    /// default: the key file's name with `.timestamp` appended.
+    pub timestamp_file: Option<PathBuf>,
+}
+
+impl SigningFilesConfig {
+    /// The signer's files, `None` if signing is not configured.
+    pub fn files(&self) -> Option<crate::router::signing::SignerFiles> {
+        let key = self.key_file.clone()?;
+        let timestamp = self.timestamp_file.clone().unwrap_or_else(|| {
+            let mut name = key.clone().into_os_string();
+            name.push(".timestamp");
+            PathBuf::from(name)
+        });
+        Some(crate::router::signing::SignerFiles {
+            key: Some(key),
+            timestamp: Some(timestamp),
+        })
+    }
 }
 
 impl MavlinkConfig {
@@ -283,9 +314,13 @@ impl Default for MavlinkConfig {
             endpoints: vec![
                 MavEndpointConfig::UdpClient(UdpClientConfig {
                     address: SocketAddr::from(([127, 0, 0, 1], 14550)),
+                    signing: None,
+                    secure: false,
                 }),
                 MavEndpointConfig::TcpServer(TcpServerConfig {
                     bind: SocketAddr::from(([127, 0, 0, 1], 5760)),
+                    signing: None,
+                    secure: false,
                 }),
             ],
             queue_len: 256,
@@ -293,6 +328,7 @@ impl Default for MavlinkConfig {
             peer_timeout_s: 30.0,
             heartbeat_timeout_s: 3.5,
             batch_bytes: crate::router::MAX_BATCH,
+            signing: SigningFilesConfig::default(),
         }
     }
 }
@@ -313,6 +349,24 @@ pub enum MavEndpointConfig {
     Serial(SerialEndpointConfig),
 }
 
+impl MavEndpointConfig {
+    /// The router's policy for this endpoint's clients; a serial endpoint requires signing
+    /// unless told otherwise, the others sign nothing unless told otherwise.
+    pub fn policy(&self) -> ClientPolicy {
+        let (mode, secure, default) = match self {
+            Self::UdpClient(c) => (c.signing, c.secure, SigningMode::Off),
+            Self::UdpServer(c) => (c.signing, c.secure, SigningMode::Off),
+            Self::TcpServer(c) => (c.signing, c.secure, SigningMode::Off),
+            Self::TcpClient(c) => (c.signing, c.secure, SigningMode::Off),
+            Self::Serial(c) => (c.signing, c.secure, SigningMode::Require),
+        };
+        ClientPolicy {
+            signing: mode.unwrap_or(default),
+            secure,
+        }
+    }
+}
+
 impl fmt::Display for MavEndpointConfig {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
@@ -331,6 +385,12 @@ impl fmt::Display for MavEndpointConfig {
 pub struct UdpClientConfig {
     /// The peer, `IP:PORT`.
     pub address: SocketAddr,
+    /// Signing on this endpoint: `off` (default here), `sign` or `require`.
+    #[serde(default)]
+    pub signing: Option<SigningMode>,
+    /// SETUP_SIGNING (installing a signing key) is accepted here: a trusted link.
+    #[serde(default)]
+    pub secure: bool,
 }
 
 /// A UDP server endpoint.
@@ -339,6 +399,12 @@ pub struct UdpClientConfig {
 pub struct UdpServerConfig {
     /// Local address to bind, `IP:PORT`.
     pub bind: SocketAddr,
+    /// Signing on this endpoint: `off` (default here), `sign` or `require`.
+    #[serde(default)]
+    pub signing: Option<SigningMode>,
+    /// SETUP_SIGNING (installing a signing key) is accepted here: a trusted link.
+    #[serde(default)]
+    pub secure: bool,
 }
 
 /// A TCP server endpoint.
@@ -347,6 +413,12 @@ pub struct UdpServerConfig {
 pub struct TcpServerConfig {
     /// Local address to listen on, `IP:PORT`.
     pub bind: SocketAddr,
+    /// Signing on this endpoint: `off` (default here), `sign` or `require`.
+    #[serde(default)]
+    pub signing: Option<SigningMode>,
+    /// SETUP_SIGNING (installing a signing key) is accepted here: a trusted link.
+    #[serde(default)]
+    pub secure: bool,
 }
 
 /// A TCP client endpoint.
@@ -355,6 +427,12 @@ pub struct TcpServerConfig {
 pub struct TcpClientConfig {
     /// The server, `IP:PORT`.
     pub address: SocketAddr,
+    /// Signing on this endpoint: `off` (default here), `sign` or `require`.
+    #[serde(default)]
+    pub signing: Option<SigningMode>,
+    /// SETUP_SIGNING (installing a signing key) is accepted here: a trusted link.
+    #[serde(default)]
+    pub secure: bool,
 }
 
 /// A serial endpoint.
@@ -381,6 +459,13 @@ pub struct SerialEndpointConfig {
     /// about 4 kB).
     #[serde(default = "default_radio_queue_bytes")]
     pub radio_queue_bytes: usize,
+    /// Signing on this endpoint: `off`, `sign` or `require` (the default here: a radio
+    /// requires signed commands as soon as the gateway has a key).
+    #[serde(default)]
+    pub signing: Option<SigningMode>,
+    /// SETUP_SIGNING (installing a signing key) is accepted here: a trusted link.
+    #[serde(default)]
+    pub secure: bool,
 }
 
 impl SerialEndpointConfig {
@@ -568,6 +653,38 @@ mod tests {
         )
         .unwrap_err();
         assert!(err.to_string().contains("radio_queue_bytes"), "{err}");
+    }
+
+    #[test]
+    fn signing_policy_per_endpoint_and_key_files() {
+        let c = parse(
+            "[mavlink.signing]\nkey_file = \"/etc/gw/signing.key\"\n\n\
+             [[mavlink.endpoints]]\nkind = \"serial\"\npath = \"/dev/ttyUSB1\"\n\n\
+             [[mavlink.endpoints]]\nkind = \"udp-server\"\nbind = \"0.0.0.0:1\"\n\n\
+             [[mavlink.endpoints]]\nkind = \"tcp-server\"\nbind = \"127.0.0.1:2\"\nsigning = \"sign\"\nsecure = true\n",
+        )
+        .unwrap();
+        let p: Vec<ClientPolicy> = c.mavlink.endpoints.iter().map(|e| e.policy()).collect();
+        assert_eq!(p[0].signing, SigningMode::Require);
+        assert_eq!(p[1].signing, SigningMode::Off);
+        assert_eq!(
+            p[2],
+            ClientPolicy {
+                signing: SigningMode::Sign,
+                secure: true
+            }
+        );
+        assert!(!p[0].secure && !p[1].secure);
+        let files = c.mavlink.signing.files().unwrap();
+        assert_eq!(
+            files.timestamp.as_deref(),
+            Some(Path::new("/etc/gw/signing.key.timestamp"))
+        );
+        assert!(Config::default().mavlink.signing.files().is_none());
+        let err =
+            parse("[[mavlink.endpoints]]\nkind = \"serial\"\npath = \"/x\"\nsigning = \"maybe\"\n")
+                .unwrap_err();
+        assert!(err.to_string().contains("require"), "{err}");
     }
 
     #[test]

@@ -33,7 +33,7 @@ use tokio::sync::mpsc;
 use tokio::task::JoinHandle;
 
 use super::radio::{self, RadioSettings, RadioShaper};
-use super::{ClientStats, MavParser, RouterEvent};
+use super::{ClientPolicy, ClientStats, MavParser, RouterEvent};
 use crate::config::MavEndpointConfig;
 use crate::vehicle::EndpointId;
 
@@ -48,11 +48,13 @@ pub enum BoundEndpoint {
         name: String,
         /// A serial radio modem's shaping, if any.
         radio: Option<RadioSettings>,
+        /// Its clients' signing policy.
+        policy: ClientPolicy,
     },
-    /// A bound UDP server socket.
-    UdpServer(UdpSocket),
-    /// A bound TCP listener.
-    TcpServer(TcpListener),
+    /// A bound UDP server socket and its clients' signing policy.
+    UdpServer(UdpSocket, ClientPolicy),
+    /// A bound TCP listener and its clients' signing policy.
+    TcpServer(TcpListener, ClientPolicy),
 }
 
 impl BoundEndpoint {
@@ -60,8 +62,8 @@ impl BoundEndpoint {
     pub fn local_addr(&self) -> Option<SocketAddr> {
         match self {
             Self::Link { .. } => None,
-            Self::UdpServer(s) => s.local_addr().ok(),
-            Self::TcpServer(l) => l.local_addr().ok(),
+            Self::UdpServer(s, _) => s.local_addr().ok(),
+            Self::TcpServer(l, _) => l.local_addr().ok(),
         }
     }
 }
@@ -90,20 +92,23 @@ pub async fn bind(configs: &[MavEndpointConfig]) -> Result<Vec<BoundEndpoint>, B
         };
         out.push(match cfg {
             MavEndpointConfig::UdpServer(c) => {
-                BoundEndpoint::UdpServer(UdpSocket::bind(c.bind).await.map_err(err)?)
+                BoundEndpoint::UdpServer(UdpSocket::bind(c.bind).await.map_err(err)?, cfg.policy())
             }
-            MavEndpointConfig::TcpServer(c) => {
-                BoundEndpoint::TcpServer(TcpListener::bind(c.bind).await.map_err(err)?)
-            }
+            MavEndpointConfig::TcpServer(c) => BoundEndpoint::TcpServer(
+                TcpListener::bind(c.bind).await.map_err(err)?,
+                cfg.policy(),
+            ),
             MavEndpointConfig::UdpClient(c) => BoundEndpoint::Link {
                 endpoint: EndpointConfig::Udp(UdpConfig { peer: c.address }),
                 name: cfg.to_string(),
                 radio: None,
+                policy: cfg.policy(),
             },
             MavEndpointConfig::TcpClient(c) => BoundEndpoint::Link {
                 endpoint: EndpointConfig::Tcp(TcpConfig { peer: c.address }),
                 name: cfg.to_string(),
                 radio: None,
+                policy: cfg.policy(),
             },
             MavEndpointConfig::Serial(c) => BoundEndpoint::Link {
                 endpoint: EndpointConfig::Serial(SerialConfig {
@@ -112,6 +117,7 @@ pub async fn bind(configs: &[MavEndpointConfig]) -> Result<Vec<BoundEndpoint>, B
                 }),
                 name: cfg.to_string(),
                 radio: c.radio_settings(),
+                policy: cfg.policy(),
             },
         });
     }
@@ -149,20 +155,22 @@ pub fn spawn_all(
     bound
         .into_iter()
         .map(|b| {
-            let ctx = Ctx {
+            let ctx = |policy| Ctx {
                 ids: ids.clone(),
                 events: events.clone(),
                 options: options.clone(),
                 shutdown: shutdown.clone(),
+                policy,
             };
             match b {
                 BoundEndpoint::Link {
                     endpoint,
                     name,
                     radio,
-                } => tokio::spawn(run_link(endpoint, name, radio, ctx)),
-                BoundEndpoint::UdpServer(s) => tokio::spawn(run_udp_server(s, ctx)),
-                BoundEndpoint::TcpServer(l) => tokio::spawn(run_tcp_server(l, ctx)),
+                    policy,
+                } => tokio::spawn(run_link(endpoint, name, radio, ctx(policy))),
+                BoundEndpoint::UdpServer(s, policy) => tokio::spawn(run_udp_server(s, ctx(policy))),
+                BoundEndpoint::TcpServer(l, policy) => tokio::spawn(run_tcp_server(l, ctx(policy))),
             }
         })
         .collect()
@@ -174,6 +182,7 @@ struct Ctx {
     events: mpsc::Sender<RouterEvent>,
     options: EndpointOptions,
     shutdown: CancellationToken,
+    policy: ClientPolicy,
 }
 
 /// One client's receive side: parser, counters, rate-limited warnings.
@@ -313,6 +322,7 @@ async fn run_link(endpoint: EndpointConfig, name: String, radio: Option<RadioSet
             name: name.clone(),
             tx: router_tx,
             stats: stats.clone(),
+            policy: ctx.policy,
         })
         .await
         .is_err()
@@ -503,7 +513,7 @@ async fn run_udp_server(socket: UdpSocket, ctx: Ctx) {
                     let (tx, rx) = mpsc::channel(ctx.options.queue_len);
                     tokio::spawn(udp_writer(socket.clone(), addr, rx, ctx.shutdown.clone()));
                     tracing::info!(client = %name, "new UDP peer");
-                    if ctx.events.send(RouterEvent::Added { id, name: name.clone(), tx: tx.clone(), stats: stats.clone() }).await.is_err() {
+                    if ctx.events.send(RouterEvent::Added { id, name: name.clone(), tx: tx.clone(), stats: stats.clone(), policy: ctx.policy }).await.is_err() {
                         break;
                     }
                     slot.insert(UdpPeer { id, reader: Reader::new(id, name, stats), tx, last_rx: Instant::now() });
@@ -577,6 +587,7 @@ async fn run_tcp_client(stream: TcpStream, name: String, ctx: Ctx) {
             name: name.clone(),
             tx,
             stats: stats.clone(),
+            policy: ctx.policy,
         })
         .await
         .is_err()

@@ -28,12 +28,14 @@
 //! # Layout
 //! - [`parser`]: the incremental v1/v2 frame parser (no IO) and the v2 encoder.
 //! - [`endpoints`]: the endpoint tasks (UDP client/server, TCP client/server, serial).
+//! - [`signing`]: MAVLink 2 signing (key, timestamps, verification, which messages need it).
 //! - [`radio`]: the radio-modem shaper of serial endpoints (byte budget, priorities,
 //!   telemetry thinning, RADIO_STATUS back-pressure).
 
 pub mod endpoints;
 pub mod parser;
 pub mod radio;
+pub mod signing;
 
 use std::collections::{BTreeMap, HashMap};
 use std::fmt;
@@ -51,6 +53,17 @@ pub use parser::{MavParser, ParserCounters, RawFrame, UnknownCommand, command_ac
 const MSG_ID_COMMAND_ACK: u32 = 77;
 
 use crate::vehicle::{Dest, EndpointId};
+pub use signing::{Rejection, Signer, SigningMode};
+
+/// How the router treats one client: its endpoint's signing mode and whether it may install
+/// a signing key with SETUP_SIGNING.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct ClientPolicy {
+    /// Signing of the vehicle's messages and checking of incoming ones.
+    pub signing: SigningMode,
+    /// SETUP_SIGNING is accepted from this client (a wired, trusted link).
+    pub secure: bool,
+}
 
 /// What the endpoint tasks tell the router.
 #[derive(Debug)]
@@ -65,6 +78,8 @@ pub enum RouterEvent {
         tx: mpsc::Sender<Bytes>,
         /// Its counters.
         stats: Arc<ClientStats>,
+        /// Its endpoint's signing policy.
+        policy: ClientPolicy,
     },
     /// A client left (TCP closed, UDP peer silent for too long).
     Removed {
@@ -97,6 +112,7 @@ pub struct ClientStats {
     rx_bad_other: AtomicU64,
     tx_frames: AtomicU64,
     tx_dropped: AtomicU64,
+    rx_rejected: AtomicU64,
 }
 
 /// A copy of [`ClientStats`] at one instant.
@@ -116,6 +132,9 @@ pub struct ClientStatsSnapshot {
     pub tx_frames: u64,
     /// Frames dropped because the client's queue was full.
     pub tx_dropped: u64,
+    /// Frames refused by signing (unsigned commands, bad signatures, replays, insecure
+    /// SETUP_SIGNING).
+    pub rx_rejected: u64,
 }
 
 impl ClientStats {
@@ -140,6 +159,7 @@ impl ClientStats {
             rx_bad_other: self.rx_bad_other.load(Ordering::Relaxed),
             tx_frames: self.tx_frames.load(Ordering::Relaxed),
             tx_dropped: self.tx_dropped.load(Ordering::Relaxed),
+            rx_rejected: self.rx_rejected.load(Ordering::Relaxed),
         }
     }
 }
@@ -148,12 +168,13 @@ impl fmt::Display for ClientStatsSnapshot {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(
             f,
-            "rx {} frames, {} garbage bytes, {} bad CRC, {} unknown id, {} bad other; tx {} frames, {} dropped",
+            "rx {} frames, {} garbage bytes, {} bad CRC, {} unknown id, {} bad other, {} refused by signing; tx {} frames, {} dropped",
             self.rx_frames,
             self.rx_garbage_bytes,
             self.rx_bad_crc,
             self.rx_unknown_id,
             self.rx_bad_other,
+            self.rx_rejected,
             self.tx_frames,
             self.tx_dropped
         )
@@ -189,6 +210,12 @@ struct Client {
     batch_frames: u64,
     /// Largest batch, bytes (0: every frame alone).
     max_batch: usize,
+    policy: ClientPolicy,
+    /// Link id in the signatures of the vehicle's frames to this client.
+    link_id: u8,
+    /// Signing rejections already logged, and when.
+    rejections_logged: u64,
+    rejection_logged_at: Option<std::time::Instant>,
 }
 
 impl Client {
@@ -207,6 +234,10 @@ impl Client {
             batch: BytesMut::new(),
             batch_frames: 0,
             max_batch,
+            policy: ClientPolicy::default(),
+            link_id: 0,
+            rejections_logged: 0,
+            rejection_logged_at: None,
         }
     }
 
@@ -229,14 +260,43 @@ impl Client {
     }
 
     /// Appends one of the vehicle's own frames (`raw`, MAVLink 2, unsigned) with this client's
-    /// sequence number.
-    fn push_own(&mut self, raw: &[u8], extra_crc: u8) {
-        self.reserve(raw.len());
+    /// sequence number, signed if the client's policy says so and `signer` has a key.
+    fn push_own(&mut self, raw: &[u8], extra_crc: u8, signer: Option<&mut Signer>, now: u64) {
+        let signer = signer.filter(|s| s.has_key() && self.policy.signing != SigningMode::Off);
+        let extra = if signer.is_some() {
+            signing::SIGNATURE_LEN
+        } else {
+            0
+        };
+        self.reserve(raw.len() + extra);
         let at = self.batch.len();
         self.batch.extend_from_slice(raw);
         set_sequence(&mut self.batch[at..], self.sequence, extra_crc);
+        if let Some(s) = signer {
+            s.sign_in_place(&mut self.batch, at, extra_crc, self.link_id, now);
+        }
         self.sequence = self.sequence.wrapping_add(1);
         self.batch_frames += 1;
+    }
+
+    /// Counts a signing rejection; logs it at most every 10 s per client.
+    fn rejected(&mut self, why: Rejection, msg_id: u32, system: u8, component: u8) {
+        let n = self.stats.rx_rejected.fetch_add(1, Ordering::Relaxed) + 1;
+        if self
+            .rejection_logged_at
+            .is_none_or(|t| t.elapsed() >= std::time::Duration::from_secs(10))
+        {
+            tracing::warn!(
+                client = %self.name,
+                msg_id,
+                system,
+                component,
+                since_last_report = n - self.rejections_logged,
+                "refused: {why}"
+            );
+            self.rejections_logged = n;
+            self.rejection_logged_at = Some(std::time::Instant::now());
+        }
     }
 
     /// Sends the batch as one queue entry (one datagram, one write); counted per frame.
@@ -279,6 +339,8 @@ pub struct Routed {
     pub to_vehicle: bool,
     /// The clients it was queued for.
     pub forwarded_to: Vec<EndpointId>,
+    /// Refused by signing (then neither handled nor forwarded).
+    pub rejected: Option<Rejection>,
 }
 
 /// Router-wide counters.
@@ -303,6 +365,7 @@ pub struct Router {
     /// the batches of the clients it goes to.
     scratch: Box<mavlink::MAVLinkV2MessageRaw>,
     max_batch: usize,
+    signer: Option<Signer>,
 }
 
 impl Router {
@@ -323,7 +386,19 @@ impl Router {
             counters: RouterCounters::default(),
             scratch: Box::new(mavlink::MAVLinkV2MessageRaw::new()),
             max_batch: MAX_BATCH,
+            signer: None,
         }
+    }
+
+    /// Uses `signer` (key and timestamps) for the clients whose policy signs or requires
+    /// signing.
+    pub fn set_signer(&mut self, signer: Signer) {
+        self.signer = Some(signer);
+    }
+
+    /// The signer, if any.
+    pub fn signer(&self) -> Option<&Signer> {
+        self.signer.as_ref()
     }
 
     /// Sets the largest batch, bytes, for every client (default [`MAX_BATCH`]; 0 sends every
@@ -335,7 +410,7 @@ impl Router {
         }
     }
 
-    /// Registers a client.
+    /// Registers a client with the default policy (no signing, not secure).
     pub fn add(
         &mut self,
         id: EndpointId,
@@ -343,8 +418,23 @@ impl Router {
         tx: mpsc::Sender<Bytes>,
         stats: Arc<ClientStats>,
     ) {
-        self.clients
-            .insert(id, Client::new(name, tx, stats, self.max_batch));
+        self.add_with(id, name, tx, stats, ClientPolicy::default());
+    }
+
+    /// Registers a client with its endpoint's policy.
+    pub fn add_with(
+        &mut self,
+        id: EndpointId,
+        name: String,
+        tx: mpsc::Sender<Bytes>,
+        stats: Arc<ClientStats>,
+        policy: ClientPolicy,
+    ) {
+        let mut c = Client::new(name, tx, stats, self.max_batch);
+        c.policy = policy;
+        // Link ids distinguish our signed streams per client (wrapping after 255 clients).
+        c.link_id = (id.0 & 0xFF) as u8;
+        self.clients.insert(id, c);
     }
 
     /// Forgets a client and its routes; returns its name and final counters.
@@ -390,9 +480,21 @@ impl Router {
 
     /// Learns the sender's route, forwards the frame to where it should go and says whether
     /// the vehicle should handle it.
+    ///
+    /// Signing comes first: SETUP_SIGNING is taken (from a secure client) and never routed;
+    /// a frame the client's policy refuses is counted and goes nowhere.
     pub fn route(&mut self, from: EndpointId, frame: &RawFrame, now_us: u64) -> Routed {
         // Frames from 32-bit system ids cannot occur (the parser rejects that flag).
         let sender = (frame.header.system_id as u8, frame.header.component_id);
+        if let MavMessage::SETUP_SIGNING(setup) = &frame.msg {
+            return self.setup_signing(from, sender, setup);
+        }
+        if let Err(why) = self.admit(from, &frame.bytes, frame.msg.message_id(), sender) {
+            return Routed {
+                rejected: Some(why),
+                ..Routed::default()
+            };
+        }
         if let MavMessage::HEARTBEAT(hb) = &frame.msg {
             self.note_heartbeat(from, sender, hb.mavtype as u8, now_us);
         }
@@ -411,6 +513,13 @@ impl Router {
         now_us: u64,
     ) -> Routed {
         let sender = (cmd.header.system_id as u8, cmd.header.component_id);
+        let msg_id = radio::frame_info(&cmd.bytes).map_or(76, |i| i.2);
+        if let Err(why) = self.admit(from, &cmd.bytes, msg_id, sender) {
+            return Routed {
+                rejected: Some(why),
+                ..Routed::default()
+            };
+        }
         let target = Some((cmd.target_system, cmd.target_component));
         let routed = self.deliver(from, sender, target, &cmd.bytes, now_us);
         if routed.to_vehicle {
@@ -421,11 +530,97 @@ impl Router {
                 sender.0,
                 sender.1,
             );
+            let now = signing::timestamp_of(std::time::SystemTime::now());
             if let Some(c) = self.clients.get_mut(&from) {
-                c.push_own(&ack, MavMessage::extra_crc(MSG_ID_COMMAND_ACK));
+                c.push_own(
+                    &ack,
+                    MavMessage::extra_crc(MSG_ID_COMMAND_ACK),
+                    self.signer.as_mut(),
+                    now,
+                );
             }
         }
         routed
+    }
+
+    /// Applies client `from`'s signing policy to an incoming frame.
+    fn admit(
+        &mut self,
+        from: EndpointId,
+        bytes: &[u8],
+        msg_id: u32,
+        sender: (u8, u8),
+    ) -> Result<(), Rejection> {
+        let Some(client) = self.clients.get_mut(&from) else {
+            return Ok(());
+        };
+        let Some(signer) = self.signer.as_mut().filter(|s| s.has_key()) else {
+            return Ok(());
+        };
+        let verdict = match client.policy.signing {
+            SigningMode::Off => Ok(()),
+            _ if signing::is_signed(bytes) => signer.verify(bytes),
+            SigningMode::Require if signing::needs_signature(msg_id) => Err(Rejection::Unsigned),
+            _ => Ok(()),
+        };
+        if let Err(why) = verdict {
+            client.rejected(why, msg_id, sender.0, sender.1);
+        }
+        verdict
+    }
+
+    /// SETUP_SIGNING: installs the key if it comes from a secure client and is for us;
+    /// never forwarded, never handed to the vehicle.
+    fn setup_signing(
+        &mut self,
+        from: EndpointId,
+        sender: (u8, u8),
+        setup: &mavlink::dialects::development::SETUP_SIGNING_DATA,
+    ) -> Routed {
+        let for_us = (setup.target_system == 0 || setup.target_system == self.own_system)
+            && (setup.target_component == 0 || setup.target_component == self.own_component);
+        let Some(client) = self.clients.get_mut(&from) else {
+            return Routed::default();
+        };
+        if !client.policy.secure {
+            client.rejected(
+                Rejection::InsecureSetup,
+                signing::MSG_ID_SETUP_SIGNING,
+                sender.0,
+                sender.1,
+            );
+            return Routed {
+                rejected: Some(Rejection::InsecureSetup),
+                ..Routed::default()
+            };
+        }
+        if for_us {
+            let signer = self.signer.get_or_insert_with(|| {
+                Signer::new(
+                    None,
+                    signing::SignerFiles {
+                        key: None,
+                        timestamp: None,
+                    },
+                    0,
+                    signing::timestamp_of(std::time::SystemTime::now()),
+                )
+            });
+            match signer.install_key(
+                signing::SigningKey::new(setup.secret_key),
+                setup.initial_timestamp,
+            ) {
+                Ok(()) => {
+                    tracing::info!(client = %client.name, "signing key installed (SETUP_SIGNING)")
+                }
+                Err(e) => tracing::warn!(
+                    client = %client.name,
+                    error = %e,
+                    "signing key installed (SETUP_SIGNING) but not saved"
+                ),
+            }
+        }
+        Routed::default()
     }
 
     /// The vehicle's header; the sequence number is set per client.
@@ -536,15 +731,20 @@ impl Router {
         self.scratch.serialize_message(header, msg);
         let raw = self.scratch.raw_bytes();
         let extra_crc = MavMessage::extra_crc(msg.message_id());
+        let now = if self.signer.as_ref().is_some_and(Signer::has_key) {
+            signing::timestamp_of(std::time::SystemTime::now())
+        } else {
+            0
+        };
         match dest {
             Dest::All => {
                 for c in self.clients.values_mut() {
-                    c.push_own(raw, extra_crc);
+                    c.push_own(raw, extra_crc, self.signer.as_mut(), now);
                 }
             }
             Dest::Only(e) => {
                 if let Some(c) = self.clients.get_mut(&e) {
-                    c.push_own(raw, extra_crc);
+                    c.push_own(raw, extra_crc, self.signer.as_mut(), now);
                 }
             }
         }
@@ -559,8 +759,14 @@ impl Router {
         }
     }
 
-    /// Forgets stale routes and reports lost heartbeats.
+    /// Forgets stale routes, reports lost heartbeats and saves the signing timestamp now and
+    /// then.
     pub fn expire(&mut self, now_us: u64) {
+        if let Some(s) = self.signer.as_mut() {
+            if let Err(e) = s.persist_if_due() {
+                tracing::warn!(error = %e, "signing timestamp not saved");
+            }
+        }
         let timeout = self.route_timeout_us;
         let before = self.routes.len();
         self.routes
@@ -865,5 +1071,188 @@ mod tests {
             &got[a.bytes.len()..a.bytes.len() + b.bytes.len()],
             &b.bytes[..]
         );
+    }
+
+    mod signed {
+        use super::*;
+        use crate::router::signing::{SignerFiles, SigningKey, timestamp_of};
+        use mavlink::dialects::development::{RADIO_STATUS_DATA, SETUP_SIGNING_DATA};
+
+        const KEY: [u8; 32] = [42; 32];
+
+        fn no_files() -> SignerFiles {
+            SignerFiles {
+                key: None,
+                timestamp: None,
+            }
+        }
+
+        fn now() -> u64 {
+            timestamp_of(std::time::SystemTime::now())
+        }
+
+        /// Client 0 requires signing, 1 signs, 2 is off; the router has the key.
+        fn fixture3() -> Fixture {
+            let mut f = fixture(0, 64);
+            for (i, mode) in [SigningMode::Require, SigningMode::Sign, SigningMode::Off]
+                .into_iter()
+                .enumerate()
+            {
+                let (t, r) = mpsc::channel(64);
+                let s = Arc::new(ClientStats::default());
+                let policy = ClientPolicy {
+                    signing: mode,
+                    secure: i == 2,
+                };
+                f.router
+                    .add_with(EndpointId(i as u32), format!("c{i}"), t, s.clone(), policy);
+                f.rx.push(r);
+                f.stats.push(s);
+            }
+            f.router.set_signer(Signer::new(
+                Some(SigningKey::new(KEY)),
+                no_files(),
+                0,
+                now(),
+            ));
+            f
+        }
+
+        /// `msg` from 255/190 signed by a peer holding KEY.
+        fn signed_frame(peer: &mut Signer, msg: MavMessage) -> RawFrame {
+            let raw = encode_v2(
+                MavHeader {
+                    system_id: 255,
+                    component_id: 190,
+                    sequence: 0,
+                },
+                &msg,
+            );
+            let mut buf = BytesMut::from(&raw[..]);
+            peer.sign_in_place(
+                &mut buf,
+                0,
+                MavMessage::extra_crc(msg.message_id()),
+                1,
+                now(),
+            );
+            let mut p = MavParser::new();
+            p.push(&buf);
+            p.next_frame().unwrap()
+        }
+
+        #[test]
+        fn unsigned_commands_are_refused_where_signing_is_required() {
+            let mut f = fixture3();
+            let r = f
+                .router
+                .route(EndpointId(0), &frame(255, 190, cmd(1, 1)), 0);
+            assert_eq!(r.rejected, Some(Rejection::Unsigned));
+            assert!(!r.to_vehicle && r.forwarded_to.is_empty());
+            assert_eq!(f.stats[0].snapshot().rx_rejected, 1);
+            // No route learnt from a refused frame.
+            assert_eq!(f.router.route_of(255, 190), None);
+            // Heartbeats and the radio's own RADIO_STATUS pass unsigned.
+            let r = f.router.route(EndpointId(0), &frame(255, 190, hb()), 0);
+            assert!(r.rejected.is_none() && r.to_vehicle);
+            let radio = MavMessage::RADIO_STATUS(RADIO_STATUS_DATA {
+                txbuf: 80,
+                ..Default::default()
+            });
+            let r = f.router.route(EndpointId(0), &frame(51, 68, radio), 0);
+            assert!(r.rejected.is_none());
+            assert_eq!(r.forwarded_to, [EndpointId(1), EndpointId(2)]);
+            // The same unsigned command is fine where signing is only used, or off.
+            for c in [1, 2] {
+                let r = f
+                    .router
+                    .route(EndpointId(c), &frame(250, 190, cmd(1, 1)), 0);
+                assert!(r.rejected.is_none() && r.to_vehicle, "client {c}");
+            }
+        }
+
+        #[test]
+        fn signed_commands_pass_once_and_replays_are_refused() {
+            let mut f = fixture3();
+            let mut peer = Signer::new(Some(SigningKey::new(KEY)), no_files(), 0, now());
+            let good = signed_frame(&mut peer, cmd(1, 1));
+            let r = f.router.route(EndpointId(0), &good, 0);
+            assert!(r.rejected.is_none() && r.to_vehicle, "{r:?}");
+            let again = f.router.route(EndpointId(0), &good, 1);
+            assert_eq!(again.rejected, Some(Rejection::Replayed));
+            // A different key is a bad signature, also on a sign-only client.
+            let mut stranger = Signer::new(Some(SigningKey::new([1; 32])), no_files(), 0, now());
+            let bad = signed_frame(&mut stranger, cmd(1, 1));
+            let r = f.router.route(EndpointId(1), &bad, 0);
+            assert_eq!(r.rejected, Some(Rejection::BadSignature));
+            // An off client does not look at signatures at all.
+            let r = f.router.route(EndpointId(2), &bad, 0);
+            assert!(r.rejected.is_none());
+        }
+
+        #[test]
+        fn vehicle_messages_are_signed_for_signing_clients_only() {
+            let mut f = fixture3();
+            f.router.send(Dest::All, &hb());
+            f.router.send(Dest::All, &hb());
+            f.router.flush();
+            let mut peer = Signer::new(Some(SigningKey::new(KEY)), no_files(), 0, now());
+            for (i, signed) in [(0, true), (1, true), (2, false)] {
+                let mut p = MavParser::new();
+                p.push(&f.rx[i].try_recv().unwrap());
+                let frames: Vec<RawFrame> = std::iter::from_fn(|| p.next_frame()).collect();
+                assert_eq!(frames.len(), 2, "client {i}");
+                for fr in &frames {
+                    assert_eq!(signing::is_signed(&fr.bytes), signed, "client {i}");
+                    if signed {
+                        assert_eq!(peer.verify(&fr.bytes), Ok(()), "client {i}");
+                        assert_eq!(fr.bytes[fr.bytes.len() - 13], i as u8, "link id");
+                    }
+                }
+            }
+        }
+
+        #[test]
+        fn setup_signing_only_over_a_secure_client_and_never_forwarded() {
+            let mut f = fixture(0, 64);
+            for (i, secure) in [(0u32, false), (1, true)] {
+                let (t, r) = mpsc::channel(64);
+                let s = Arc::new(ClientStats::default());
+                let policy = ClientPolicy {
+                    signing: SigningMode::Require,
+                    secure,
+                };
+                f.router
+                    .add_with(EndpointId(i), format!("c{i}"), t, s.clone(), policy);
+                f.rx.push(r);
+                f.stats.push(s);
+            }
+            let setup = MavMessage::SETUP_SIGNING(SETUP_SIGNING_DATA {
+                initial_timestamp: now(),
+                target_system: 1,
+                target_component: 1,
+                secret_key: KEY,
+            });
+            let r = f
+                .router
+                .route(EndpointId(0), &frame(255, 190, setup.clone()), 0);
+            assert_eq!(r.rejected, Some(Rejection::InsecureSetup));
+            assert!(f.router.signer().is_none());
+            // Before a key, nothing is required.
+            let r = f
+                .router
+                .route(EndpointId(0), &frame(255, 190, cmd(1, 1)), 0);
+            assert!(r.rejected.is_none());
+            let r = f.router.route(EndpointId(1), &frame(255, 190, setup), 0);
+            assert!(r.rejected.is_none() && !r.to_vehicle && r.forwarded_to.is_empty());
+            assert!(f.router.signer().is_some_and(Signer::has_key));
+            f.router.flush();
+            assert!(f.rx[0].try_recv().is_err(), "SETUP_SIGNING forwarded");
+            // Now the key is in force.
+            let r = f
+                .router
+                .route(EndpointId(0), &frame(255, 190, cmd(1, 1)), 0);
+            assert_eq!(r.rejected, Some(Rejection::Unsigned));
+        }
     }
 }
