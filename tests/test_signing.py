@@ -1,0 +1,183 @@
+"""MAVLink 2 signing per endpoint (issue 6 §6), with pymavlink's own signing (`setup_signing`).
+
+- On an endpoint with `signing = "require"`: the vehicle's messages arrive signed; signed
+  commands are obeyed; unsigned commands (PARAM_SET, COMMAND_LONG arm, MISSION_COUNT) are refused
+  and change nothing; unsigned heartbeats and RADIO_STATUS still pass; a captured signed packet
+  replayed later is refused.
+- SETUP_SIGNING is accepted only over an endpoint marked `secure`, writes the key file and never
+  logs the key; timestamps are persisted and a restarted gateway continues after them.
+"""
+
+import socket
+import struct
+import time
+
+from pymavlink import mavutil
+
+from conftest import Gateway, free_port, gcs_heartbeat, recv
+
+mavutil.set_dialect("development")
+ML = mavutil.mavlink
+
+KEY = bytes(range(1, 33))
+
+
+def sig_timestamp(msg):
+    """The signature timestamp of a received signed message (10 us units since 2015)."""
+    buf = msg.get_msgbuf()
+    low, high = struct.unpack("<IH", bytes(buf[-12:-6]))
+    return low + (high << 32)
+
+
+def start(binaries, tmp_path, key_file, udp_port, tcp_port, write_key=True):
+    if write_key:
+        key_file.write_text(KEY.hex() + "\n")
+    return Gateway(
+        binaries["gateway"],
+        tmp_path,
+        extra_toml=f'[mavlink.signing]\nkey_file = "{key_file}"\n',
+        endpoints=(
+            f'[[mavlink.endpoints]]\nkind = "udp-server"\nbind = "127.0.0.1:{udp_port}"\nsigning = "require"\n\n'
+            f'[[mavlink.endpoints]]\nkind = "tcp-server"\nbind = "127.0.0.1:{tcp_port}"\nsecure = true\n'
+        ),
+    ).start()
+
+
+def udp(port, sysid, key=None):
+    m = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=sysid, source_component=190, dialect="development")
+    if key is not None:
+        m.setup_signing(key, sign_outgoing=True)
+    gcs_heartbeat(m)
+    return m
+
+
+def tcp(port, sysid):
+    m = mavutil.mavlink_connection(f"tcp:127.0.0.1:{port}", source_system=sysid, source_component=190, dialect="development")
+    gcs_heartbeat(m)
+    return m
+
+
+def param(m, name, timeout=3.0):
+    m.mav.param_request_read_send(1, 1, name.encode(), -1)
+    return recv(m, "PARAM_VALUE", timeout=timeout, cond=lambda p: p.param_id == name)
+
+
+def armed(m):
+    hb = recv(m, "HEARTBEAT", timeout=3, cond=lambda h: h.get_srcSystem() == 1)
+    assert hb is not None
+    return bool(hb.base_mode & ML.MAV_MODE_FLAG_SAFETY_ARMED)
+
+
+def test_require_signing_obeys_signed_refuses_unsigned_and_replays(binaries, tmp_path):
+    udp_port, tcp_port = free_port(), free_port(socket.SOCK_STREAM)
+    g = start(binaries, tmp_path, tmp_path / "signing.key", udp_port, tcp_port)
+    try:
+        a = udp(udp_port, 255, KEY)  # signed ground station
+        b = udp(udp_port, 253)  # unsigned intruder on the same endpoint
+        c = tcp(tcp_port, 252)  # observer on an endpoint without signing
+
+        # The vehicle's messages arrive signed (pymavlink verified them with the key).
+        hb = recv(a, "HEARTBEAT", timeout=5, cond=lambda h: h.get_srcSystem() == 1)
+        assert hb is not None and hb.get_signed()
+
+        # Signed commands are obeyed.
+        a.mav.param_set_send(1, 1, b"ACT1_MIN", 1111.0, ML.MAV_PARAM_TYPE_REAL32)
+        echo = recv(a, "PARAM_VALUE", cond=lambda p: p.param_id == "ACT1_MIN")
+        assert echo is not None and echo.param_value == 1111.0
+        a.mav.command_long_send(1, 1, ML.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        ack = recv(a, "COMMAND_ACK", cond=lambda x: x.command == ML.MAV_CMD_COMPONENT_ARM_DISARM)
+        assert ack is not None and ack.result == ML.MAV_RESULT_ACCEPTED
+        assert armed(a)
+        a.mav.command_long_send(1, 1, ML.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, 0, 0, 0, 0, 0)
+        assert recv(a, "COMMAND_ACK", cond=lambda x: x.command == ML.MAV_CMD_COMPONENT_ARM_DISARM)
+        assert not armed(a)
+
+        # Unsigned commands are refused: no answer, nothing changes.
+        b.mav.param_set_send(1, 1, b"ACT1_MIN", 1500.0, ML.MAV_PARAM_TYPE_REAL32)
+        b.mav.command_long_send(1, 1, ML.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        b.mav.mission_count_send(1, 1, 3, ML.MAV_MISSION_TYPE_MISSION)
+        assert recv(b, ["COMMAND_ACK", "MISSION_REQUEST_INT", "MISSION_REQUEST"], timeout=1.5) is None
+        assert param(a, "ACT1_MIN").param_value == 1111.0
+        assert not armed(a)
+        a.mav.mission_request_list_send(1, 1, ML.MAV_MISSION_TYPE_MISSION)
+        count = recv(a, "MISSION_COUNT")
+        assert count is not None and count.count == 0
+
+        # Unsigned non-commands still pass: B's heartbeat and a radio's RADIO_STATUS reach C.
+        gcs_heartbeat(b)
+        assert recv(c, "HEARTBEAT", timeout=3, cond=lambda h: h.get_srcSystem() == 253) is not None
+        radio = ML.MAVLink(None, srcSystem=51, srcComponent=68)
+        b.write(radio.radio_status_encode(200, 190, 90, 20, 18, 0, 0).pack(radio))
+        assert recv(c, "RADIO_STATUS", timeout=3, cond=lambda r: r.get_srcSystem() == 51) is not None
+
+        # A captured signed packet, replayed later, is refused.
+        captured = a.mav.param_set_encode(1, 1, b"ACT1_MIN", 1200.0, ML.MAV_PARAM_TYPE_REAL32)
+        a.mav.send(captured)
+        raw = bytes(captured.get_msgbuf())
+        assert raw[0] == 0xFD and raw[2] & 0x01, "pymavlink did not sign the captured packet"
+        assert recv(a, "PARAM_VALUE", cond=lambda p: p.param_id == "ACT1_MIN" and p.param_value == 1200.0)
+        a.mav.param_set_send(1, 1, b"ACT1_MIN", 1300.0, ML.MAV_PARAM_TYPE_REAL32)
+        assert recv(a, "PARAM_VALUE", cond=lambda p: p.param_id == "ACT1_MIN" and p.param_value == 1300.0)
+        time.sleep(0.5)
+        a.write(raw)  # the very same bytes, from the same peer
+        b.write(raw)  # and from another one
+        assert recv(a, "PARAM_VALUE", timeout=1.5, cond=lambda p: p.param_value == 1200.0) is None
+        assert param(a, "ACT1_MIN").param_value == 1300.0
+    finally:
+        log = g.stop()
+    assert "refused: unsigned command" in log
+    assert "refused: replayed signed packet" in log
+    assert KEY.hex() not in log
+
+
+def test_setup_signing_only_over_secure_and_timestamps_persist(binaries, tmp_path):
+    udp_port, tcp_port = free_port(), free_port(socket.SOCK_STREAM)
+    key_file = tmp_path / "new.key"
+    ts_file = tmp_path / "new.key.timestamp"
+    g = start(binaries, tmp_path, key_file, udp_port, tcp_port, write_key=False)
+    try:
+        m = udp(udp_port, 255)
+        # No key yet: nothing is required.
+        m.mav.command_long_send(1, 1, ML.MAV_CMD_REQUEST_MESSAGE, 0, ML.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
+        assert recv(m, "COMMAND_ACK", cond=lambda x: x.command == ML.MAV_CMD_REQUEST_MESSAGE) is not None
+        # SETUP_SIGNING over the insecure UDP endpoint: ignored.
+        t0 = int((time.time() - 1420070400) * 1e5)
+        m.mav.setup_signing_send(1, 1, list(KEY), t0)
+        time.sleep(0.5)
+        assert not key_file.exists()
+        m.mav.command_long_send(1, 1, ML.MAV_CMD_REQUEST_MESSAGE, 0, ML.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
+        assert recv(m, "COMMAND_ACK", cond=lambda x: x.command == ML.MAV_CMD_REQUEST_MESSAGE) is not None
+        # Over the secure TCP endpoint: installed and saved.
+        t = tcp(tcp_port, 250)
+        t.mav.setup_signing_send(1, 1, list(KEY), t0)
+        deadline = time.time() + 3
+        while not key_file.exists() and time.time() < deadline:
+            time.sleep(0.05)
+        assert key_file.read_text().strip() == KEY.hex()
+        # Now the UDP endpoint requires signing.
+        m.mav.command_long_send(1, 1, ML.MAV_CMD_REQUEST_MESSAGE, 0, ML.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
+        assert recv(m, "COMMAND_ACK", timeout=1.5, cond=lambda x: x.command == ML.MAV_CMD_REQUEST_MESSAGE) is None
+        s = udp(udp_port, 254, KEY)
+        s.mav.command_long_send(1, 1, ML.MAV_CMD_REQUEST_MESSAGE, 0, ML.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
+        ack = recv(s, "COMMAND_ACK", cond=lambda x: x.command == ML.MAV_CMD_REQUEST_MESSAGE)
+        assert ack is not None and ack.get_signed()
+        last = max(sig_timestamp(recv(s, "HEARTBEAT", timeout=3, cond=lambda h: h.get_srcSystem() == 1)), sig_timestamp(ack))
+        assert last >= t0
+    finally:
+        log = g.stop()
+    assert "signing key installed" in log
+    assert "SETUP_SIGNING over an endpoint not marked secure" in log
+    assert KEY.hex() not in log
+    stored = int(ts_file.read_text().strip())
+    assert stored >= last
+
+    # A restart loads the key and continues after the stored timestamp.
+    udp2 = free_port()
+    g2 = start(binaries, tmp_path, key_file, udp2, free_port(socket.SOCK_STREAM), write_key=False)
+    try:
+        s2 = udp(udp2, 254, KEY)
+        hb = recv(s2, "HEARTBEAT", timeout=5, cond=lambda h: h.get_srcSystem() == 1)
+        assert hb is not None and hb.get_signed()
+        assert sig_timestamp(hb) > stored
+    finally:
+        g2.stop()
