@@ -29,6 +29,7 @@ use std::time::Duration;
 use serde::Deserialize;
 
 use crate::head::{AttitudeConfig, HeadConfig, SimHeadConfig};
+use crate::router::{ClientPolicy, SigningMode};
 use crate::tlog::TlogConfig;
 use crate::vehicle::VehicleConfig;
 
@@ -165,6 +166,28 @@ impl Config {
                 "expected at least 1 message".into(),
             ));
         }
+        for (i, e) in self.mavlink.endpoints.iter().enumerate() {
+            if let MavEndpointConfig::Serial(c) = e {
+                if c.radio && c.radio_queue_bytes < 280 {
+                    return Err((
+                        format!("mavlink.endpoints[{i}].radio_queue_bytes"),
+                        format!(
+                            "expected at least 280 bytes (one frame), got {}",
+                            c.radio_queue_bytes
+                        ),
+                    ));
+                }
+            }
+        }
+        if self.mavlink.batch_bytes > MAX_BATCH_BYTES {
+            return Err((
+                "mavlink.batch_bytes".into(),
+                format!(
+                    "expected at most {MAX_BATCH_BYTES} bytes (one UDP datagram), got {}",
+                    self.mavlink.batch_bytes
+                ),
+            ));
+        }
         for (name, value) in [
             ("mavlink.route_timeout_s", self.mavlink.route_timeout_s),
             ("mavlink.peer_timeout_s", self.mavlink.peer_timeout_s),
@@ -237,13 +260,17 @@ fn line_column(text: &str, offset: usize) -> (usize, usize) {
     (line, column)
 }
 
+/// Largest UDP payload over IPv4, the limit of [`MavlinkConfig::batch_bytes`].
+const MAX_BATCH_BYTES: usize = 65_507;
+
 /// MAVLink endpoints and the router's tunables.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MavlinkConfig {
     /// The endpoints, each run by its own supervised task.
     pub endpoints: Vec<MavEndpointConfig>,
-    /// Send queue per client, messages; a client that does not keep up loses the excess.
+    /// Send queue per client, batches (one datagram or write each, see
+    /// [`MavlinkConfig::batch_bytes`]); a client that does not keep up loses the excess.
     pub queue_len: usize,
     /// A learnt (system, component) route is forgotten after this long without a message, s.
     pub route_timeout_s: f64,
@@ -251,6 +278,39 @@ pub struct MavlinkConfig {
     pub peer_timeout_s: f64,
     /// A client's heartbeat is reported lost after this long, s.
     pub heartbeat_timeout_s: f64,
+    /// The frames one loop iteration produces for a client leave together, as one datagram
+    /// or write of at most this many bytes; 0 sends every frame on its own.
+    pub batch_bytes: usize,
+    /// MAVLink 2 signing: where the key and the timestamps live.
+    pub signing: SigningFilesConfig,
+}
+
+/// `[mavlink.signing]`: the signing key and timestamp files.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SigningFilesConfig {
+    /// The 32-byte key: 32 raw bytes or 64 hexadecimal digits. Absent file: no key until a
+    /// SETUP_SIGNING over a secure endpoint writes one. No key: nothing is signed or checked.
+    pub key_file: Option<PathBuf>,
+    /// The last signing timestamp used (a decimal number, rewritten every 10 s and at exit);
+    /// default: the key file's name with `.timestamp` appended.
+    pub timestamp_file: Option<PathBuf>,
+}
+
+impl SigningFilesConfig {
+    /// The signer's files, `None` if signing is not configured.
+    pub fn files(&self) -> Option<crate::router::signing::SignerFiles> {
+        let key = self.key_file.clone()?;
+        let timestamp = self.timestamp_file.clone().unwrap_or_else(|| {
+            let mut name = key.clone().into_os_string();
+            name.push(".timestamp");
+            PathBuf::from(name)
+        });
+        Some(crate::router::signing::SignerFiles {
+            key: Some(key),
+            timestamp: Some(timestamp),
+        })
+    }
 }
 
 impl MavlinkConfig {
@@ -274,15 +334,21 @@ impl Default for MavlinkConfig {
             endpoints: vec![
                 MavEndpointConfig::UdpClient(UdpClientConfig {
                     address: SocketAddr::from(([127, 0, 0, 1], 14550)),
+                    signing: None,
+                    secure: false,
                 }),
                 MavEndpointConfig::TcpServer(TcpServerConfig {
                     bind: SocketAddr::from(([127, 0, 0, 1], 5760)),
+                    signing: None,
+                    secure: false,
                 }),
             ],
             queue_len: 256,
             route_timeout_s: 30.0,
             peer_timeout_s: 30.0,
             heartbeat_timeout_s: 3.5,
+            batch_bytes: crate::router::MAX_BATCH,
+            signing: SigningFilesConfig::default(),
         }
     }
 }
@@ -303,6 +369,24 @@ pub enum MavEndpointConfig {
     Serial(SerialEndpointConfig),
 }
 
+impl MavEndpointConfig {
+    /// The router's policy for this endpoint's clients; a serial endpoint requires signing
+    /// unless told otherwise, the others sign nothing unless told otherwise.
+    pub fn policy(&self) -> ClientPolicy {
+        let (mode, secure, default) = match self {
+            Self::UdpClient(c) => (c.signing, c.secure, SigningMode::Off),
+            Self::UdpServer(c) => (c.signing, c.secure, SigningMode::Off),
+            Self::TcpServer(c) => (c.signing, c.secure, SigningMode::Off),
+            Self::TcpClient(c) => (c.signing, c.secure, SigningMode::Off),
+            Self::Serial(c) => (c.signing, c.secure, SigningMode::Require),
+        };
+        ClientPolicy {
+            signing: mode.unwrap_or(default),
+            secure,
+        }
+    }
+}
+
 impl fmt::Display for MavEndpointConfig {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
@@ -321,6 +405,12 @@ impl fmt::Display for MavEndpointConfig {
 pub struct UdpClientConfig {
     /// The peer, `IP:PORT`.
     pub address: SocketAddr,
+    /// Signing on this endpoint: `off` (default here), `sign` or `require`.
+    #[serde(default)]
+    pub signing: Option<SigningMode>,
+    /// SETUP_SIGNING (installing a signing key) is accepted here: a trusted link.
+    #[serde(default)]
+    pub secure: bool,
 }
 
 /// A UDP server endpoint.
@@ -329,6 +419,12 @@ pub struct UdpClientConfig {
 pub struct UdpServerConfig {
     /// Local address to bind, `IP:PORT`.
     pub bind: SocketAddr,
+    /// Signing on this endpoint: `off` (default here), `sign` or `require`.
+    #[serde(default)]
+    pub signing: Option<SigningMode>,
+    /// SETUP_SIGNING (installing a signing key) is accepted here: a trusted link.
+    #[serde(default)]
+    pub secure: bool,
 }
 
 /// A TCP server endpoint.
@@ -337,6 +433,12 @@ pub struct UdpServerConfig {
 pub struct TcpServerConfig {
     /// Local address to listen on, `IP:PORT`.
     pub bind: SocketAddr,
+    /// Signing on this endpoint: `off` (default here), `sign` or `require`.
+    #[serde(default)]
+    pub signing: Option<SigningMode>,
+    /// SETUP_SIGNING (installing a signing key) is accepted here: a trusted link.
+    #[serde(default)]
+    pub secure: bool,
 }
 
 /// A TCP client endpoint.
@@ -345,6 +447,12 @@ pub struct TcpServerConfig {
 pub struct TcpClientConfig {
     /// The server, `IP:PORT`.
     pub address: SocketAddr,
+    /// Signing on this endpoint: `off` (default here), `sign` or `require`.
+    #[serde(default)]
+    pub signing: Option<SigningMode>,
+    /// SETUP_SIGNING (installing a signing key) is accepted here: a trusted link.
+    #[serde(default)]
+    pub secure: bool,
 }
 
 /// A serial endpoint.
@@ -356,10 +464,55 @@ pub struct SerialEndpointConfig {
     /// Baud rate.
     #[serde(default = "default_radio_baud")]
     pub baud: u32,
+    /// Treat the port as a radio modem: a byte budget, priorities, telemetry thinning and
+    /// RADIO_STATUS back-pressure ([`crate::router::radio`]). Off: frames are written as
+    /// fast as the router produces them.
+    #[serde(default = "yes")]
+    pub radio: bool,
+    /// The radio's byte budget, bytes/s; 0 = `baud / 10` (10 bits per byte on the wire).
+    #[serde(default)]
+    pub radio_budget_bytes_s: u32,
+    /// Honour RADIO_STATUS `txbuf` from the radio (SiK) as back-pressure.
+    #[serde(default = "yes")]
+    pub radio_status: bool,
+    /// Bound of the radio's urgent and bulk queues, bytes each (a full parameter list is
+    /// about 4 kB).
+    #[serde(default = "default_radio_queue_bytes")]
+    pub radio_queue_bytes: usize,
+    /// Signing on this endpoint: `off`, `sign` or `require` (the default here: a radio
+    /// requires signed commands as soon as the gateway has a key).
+    #[serde(default)]
+    pub signing: Option<SigningMode>,
+    /// SETUP_SIGNING (installing a signing key) is accepted here: a trusted link.
+    #[serde(default)]
+    pub secure: bool,
+}
+
+impl SerialEndpointConfig {
+    /// The radio shaper's settings, `None` if [`SerialEndpointConfig::radio`] is off.
+    pub fn radio_settings(&self) -> Option<crate::router::radio::RadioSettings> {
+        self.radio.then(|| {
+            let mut s = crate::router::radio::RadioSettings::from_baud(self.baud);
+            if self.radio_budget_bytes_s > 0 {
+                s.budget_bytes_s = self.radio_budget_bytes_s;
+            }
+            s.honour_radio_status = self.radio_status;
+            s.queue_bytes = self.radio_queue_bytes;
+            s
+        })
+    }
 }
 
 fn default_radio_baud() -> u32 {
     57_600
+}
+
+fn yes() -> bool {
+    true
+}
+
+fn default_radio_queue_bytes() -> usize {
+    16_384
 }
 
 /// Logging.
@@ -509,6 +662,63 @@ mod tests {
         assert!(err.to_string().contains("tlog.max_file_bytes"), "{err}");
         let err = parse("[tlog]\nfiles = 3\n").unwrap_err();
         assert!(err.to_string().contains("files_kept"), "{err}");
+    }
+
+    #[test]
+    fn serial_endpoints_are_radios_with_a_budget_from_their_baud() {
+        let c = parse(
+            "[[mavlink.endpoints]]\nkind = \"serial\"\npath = \"/dev/ttyUSB1\"\n\n\
+             [[mavlink.endpoints]]\nkind = \"serial\"\npath = \"/dev/ttyUSB2\"\nbaud = 115200\n\
+             radio_budget_bytes_s = 1200\nradio_status = false\n\n\
+             [[mavlink.endpoints]]\nkind = \"serial\"\npath = \"/dev/ttyUSB3\"\nradio = false\n",
+        )
+        .unwrap();
+        let radio = |i: usize| match &c.mavlink.endpoints[i] {
+            MavEndpointConfig::Serial(s) => s.radio_settings(),
+            _ => unreachable!(),
+        };
+        let a = radio(0).unwrap();
+        assert_eq!((a.budget_bytes_s, a.honour_radio_status), (5760, true));
+        let b = radio(1).unwrap();
+        assert_eq!((b.budget_bytes_s, b.honour_radio_status), (1200, false));
+        assert!(radio(2).is_none());
+        let err = parse(
+            "[[mavlink.endpoints]]\nkind = \"serial\"\npath = \"/dev/x\"\nradio_queue_bytes = 10\n",
+        )
+        .unwrap_err();
+        assert!(err.to_string().contains("radio_queue_bytes"), "{err}");
+    }
+
+    #[test]
+    fn signing_policy_per_endpoint_and_key_files() {
+        let c = parse(
+            "[mavlink.signing]\nkey_file = \"/etc/gw/signing.key\"\n\n\
+             [[mavlink.endpoints]]\nkind = \"serial\"\npath = \"/dev/ttyUSB1\"\n\n\
+             [[mavlink.endpoints]]\nkind = \"udp-server\"\nbind = \"0.0.0.0:1\"\n\n\
+             [[mavlink.endpoints]]\nkind = \"tcp-server\"\nbind = \"127.0.0.1:2\"\nsigning = \"sign\"\nsecure = true\n",
+        )
+        .unwrap();
+        let p: Vec<ClientPolicy> = c.mavlink.endpoints.iter().map(|e| e.policy()).collect();
+        assert_eq!(p[0].signing, SigningMode::Require);
+        assert_eq!(p[1].signing, SigningMode::Off);
+        assert_eq!(
+            p[2],
+            ClientPolicy {
+                signing: SigningMode::Sign,
+                secure: true
+            }
+        );
+        assert!(!p[0].secure && !p[1].secure);
+        let files = c.mavlink.signing.files().unwrap();
+        assert_eq!(
+            files.timestamp.as_deref(),
+            Some(Path::new("/etc/gw/signing.key.timestamp"))
+        );
+        assert!(Config::default().mavlink.signing.files().is_none());
+        let err =
+            parse("[[mavlink.endpoints]]\nkind = \"serial\"\npath = \"/x\"\nsigning = \"maybe\"\n")
+                .unwrap_err();
+        assert!(err.to_string().contains("require"), "{err}");
     }
 
     #[test]
