@@ -3,8 +3,12 @@
 //! mean over seeds.
 //!
 //! ```text
-//! cargo run -p estimator --release --example robust_flights [-- SEEDS]
+//! cargo run -p estimator --release --example robust_flights [-- SEEDS [PROFILE.toml]]
 //! ```
+//!
+//! `ROBUST_TOML='key = value ...'` in the environment overrides fields of
+//! `RobustConfig::thesis_head()` (for experiments); PROFILE.toml replaces the thesis sensor
+//! profile.
 
 use estimator::flights::{
     self, Disturbances, EvalOptions, Flight, FlightOptions, MagnetDisturbance, TimeWindow,
@@ -56,12 +60,33 @@ fn scenarios() -> Vec<(&'static str, Disturbances)> {
     ]
 }
 
+/// `RobustConfig::thesis_head()` with the fields of `$ROBUST_TOML` replaced.
+fn config_from_env() -> Result<RobustConfig, String> {
+    let base = RobustConfig::thesis_head();
+    let Ok(text) = std::env::var("ROBUST_TOML") else {
+        return Ok(base);
+    };
+    let mut table = toml::Value::try_from(base).map_err(|e| e.to_string())?;
+    let extra: toml::Table = text.parse().map_err(|e| format!("ROBUST_TOML: {e}"))?;
+    if let Some(t) = table.as_table_mut() {
+        t.extend(extra);
+    }
+    table.try_into().map_err(|e| format!("ROBUST_TOML: {e}"))
+}
+
 fn run() -> Result<(), String> {
     let seeds: u64 = match std::env::args().nth(1) {
         Some(s) => s.parse().map_err(|e| format!("SEEDS: {e}"))?,
         None => 3,
     };
-    let profile = SensorProfile::thesis();
+    let profile = match std::env::args().nth(2) {
+        Some(path) => {
+            let text = std::fs::read_to_string(&path).map_err(|e| format!("{path}: {e}"))?;
+            SensorProfile::from_toml_str(&text, &path).map_err(|e| e.to_string())?
+        }
+        None => SensorProfile::thesis(),
+    };
+    let config = config_from_env()?;
     let flights_list = [
         Flight::One,
         Flight::Two,
@@ -84,8 +109,7 @@ fn run() -> Result<(), String> {
                 };
                 let data = flights::generate_with(flight, seed + 1, &profile, &options)
                     .map_err(|e| format!("{flight} seed {seed}: {e}"))?;
-                let mut filter =
-                    RobustFilter::new(RobustConfig::thesis_head()).map_err(|e| e.to_string())?;
+                let mut filter = RobustFilter::new(config).map_err(|e| e.to_string())?;
                 let (stats, _) =
                     flights::evaluate_with(&data, &mut filter, &EvalOptions { settle_s: 10.0 });
                 for (acc, rms) in sum.iter_mut().zip(stats.rms_deg) {

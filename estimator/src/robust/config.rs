@@ -21,6 +21,11 @@ pub struct RobustConfig {
     pub gyro_scale_initial: f64,
     /// Random walk of the gyro scale-factor errors, 1/√s.
     pub gyro_scale_walk_rt_s: f64,
+    /// Gyro cross-axis sensitivity (off-diagonal scale terms, relative; 0.02 = 2 %). They are
+    /// not states: a cross-axis error `C ω` acts as a bias that changes whenever the rate
+    /// changes, so each step adds bias process noise of `(gyro_cross_axis · |Δω|)²` per axis
+    /// and the bias re-converges after every change of manoeuvre. 0 = off.
+    pub gyro_cross_axis: f64,
     /// Gyro bias random walk, rad/s/√s.
     pub gyro_bias_walk_rad_s_rt_s: f64,
     /// Initial gyro bias standard deviation, rad/s.
@@ -62,6 +67,16 @@ pub struct RobustConfig {
     /// Magnetic declination, rad (east of true north positive): the heading is true heading.
     /// 0 makes it magnetic heading (BROAD's truth is aligned to magnetic north).
     pub mag_declination_rad: f64,
+    /// Known dip (inclination) of the earth field at the site, rad (positive down, NED), e.g.
+    /// from a world magnetic model; with `mag_dip_sigma_rad` > 0 the measured dip becomes a
+    /// tilt measurement about the horizontal axis perpendicular to the field (independent of
+    /// the accelerometer, so it separates tilt from accelerometer bias). Unused when
+    /// `mag_dip_sigma_rad` is 0.
+    pub mag_dip_rad: f64,
+    /// Error of the known dip against the field the magnetometer sees (model error, residual
+    /// calibration), rad, one standard deviation, correlated over `mag_heading_corr_s`; 0 =
+    /// the dip is not used (the default: a lab's field is not the model's).
+    pub mag_dip_sigma_rad: f64,
     /// Heading innovation gate, in standard deviations of the expected heading error
     /// (estimate plus field error); a larger innovation is treated as a disturbance. 0 = off
     /// (the default: on BROAD it changes nothing, and a heading that has drifted beyond the
@@ -119,6 +134,7 @@ impl Default for RobustConfig {
             gyro_scale_uncertainty: 0.001,
             gyro_scale_initial: 0.003,
             gyro_scale_walk_rt_s: 1.0e-5,
+            gyro_cross_axis: 0.0,
             gyro_bias_walk_rad_s_rt_s: 2.0e-5,
             gyro_bias_initial_rad_s: 0.02,
             accel_noise_m_s2_rt_hz: 3.0e-3,
@@ -136,6 +152,8 @@ impl Default for RobustConfig {
             mag_heading_sigma_rad: 3.0_f64.to_radians(),
             mag_heading_corr_s: 30.0,
             mag_declination_rad: 0.0,
+            mag_dip_rad: 0.0,
+            mag_dip_sigma_rad: 0.0,
             mag_gate_sigmas: 0.0,
             mag_norm_tolerance: 0.1,
             mag_dip_tolerance_rad: 10.0_f64.to_radians(),
@@ -202,11 +220,17 @@ impl RobustConfig {
             gyro_bias_initial_rad_s: 0.1,
             gyro_scale_initial: 0.03,
             // Table 4.1's gyro cross-axis sensitivity (2 %): not a state (only the diagonal
-            // scale errors are), so it is process noise proportional to the rate.
+            // scale errors are), so it is process noise proportional to the rate, and bias
+            // process noise at every change of rate (`gyro_cross_axis`).
             gyro_scale_uncertainty: 0.02,
+            gyro_cross_axis: 0.02,
             gyro_bias_walk_rad_s_rt_s: 5.0e-5,
             accel_noise_m_s2_rt_hz: 0.03,
             mag_declination_rad: (-7.32f64).atan2(17.78),
+            // IGRF at Pampulha, 2013 (the simulator's field, estimator/README.md): dip
+            // −34.6°; a world magnetic model's inclination is good to ≈0.3°.
+            mag_dip_rad: (-13.30f64).atan2(17.78f64.hypot(-7.32)),
+            mag_dip_sigma_rad: 0.3_f64.to_radians(),
             accel_range_m_s2: 2.0 * 9.80665,
             accel_bias_initial_m_s2: 0.4,
             ..Self::default()
@@ -268,6 +292,31 @@ impl RobustConfig {
                 value: self.mag_gate_sigmas,
                 min: 0.0,
                 max: f64::INFINITY,
+            });
+        }
+        if !(self.mag_dip_sigma_rad.is_finite() && self.mag_dip_sigma_rad >= 0.0) {
+            return Err(RobustConfigError::OutOfRange {
+                name: "mag_dip_sigma_rad",
+                value: self.mag_dip_sigma_rad,
+                min: 0.0,
+                max: f64::INFINITY,
+            });
+        }
+        if !(self.mag_dip_rad.is_finite() && self.mag_dip_rad.abs() <= std::f64::consts::FRAC_PI_2)
+        {
+            return Err(RobustConfigError::OutOfRange {
+                name: "mag_dip_rad",
+                value: self.mag_dip_rad,
+                min: -std::f64::consts::FRAC_PI_2,
+                max: std::f64::consts::FRAC_PI_2,
+            });
+        }
+        if !(self.gyro_cross_axis.is_finite() && (0.0..1.0).contains(&self.gyro_cross_axis)) {
+            return Err(RobustConfigError::OutOfRange {
+                name: "gyro_cross_axis",
+                value: self.gyro_cross_axis,
+                min: 0.0,
+                max: 1.0,
             });
         }
         if !(self.accel_range_m_s2.is_finite() && self.accel_range_m_s2 >= 0.0) {

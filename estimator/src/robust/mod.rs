@@ -95,6 +95,8 @@ pub struct NisStats {
     pub rest_bias: NisSum,
     /// GPS velocity.
     pub gps_velocity: NisSum,
+    /// Magnetic dip against the known field (tilt).
+    pub dip: NisSum,
 }
 
 /// The robust attitude filter (see the [module docs](self)).
@@ -118,6 +120,8 @@ pub struct RobustFilter {
     gps: Option<GpsSample>,
     air: Option<AirSample>,
     last_omega_rad_s: Vector3<f64>,
+    /// The previous raw gyro sample, rad/s.
+    last_gyro_rad_s: Option<Vector3<f64>>,
     /// The previous accelerometer sample, m/s².
     last_accel_m_s2: Option<Vector3<f64>>,
     /// Low-passed per-axis variance of the accelerometer's sample-to-sample change / 2: the
@@ -205,6 +209,7 @@ impl RobustFilter {
             gps: None,
             air: None,
             last_omega_rad_s: Vector3::zeros(),
+            last_gyro_rad_s: None,
             last_accel_m_s2: None,
             accel_white_var: 0.0,
             accel_diff_var: 0.0,
@@ -409,7 +414,11 @@ impl RobustFilter {
         let w = omega_rad_s.norm();
         let q_theta =
             (c.gyro_noise_rad_s_rt_hz.powi(2) + (c.gyro_scale_uncertainty * w).powi(2)) * dt_s;
-        let q_bias = c.gyro_bias_walk_rad_s_rt_s.powi(2) * dt_s;
+        let rate_change = self
+            .last_gyro_rad_s
+            .map_or(0.0, |g0| (gyro_raw_rad_s - g0).norm_squared());
+        let q_bias =
+            c.gyro_bias_walk_rad_s_rt_s.powi(2) * dt_s + c.gyro_cross_axis.powi(2) * rate_change;
         let q_scale = c.gyro_scale_walk_rt_s.powi(2) * dt_s;
         // Velocity noise: the accelerometer's own noise, plus its measured white part
         // (vibration: per-sample variance σ² is a density² of σ²·dt), plus, while it clips,
@@ -433,6 +442,7 @@ impl RobustFilter {
         }
 
         // State.
+        self.last_gyro_rad_s = Some(*gyro_raw_rad_s);
         self.vel_m_s += f_ned.xy() * dt_s;
         self.q *= UnitQuaternion::from_scaled_axis(omega_rad_s * dt_s);
     }
@@ -448,6 +458,20 @@ impl RobustFilter {
         let col: ErrVec = self.p.column(j).into_owned();
         dx.axpy(y / s, &col, 1.0);
         // P −= c cᵀ / s (P is symmetric, so row j = column j).
+        self.p.ger(-1.0 / s, &col, &col, 1.0);
+        y * y / s
+    }
+
+    /// One scalar measurement `y = hᵀ δθ + noise` of the attitude error (earth frame), variance
+    /// `r`; `y` is corrected by the error `dx` accumulated this step. Returns the NIS.
+    fn update_attitude_row(&mut self, dx: &mut ErrVec, h: &Vector3<f64>, y: f64, r: f64) -> f64 {
+        let y = y - h.dot(&Vector3::new(dx[TH], dx[TH + 1], dx[TH + 2]));
+        let col: ErrVec = self.p.fixed_columns::<3>(TH) * h;
+        let s = h.dot(&Vector3::new(col[TH], col[TH + 1], col[TH + 2])) + r;
+        if !(s.is_finite() && s > 0.0) {
+            return 0.0;
+        }
+        dx.axpy(y / s, &col, 1.0);
         self.p.ger(-1.0 / s, &col, &col, 1.0);
         y * y / s
     }
@@ -649,6 +673,23 @@ impl RobustFilter {
             if norm > 1e-3 && horiz > 0.05 * norm {
                 let dip = m_e.z.atan2(horiz);
                 if self.mag.update(&self.mag_settings, dt_s, norm, dip) {
+                    if c.mag_dip_sigma_rad > 0.0 {
+                        // Rotating by ε about a = (−sin α, cos α, 0), α the field's horizontal
+                        // direction, lowers the dip by ε: H = −a. Gated at 3σ of what the
+                        // model expects, so a distortion that passes the detector's tolerances
+                        // cannot tilt the estimate.
+                        let (sa, ca) = (m_e.y / horiz, m_e.x / horiz);
+                        let h = Vector3::new(sa, -ca, 0.0);
+                        let y = c.mag_dip_rad - dip;
+                        let expected = (h.dot(&(self.p.fixed_view::<3, 3>(TH, TH) * h))
+                            + c.mag_dip_sigma_rad.powi(2))
+                        .sqrt();
+                        if y.abs() <= 3.0 * expected {
+                            let r = c.mag_dip_sigma_rad.powi(2) * c.mag_heading_corr_s / dt_s;
+                            let nis = self.update_attitude_row(&mut dx, &h, y, r);
+                            self.nis.dip.add(nis);
+                        }
+                    }
                     let y = crate::math::wrap_pi(c.mag_declination_rad - m_e.y.atan2(m_e.x));
                     // Innovation gate against the heading error the model expects (estimate
                     // plus field error); while gated the heading variance grows by the field
