@@ -34,6 +34,28 @@ fn scenarios() -> Vec<(&'static str, Disturbances)> {
             },
         ),
         (
+            "vibration 1 g, accel only",
+            Disturbances {
+                vibration: Some(Vibration {
+                    accel_rms_m_s2: 9.81,
+                    gyro_rms_rad_s: 0.0,
+                    window: None,
+                }),
+                ..Disturbances::default()
+            },
+        ),
+        (
+            "vibration, gyro only",
+            Disturbances {
+                vibration: Some(Vibration {
+                    accel_rms_m_s2: 0.0,
+                    gyro_rms_rad_s: 0.02,
+                    window: None,
+                }),
+                ..Disturbances::default()
+            },
+        ),
+        (
             "magnet 20-40 s",
             Disturbances {
                 magnet: Some(MagnetDisturbance {

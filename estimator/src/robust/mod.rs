@@ -122,6 +122,11 @@ pub struct RobustFilter {
     last_omega_rad_s: Vector3<f64>,
     /// The previous raw gyro sample, rad/s.
     last_gyro_rad_s: Option<Vector3<f64>>,
+    /// The previous sample-to-sample change of the raw gyro, rad/s.
+    last_gyro_diff_rad_s: Option<Vector3<f64>>,
+    /// Low-passed per-axis variance of the gyro's second difference / 6: the white
+    /// (vibration) part of its signal, (rad/s)² per sample.
+    gyro_d2_var: f64,
     /// The previous accelerometer sample, m/s².
     last_accel_m_s2: Option<Vector3<f64>>,
     /// Low-passed per-axis variance of the accelerometer's sample-to-sample change / 2: the
@@ -210,6 +215,8 @@ impl RobustFilter {
             air: None,
             last_omega_rad_s: Vector3::zeros(),
             last_gyro_rad_s: None,
+            last_gyro_diff_rad_s: None,
+            gyro_d2_var: 0.0,
             last_accel_m_s2: None,
             accel_white_var: 0.0,
             accel_diff_var: 0.0,
@@ -412,8 +419,14 @@ impl RobustFilter {
         }
         // Process noise.
         let w = omega_rad_s.norm();
+        // Gyro white noise beyond the sensor's own (vibration): per-sample variance σ² is a
+        // density² of σ²·dt. Measured from second differences, which smooth motion hardly
+        // reaches (ω̈·dt²), with a margin of 2 for the sensor's own noise.
+        let own_gyro = c.gyro_noise_rad_s_rt_hz.powi(2) / dt_s;
+        let gyro_vib = (self.gyro_d2_var - 2.0 * own_gyro).max(0.0) * dt_s;
         let q_theta =
-            (c.gyro_noise_rad_s_rt_hz.powi(2) + (c.gyro_scale_uncertainty * w).powi(2)) * dt_s;
+            (c.gyro_noise_rad_s_rt_hz.powi(2) + gyro_vib + (c.gyro_scale_uncertainty * w).powi(2))
+                * dt_s;
         let rate_change = self
             .last_gyro_rad_s
             .map_or(0.0, |g0| (gyro_raw_rad_s - g0).norm_squared());
@@ -442,6 +455,15 @@ impl RobustFilter {
         }
 
         // State.
+        if let Some(g0) = self.last_gyro_rad_s {
+            let d = gyro_raw_rad_s - g0;
+            if let Some(d0) = self.last_gyro_diff_rad_s {
+                let d2 = (d - d0).norm_squared() / 18.0;
+                let k = detectors::lowpass_gain(dt_s, c.vibration_filter_s);
+                self.gyro_d2_var += (d2 - self.gyro_d2_var) * k;
+            }
+            self.last_gyro_diff_rad_s = Some(d);
+        }
         self.last_gyro_rad_s = Some(*gyro_raw_rad_s);
         self.vel_m_s += f_ned.xy() * dt_s;
         self.q *= UnitQuaternion::from_scaled_axis(omega_rad_s * dt_s);
@@ -700,7 +722,15 @@ impl RobustFilter {
                         || (y - dx[TH + 2]).abs() <= c.mag_gate_sigmas * expected
                     {
                         let r = c.mag_heading_sigma_rad.powi(2) * c.mag_heading_corr_s / dt_s;
-                        let nis = self.update_component(&mut dx, TH + 2, y, r);
+                        let nis = if c.mag_dip_sigma_rad > 0.0 {
+                            // Known field: the horizontal direction of q·m depends on the tilt
+                            // too, dψ = δθ_z − (m_z / h²)(m_x δθ_x + m_y δθ_y).
+                            let k = -m_e.z / (horiz * horiz);
+                            let h = Vector3::new(k * m_e.x, k * m_e.y, 1.0);
+                            self.update_attitude_row(&mut dx, &h, y, r)
+                        } else {
+                            self.update_component(&mut dx, TH + 2, y, r)
+                        };
                         self.nis.heading.add(nis);
                         self.status.mag_used = true;
                     } else {
