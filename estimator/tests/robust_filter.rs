@@ -367,3 +367,46 @@ fn gps_course_gives_heading_only_in_straight_level_flight() {
     let yaw = straight_flight_yaw(0.3, 30f64.to_radians(), 60.0);
     assert!(yaw.abs() < 0.05, "banked: yaw {yaw}");
 }
+
+/// Consistent covariance on a simulated flight: with the simulator's own GPS velocity noise
+/// (Table 4.2, σ = 0.04 m/s per axis) as the filter's figure, the normalised innovations of
+/// the GPS velocity average near 1 over flights 3 and turn (climb, turns, descent; the first 10
+/// s of convergence excluded). A covariance that ignored the accelerometer's and gyro's error
+/// terms would make them far larger than 1, an over-cautious one far smaller.
+#[test]
+fn gps_velocity_innovations_are_consistent_on_simulated_flights() {
+    use estimator::flights::{self, Flight};
+    use estimator::sensors::SensorProfile;
+    let config = RobustConfig {
+        gps_velocity_sigma_m_s: 0.04,
+        ..RobustConfig::thesis_head()
+    };
+    for flight in [Flight::Three, Flight::SustainedTurn] {
+        let mut sum = 0.0;
+        let mut count = 0u64;
+        for seed in 1..=3 {
+            let data = flights::generate(flight, seed, &SensorProfile::thesis()).expect("flight");
+            let mut f = RobustFilter::new(config).expect("config");
+            let mut gps = data.gps.iter().peekable();
+            let mut air = data.air.iter().peekable();
+            for imu in &data.imu {
+                while let Some(g) = gps.next_if(|g| g.t_us <= imu.t_us) {
+                    f.update_gps(g);
+                }
+                while let Some(a) = air.next_if(|a| a.t_us <= imu.t_us) {
+                    f.update_air(a);
+                }
+                f.update_imu(imu);
+                if imu.t_us == 10_000_000 {
+                    f.clear_nis();
+                }
+            }
+            let nis = f.nis().gps_velocity;
+            sum += nis.sum;
+            count += nis.count;
+        }
+        let mean = sum / count as f64;
+        eprintln!("{flight}: mean GPS-velocity NIS {mean:.3} over {count}");
+        assert!((0.7..1.3).contains(&mean), "{flight}: mean NIS {mean}");
+    }
+}
