@@ -7,8 +7,8 @@
 
 use criterion::measurement::Measurement;
 use criterion::{Criterion, criterion_group, criterion_main};
-use estimator::filter::{AttitudeFilter, ImuSample};
-use estimator::robust::RobustFilter;
+use estimator::filter::{AttitudeFilter, GpsSample, ImuSample};
+use estimator::robust::{RobustConfig, RobustFilter};
 use nalgebra::Vector3;
 use std::hint::black_box;
 
@@ -55,12 +55,47 @@ fn steps<M: Measurement + 'static>(c: &mut Criterion<M>, suffix: &str) {
     }
 }
 
+/// The aircraft configuration (`RobustConfig::thesis_head`: known field, so dip and the
+/// tilt-coupled heading are used, 50 Hz) in a banked turn, a GPS fix every tenth step.
+fn thesis_head_steps<M: Measurement + 'static>(c: &mut Criterion<M>, suffix: &str) {
+    let mut filter = match RobustFilter::new(RobustConfig::thesis_head()) {
+        Ok(f) => f,
+        Err(e) => panic!("thesis_head config: {e}"),
+    };
+    let mut k = 0u64;
+    c.bench_function(&format!("robust_step_thesis_head_gps{suffix}"), |b| {
+        b.iter(|| {
+            k += 1;
+            let t_us = 1_000 + k * 20_000;
+            if k % 10 == 0 {
+                let course = (k as f64 * 0.0045).rem_euclid(std::f64::consts::TAU);
+                filter.update_gps(black_box(&GpsSample {
+                    t_us,
+                    speed_over_ground_m_s: 25.0,
+                    course_rad: course,
+                    alt_msl_m: 889.0,
+                }));
+            }
+            let yaw = k as f64 * 0.0045;
+            filter.update_imu(black_box(&ImuSample {
+                t_us,
+                gyro_rad_s: Vector3::new(0.0, 0.113, 0.196),
+                accel_m_s2: Vector3::new(0.3, 0.0, -11.3),
+                mag_ut: Some(Vector3::new(19.23 * yaw.cos(), -19.23 * yaw.sin(), -13.3)),
+            }));
+            black_box(filter.attitude())
+        })
+    });
+}
+
 fn wall(c: &mut Criterion) {
     steps(c, "");
+    thesis_head_steps(c, "");
 }
 
 fn cpu(c: &mut Criterion<ThreadCpuTime>) {
     steps(c, "_cpu");
+    thesis_head_steps(c, "_cpu");
 }
 
 criterion_group!(wall_time, wall);

@@ -3,7 +3,7 @@
 //! looking at where an error comes from.
 //!
 //! ```text
-//! cargo run -p estimator --release --example robust_trace -- FLIGHT [SEED [SCENARIO]]
+//! cargo run -p estimator --release --example robust_trace -- FLIGHT [SEED [SCENARIO [PROFILE.toml]]]
 //! ```
 //! FLIGHT as `estimator flights --flights` (1, 2, 3, turn, climb, circuit); SCENARIO one of
 //! `estimator::flights::SCENARIOS`. The filter is `RobustConfig::thesis_head()`
@@ -49,8 +49,15 @@ fn run() -> Result<(), String> {
         disturbances,
         ..FlightOptions::default()
     };
-    let data = flights::generate_with(flight, seed, &SensorProfile::thesis(), &options)
-        .map_err(|e| e.to_string())?;
+    let profile = match args.next() {
+        Some(path) => {
+            let text = std::fs::read_to_string(&path).map_err(|e| format!("{path}: {e}"))?;
+            SensorProfile::from_toml_str(&text, &path).map_err(|e| e.to_string())?
+        }
+        None => SensorProfile::thesis(),
+    };
+    let data =
+        flights::generate_with(flight, seed, &profile, &options).map_err(|e| e.to_string())?;
     let mut filter = RobustFilter::new(config_from_env()?).map_err(|e| e.to_string())?;
     let (stats, trace) =
         flights::evaluate_with(&data, &mut filter, &EvalOptions { settle_s: 10.0 });
@@ -78,6 +85,14 @@ fn run() -> Result<(), String> {
         stats.rms_deg,
         filter.accel_bias_m_s2()
     );
+    let nis = filter.nis();
+    for (name, n) in [
+        ("heading", nis.heading),
+        ("dip", nis.dip),
+        ("gps velocity", nis.gps_velocity),
+    ] {
+        println!("NIS {name}: {:?} over {} updates", n.mean(), n.count);
+    }
     Ok(())
 }
 

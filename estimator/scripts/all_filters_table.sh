@@ -9,7 +9,9 @@
 #   BROAD data and VQF as in broad_table.sh (/work/shared/data/broad, a .venv with vqf).
 #   BROAD: settings preset `broad`. Flights: preset `thesis` (robust gets
 #   RobustConfig::thesis_head with the site's declination); RMS error after 10 s of settling,
-#   mean ± std over the seeds.
+#   mean ± std over the seeds. The flights again with the accelerometer calibrated
+#   (estimator/profiles/thesis_calibrated.toml), and VQF on every flight
+#   (examples/flights_csv.rs writes them as CSV, scripts/vqf_flights.py scores VQF).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 root=$(pwd)
@@ -19,6 +21,13 @@ mkdir -p "$(dirname "$md")"
 
 broad=$(estimator/scripts/broad_table.sh)
 bin=$root/target/release/estimator
+cargo build --release -p estimator --example flights_csv 2>/dev/null
+csv=$root/target/flights_csv
+rm -rf "$csv"
+decl=$("$root/target/release/examples/flights_csv" "$csv" "$seeds")
+csv_cal=$root/target/flights_csv_calibrated
+rm -rf "$csv_cal"
+"$root/target/release/examples/flights_csv" "$csv_cal" "$seeds" estimator/profiles/thesis_calibrated.toml >/dev/null
 
 {
   echo "### BROAD (ten trials, settings \`broad\`, mean RMSE of the ten trials, degrees)"
@@ -26,13 +35,29 @@ bin=$root/target/release/estimator
   echo "$broad"
   echo
   echo "### Simulated flights (settings \`thesis\`, RMS error in degrees, mean ± std over $seeds seeds, first 10 s excluded)"
+  echo
+  echo "Column \`vqf\`: VQF 2.1 (9-D, its defaults; IMU and magnetometer only, no GPS or airspeed input) on the same"
+  echo "samples, its magnetic north turned to true north by the site's declination."
   for sc in clean vibration magnet gps-outage; do
     echo
     echo "Scenario \`$sc\`:"
     echo
     echo '```text'
     "$bin" flights --seeds "$seeds" --settle-s 10 --scenario "$sc" --flights 1,2,3,turn,climb 2>/dev/null |
-      sed -n '/^RMS/,$p' | sed '1d;/^$/d'
+      sed -n '/^RMS/,$p' | sed '1d;/^$/d' |
+      "$root/.venv/bin/python" estimator/scripts/vqf_flights.py "$csv" "$decl" 10 "$sc"
+    echo '```'
+  done
+  echo "### Simulated flights, accelerometer calibrated (profile \`estimator/profiles/thesis_calibrated.toml\`, otherwise as above)"
+  for sc in clean vibration magnet gps-outage; do
+    echo
+    echo "Scenario \`$sc\`:"
+    echo
+    echo '```text'
+    "$bin" flights --seeds "$seeds" --settle-s 10 --scenario "$sc" --flights 1,2,3,turn,climb \
+      --profile estimator/profiles/thesis_calibrated.toml 2>/dev/null |
+      sed -n '/^RMS/,$p' | sed '1d;/^$/d' |
+      "$root/.venv/bin/python" estimator/scripts/vqf_flights.py "$csv_cal" "$decl" 10 "$sc"
     echo '```'
   done
 } >"$md"

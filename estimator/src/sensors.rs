@@ -951,6 +951,18 @@ mod tests {
     }
 
     #[test]
+    fn calibrated_profile_differs_from_the_thesis_only_in_the_accelerometer_calibration() {
+        let text = include_str!("../profiles/thesis_calibrated.toml");
+        let p = SensorProfile::from_toml_str(text, "profiles/thesis_calibrated.toml").unwrap();
+        let mut expected = SensorProfile::thesis();
+        let identity = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+        expected.accel.scale = identity;
+        expected.accel.misalignment = identity;
+        expected.accel.bias = [0.0; 3];
+        assert_eq!(p, expected);
+    }
+
+    #[test]
     fn analogue_sensor_is_a_profile_without_adc() {
         let text = SensorProfile::thesis().to_toml_string().replace(
             "[mag.adc]\nlsb = 0.12\nmin_count = -2048\nmax_count = 2047\nzero_count = 0\n",
