@@ -5,7 +5,9 @@
 # `estimator::flights::scenario`. Writes one markdown file and prints it.
 #
 # usage: estimator/scripts/all_filters_table.sh [OUT.md] [SEEDS]
-#   OUT.md defaults to target/all_filters_table.md, SEEDS to 5.
+#   OUT.md defaults to target/all_filters_table.md, SEEDS to 5. With UPDATE_README=1 the
+#   output also replaces the block between the all_filters_table markers in
+#   estimator/README.md. About 3 minutes on this machine.
 #   BROAD data and VQF as in broad_table.sh (/work/shared/data/broad, a .venv with vqf).
 #   BROAD: settings preset `broad`. Flights: preset `thesis` (robust gets
 #   RobustConfig::thesis_head with the site's declination); RMS error after 10 s of settling,
@@ -62,3 +64,13 @@ rm -rf "$csv_cal"
   done
 } >"$md"
 cat "$md"
+if [ "${UPDATE_README:-0}" = 1 ]; then
+  python3 - estimator/README.md "$md" <<'PY'
+import sys
+readme, table = sys.argv[1], open(sys.argv[2]).read()
+text = open(readme).read()
+begin, end = '<!-- all_filters_table begin -->', '<!-- all_filters_table end -->'
+i, j = text.index(begin) + len(begin), text.index(end)
+open(readme, 'w').write(text[:i] + '\n' + table.rstrip('\n') + '\n' + text[j:])
+PY
+fi
