@@ -410,3 +410,82 @@ fn gps_velocity_innovations_are_consistent_on_simulated_flights() {
         assert!((0.7..1.3).contains(&mean), "{flight}: mean NIS {mean}");
     }
 }
+
+/// RMS error per angle (degrees) of the robust filter with `config` on `flight` (seed 1)
+/// flown with `profile`, after 10 s.
+fn flight_rms_deg(
+    flight: estimator::flights::Flight,
+    profile: &estimator::sensors::SensorProfile,
+    scenario: &str,
+    config: RobustConfig,
+) -> [f64; 3] {
+    use estimator::flights::{self, EvalOptions, FlightOptions};
+    let options = FlightOptions {
+        disturbances: flights::scenario(scenario).expect("scenario"),
+        ..FlightOptions::default()
+    };
+    let data = flights::generate_with(flight, 1, profile, &options).expect("flight");
+    let mut f = RobustFilter::new(config).expect("config");
+    flights::evaluate_with(&data, &mut f, &EvalOptions { settle_s: 10.0 })
+        .0
+        .rms_deg
+}
+
+/// Known-field mode: with the thesis's uncalibrated accelerometer bias (≈2° of pitch in
+/// straight flight, which GPS velocity cannot tell from a tilt), the magnetic dip against the
+/// site's model fixes the tilt about the axis perpendicular to the field (on flight 1, mostly
+/// pitch); without it the pitch error is the accelerometer's. A magnet that appears mid-flight
+/// must not tilt the estimate through the dip.
+#[test]
+fn known_field_dip_separates_tilt_from_accelerometer_bias() {
+    use estimator::flights::Flight;
+    use estimator::sensors::SensorProfile;
+    let profile = SensorProfile::thesis();
+    let with_dip = flight_rms_deg(Flight::One, &profile, "clean", RobustConfig::thesis_head());
+    let without = flight_rms_deg(
+        Flight::One,
+        &profile,
+        "clean",
+        RobustConfig {
+            mag_dip_sigma_rad: 0.0,
+            ..RobustConfig::thesis_head()
+        },
+    );
+    assert!(with_dip[1] < 1.2, "pitch with the dip {:?}", with_dip);
+    assert!(without[1] > 1.8, "pitch without the dip {:?}", without);
+    let magnet = flight_rms_deg(Flight::One, &profile, "magnet", RobustConfig::thesis_head());
+    assert!(
+        magnet[1] < with_dip[1] + 0.2,
+        "magnet {magnet:?} vs clean {with_dip:?}"
+    );
+}
+
+/// Gyro cross-axis terms (2 % in the thesis's gyro) act as a bias that changes at every change
+/// of rate: with their bias process noise the sustained turn's tilt stays small once the
+/// accelerometer is calibrated; without it the bias learnt in level flight is wrong in the
+/// turn and the tilt error grows to more than a degree.
+#[test]
+fn gyro_cross_axis_noise_keeps_the_tilt_in_a_sustained_turn() {
+    use estimator::flights::Flight;
+    use estimator::sensors::SensorProfile;
+    let text = include_str!("../profiles/thesis_calibrated.toml");
+    let profile = SensorProfile::from_toml_str(text, "thesis_calibrated.toml").expect("profile");
+    let on = flight_rms_deg(
+        Flight::SustainedTurn,
+        &profile,
+        "clean",
+        RobustConfig::thesis_head(),
+    );
+    let off = flight_rms_deg(
+        Flight::SustainedTurn,
+        &profile,
+        "clean",
+        RobustConfig {
+            gyro_cross_axis: 0.0,
+            mag_dip_sigma_rad: 0.0,
+            ..RobustConfig::thesis_head()
+        },
+    );
+    assert!(on.iter().all(|e| *e < 0.5), "with cross-axis noise {on:?}");
+    assert!(off[0].max(off[1]) > 1.0, "without {off:?}");
+}
