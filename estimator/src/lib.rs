@@ -16,8 +16,9 @@
 //! - [`flights`]: the thesis's three flights (and a few more), their generation into sample
 //!   streams, and the evaluation of filters on them (Tables 4.7 / 4.8).
 //! - [`plot`]: PNG figures of estimated vs true attitude and gyro bias.
-//! - [`robust`]: the robust filter (error-state Kalman filter with bias, scale and velocity,
-//!   magnetic disturbance rejection), `estimator::robust::RobustFilter`.
+//! - [`robust`]: the robust filter (error-state Kalman filter with gyro bias and scale,
+//!   accelerometer bias and velocity; magnetic disturbance rejection; for aircraft, GPS
+//!   velocity and course, airspeed, and a known earth field), `estimator::robust::RobustFilter`.
 
 pub mod csv;
 pub mod filter;

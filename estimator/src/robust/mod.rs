@@ -23,8 +23,14 @@
 //!   disturbed field can never tilt the estimate. Heading updates stop while the field's norm
 //!   or dip leave their learned reference (module `detectors`); the grown heading variance
 //!   then makes the filter re-acquire quickly when the field is clean again.
+//!   With a known earth field (`mag_dip_sigma_rad` > 0, an aircraft that knows where it
+//!   flies), the heading measurement gets its full tilt-dependent Jacobian and the field's dip
+//!   against the model's becomes a tilt measurement independent of the accelerometer, which
+//!   separates tilt from accelerometer bias.
 //! - **Gyro bias** is estimated during motion through the attitude/bias cross-covariance and,
-//!   much faster, at rest, where the gyro itself measures the bias.
+//!   much faster, at rest, where the gyro itself measures the bias. Cross-axis gyro errors
+//!   (`gyro_cross_axis`) act as a bias that moves whenever the rate changes, so rate changes
+//!   add bias process noise; measured gyro vibration adds attitude process noise.
 //!
 //! # Layout
 //! - [`RobustFilter`]: the filter ([`crate::filter::AttitudeFilter`]).
