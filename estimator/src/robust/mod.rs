@@ -433,9 +433,12 @@ impl RobustFilter {
         let q_theta =
             (c.gyro_noise_rad_s_rt_hz.powi(2) + gyro_vib + (c.gyro_scale_uncertainty * w).powi(2))
                 * dt_s;
-        let rate_change = self
-            .last_gyro_rad_s
-            .map_or(0.0, |g0| (gyro_raw_rad_s - g0).norm_squared());
+        // The cross-axis "bias" C·ω moves with the rate's manoeuvre content, not with its
+        // white part (vibration and noise only add white error C·n, already in q_theta): the
+        // white part's expected share of |Δω|² (2 · 3 axes · σ²) is taken off.
+        let rate_change = self.last_gyro_rad_s.map_or(0.0, |g0| {
+            ((gyro_raw_rad_s - g0).norm_squared() - 6.0 * self.gyro_d2_var).max(0.0)
+        });
         let q_bias =
             c.gyro_bias_walk_rad_s_rt_s.powi(2) * dt_s + c.gyro_cross_axis.powi(2) * rate_change;
         let q_scale = c.gyro_scale_walk_rt_s.powi(2) * dt_s;
@@ -712,7 +715,8 @@ impl RobustFilter {
                         let expected = (h.dot(&(self.p.fixed_view::<3, 3>(TH, TH) * h))
                             + c.mag_dip_sigma_rad.powi(2))
                         .sqrt();
-                        if y.abs() <= 3.0 * expected {
+                        let dtheta = Vector3::new(dx[TH], dx[TH + 1], dx[TH + 2]);
+                        if (y - h.dot(&dtheta)).abs() <= 3.0 * expected {
                             let r = c.mag_dip_sigma_rad.powi(2) * c.mag_heading_corr_s / dt_s;
                             let nis = self.update_attitude_row(&mut dx, &h, y, r);
                             self.nis.dip.add(nis);
