@@ -128,6 +128,8 @@ pub struct RobustFilter {
     last_omega_rad_s: Vector3<f64>,
     /// The previous raw gyro sample, rad/s.
     last_gyro_rad_s: Option<Vector3<f64>>,
+    /// Low-passed squared rate change beyond the gyro's white part, (rad/s)² per step.
+    rate_change_lp: f64,
     /// The previous sample-to-sample change of the raw gyro, rad/s.
     last_gyro_diff_rad_s: Option<Vector3<f64>>,
     /// Low-passed per-axis variance of the gyro's second difference / 6: the white
@@ -221,6 +223,7 @@ impl RobustFilter {
             air: None,
             last_omega_rad_s: Vector3::zeros(),
             last_gyro_rad_s: None,
+            rate_change_lp: 0.0,
             last_gyro_diff_rad_s: None,
             gyro_d2_var: 0.0,
             last_accel_m_s2: None,
@@ -436,9 +439,15 @@ impl RobustFilter {
         // The cross-axis "bias" C·ω moves with the rate's manoeuvre content, not with its
         // white part (vibration and noise only add white error C·n, already in q_theta): the
         // white part's expected share of |Δω|² (2 · 3 axes · σ²) is taken off.
-        let rate_change = self.last_gyro_rad_s.map_or(0.0, |g0| {
-            ((gyro_raw_rad_s - g0).norm_squared() - 6.0 * self.gyro_d2_var).max(0.0)
+        // The excess is low-passed before it is clipped at zero (unit gain, so a manoeuvre's
+        // total is kept): clipping single samples would turn the white part's scatter into a
+        // steady bias walk.
+        let excess = self.last_gyro_rad_s.map_or(0.0, |g0| {
+            (gyro_raw_rad_s - g0).norm_squared() - 6.0 * self.gyro_d2_var
         });
+        let k_rate = detectors::lowpass_gain(dt_s, 0.5 * c.vibration_filter_s);
+        self.rate_change_lp += (excess - self.rate_change_lp) * k_rate;
+        let rate_change = self.rate_change_lp.max(0.0);
         let q_bias =
             c.gyro_bias_walk_rad_s_rt_s.powi(2) * dt_s + c.gyro_cross_axis.powi(2) * rate_change;
         let q_scale = c.gyro_scale_walk_rt_s.powi(2) * dt_s;
