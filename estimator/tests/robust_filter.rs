@@ -367,3 +367,125 @@ fn gps_course_gives_heading_only_in_straight_level_flight() {
     let yaw = straight_flight_yaw(0.3, 30f64.to_radians(), 60.0);
     assert!(yaw.abs() < 0.05, "banked: yaw {yaw}");
 }
+
+/// Consistent covariance on a simulated flight: with the simulator's own GPS velocity noise
+/// (Table 4.2, σ = 0.04 m/s per axis) as the filter's figure, the normalised innovations of
+/// the GPS velocity average near 1 over flights 3 and turn (climb, turns, descent; the first 10
+/// s of convergence excluded). A covariance that ignored the accelerometer's and gyro's error
+/// terms would make them far larger than 1, an over-cautious one far smaller.
+#[test]
+fn gps_velocity_innovations_are_consistent_on_simulated_flights() {
+    use estimator::flights::{self, Flight};
+    use estimator::sensors::SensorProfile;
+    let config = RobustConfig {
+        gps_velocity_sigma_m_s: 0.04,
+        ..RobustConfig::thesis_head()
+    };
+    for flight in [Flight::Three, Flight::SustainedTurn] {
+        let mut sum = 0.0;
+        let mut count = 0u64;
+        for seed in 1..=3 {
+            let data = flights::generate(flight, seed, &SensorProfile::thesis()).expect("flight");
+            let mut f = RobustFilter::new(config).expect("config");
+            let mut gps = data.gps.iter().peekable();
+            let mut air = data.air.iter().peekable();
+            for imu in &data.imu {
+                while let Some(g) = gps.next_if(|g| g.t_us <= imu.t_us) {
+                    f.update_gps(g);
+                }
+                while let Some(a) = air.next_if(|a| a.t_us <= imu.t_us) {
+                    f.update_air(a);
+                }
+                f.update_imu(imu);
+                if imu.t_us == 10_000_000 {
+                    f.clear_nis();
+                }
+            }
+            let nis = f.nis().gps_velocity;
+            sum += nis.sum;
+            count += nis.count;
+        }
+        let mean = sum / count as f64;
+        eprintln!("{flight}: mean GPS-velocity NIS {mean:.3} over {count}");
+        assert!((0.7..1.3).contains(&mean), "{flight}: mean NIS {mean}");
+    }
+}
+
+/// RMS error per angle (degrees) of the robust filter with `config` on `flight` (seed 1)
+/// flown with `profile`, after 10 s.
+fn flight_rms_deg(
+    flight: estimator::flights::Flight,
+    profile: &estimator::sensors::SensorProfile,
+    scenario: &str,
+    config: RobustConfig,
+) -> [f64; 3] {
+    use estimator::flights::{self, EvalOptions, FlightOptions};
+    let options = FlightOptions {
+        disturbances: flights::scenario(scenario).expect("scenario"),
+        ..FlightOptions::default()
+    };
+    let data = flights::generate_with(flight, 1, profile, &options).expect("flight");
+    let mut f = RobustFilter::new(config).expect("config");
+    flights::evaluate_with(&data, &mut f, &EvalOptions { settle_s: 10.0 })
+        .0
+        .rms_deg
+}
+
+/// Known-field mode: with the thesis's uncalibrated accelerometer bias (≈2° of pitch in
+/// straight flight, which GPS velocity cannot tell from a tilt), the magnetic dip against the
+/// site's model fixes the tilt about the axis perpendicular to the field (on flight 1, mostly
+/// pitch); without it the pitch error is the accelerometer's. A magnet that appears mid-flight
+/// must not tilt the estimate through the dip.
+#[test]
+fn known_field_dip_separates_tilt_from_accelerometer_bias() {
+    use estimator::flights::Flight;
+    use estimator::sensors::SensorProfile;
+    let profile = SensorProfile::thesis();
+    let with_dip = flight_rms_deg(Flight::One, &profile, "clean", RobustConfig::thesis_head());
+    let without = flight_rms_deg(
+        Flight::One,
+        &profile,
+        "clean",
+        RobustConfig {
+            mag_dip_sigma_rad: 0.0,
+            ..RobustConfig::thesis_head()
+        },
+    );
+    assert!(with_dip[1] < 1.2, "pitch with the dip {:?}", with_dip);
+    assert!(without[1] > 1.8, "pitch without the dip {:?}", without);
+    let magnet = flight_rms_deg(Flight::One, &profile, "magnet", RobustConfig::thesis_head());
+    assert!(
+        magnet[1] < with_dip[1] + 0.2,
+        "magnet {magnet:?} vs clean {with_dip:?}"
+    );
+}
+
+/// Gyro cross-axis terms (2 % in the thesis's gyro) act as a bias that changes at every change
+/// of rate: with their bias process noise the sustained turn's tilt stays small once the
+/// accelerometer is calibrated; without it the bias learnt in level flight is wrong in the
+/// turn and the tilt error grows to more than a degree.
+#[test]
+fn gyro_cross_axis_noise_keeps_the_tilt_in_a_sustained_turn() {
+    use estimator::flights::Flight;
+    use estimator::sensors::SensorProfile;
+    let text = include_str!("../profiles/thesis_calibrated.toml");
+    let profile = SensorProfile::from_toml_str(text, "thesis_calibrated.toml").expect("profile");
+    let on = flight_rms_deg(
+        Flight::SustainedTurn,
+        &profile,
+        "clean",
+        RobustConfig::thesis_head(),
+    );
+    let off = flight_rms_deg(
+        Flight::SustainedTurn,
+        &profile,
+        "clean",
+        RobustConfig {
+            gyro_cross_axis: 0.0,
+            mag_dip_sigma_rad: 0.0,
+            ..RobustConfig::thesis_head()
+        },
+    );
+    assert!(on.iter().all(|e| *e < 0.5), "with cross-axis noise {on:?}");
+    assert!(off[0].max(off[1]) > 1.0, "without {off:?}");
+}

@@ -23,8 +23,14 @@
 //!   disturbed field can never tilt the estimate. Heading updates stop while the field's norm
 //!   or dip leave their learned reference (module `detectors`); the grown heading variance
 //!   then makes the filter re-acquire quickly when the field is clean again.
+//!   With a known earth field (`mag_dip_sigma_rad` > 0, an aircraft that knows where it
+//!   flies), the heading measurement gets its full tilt-dependent Jacobian and the field's dip
+//!   against the model's becomes a tilt measurement independent of the accelerometer, which
+//!   separates tilt from accelerometer bias.
 //! - **Gyro bias** is estimated during motion through the attitude/bias cross-covariance and,
-//!   much faster, at rest, where the gyro itself measures the bias.
+//!   much faster, at rest, where the gyro itself measures the bias. Cross-axis gyro errors
+//!   (`gyro_cross_axis`) act as a bias that moves whenever the rate changes, so rate changes
+//!   add bias process noise; measured gyro vibration adds attitude process noise.
 //!
 //! # Layout
 //! - [`RobustFilter`]: the filter ([`crate::filter::AttitudeFilter`]).
@@ -95,6 +101,8 @@ pub struct NisStats {
     pub rest_bias: NisSum,
     /// GPS velocity.
     pub gps_velocity: NisSum,
+    /// Magnetic dip against the known field (tilt).
+    pub dip: NisSum,
 }
 
 /// The robust attitude filter (see the [module docs](self)).
@@ -118,6 +126,15 @@ pub struct RobustFilter {
     gps: Option<GpsSample>,
     air: Option<AirSample>,
     last_omega_rad_s: Vector3<f64>,
+    /// The previous raw gyro sample, rad/s.
+    last_gyro_rad_s: Option<Vector3<f64>>,
+    /// Low-passed squared rate change beyond the gyro's white part, (rad/s)² per step.
+    rate_change_lp: f64,
+    /// The previous sample-to-sample change of the raw gyro, rad/s.
+    last_gyro_diff_rad_s: Option<Vector3<f64>>,
+    /// Low-passed per-axis variance of the gyro's second difference / 6: the white
+    /// (vibration) part of its signal, (rad/s)² per sample.
+    gyro_d2_var: f64,
     /// The previous accelerometer sample, m/s².
     last_accel_m_s2: Option<Vector3<f64>>,
     /// Low-passed per-axis variance of the accelerometer's sample-to-sample change / 2: the
@@ -205,6 +222,10 @@ impl RobustFilter {
             gps: None,
             air: None,
             last_omega_rad_s: Vector3::zeros(),
+            last_gyro_rad_s: None,
+            rate_change_lp: 0.0,
+            last_gyro_diff_rad_s: None,
+            gyro_d2_var: 0.0,
             last_accel_m_s2: None,
             accel_white_var: 0.0,
             accel_diff_var: 0.0,
@@ -407,9 +428,28 @@ impl RobustFilter {
         }
         // Process noise.
         let w = omega_rad_s.norm();
+        // Gyro white noise beyond the sensor's own (vibration): per-sample variance σ² is a
+        // density² of σ²·dt. Measured from second differences, which smooth motion hardly
+        // reaches (ω̈·dt²), with a margin of 2 for the sensor's own noise.
+        let own_gyro = c.gyro_noise_rad_s_rt_hz.powi(2) / dt_s;
+        let gyro_vib = (self.gyro_d2_var - 2.0 * own_gyro).max(0.0) * dt_s;
         let q_theta =
-            (c.gyro_noise_rad_s_rt_hz.powi(2) + (c.gyro_scale_uncertainty * w).powi(2)) * dt_s;
-        let q_bias = c.gyro_bias_walk_rad_s_rt_s.powi(2) * dt_s;
+            (c.gyro_noise_rad_s_rt_hz.powi(2) + gyro_vib + (c.gyro_scale_uncertainty * w).powi(2))
+                * dt_s;
+        // The cross-axis "bias" C·ω moves with the rate's manoeuvre content, not with its
+        // white part (vibration and noise only add white error C·n, already in q_theta): the
+        // white part's expected share of |Δω|² (2 · 3 axes · σ²) is taken off.
+        // The excess is low-passed before it is clipped at zero (unit gain, so a manoeuvre's
+        // total is kept): clipping single samples would turn the white part's scatter into a
+        // steady bias walk.
+        let excess = self.last_gyro_rad_s.map_or(0.0, |g0| {
+            (gyro_raw_rad_s - g0).norm_squared() - 6.0 * self.gyro_d2_var
+        });
+        let k_rate = detectors::lowpass_gain(dt_s, 0.5 * c.vibration_filter_s);
+        self.rate_change_lp += (excess - self.rate_change_lp) * k_rate;
+        let rate_change = self.rate_change_lp.max(0.0);
+        let q_bias =
+            c.gyro_bias_walk_rad_s_rt_s.powi(2) * dt_s + c.gyro_cross_axis.powi(2) * rate_change;
         let q_scale = c.gyro_scale_walk_rt_s.powi(2) * dt_s;
         // Velocity noise: the accelerometer's own noise, plus its measured white part
         // (vibration: per-sample variance σ² is a density² of σ²·dt), plus, while it clips,
@@ -433,6 +473,16 @@ impl RobustFilter {
         }
 
         // State.
+        if let Some(g0) = self.last_gyro_rad_s {
+            let d = gyro_raw_rad_s - g0;
+            if let Some(d0) = self.last_gyro_diff_rad_s {
+                let d2 = (d - d0).norm_squared() / 18.0;
+                let k = detectors::lowpass_gain(dt_s, c.vibration_filter_s);
+                self.gyro_d2_var += (d2 - self.gyro_d2_var) * k;
+            }
+            self.last_gyro_diff_rad_s = Some(d);
+        }
+        self.last_gyro_rad_s = Some(*gyro_raw_rad_s);
         self.vel_m_s += f_ned.xy() * dt_s;
         self.q *= UnitQuaternion::from_scaled_axis(omega_rad_s * dt_s);
     }
@@ -448,6 +498,20 @@ impl RobustFilter {
         let col: ErrVec = self.p.column(j).into_owned();
         dx.axpy(y / s, &col, 1.0);
         // P −= c cᵀ / s (P is symmetric, so row j = column j).
+        self.p.ger(-1.0 / s, &col, &col, 1.0);
+        y * y / s
+    }
+
+    /// One scalar measurement `y = hᵀ δθ + noise` of the attitude error (earth frame), variance
+    /// `r`; `y` is corrected by the error `dx` accumulated this step. Returns the NIS.
+    fn update_attitude_row(&mut self, dx: &mut ErrVec, h: &Vector3<f64>, y: f64, r: f64) -> f64 {
+        let y = y - h.dot(&Vector3::new(dx[TH], dx[TH + 1], dx[TH + 2]));
+        let col: ErrVec = self.p.fixed_columns::<3>(TH) * h;
+        let s = h.dot(&Vector3::new(col[TH], col[TH + 1], col[TH + 2])) + r;
+        if !(s.is_finite() && s > 0.0) {
+            return 0.0;
+        }
+        dx.axpy(y / s, &col, 1.0);
         self.p.ger(-1.0 / s, &col, &col, 1.0);
         y * y / s
     }
@@ -649,6 +713,24 @@ impl RobustFilter {
             if norm > 1e-3 && horiz > 0.05 * norm {
                 let dip = m_e.z.atan2(horiz);
                 if self.mag.update(&self.mag_settings, dt_s, norm, dip) {
+                    if c.mag_dip_sigma_rad > 0.0 {
+                        // Rotating by ε about a = (−sin α, cos α, 0), α the field's horizontal
+                        // direction, lowers the dip by ε: H = −a. Gated at 3σ of what the
+                        // model expects, so a distortion that passes the detector's tolerances
+                        // cannot tilt the estimate.
+                        let (sa, ca) = (m_e.y / horiz, m_e.x / horiz);
+                        let h = Vector3::new(sa, -ca, 0.0);
+                        let y = c.mag_dip_rad - dip;
+                        let expected = (h.dot(&(self.p.fixed_view::<3, 3>(TH, TH) * h))
+                            + c.mag_dip_sigma_rad.powi(2))
+                        .sqrt();
+                        let dtheta = Vector3::new(dx[TH], dx[TH + 1], dx[TH + 2]);
+                        if (y - h.dot(&dtheta)).abs() <= 3.0 * expected {
+                            let r = c.mag_dip_sigma_rad.powi(2) * c.mag_heading_corr_s / dt_s;
+                            let nis = self.update_attitude_row(&mut dx, &h, y, r);
+                            self.nis.dip.add(nis);
+                        }
+                    }
                     let y = crate::math::wrap_pi(c.mag_declination_rad - m_e.y.atan2(m_e.x));
                     // Innovation gate against the heading error the model expects (estimate
                     // plus field error); while gated the heading variance grows by the field
@@ -659,7 +741,15 @@ impl RobustFilter {
                         || (y - dx[TH + 2]).abs() <= c.mag_gate_sigmas * expected
                     {
                         let r = c.mag_heading_sigma_rad.powi(2) * c.mag_heading_corr_s / dt_s;
-                        let nis = self.update_component(&mut dx, TH + 2, y, r);
+                        let nis = if c.mag_dip_sigma_rad > 0.0 {
+                            // Known field: the horizontal direction of q·m depends on the tilt
+                            // too, dψ = δθ_z − (m_z / h²)(m_x δθ_x + m_y δθ_y).
+                            let k = -m_e.z / (horiz * horiz);
+                            let h = Vector3::new(k * m_e.x, k * m_e.y, 1.0);
+                            self.update_attitude_row(&mut dx, &h, y, r)
+                        } else {
+                            self.update_component(&mut dx, TH + 2, y, r)
+                        };
                         self.nis.heading.add(nis);
                         self.status.mag_used = true;
                     } else {
