@@ -223,12 +223,14 @@ def test_table_3_3_heartbeat_stalled_is_manual(scenario_gateway, switch):
 
 # --- each gate's loss --------------------------------------------------------------------------
 
-# (scenario event at 12 s, the head's own note, the gate's text, bound in s from note to fallback)
+# (scenario event at 12 s, the head's own note, the gate's words, bound in s from note to
+# fallback). A lost RC signal also reads as the switch in Manual (no pulse on its channel):
+# the text names both gates.
 GATE_LOSSES = [
-    ('dsp = "stalled"', "DSP Stalled", "MANUAL: head heartbeat lost", 0.5),
-    ('link = "down"', "head link Down", "MANUAL: head heartbeat lost", 0.5),
-    ('rc_switch = "manual"', "RC switch to Manual", "MANUAL: RC switch in MANUAL", 0.3),
-    ('rc_signal = "lost"', "RC signal Lost", "MANUAL: RC signal lost", 0.3),
+    ('dsp = "stalled"', "DSP Stalled", "head heartbeat lost", 0.5),
+    ('link = "down"', "head link Down", "head heartbeat lost", 0.5),
+    ('rc_switch = "manual"', "RC switch to Manual", "RC switch in MANUAL", 0.3),
+    ('rc_signal = "lost"', "RC signal Lost", "RC signal lost", 0.3),
 ]
 
 
@@ -238,15 +240,18 @@ def test_each_gate_loss_drops_to_manual_within_its_bound(scenario_gateway, event
     c = client(g)
     engage_auto(c)
     t_note = c.wait_text(note, 20.0)
-    t_fell = c.wait_text(why, 3.0)
+    t_fell = c.wait_text("MANUAL: ", 3.0)
+    assert any(t.startswith("MANUAL: ") and why in t for _, t in c.texts), c.texts
     assert t_fell - t_note <= bound_s, f"{why}: {t_fell - t_note:.3f} s after {note}"
     assert c.wait_mode(MANUAL) is not None
     # SYS_STATUS names the closed gate in errors_count1.
     s = c.pump(3.0, lambda m: m.get_type() == "SYS_STATUS" and m.errors_count1 != 0)
     assert s is not None
     # Auto is refused now, naming the same gate.
+    c.pump(0.5)
     assert c.set_mode(AUTO) == ML.MAV_RESULT_DENIED
-    c.wait_text("AUTO denied: " + why.removeprefix("MANUAL: "), 2.0)
+    c.pump(0.5)
+    assert any(t.startswith("AUTO denied: ") and why in t for _, t in c.texts), c.texts
 
 
 def test_losing_the_controllers_heartbeat_in_auto_falls_to_manual(scenario_gateway):
@@ -363,20 +368,18 @@ def test_timepulse_lost_and_back_switches_both_ways_with_a_100_us_step(scenario_
     steps = {"TIMER": [], "TIMEPULSE2": []}
     deadline = time.time() + 25
     while time.time() < deadline and min(len(v) for v in steps.values()) < 3:
-        msg = c.pump(1.0, lambda m: m.get_type() == "STATUSTEXT" and "Cycle timed by" in m.text)
+        msg = c.pump(1.0, lambda m: m.get_type() == "STATUSTEXT" and "Timing step to" in m.text)
         if msg is None:
             continue
-        # "Cycle timed by TIMER, period step +103 us"
+        # "Timing step to TIMER: +101 us"
         words = msg.text.split()
-        source, step = words[3].rstrip(","), words[6]
-        if step != "unknown":
-            steps[source].append(float(step))
+        steps[words[3].rstrip(":")].append(float(words[4]))
     assert c.text_time("time pulse lost, TIMER") or c.text_time("head timing: Timer")
     assert min(len(v) for v in steps.values()) >= 2, steps
-    # The TIMEOUT cycle is 100 us long, the pulse's return 100 us short (medians: one late
-    # frame on a busy machine must not decide).
-    assert 40 <= statistics.median(steps["TIMER"]) <= 250, steps
-    assert -250 <= statistics.median(steps["TIMEPULSE2"]) <= -40, steps
+    # The TIMEOUT cycle is 100 us long, the pulse's return 100 us short.
+    assert c.text_time("Cycle timed by TIMER") and c.text_time("Cycle timed by TIMEPULSE2")
+    assert 50 <= statistics.median(steps["TIMER"]) <= 200, steps
+    assert -200 <= statistics.median(steps["TIMEPULSE2"]) <= -50, steps
     # The statistics message: switches counted, mean period 20 ms, jitter and missed cycles.
     d = c.pump(3.0, lambda m: m.get_type() == "DEBUG_FLOAT_ARRAY" and m.name == "CYCLE")
     assert d is not None

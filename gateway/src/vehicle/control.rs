@@ -45,6 +45,10 @@ pub(super) struct Control {
     last_clamp_text_us: Option<u64>,
     reported_auto: Option<bool>,
     next_stats_us: u64,
+    /// When the last head frame arrived, µs.
+    last_frame_us: Option<u64>,
+    /// No head frame for longer than gate (a)'s bound: the last report is stale.
+    frames_stale: bool,
     /// Send HEARTBEAT and SYS_STATUS on the next poll (a mode or gate change).
     status_now: bool,
 }
@@ -61,6 +65,8 @@ impl Control {
             last_clamp_text_us: None,
             reported_auto: None,
             next_stats_us: 0,
+            last_frame_us: None,
+            frames_stale: true,
             status_now: false,
         }
     }
@@ -133,9 +139,15 @@ impl Vehicle {
         }
     }
 
-    /// The mode the head reports it is in (what HEARTBEAT and CURRENT_MODE say).
+    /// The mode the head reports it is in (what HEARTBEAT and CURRENT_MODE say). Without
+    /// frames for longer than gate (a)'s bound the last report is stale and the mode reads
+    /// Manual: that is where the head is by then (its DSP drops Auto without a fresh downlink,
+    /// and the gateway asks for Manual).
     pub fn reported_mode(&self) -> FlightMode {
-        if self.state.is_some_and(|s| s.selector.auto_active) {
+        if !self.control.frames_stale
+            && self.head_link_up
+            && self.state.is_some_and(|s| s.selector.auto_active)
+        {
             FlightMode::Auto
         } else {
             FlightMode::Manual
@@ -171,26 +183,43 @@ impl Vehicle {
             now_us,
         );
         c.actuators.advance(now_us);
+        c.last_frame_us = Some(now_us);
+        c.frames_stale = false;
         if !state.link.connected {
             return;
         }
-        if let Some(sw) = c.timing.on_frame(
+        let ev = c.timing.on_frame(
             state.t_us,
             state.cycle,
             state.time_source,
             state.source_switched,
-        ) {
-            let source = match sw.source {
-                links::frame::TimeSource::TimePulse => "TIMEPULSE2",
-                links::frame::TimeSource::Timer => "TIMER",
-            };
-            let step = sw
-                .step_us
-                .map_or_else(|| "unknown".to_owned(), |s| format!("{s:+.0} us"));
+        );
+        let name = |s: links::frame::TimeSource| match s {
+            links::frame::TimeSource::TimePulse => "TIMEPULSE2",
+            links::frame::TimeSource::Timer => "TIMER",
+        };
+        if let Some(m) = ev.step_measured {
+            let step_us = m.step_us.unwrap_or(f64::NAN);
+            tracing::info!(
+                source = name(m.source),
+                cycle = m.cycle,
+                step_us,
+                mean_us = c.timing.mean_us(),
+                std_us = c.timing.std_us(),
+                max_jitter_us = c.timing.max_jitter_us(),
+                missed = c.timing.missed_cycles(),
+                switches = c.timing.switches(),
+                "head cycle timing step measured"
+            );
+            self.pending_text.push((
+                MavSeverity::MAV_SEVERITY_INFO,
+                format!("Timing step to {}: {step_us:+.0} us", name(m.source)),
+            ));
+        }
+        if let Some(sw) = ev.switched {
             tracing::warn!(
-                source,
+                source = name(sw.source),
                 cycle = sw.cycle,
-                step_us = sw.step_us,
                 mean_us = c.timing.mean_us(),
                 std_us = c.timing.std_us(),
                 max_jitter_us = c.timing.max_jitter_us(),
@@ -200,7 +229,7 @@ impl Vehicle {
             );
             self.pending_text.push((
                 MavSeverity::MAV_SEVERITY_NOTICE,
-                format!("Cycle timed by {source}, period step {step}"),
+                format!("Cycle timed by {}", name(sw.source)),
             ));
             c.status_now = true;
         }
@@ -212,6 +241,12 @@ impl Vehicle {
             let t = self.control.any_heartbeat_us();
             self.control.selector.set_controller_heartbeat(t);
         }
+        let bound_us = u64::from(self.control.selector.config().head_heartbeat_cycles)
+            * crate::selector::CYCLE_US;
+        self.control.frames_stale = self
+            .control
+            .last_frame_us
+            .is_none_or(|t| now_us.saturating_sub(t) > bound_us);
         let d = self.control.selector.evaluate(now_us);
         match d.transition {
             Some(Transition::FellToManual { closed }) => {
@@ -242,7 +277,7 @@ impl Vehicle {
             }
             None => {}
         }
-        let auto = self.state.is_some_and(|s| s.selector.auto_active);
+        let auto = self.reported_mode() == FlightMode::Auto;
         if self.control.reported_auto != Some(auto) && self.state.is_some() {
             if self.control.reported_auto.is_some() {
                 out.push(Outgoing {

@@ -6,8 +6,8 @@
 //! previous frame divided by the cycles between them; a gap of more than one cycle counts the
 //! missing ones and is left out of the period statistics. Kept: count, mean, standard
 //! deviation, minimum and maximum, maximum jitter (largest |period − mean|), missed cycles, time-
-//! source switches and, at each switch, the step: the switching cycle's period minus the mean
-//! of the periods before it.
+//! source switches and, for each switch, its step ([`Switch::step_us`], measured from the
+//! frames' phases either side of it so that one late frame cannot decide it).
 //!
 //! The vehicle sends them once a second as DEBUG_FLOAT_ARRAY `CYCLE` ([`DEBUG_ARRAY_NAME`],
 //! layout in [`CycleStats::to_array`]) and logs them at every switch.
@@ -62,9 +62,35 @@ pub struct Switch {
     pub source: TimeSource,
     /// The head's cycle counter at the switch.
     pub cycle: u32,
-    /// The switching cycle's period minus the mean period before it, µs (`None` if the
-    /// switching frame followed a gap).
+    /// The step in the cycle's timing at the switch, µs (`None` until measured): the median
+    /// phase of the frames after the switch minus the median phase of those before it, the
+    /// phase being each frame's arrival time minus its cycle number × 20 ms. One late frame
+    /// cannot move it, and it equals the one-cycle period step (the periods either side are
+    /// the same 20.0 ms).
     pub step_us: Option<f64>,
+}
+
+/// What one frame told [`CycleStats::on_frame`].
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct FrameEvents {
+    /// This frame is a time-source switch (its step is measured over the next frames).
+    pub switched: Option<Switch>,
+    /// A switch's step has been measured with this frame.
+    pub step_measured: Option<Switch>,
+}
+
+/// Frames either side of a switch whose phases measure its step.
+pub const STEP_WINDOW: usize = 25;
+/// Fewest frames on either side for a step to be reported.
+const STEP_MIN: usize = 5;
+/// The nominal cycle, µs.
+const NOMINAL_US: u64 = 20_000;
+
+#[derive(Debug, Clone)]
+struct PendingStep {
+    switch: Switch,
+    before_median_us: f64,
+    after_us: Vec<f64>,
 }
 
 /// The cycle-period statistics.
@@ -73,14 +99,17 @@ pub struct CycleStats {
     last: Option<(u64, u32)>,
     all: Running,
     by_source: [Running; 2],
-    /// Recent periods (exponential mean over ≈ 25 cycles) for the switch step.
-    recent_mean_us: Option<f64>,
     max_jitter_us: f64,
     missed: u64,
     switches: u64,
     source: TimeSource,
     last_switch: Option<Switch>,
     last_period_us: Option<f64>,
+    /// Phase origin: (arrival µs, cycle).
+    base: Option<(u64, u32)>,
+    /// Phases of the latest steady frames, µs.
+    before_us: std::collections::VecDeque<f64>,
+    pending: Option<PendingStep>,
 }
 
 fn source_index(s: TimeSource) -> usize {
@@ -90,52 +119,107 @@ fn source_index(s: TimeSource) -> usize {
     }
 }
 
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n == 0 {
+        0.0
+    } else if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        (v[n / 2 - 1] + v[n / 2]) / 2.0
+    }
+}
+
 impl CycleStats {
     /// No frames yet.
     pub fn new() -> Self {
         Self::default()
     }
 
+    fn phase_us(&mut self, t_us: u64, cycle: u32) -> f64 {
+        let (t0, c0) = *self.base.get_or_insert((t_us, cycle));
+        let dc = u64::from(cycle.wrapping_sub(c0));
+        t_us as f64 - t0 as f64 - (dc * NOMINAL_US) as f64
+    }
+
+    fn finish_pending(&mut self) -> Option<Switch> {
+        let mut p = self.pending.take()?;
+        if p.after_us.len() < STEP_MIN {
+            return None;
+        }
+        let after = median(&mut p.after_us);
+        let s = Switch {
+            step_us: Some(after - p.before_median_us),
+            ..p.switch
+        };
+        self.last_switch = Some(s);
+        Some(s)
+    }
+
     /// A frame arrived at `t_us` (gateway clock) with the head's `cycle` counter, timed by
-    /// `source`; `switched` is the frame's own "source switched at this cycle" flag. Returns
-    /// the switch when this frame is one.
+    /// `source`; `switched` is the frame's own "source switched at this cycle" flag.
     pub fn on_frame(
         &mut self,
         t_us: u64,
         cycle: u32,
         source: TimeSource,
         switched: bool,
-    ) -> Option<Switch> {
+    ) -> FrameEvents {
+        let mut events = FrameEvents::default();
         let mut period = None;
         if let Some((t0, c0)) = self.last {
             let dc = cycle.wrapping_sub(c0);
             if dc == 0 || dc > 1_000_000 || t_us < t0 {
-                // A repeated or restarted counter: start afresh from here.
+                // A repeated or restarted counter: phases start afresh from here.
+                self.base = None;
+                self.before_us.clear();
+                self.pending = None;
+            } else if dc > 1 {
+                self.missed += u64::from(dc - 1);
             } else {
-                if dc > 1 {
-                    self.missed += u64::from(dc - 1);
-                } else {
-                    period = Some((t_us - t0) as f64);
-                }
+                period = Some((t_us - t0) as f64);
             }
         }
         self.last = Some((t_us, cycle));
+        let phase = self.phase_us(t_us, cycle);
         let changed = self.all.n > 0 && source != self.source;
         let is_switch = switched || changed;
-        let mut event = None;
-        if is_switch && (self.all.n > 0 || switched) {
+        if is_switch {
             self.switches += 1;
-            let step_us = match (period, self.recent_mean_us) {
-                (Some(p), Some(m)) => Some(p - m),
-                _ => None,
-            };
+            // A switch inside the previous one's window ends that measurement early.
+            if let Some(s) = self.finish_pending() {
+                events.step_measured = Some(s);
+            }
             let s = Switch {
                 source,
                 cycle,
-                step_us,
+                step_us: None,
             };
+            if self.before_us.len() >= STEP_MIN {
+                let mut before: Vec<f64> = self.before_us.iter().copied().collect();
+                let mut after_us = Vec::with_capacity(STEP_WINDOW);
+                after_us.push(phase);
+                self.pending = Some(PendingStep {
+                    switch: s,
+                    before_median_us: median(&mut before),
+                    after_us,
+                });
+            }
+            self.before_us.clear();
             self.last_switch = Some(s);
-            event = Some(s);
+            events.switched = Some(s);
+        } else if let Some(p) = &mut self.pending {
+            p.after_us.push(phase);
+            if p.after_us.len() >= STEP_WINDOW {
+                events.step_measured = self.finish_pending();
+            }
+        }
+        if !is_switch {
+            if self.before_us.len() == STEP_WINDOW {
+                self.before_us.pop_front();
+            }
+            self.before_us.push_back(phase);
         }
         self.source = source;
         if let Some(p) = period {
@@ -144,14 +228,9 @@ impl CycleStats {
                 self.by_source[source_index(source)].push(p);
             }
             self.max_jitter_us = self.max_jitter_us.max((p - self.all.mean).abs());
-            self.recent_mean_us = Some(match self.recent_mean_us {
-                Some(m) if !is_switch => m + (p - m) / 25.0,
-                Some(m) => m,
-                None => p,
-            });
             self.last_period_us = Some(p);
         }
-        event
+        events
     }
 
     /// Periods counted.
@@ -234,45 +313,91 @@ impl CycleStats {
 mod tests {
     use super::*;
 
+    struct Feed {
+        t: u64,
+        cycle: u32,
+    }
+
+    impl Feed {
+        fn frame(&mut self, s: &mut CycleStats, dt: u64, src: TimeSource, sw: bool) -> FrameEvents {
+            self.t += dt;
+            self.cycle += 1;
+            s.on_frame(self.t, self.cycle, src, sw)
+        }
+    }
+
     #[test]
     fn steady_pulse_then_timer_and_back() {
         let mut s = CycleStats::new();
-        let mut t = 0u64;
-        let mut cycle = 0u32;
-        let mut frame = |s: &mut CycleStats, dt: u64, src, sw| {
-            t += dt;
-            cycle += 1;
-            s.on_frame(t, cycle, src, sw)
-        };
-        assert!(frame(&mut s, 0, TimeSource::TimePulse, false).is_none());
-        for _ in 0..100 {
-            assert!(frame(&mut s, 20_000, TimeSource::TimePulse, false).is_none());
+        let mut f = Feed { t: 0, cycle: 0 };
+        assert_eq!(
+            f.frame(&mut s, 0, TimeSource::TimePulse, false),
+            FrameEvents::default()
+        );
+        for i in 0..100 {
+            // One frame 3 ms late (a busy gateway) must not move the step.
+            let late = if i == 95 { 3_000 } else { 0 };
+            let e = f.frame(&mut s, 20_000 + late, TimeSource::TimePulse, false);
+            assert_eq!(e, FrameEvents::default());
+            if late > 0 {
+                f.t -= late;
+            }
         }
-        assert_eq!(s.mean_us(), 20_000.0);
-        assert_eq!(s.std_us(), 0.0);
         // Pulse lost: the TIMEOUT cycle is 20.1 ms, then the TIMER's 20.0 ms.
-        let sw = frame(&mut s, 20_100, TimeSource::Timer, true).unwrap();
-        assert_eq!(sw.source, TimeSource::Timer);
-        assert!((sw.step_us.unwrap() - 100.0).abs() < 1e-6);
+        let e = f.frame(&mut s, 20_100, TimeSource::Timer, true);
+        let sw = e.switched.unwrap();
+        assert_eq!((sw.source, sw.step_us), (TimeSource::Timer, None));
+        let mut measured = None;
         for _ in 0..50 {
-            assert!(frame(&mut s, 20_000, TimeSource::Timer, false).is_none());
+            let e = f.frame(&mut s, 20_000, TimeSource::Timer, false);
+            assert!(e.switched.is_none());
+            measured = measured.or(e.step_measured);
         }
+        let m = measured.expect("step measured");
+        assert!((m.step_us.unwrap() - 100.0).abs() < 1e-6, "{m:?}");
         // Pulse back: its edge comes 19.9 ms after the last TIMER cycle.
-        let sw = frame(&mut s, 19_900, TimeSource::TimePulse, true).unwrap();
-        assert_eq!(sw.source, TimeSource::TimePulse);
-        assert!((sw.step_us.unwrap() + 100.0).abs() < 1e-6);
+        let e = f.frame(&mut s, 19_900, TimeSource::TimePulse, true);
+        assert_eq!(e.switched.unwrap().source, TimeSource::TimePulse);
+        let mut measured = None;
+        for _ in 0..30 {
+            measured = measured.or(f
+                .frame(&mut s, 20_000, TimeSource::TimePulse, false)
+                .step_measured);
+        }
+        assert!((measured.unwrap().step_us.unwrap() + 100.0).abs() < 1e-6);
         assert_eq!(s.switches(), 2);
-        assert!((s.max_jitter_us() - 100.0).abs() < 1.0);
+        assert!(s.max_jitter_us() >= 100.0);
         assert!(s.std_us() > 0.0);
         assert_eq!(s.missed_cycles(), 0);
-        assert_eq!(
-            s.mean_by_source_us(TimeSource::Timer).map(f64::round),
-            Some(20_000.0)
-        );
+        assert_eq!(s.mean_by_source_us(TimeSource::Timer), Some(20_000.0));
         let a = s.to_array();
         assert_eq!(a[6], 2.0);
         assert_eq!(a[8], 0.0);
         assert!((a[7] + 100.0).abs() < 0.01);
+    }
+
+    #[test]
+    fn switches_close_together_still_measure_or_say_nothing() {
+        let mut s = CycleStats::new();
+        let mut f = Feed { t: 0, cycle: 0 };
+        for _ in 0..30 {
+            f.frame(&mut s, 20_000, TimeSource::TimePulse, false);
+        }
+        f.frame(&mut s, 20_100, TimeSource::Timer, true);
+        for _ in 0..6 {
+            f.frame(&mut s, 20_000, TimeSource::Timer, false);
+        }
+        // Back after 7 frames: the first step is measured on what there is.
+        let e = f.frame(&mut s, 19_900, TimeSource::TimePulse, true);
+        assert!((e.step_measured.unwrap().step_us.unwrap() - 100.0).abs() < 1e-6);
+        // The second has only 7 frames before it: measured too.
+        let mut m = None;
+        for _ in 0..30 {
+            m = m.or(f
+                .frame(&mut s, 20_000, TimeSource::TimePulse, false)
+                .step_measured);
+        }
+        assert!((m.unwrap().step_us.unwrap() + 100.0).abs() < 1e-6);
     }
 
     #[test]
