@@ -374,10 +374,9 @@ def test_timepulse_lost_and_back_switches_both_ways_with_a_100_us_step(scenario_
         # "Timing step to TIMER: +101 us"
         words = msg.text.split()
         steps[words[3].rstrip(":")].append(float(words[4]))
-    assert c.text_time("time pulse lost, TIMER") or c.text_time("head timing: Timer")
+    assert c.text_time("head timing: Timer") and c.text_time("head timing: TimePulse")
     assert min(len(v) for v in steps.values()) >= 2, steps
     # The TIMEOUT cycle is 100 us long, the pulse's return 100 us short.
-    assert c.text_time("Cycle timed by TIMER") and c.text_time("Cycle timed by TIMEPULSE2")
     assert 50 <= statistics.median(steps["TIMER"]) <= 200, steps
     assert -200 <= statistics.median(steps["TIMEPULSE2"]) <= -50, steps
     # The statistics message: switches counted, mean period 20 ms, jitter and missed cycles.
@@ -442,8 +441,8 @@ def check_all_keys(c):
     assert r is not None, c.last.get("RC_CHANNELS")
     c.wait_text("RC signal Ok", 3.0)
     c.wait_text("TIMEPULSE2 Lost", 3.0)
-    c.wait_text("Cycle timed by TIMER", 2.0)
-    c.wait_text("Cycle timed by TIMEPULSE2", 3.0)
+    c.wait_text("head timing: Timer", 2.0)
+    c.wait_text("head timing: TimePulse", 3.0)
     c.wait_text("GPS Lost", 3.0)
     gps = c.pump(3.0, lambda m: m.get_type() == "GPS_RAW_INT" and m.fix_type < 3)
     assert gps is not None, c.last.get("GPS_RAW_INT")
@@ -485,11 +484,25 @@ def test_scenario_keys_in_sensorhead_sim(binaries, tmp_path):
     try:
         c = client(g)
         # The sim's notes stay in its own log; the gateway shows their effects.
-        c.pump(15.5)
+        seen = set()
+
+        def effect(m):
+            t = m.get_type()
+            if t == "SYS_STATUS" and not m.errors_count1 & 0b10:
+                seen.add("switch auto")  # rc_switch = "auto": gate (b) opens
+            if t == "SYS_STATUS" and m.errors_count1 & 0b1:
+                seen.add("heartbeat gate closed")  # dsp = "stalled" (and link = "down")
+            if t == "RC_CHANNELS" and m.rssi == 0:
+                seen.add("rc lost")
+            if t == "GPS_RAW_INT" and m.fix_type < 3:
+                seen.add("gps lost")
+            return False
+
+        c.pump(16.5, effect)
         texts = [t for _, t in c.texts]
-        assert any("Cycle timed by TIMER" in t for t in texts), texts
-        assert any("Cycle timed by TIMEPULSE2" in t for t in texts), texts
-        assert any("Head link lost" in t for t in texts), texts
+        assert seen == {"switch auto", "heartbeat gate closed", "rc lost", "gps lost"}, seen
+        for words in ["head timing: Timer", "head timing: TimePulse", "Head link lost", "Head link up"]:
+            assert any(words in t for t in texts), (words, texts)
         log = (tmp_path / "sim.log").read_text()
         for note in ["RC switch to Auto", "RC signal Lost", "TIMEPULSE2 Lost", "GPS Lost", "DSP Stalled", "head link Down", "head link Up"]:
             assert note in log, f"{note!r} not in the sim's log:\n{log}"

@@ -164,6 +164,16 @@ pub async fn run(
         }
     }
     tracing::info!("shutting down");
+    let c = vehicle.cycle_stats();
+    tracing::info!(
+        periods = c.count(),
+        mean_us = c.mean_us(),
+        std_us = c.std_us(),
+        max_jitter_us = c.max_jitter_us(),
+        missed_cycles = c.missed_cycles(),
+        switches = c.switches(),
+        "head cycle period as received"
+    );
     log_stats(&router);
     // Endpoint tasks blocked on a full event channel see it closed and end.
     drop(router_events);

@@ -227,10 +227,8 @@ impl Vehicle {
                 switches = c.timing.switches(),
                 "head cycle timing switched"
             );
-            self.pending_text.push((
-                MavSeverity::MAV_SEVERITY_NOTICE,
-                format!("Cycle timed by {}", name(sw.source)),
-            ));
+            // The head link's own event says so in words ("head timing: Timer"); clients see
+            // the switch in SYS_STATUS at once.
             c.status_now = true;
         }
     }
