@@ -390,6 +390,35 @@ mod tests {
     }
 
     #[test]
+    fn selector_and_mode_numbering_keys_are_checked() {
+        let c = Config::parse(
+            "[vehicle]\nmode_numbering = \"px4\"\n[selector]\nrc_switch_channel = 4\n",
+            Path::new("t.toml"),
+        )
+        .unwrap();
+        assert_eq!(
+            c.vehicle.mode_numbering,
+            crate::vehicle::modes::ModeNumbering::Px4
+        );
+        assert_eq!(c.selector.rc_switch_channel, 4);
+        let e = Config::parse("[selector]\nrc_switch_chanel = 4\n", Path::new("t.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("selector.rc_switch_chanel"), "{e}");
+        let e = Config::parse(
+            "[selector]\ncontroller_timeout_ms = 1\n",
+            Path::new("t.toml"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("selector.controller_timeout_ms"), "{e}");
+        let e = Config::parse("[vehicle]\nmode_numbering = \"apm\"\n", Path::new("t.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("vehicle.mode_numbering"), "{e}");
+    }
+
+    #[test]
     fn sim_toml_is_the_built_in_default() {
         let loaded = Config::load(&shipped("sim.toml")).unwrap();
         assert_eq!(format!("{loaded:?}"), format!("{:?}", Config::default()));

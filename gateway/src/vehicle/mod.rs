@@ -707,7 +707,7 @@ impl Vehicle {
     /// The HEARTBEAT as of now.
     pub fn heartbeat(&self) -> MavMessage {
         use dialect::MavModeFlag as F;
-        let auto = self.state.is_some_and(|s| s.selector.auto_active);
+        let auto = self.reported_mode() == modes::FlightMode::Auto;
         let mut base_mode = F::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
         base_mode |= if auto {
             F::MAV_MODE_FLAG_AUTO_ENABLED | F::MAV_MODE_FLAG_STABILIZE_ENABLED
