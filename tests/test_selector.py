@@ -514,3 +514,51 @@ def test_scenario_keys_in_sensorhead_sim(binaries, tmp_path):
             sim.kill()
         sim_log.close()
         g.stop()
+
+
+# --- mode numbering ----------------------------------------------------------------------------
+
+
+def test_px4_numbering_and_the_standard_modes(scenario_gateway):
+    """`[vehicle] mode_numbering = "px4"`: MAVSDK's requests and reports, QGroundControl's
+    AVAILABLE_MODES sequence (REQUEST_MESSAGE param2 = 0, then mode_index 1..number_modes)."""
+    px4_manual, px4_auto_mission = 1 << 16, (4 << 16) | (4 << 24)
+    g = scenario_gateway('rc_switch = "auto"\n', extra_toml='[vehicle]\nmode_numbering = "px4"\n')
+    c = client(g)
+    c.wait_healthy()
+    assert c.wait_mode(px4_manual) is not None
+    # QGroundControl's request: ACK, then every mode.
+    c.m.mav.command_long_send(1, 1, ML.MAV_CMD_REQUEST_MESSAGE, 0, 435, 0, 0, 0, 0, 0, 0)
+    modes = []
+    while True:
+        m = c.pump(2.0, lambda m: m.get_type() == "AVAILABLE_MODES")
+        assert m is not None, modes
+        modes.append((m.mode_index, m.number_modes, m.custom_mode, m.mode_name, m.standard_mode))
+        if m.mode_index >= m.number_modes:
+            break
+    assert modes == [
+        (1, 2, px4_manual, "MANUAL", ML.MAV_STANDARD_MODE_NON_STANDARD),
+        (2, 2, px4_auto_mission, "AUTO", ML.MAV_STANDARD_MODE_MISSION),
+    ]
+    # MAVSDK's start_mission: DO_SET_MODE(p1 = 129, p2 = AUTO 4, p3 = MISSION 4).
+    c.command = control_target(c.m, 0.0)
+    c.pump(0.3)
+    assert c.command_long(ML.MAV_CMD_DO_SET_MODE, 129, 4, 4) == ML.MAV_RESULT_ACCEPTED
+    assert c.wait_mode(px4_auto_mission) is not None
+    # CURRENT_MODE went out with the change (just before that HEARTBEAT), and on request.
+    cm = c.last.get("CURRENT_MODE")
+    assert cm is not None and cm.custom_mode == px4_auto_mission, cm
+    c.m.mav.command_long_send(1, 1, ML.MAV_CMD_REQUEST_MESSAGE, 0, 436, 0, 0, 0, 0, 0, 0)
+    cm = c.pump(2.0, lambda m: m.get_type() == "CURRENT_MODE")
+    assert cm is not None and cm.custom_mode == px4_auto_mission
+    assert cm.intended_custom_mode == px4_auto_mission
+    assert cm.standard_mode == ML.MAV_STANDARD_MODE_MISSION
+    # MAVSDK's hold (AUTO.LOITER) is not this vehicle's Auto; Manual (PX4 main 1) always is.
+    assert c.command_long(ML.MAV_CMD_DO_SET_MODE, 129, 4, 3) == ML.MAV_RESULT_DENIED
+    assert c.command_long(ML.MAV_CMD_DO_SET_MODE, 129, 1, 0) == ML.MAV_RESULT_ACCEPTED
+    assert c.wait_mode(px4_manual) is not None
+    # DO_SET_STANDARD_MODE MISSION: Auto again; ArduPlane numbers are still understood.
+    assert c.command_long(ML.MAV_CMD_DO_SET_STANDARD_MODE, ML.MAV_STANDARD_MODE_MISSION) == ML.MAV_RESULT_ACCEPTED
+    assert c.wait_mode(px4_auto_mission) is not None
+    assert c.set_mode(MANUAL) == ML.MAV_RESULT_ACCEPTED
+    assert c.wait_mode(px4_manual) is not None
