@@ -100,9 +100,11 @@ const ACT_TRIM: [&str; 8] = [
     "ACT8_TRIM",
 ];
 
-/// Selector: downlink heartbeat cycles the head may miss before it falls back to Manual.
+/// Selector gate (a): head cycles the DSP heartbeat counter may stand still before the gateway
+/// falls back to Manual (overrides `[selector] head_heartbeat_cycles` when set).
 pub const SEL_HB_CYCLES: &str = "SEL_HB_CYCLES";
-/// Selector: seconds without a GCS heartbeat before Auto is refused.
+/// Selector gate (c): seconds without the controlling client's heartbeat before Auto is
+/// dropped or refused (overrides `[selector] controller_timeout_ms` when set).
 pub const SEL_GCS_TMO_S: &str = "SEL_GCS_TMO_S";
 /// The output channel (1–8) that drives the throttle, for VFR_HUD.throttle.
 pub const THR_CHAN: &str = "THR_CHAN";
@@ -151,7 +153,8 @@ pub fn table(rates: &StreamRates) -> Vec<Param> {
         ));
     }
     t.push(p(SEL_HB_CYCLES, 5.0, 1.0, 250.0));
-    t.push(p(SEL_GCS_TMO_S, 5.0, 0.5, 60.0));
+    // The defaults are `[selector]`'s (5 cycles, 3 s).
+    t.push(p(SEL_GCS_TMO_S, 3.0, 0.5, 60.0));
     for i in 0..8 {
         t.push(p(ACT_MIN[i], 1000.0, 800.0, 2200.0));
         t.push(p(ACT_MAX[i], 2000.0, 800.0, 2200.0));
