@@ -231,6 +231,7 @@ GATE_LOSSES = [
     ('link = "down"', "head link Down", "head heartbeat lost", 0.5),
     ('rc_switch = "manual"', "RC switch to Manual", "RC switch in MANUAL", 0.3),
     ('rc_signal = "lost"', "RC signal Lost", "RC signal lost", 0.3),
+    ('gyro = "lost"', "gyro Lost", "attitude unhealthy", 0.3),
 ]
 
 

@@ -160,3 +160,21 @@ fn timepulse_lost_and_back_steps_the_period_by_100_us() {
     assert_eq!(periods[45], 20_000);
     assert_eq!(switched.iter().filter(|s| **s).count(), 2);
 }
+
+#[test]
+fn a_gyro_that_stops_answering_leaves_no_gyro_scale() {
+    let scenario = Scenario::from_toml(
+        "utc_start_unix_s = 1700000000\n[[event]]\nat_s = 0.1\ngyro = \"lost\"\n[[event]]\nat_s = 0.3\ngyro = \"ok\"\n",
+        "t",
+    )
+    .unwrap();
+    let mut h = SimHead::new(&scenario).unwrap();
+    let u = run(&mut h, 3, None);
+    assert!(u.imu.gyro_rad_s().is_some());
+    let u = run(&mut h, 7, None);
+    assert!(u.imu.gyro_rad_s().is_none());
+    assert!(!u.health.sensor_ok.has(links::frame::SensorBits::GYRO));
+    let u = run(&mut h, 15, None);
+    assert!(u.imu.gyro_rad_s().is_some());
+    assert!(u.health.sensor_ok.has(links::frame::SensorBits::GYRO));
+}

@@ -39,6 +39,9 @@
 //! at_s = 16.0
 //! link = "down"           # or "up"
 //! [[event]]
+//! at_s = 17.0
+//! gyro = "lost"           # or "ok": the gyro stops answering (attitude unhealthy)
+//! [[event]]
 //! at_s = 18.0
 //! corrupt_bytes = 40      # garbage before this cycle's frame, and the frame damaged (bad CRC)
 //! ```
@@ -135,6 +138,9 @@ pub struct Event {
     pub gps: Option<Presence>,
     /// The head link.
     pub link: Option<LinkState>,
+    /// The gyro (ITG-3200) stops answering on I2C, or answers again: without it the
+    /// attitude estimate is unhealthy (the selector's gate (d)).
+    pub gyro: Option<Presence>,
     /// Garbage bytes to write before this cycle's frame, which is itself damaged (one
     /// payload byte flipped, so its CRC fails).
     pub corrupt_bytes: Option<u32>,
@@ -150,6 +156,7 @@ impl Event {
             || self.dsp.is_some()
             || self.gps.is_some()
             || self.link.is_some()
+            || self.gyro.is_some()
             || self.corrupt_bytes.is_some()
             || self.flight.is_some()
     }
@@ -335,7 +342,7 @@ impl Scenario {
             }
             if !e.has_action() {
                 return Err(ScenarioError::Invalid(format!(
-                    "event {} at {} s changes nothing: give rc_switch, rc_signal, timepulse, dsp, gps, link, corrupt_bytes or flight",
+                    "event {} at {} s changes nothing: give rc_switch, rc_signal, timepulse, dsp, gps, link, gyro, corrupt_bytes or flight",
                     i + 1,
                     e.at_s
                 )));
@@ -432,6 +439,8 @@ mod tests {
         assert_eq!(s.events.len(), 2);
         assert_eq!(s.events[0].rc_switch, Some(SwitchPosition::Auto));
         assert_eq!(s.events[1].timepulse, Some(Presence::Lost));
+        let s = Scenario::from_toml("[[event]]\nat_s = 1.0\ngyro = \"lost\"\n", "t").unwrap();
+        assert_eq!(s.events[0].gyro, Some(Presence::Lost));
     }
 
     #[test]

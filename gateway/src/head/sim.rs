@@ -144,6 +144,7 @@ pub struct SimHead {
     /// The heartbeat pin as the selector hardware sees it (main routine alive and Auto wanted).
     pin_alive: bool,
     gps_present: bool,
+    gyro_present: bool,
     link_up: bool,
     // DSP state.
     cycle: u32,
@@ -225,6 +226,7 @@ impl SimHead {
             dsp_alive: true,
             pin_alive: false,
             gps_present: true,
+            gyro_present: true,
             link_up: true,
             cycle: 0,
             heartbeat: 0,
@@ -360,6 +362,10 @@ impl SimHead {
             if let Some(p) = e.gps {
                 self.gps_present = p == Presence::Ok;
                 notes.push(format!("GPS {p:?}"));
+            }
+            if let Some(p) = e.gyro {
+                self.gyro_present = p == Presence::Ok;
+                notes.push(format!("gyro {p:?}"));
             }
             if let Some(l) = e.link {
                 self.link_up = l == LinkState::Up;
@@ -562,6 +568,9 @@ impl SimHead {
         });
         let g_lsb = r.gyro_rad_s_per_lsb().unwrap_or(1.0);
         let gyro_counts = tick.gyro.value.map(|v| {
+            if !self.gyro_present {
+                return 0;
+            }
             let c = (v / g_lsb).round();
             if c.is_finite() {
                 c.clamp(-32768.0, 32767.0) as i16
@@ -585,11 +594,17 @@ impl SimHead {
         if mag_counts.contains(&MAG_OVERFLOW_COUNTS) {
             mag_counts = [MAG_OVERFLOW_COUNTS; 3];
         }
+        let mut ranges = r;
+        if !self.gyro_present {
+            // The DSP reads FS_SEL back from the part; a part that does not answer reads 0,
+            // which no valid configuration has (the gateway then has no gyro scale).
+            ranges.gyro_fs_sel = 0;
+        }
         ImuCounts {
             accel_counts: [accel_counts[0], accel_counts[1], accel_counts[2]],
             gyro_counts: [gyro_counts[0], gyro_counts[1], gyro_counts[2]],
             mag_counts,
-            ranges: r,
+            ranges,
         }
     }
 
@@ -715,6 +730,9 @@ impl SimHead {
         }
         if !self.rc_present {
             ok &= !SensorBits::RC;
+        }
+        if !self.gyro_present {
+            ok &= !SensorBits::GYRO;
         }
         let stale = if gps.new_this_cycle || !gps.gga_valid {
             0
