@@ -204,8 +204,9 @@ pub enum VehicleEvent {
     },
 }
 
-/// What the vehicle asks the head for (mode, actuator overrides, a command): the selector
-/// of the next issue fills it; for now it is always Manual with no actuators.
+/// What the vehicle asks the head for (mode, actuator outputs, a command), as
+/// [`Vehicle::head_request`] builds it from the selector and the actuator commands: outputs 1–4
+/// only while Auto is requested.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
 pub struct VehicleRequest {
     /// Requested selector mode.
