@@ -526,3 +526,25 @@ fn garbage_mode_and_actuator_input_never_panics() {
         assert!((800..=2200).contains(&us), "{us}");
     }
 }
+
+#[test]
+fn a_link_lost_update_is_not_a_frame() {
+    let (mut v, mut w) = in_auto();
+    // The link task re-sends the last state with `connected = false` when the link is lost:
+    // that must not keep gate (a) open.
+    w.frames = false;
+    let mut s = w.state(&v);
+    s.link.connected = false;
+    let t0 = w.t_us;
+    while w.t_us < t0 + 300_000 {
+        let _ = w.command(&mut v, MavCmd::MAV_CMD_DO_SET_SERVO, servo(2.0, 1700.0));
+        v.update_state_at(&s, w.t_us);
+        w.run(&mut v, 20);
+    }
+    assert_eq!(v.head_request().mode, RequestedMode::Manual);
+    assert_eq!(
+        v.reported_mode(),
+        gateway::vehicle::modes::FlightMode::Manual
+    );
+    assert!(w.texts().iter().any(|t| t.contains("head heartbeat lost")));
+}

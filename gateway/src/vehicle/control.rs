@@ -171,6 +171,11 @@ impl Vehicle {
 
     pub(super) fn control_on_state(&mut self, state: &VehicleState, now_us: u64) {
         let c = &mut self.control;
+        c.actuators.advance(now_us);
+        if !state.link.connected {
+            // Not a frame: the link task saying the link is lost (the last frame's data again).
+            return;
+        }
         c.selector.on_head_frame(
             &HeadObservation {
                 heartbeat: state.head_heartbeat,
@@ -182,12 +187,8 @@ impl Vehicle {
             },
             now_us,
         );
-        c.actuators.advance(now_us);
         c.last_frame_us = Some(now_us);
         c.frames_stale = false;
-        if !state.link.connected {
-            return;
-        }
         let ev = c.timing.on_frame(
             state.t_us,
             state.cycle,
