@@ -223,12 +223,15 @@ def test_table_3_3_heartbeat_stalled_is_manual(scenario_gateway, switch):
 
 # --- each gate's loss --------------------------------------------------------------------------
 
-# (scenario event at 12 s, the head's own note, the gate's text, bound in s from note to fallback)
+# (scenario event at 12 s, the head's own note, the gate's words, bound in s from note to
+# fallback). A lost RC signal also reads as the switch in Manual (no pulse on its channel):
+# the text names both gates.
 GATE_LOSSES = [
-    ('dsp = "stalled"', "DSP Stalled", "MANUAL: head heartbeat lost", 0.5),
-    ('link = "down"', "head link Down", "MANUAL: head heartbeat lost", 0.5),
-    ('rc_switch = "manual"', "RC switch to Manual", "MANUAL: RC switch in MANUAL", 0.3),
-    ('rc_signal = "lost"', "RC signal Lost", "MANUAL: RC signal lost", 0.3),
+    ('dsp = "stalled"', "DSP Stalled", "head heartbeat lost", 0.5),
+    ('link = "down"', "head link Down", "head heartbeat lost", 0.5),
+    ('rc_switch = "manual"', "RC switch to Manual", "RC switch in MANUAL", 0.3),
+    ('rc_signal = "lost"', "RC signal Lost", "RC signal lost", 0.3),
+    ('gyro = "lost"', "gyro Lost", "attitude unhealthy", 0.3),
 ]
 
 
@@ -238,15 +241,18 @@ def test_each_gate_loss_drops_to_manual_within_its_bound(scenario_gateway, event
     c = client(g)
     engage_auto(c)
     t_note = c.wait_text(note, 20.0)
-    t_fell = c.wait_text(why, 3.0)
+    t_fell = c.wait_text("MANUAL: ", 3.0)
+    assert any(t.startswith("MANUAL: ") and why in t for _, t in c.texts), c.texts
     assert t_fell - t_note <= bound_s, f"{why}: {t_fell - t_note:.3f} s after {note}"
     assert c.wait_mode(MANUAL) is not None
     # SYS_STATUS names the closed gate in errors_count1.
     s = c.pump(3.0, lambda m: m.get_type() == "SYS_STATUS" and m.errors_count1 != 0)
     assert s is not None
     # Auto is refused now, naming the same gate.
+    c.pump(0.5)
     assert c.set_mode(AUTO) == ML.MAV_RESULT_DENIED
-    c.wait_text("AUTO denied: " + why.removeprefix("MANUAL: "), 2.0)
+    c.pump(0.5)
+    assert any(t.startswith("AUTO denied: ") and why in t for _, t in c.texts), c.texts
 
 
 def test_losing_the_controllers_heartbeat_in_auto_falls_to_manual(scenario_gateway):
@@ -363,20 +369,17 @@ def test_timepulse_lost_and_back_switches_both_ways_with_a_100_us_step(scenario_
     steps = {"TIMER": [], "TIMEPULSE2": []}
     deadline = time.time() + 25
     while time.time() < deadline and min(len(v) for v in steps.values()) < 3:
-        msg = c.pump(1.0, lambda m: m.get_type() == "STATUSTEXT" and "Cycle timed by" in m.text)
+        msg = c.pump(1.0, lambda m: m.get_type() == "STATUSTEXT" and "Timing step to" in m.text)
         if msg is None:
             continue
-        # "Cycle timed by TIMER, period step +103 us"
+        # "Timing step to TIMER: +101 us"
         words = msg.text.split()
-        source, step = words[3].rstrip(","), words[6]
-        if step != "unknown":
-            steps[source].append(float(step))
-    assert c.text_time("time pulse lost, TIMER") or c.text_time("head timing: Timer")
+        steps[words[3].rstrip(":")].append(float(words[4]))
+    assert c.text_time("head timing: Timer") and c.text_time("head timing: TimePulse")
     assert min(len(v) for v in steps.values()) >= 2, steps
-    # The TIMEOUT cycle is 100 us long, the pulse's return 100 us short (medians: one late
-    # frame on a busy machine must not decide).
-    assert 40 <= statistics.median(steps["TIMER"]) <= 250, steps
-    assert -250 <= statistics.median(steps["TIMEPULSE2"]) <= -40, steps
+    # The TIMEOUT cycle is 100 us long, the pulse's return 100 us short.
+    assert 50 <= statistics.median(steps["TIMER"]) <= 200, steps
+    assert -200 <= statistics.median(steps["TIMEPULSE2"]) <= -50, steps
     # The statistics message: switches counted, mean period 20 ms, jitter and missed cycles.
     d = c.pump(3.0, lambda m: m.get_type() == "DEBUG_FLOAT_ARRAY" and m.name == "CYCLE")
     assert d is not None
@@ -439,8 +442,8 @@ def check_all_keys(c):
     assert r is not None, c.last.get("RC_CHANNELS")
     c.wait_text("RC signal Ok", 3.0)
     c.wait_text("TIMEPULSE2 Lost", 3.0)
-    c.wait_text("Cycle timed by TIMER", 2.0)
-    c.wait_text("Cycle timed by TIMEPULSE2", 3.0)
+    c.wait_text("head timing: Timer", 2.0)
+    c.wait_text("head timing: TimePulse", 3.0)
     c.wait_text("GPS Lost", 3.0)
     gps = c.pump(3.0, lambda m: m.get_type() == "GPS_RAW_INT" and m.fix_type < 3)
     assert gps is not None, c.last.get("GPS_RAW_INT")
@@ -482,11 +485,25 @@ def test_scenario_keys_in_sensorhead_sim(binaries, tmp_path):
     try:
         c = client(g)
         # The sim's notes stay in its own log; the gateway shows their effects.
-        c.pump(15.5)
+        seen = set()
+
+        def effect(m):
+            t = m.get_type()
+            if t == "SYS_STATUS" and not m.errors_count1 & 0b10:
+                seen.add("switch auto")  # rc_switch = "auto": gate (b) opens
+            if t == "SYS_STATUS" and m.errors_count1 & 0b1:
+                seen.add("heartbeat gate closed")  # dsp = "stalled" (and link = "down")
+            if t == "RC_CHANNELS" and m.rssi == 0:
+                seen.add("rc lost")
+            if t == "GPS_RAW_INT" and m.fix_type < 3:
+                seen.add("gps lost")
+            return False
+
+        c.pump(16.5, effect)
         texts = [t for _, t in c.texts]
-        assert any("Cycle timed by TIMER" in t for t in texts), texts
-        assert any("Cycle timed by TIMEPULSE2" in t for t in texts), texts
-        assert any("Head link lost" in t for t in texts), texts
+        assert seen == {"switch auto", "heartbeat gate closed", "rc lost", "gps lost"}, seen
+        for words in ["head timing: Timer", "head timing: TimePulse", "Head link lost", "Head link up"]:
+            assert any(words in t for t in texts), (words, texts)
         log = (tmp_path / "sim.log").read_text()
         for note in ["RC switch to Auto", "RC signal Lost", "TIMEPULSE2 Lost", "GPS Lost", "DSP Stalled", "head link Down", "head link Up"]:
             assert note in log, f"{note!r} not in the sim's log:\n{log}"
@@ -498,3 +515,51 @@ def test_scenario_keys_in_sensorhead_sim(binaries, tmp_path):
             sim.kill()
         sim_log.close()
         g.stop()
+
+
+# --- mode numbering ----------------------------------------------------------------------------
+
+
+def test_px4_numbering_and_the_standard_modes(scenario_gateway):
+    """`[vehicle] mode_numbering = "px4"`: MAVSDK's requests and reports, QGroundControl's
+    AVAILABLE_MODES sequence (REQUEST_MESSAGE param2 = 0, then mode_index 1..number_modes)."""
+    px4_manual, px4_auto_mission = 1 << 16, (4 << 16) | (4 << 24)
+    g = scenario_gateway('rc_switch = "auto"\n', extra_toml='[vehicle]\nmode_numbering = "px4"\n')
+    c = client(g)
+    c.wait_healthy()
+    assert c.wait_mode(px4_manual) is not None
+    # QGroundControl's request: ACK, then every mode.
+    c.m.mav.command_long_send(1, 1, ML.MAV_CMD_REQUEST_MESSAGE, 0, 435, 0, 0, 0, 0, 0, 0)
+    modes = []
+    while True:
+        m = c.pump(2.0, lambda m: m.get_type() == "AVAILABLE_MODES")
+        assert m is not None, modes
+        modes.append((m.mode_index, m.number_modes, m.custom_mode, m.mode_name, m.standard_mode))
+        if m.mode_index >= m.number_modes:
+            break
+    assert modes == [
+        (1, 2, px4_manual, "MANUAL", ML.MAV_STANDARD_MODE_NON_STANDARD),
+        (2, 2, px4_auto_mission, "AUTO", ML.MAV_STANDARD_MODE_MISSION),
+    ]
+    # MAVSDK's start_mission: DO_SET_MODE(p1 = 129, p2 = AUTO 4, p3 = MISSION 4).
+    c.command = control_target(c.m, 0.0)
+    c.pump(0.3)
+    assert c.command_long(ML.MAV_CMD_DO_SET_MODE, 129, 4, 4) == ML.MAV_RESULT_ACCEPTED
+    assert c.wait_mode(px4_auto_mission) is not None
+    # CURRENT_MODE went out with the change (just before that HEARTBEAT), and on request.
+    cm = c.last.get("CURRENT_MODE")
+    assert cm is not None and cm.custom_mode == px4_auto_mission, cm
+    c.m.mav.command_long_send(1, 1, ML.MAV_CMD_REQUEST_MESSAGE, 0, 436, 0, 0, 0, 0, 0, 0)
+    cm = c.pump(2.0, lambda m: m.get_type() == "CURRENT_MODE")
+    assert cm is not None and cm.custom_mode == px4_auto_mission
+    assert cm.intended_custom_mode == px4_auto_mission
+    assert cm.standard_mode == ML.MAV_STANDARD_MODE_MISSION
+    # MAVSDK's hold (AUTO.LOITER) is not this vehicle's Auto; Manual (PX4 main 1) always is.
+    assert c.command_long(ML.MAV_CMD_DO_SET_MODE, 129, 4, 3) == ML.MAV_RESULT_DENIED
+    assert c.command_long(ML.MAV_CMD_DO_SET_MODE, 129, 1, 0) == ML.MAV_RESULT_ACCEPTED
+    assert c.wait_mode(px4_manual) is not None
+    # DO_SET_STANDARD_MODE MISSION: Auto again; ArduPlane numbers are still understood.
+    assert c.command_long(ML.MAV_CMD_DO_SET_STANDARD_MODE, ML.MAV_STANDARD_MODE_MISSION) == ML.MAV_RESULT_ACCEPTED
+    assert c.wait_mode(px4_auto_mission) is not None
+    assert c.set_mode(MANUAL) == ML.MAV_RESULT_ACCEPTED
+    assert c.wait_mode(px4_manual) is not None

@@ -204,8 +204,9 @@ pub enum VehicleEvent {
     },
 }
 
-/// What the vehicle asks the head for (mode, actuator overrides, a command): the selector
-/// of the next issue fills it; for now it is always Manual with no actuators.
+/// What the vehicle asks the head for (mode, actuator outputs, a command), as
+/// [`Vehicle::head_request`] builds it from the selector and the actuator commands: outputs 1–4
+/// only while Auto is requested.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
 pub struct VehicleRequest {
     /// Requested selector mode.
@@ -707,7 +708,7 @@ impl Vehicle {
     /// The HEARTBEAT as of now.
     pub fn heartbeat(&self) -> MavMessage {
         use dialect::MavModeFlag as F;
-        let auto = self.state.is_some_and(|s| s.selector.auto_active);
+        let auto = self.reported_mode() == modes::FlightMode::Auto;
         let mut base_mode = F::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
         base_mode |= if auto {
             F::MAV_MODE_FLAG_AUTO_ENABLED | F::MAV_MODE_FLAG_STABILIZE_ENABLED
