@@ -127,6 +127,8 @@ def test_param_list_set_and_restart(gateway, tmp_path):
 def test_ack_for_every_command_and_unsupported(gateway):
     g = gateway()
     m = g.udp_client()
+    # REQUEST_MESSAGE(ATTITUDE) is FAILED until the head's first frame: wait for it.
+    assert recv(m, "ATTITUDE", timeout=5.0) is not None
     commands = [
         (ML.MAV_CMD_REQUEST_MESSAGE, [ML.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0]),
         (ML.MAV_CMD_REQUEST_MESSAGE, [ML.MAVLINK_MSG_ID_ATTITUDE, 0, 0, 0, 0, 0, 0]),
