@@ -95,6 +95,11 @@ def test_session_tlog_reads_with_mavlogdump(gateway):
     assert all(m.get_type() != "BAD_DATA" for m in msgs)
     assert len(msgs) == len(dump)
     assert sum(8 + len(m.get_msgbuf()) for m in msgs) == files[0].stat().st_size
+    # The vehicle's packets are numbered as one link: nothing lost, CRCs good (pymavlink
+    # checked them above).
+    seqs = [m.get_seq() for m in msgs if m.get_srcSystem() == 1]
+    assert len(seqs) > 100
+    assert all((b - a) % 256 == 1 for a, b in zip(seqs, seqs[1:])), "sequence gaps"
 
 
 def test_files_rotate_by_size_and_old_ones_are_deleted(gateway, tmp_path):

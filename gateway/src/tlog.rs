@@ -204,6 +204,7 @@ pub struct TlogTap {
     shared: Arc<Shared>,
     epoch_us: u64,
     start: Instant,
+    sequence: std::cell::Cell<u8>,
 }
 
 impl TlogTap {
@@ -223,6 +224,14 @@ impl TlogTap {
                 self.shared.stopped.store(true, Ordering::Relaxed);
             }
         }
+    }
+
+    /// The sequence number for the next of the vehicle's own packets in the log (the router
+    /// numbers them per client; the log is numbered as one link of its own).
+    pub fn next_sequence(&self) -> u8 {
+        let seq = self.sequence.get();
+        self.sequence.set(seq.wrapping_add(1));
+        seq
     }
 
     /// Packets dropped so far because the writer was behind.
@@ -293,6 +302,7 @@ pub fn start(config: &TlogConfig) -> io::Result<(TlogTap, TlogHandle)> {
         shared: shared.clone(),
         epoch_us,
         start: Instant::now(),
+        sequence: std::cell::Cell::new(0),
     };
     Ok((tap, TlogHandle { thread, shared }))
 }
@@ -1060,7 +1070,9 @@ mod tests {
             shared: shared.clone(),
             epoch_us: 0,
             start: Instant::now(),
+            sequence: std::cell::Cell::new(0),
         };
+        assert_eq!((tap.next_sequence(), tap.next_sequence()), (0, 1));
         for i in 0..10 {
             tap.record(&packet(1, i));
         }

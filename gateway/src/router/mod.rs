@@ -407,6 +407,17 @@ impl Router {
         }
     }
 
+    /// tlog hook (issue 6 §5): one of the vehicle's own messages (serialised once, before any
+    /// client's sequence number), recorded with the tlog's own rising sequence number so the
+    /// log reads like one link (`mavlogdump.py --show-loss`).
+    fn tlog_record_own(&self, raw: &[u8], extra_crc: u8) {
+        if let Some(tap) = &self.tlog {
+            let mut packet = raw.to_vec();
+            set_sequence(&mut packet, tap.next_sequence(), extra_crc);
+            tap.record(&packet);
+        }
+    }
+
     /// Uses `signer` (key and timestamps) for the clients whose policy signs or requires
     /// signing.
     pub fn set_signer(&mut self, signer: Signer) {
@@ -547,7 +558,7 @@ impl Router {
                 sender.0,
                 sender.1,
             );
-            self.tlog_record(&ack); // tlog hook (issue 6 §5)
+            self.tlog_record_own(&ack, MavMessage::extra_crc(MSG_ID_COMMAND_ACK)); // tlog hook (issue 6 §5)
             let now = signing::timestamp_of(std::time::SystemTime::now());
             if let Some(c) = self.clients.get_mut(&from) {
                 c.push_own(
@@ -749,8 +760,8 @@ impl Router {
         let header = self.own_header();
         self.scratch.serialize_message(header, msg);
         let raw = self.scratch.raw_bytes();
-        self.tlog_record(raw); // tlog hook (issue 6 §5)
         let extra_crc = MavMessage::extra_crc(msg.message_id());
+        self.tlog_record_own(raw, extra_crc); // tlog hook (issue 6 §5)
         let now = if self.signer.as_ref().is_some_and(Signer::has_key) {
             signing::timestamp_of(std::time::SystemTime::now())
         } else {
