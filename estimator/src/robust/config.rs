@@ -24,8 +24,9 @@ pub struct RobustConfig {
     /// Gyro cross-axis sensitivity (off-diagonal scale terms, relative; 0.02 = 2 %). They are
     /// not states: a cross-axis error `C ω` acts as a bias that changes whenever the rate
     /// changes, so each step adds bias process noise of `gyro_cross_axis² · |Δω|²` per axis
-    /// (less the expected share of the gyro's measured white part: vibration is no
-    /// manoeuvre), and the bias re-converges after every change of manoeuvre. 0 = off.
+    /// (less the expected share of the gyro's measured white part, low-passed over
+    /// `vibration_filter_s / 2`: vibration is no manoeuvre), and the bias re-converges after
+    /// every change of manoeuvre. 0 = off.
     pub gyro_cross_axis: f64,
     /// Gyro bias random walk, rad/s/√s.
     pub gyro_bias_walk_rad_s_rt_s: f64,
