@@ -6,7 +6,8 @@
 //! python3 ../shared/tools/broad_eval.py DATA_DIR OUT_DIR
 //! ```
 //! `field=value` overrides one [`RobustConfig`] setting (same names as the struct), for
-//! sensitivity checks; the defaults are what ROBUST.md reports. Flags: `6d` drops the
+//! sensitivity checks (the switch `accel_mid_interval` takes 0 or 1); the defaults are what
+//! ROBUST.md reports. Flags: `6d` drops the
 //! magnetometer; `debug` also writes `<trial>.debug.csv` (bias, velocity, rest, mag use,
 //! attitude σ); `timing` writes nothing and prints the CPU time per step instead.
 
@@ -20,6 +21,10 @@ use std::path::Path;
 use std::process::ExitCode;
 
 fn set_field(c: &mut RobustConfig, key: &str, value: f64) -> Result<(), String> {
+    if key == "accel_mid_interval" {
+        c.accel_mid_interval = value != 0.0;
+        return Ok(());
+    }
     let slot = match key {
         "gyro_noise_rad_s_rt_hz" => &mut c.gyro_noise_rad_s_rt_hz,
         "gyro_scale_uncertainty" => &mut c.gyro_scale_uncertainty,

@@ -489,3 +489,44 @@ fn gyro_cross_axis_noise_keeps_the_tilt_in_a_sustained_turn() {
     assert!(on.iter().all(|e| *e < 0.5), "with cross-axis noise {on:?}");
     assert!(off[0].max(off[1]) > 1.0, "without {off:?}");
 }
+
+/// The gyro sample stamped `t_k` is integrated over the interval that ends there,
+/// `q_k = q_{k−1} ⊗ exp(ω_k·Δt)` (VQF's convention; exact when the sample is the mean rate over
+/// `[t_{k−1}, t_k]`, half a sample ahead when it is the instantaneous rate at `t_k`; see
+/// ROBUST.md, "Discretisation and output time"). A trapezoid rule would give half the turn
+/// here, and a rule that applied `ω_k` over `[t_k, t_{k+1}]` none until the next sample.
+#[test]
+fn gyro_sample_is_integrated_over_the_interval_it_ends() {
+    let mut f = RobustFilter::with_defaults();
+    let level = |t_us: u64, w_z: f64| ImuSample {
+        t_us,
+        gyro_rad_s: Vector3::new(0.0, 0.0, w_z),
+        accel_m_s2: Vector3::new(0.0, 0.0, -GRAVITY_M_S2),
+        mag_ut: None,
+    };
+    // Past the coarse alignment (0.5 s), but not yet "at rest" (1.5 s), so no rest update
+    // moves the heading.
+    let mut t_us = 0;
+    for _ in 0..200 {
+        f.update_imu(&level(t_us, 0.0));
+        t_us += DT_US;
+    }
+    assert!(f.status().initialised && !f.at_rest());
+    let yaw = |f: &RobustFilter| estimator::math::quaternion_to_euler(&f.attitude()).yaw_rad;
+    let yaw0 = yaw(&f);
+    let w_z = 1.0;
+    f.update_imu(&level(t_us, w_z));
+    let turned = yaw(&f) - yaw0;
+    assert!(
+        (turned - w_z * DT_S).abs() < 1e-3 * w_z * DT_S,
+        "turned {turned} rad in the sample's own step, expected {}",
+        w_z * DT_S
+    );
+    f.update_imu(&level(t_us + DT_US, 0.0));
+    let after = yaw(&f) - yaw0;
+    assert!(
+        (after - turned).abs() < 1e-3 * w_z * DT_S,
+        "the next (zero-rate) sample turned the body by {} rad",
+        after - turned
+    );
+}

@@ -484,6 +484,10 @@ impl RobustFilter {
         }
         self.last_gyro_rad_s = Some(*gyro_raw_rad_s);
         self.vel_m_s += f_ned.xy() * dt_s;
+        // The sample stamped t_k acts over [t_{k-1}, t_k] (VQF's convention too): exact when
+        // it is the mean rate over that interval, half a sample ahead when it is the
+        // instantaneous rate at t_k, so this rule adds no output lag (ROBUST.md,
+        // "Discretisation and output time").
         self.q *= UnitQuaternion::from_scaled_axis(omega_rad_s * dt_s);
     }
 
@@ -652,7 +656,16 @@ impl RobustFilter {
         let omega = self.corrected_rate(&sample.gyro_rad_s);
         self.last_omega_rad_s = omega;
         self.watch_accel(&sample.accel_m_s2, dt_s);
-        let f_ned = self.q * (sample.accel_m_s2 - self.accel_bias_m_s2);
+        // The specific force is rotated with the attitude of the same instant as the sample:
+        // the middle of [t_{k-1}, t_k] for an interval-mean sample (the model under which the
+        // gyro step below is exact), not the interval's start (ROBUST.md, "Discretisation and
+        // output time").
+        let q_f = if c.accel_mid_interval {
+            self.q * UnitQuaternion::from_scaled_axis(omega * (0.5 * dt_s))
+        } else {
+            self.q
+        };
+        let f_ned = q_f * (sample.accel_m_s2 - self.accel_bias_m_s2);
         let k_f = detectors::lowpass_gain(dt_s, 0.5 * c.vibration_filter_s);
         self.f_ned_lp += (f_ned - self.f_ned_lp) * k_f;
         self.predict(dt_s, &sample.gyro_rad_s, &omega, &f_ned, gps_fresh);
