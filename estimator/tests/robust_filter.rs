@@ -530,3 +530,52 @@ fn gyro_sample_is_integrated_over_the_interval_it_ends() {
         after - turned
     );
 }
+
+/// Tilt error (degrees, mean over the last 10 of 30 s) of a body rolling steadily at 3 rad/s
+/// about its level x axis, with exact interval-mean samples (each accelerometer sample is the
+/// mean body-frame specific force over its sample interval, as an integrating sensor gives).
+fn steady_roll_tilt_error_deg(accel_mid_interval: bool) -> f64 {
+    let w = Vector3::new(3.0, 0.0, 0.0);
+    let f_ned = Vector3::new(0.0, 0.0, -GRAVITY_M_S2);
+    let truth = |t_s: f64| UnitQuaternion::from_scaled_axis(w * t_s);
+    let mut f = RobustFilter::new(RobustConfig {
+        accel_mid_interval,
+        ..RobustConfig::default()
+    })
+    .unwrap();
+    let (mut sum, mut n) = (0.0, 0u32);
+    for k in 0..(30.0 / DT_S) as u64 {
+        let t1 = k as f64 * DT_S;
+        let sub = 32;
+        let accel = (0..sub)
+            .map(|j| truth(t1 - DT_S * (j as f64 + 0.5) / f64::from(sub)).inverse() * f_ned)
+            .sum::<Vector3<f64>>()
+            / f64::from(sub);
+        f.update_imu(&ImuSample {
+            t_us: k * DT_US,
+            gyro_rad_s: w,
+            accel_m_s2: accel,
+            mag_ut: None,
+        });
+        if t1 >= 20.0 {
+            sum += tilt_and_heading_error_deg(&f.attitude(), &truth(t1)).0;
+            n += 1;
+        }
+    }
+    sum / f64::from(n)
+}
+
+/// Rotating each accelerometer sample with the attitude of the middle of its interval pairs it
+/// with the attitude of the same instant. With the interval's start instead, a steady rotation
+/// about a horizontal axis turns the specific force by ω·Δt/2 in NED, which the velocity
+/// reference reads as a tilt of about that size (3 rad/s · 1.75 ms ≈ 0.3°).
+#[test]
+fn accelerometer_is_paired_with_the_mid_interval_attitude() {
+    let mid = steady_roll_tilt_error_deg(true);
+    let start = steady_roll_tilt_error_deg(false);
+    assert!(mid < 0.05, "mid-interval pairing: tilt error {mid:.3}°");
+    assert!(
+        start > 0.15,
+        "start-of-interval pairing: tilt error {start:.3}°"
+    );
+}
