@@ -6,7 +6,7 @@
 //! python3 ../shared/tools/broad_eval.py DATA_DIR OUT_DIR
 //! ```
 //! `field=value` overrides one [`RobustConfig`] setting (same names as the struct), for
-//! sensitivity checks (the switch `accel_mid_interval` takes 0 or 1); the defaults are what
+//! sensitivity checks (the switch `mid_interval_pairing` takes 0 or 1); the defaults are what
 //! ROBUST.md reports. Flags: `6d` drops the
 //! magnetometer; `debug` also writes `<trial>.debug.csv` (bias, velocity, rest, mag use,
 //! attitude σ); `timing` writes nothing and prints the CPU time per step instead.
@@ -21,8 +21,8 @@ use std::path::Path;
 use std::process::ExitCode;
 
 fn set_field(c: &mut RobustConfig, key: &str, value: f64) -> Result<(), String> {
-    if key == "accel_mid_interval" {
-        c.accel_mid_interval = value != 0.0;
+    if key == "mid_interval_pairing" {
+        c.mid_interval_pairing = value != 0.0;
         return Ok(());
     }
     let slot = match key {

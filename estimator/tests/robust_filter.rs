@@ -534,12 +534,12 @@ fn gyro_sample_is_integrated_over_the_interval_it_ends() {
 /// Tilt error (degrees, mean over the last 10 of 30 s) of a body rolling steadily at 3 rad/s
 /// about its level x axis, with exact interval-mean samples (each accelerometer sample is the
 /// mean body-frame specific force over its sample interval, as an integrating sensor gives).
-fn steady_roll_tilt_error_deg(accel_mid_interval: bool) -> f64 {
+fn steady_roll_tilt_error_deg(mid_interval_pairing: bool) -> f64 {
     let w = Vector3::new(3.0, 0.0, 0.0);
     let f_ned = Vector3::new(0.0, 0.0, -GRAVITY_M_S2);
     let truth = |t_s: f64| UnitQuaternion::from_scaled_axis(w * t_s);
     let mut f = RobustFilter::new(RobustConfig {
-        accel_mid_interval,
+        mid_interval_pairing,
         ..RobustConfig::default()
     })
     .unwrap();

@@ -130,13 +130,14 @@ pub struct RobustConfig {
     /// at its time stamp), so this is the sensor's delay beyond that, not a discretisation
     /// correction; off by default (ROBUST.md, "Discretisation and output time").
     pub output_lead_s: f64,
-    /// Rotate each accelerometer sample into NED with the attitude of the middle of its
-    /// sample interval, `q_{k−1} ⊗ exp(ω_k·Δt/2)`, instead of the interval's start `q_{k−1}`.
-    /// Under the sample model the gyro integration assumes (each sample is the mean over
-    /// `[t_{k−1}, t_k]`) this pairs the specific force with the attitude of the same instant,
-    /// and makes the velocity increment second-order accurate; it depends only on the sample
-    /// interval. On by default (ROBUST.md, "Discretisation and output time").
-    pub accel_mid_interval: bool,
+    /// Rotate each accelerometer and magnetometer sample into NED with the attitude of the
+    /// middle of its sample interval, `q_{k−1} ⊗ exp(ω_k·Δt/2)`, instead of the interval's
+    /// start `q_{k−1}` (accelerometer) or end `q_k` (magnetometer). Under the sample model the
+    /// gyro integration assumes (each sample is the mean over `[t_{k−1}, t_k]`) this pairs each
+    /// sample with the attitude of the same instant, and makes the velocity increment
+    /// second-order accurate; it depends only on the sample interval. On by default
+    /// (ROBUST.md, "Discretisation and output time").
+    pub mid_interval_pairing: bool,
 }
 
 impl Default for RobustConfig {
@@ -184,7 +185,7 @@ impl Default for RobustConfig {
             align_s: 0.5,
             max_gap_s: 0.5,
             output_lead_s: 0.0,
-            accel_mid_interval: true,
+            mid_interval_pairing: true,
         }
     }
 }

@@ -656,16 +656,16 @@ impl RobustFilter {
         let omega = self.corrected_rate(&sample.gyro_rad_s);
         self.last_omega_rad_s = omega;
         self.watch_accel(&sample.accel_m_s2, dt_s);
-        // The specific force is rotated with the attitude of the same instant as the sample:
-        // the middle of [t_{k-1}, t_k] for an interval-mean sample (the model under which the
-        // gyro step below is exact), not the interval's start (ROBUST.md, "Discretisation and
-        // output time").
-        let q_f = if c.accel_mid_interval {
-            self.q * UnitQuaternion::from_scaled_axis(omega * (0.5 * dt_s))
+        // Accelerometer and magnetometer samples are rotated with the attitude of their own
+        // instant: the middle of [t_{k-1}, t_k] for interval-mean samples (the model under
+        // which the gyro step is exact), i.e. half a gyro step after the interval's start and
+        // half a step before its end (ROBUST.md, "Discretisation and output time").
+        let half_step = if c.mid_interval_pairing {
+            UnitQuaternion::from_scaled_axis(omega * (0.5 * dt_s))
         } else {
-            self.q
+            UnitQuaternion::identity()
         };
-        let f_ned = q_f * (sample.accel_m_s2 - self.accel_bias_m_s2);
+        let f_ned = self.q * half_step * (sample.accel_m_s2 - self.accel_bias_m_s2);
         let k_f = detectors::lowpass_gain(dt_s, 0.5 * c.vibration_filter_s);
         self.f_ned_lp += (f_ned - self.f_ned_lp) * k_f;
         self.predict(dt_s, &sample.gyro_rad_s, &omega, &f_ned, gps_fresh);
@@ -721,7 +721,8 @@ impl RobustFilter {
         self.status.mag_used = false;
         if let Some(m) = sample.mag_ut {
             let norm = m.norm();
-            let m_e = self.q * m;
+            // q_k ⊗ exp(−ω_k·Δt/2): the attitude of the interval's middle (see above).
+            let m_e = self.q * half_step.inverse() * m;
             let horiz = m_e.xy().norm();
             if norm > 1e-3 && horiz > 0.05 * norm {
                 let dip = m_e.z.atan2(horiz);
