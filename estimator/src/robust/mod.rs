@@ -31,6 +31,12 @@
 //!   much faster, at rest, where the gyro itself measures the bias. Cross-axis gyro errors
 //!   (`gyro_cross_axis`) act as a bias that moves whenever the rate changes, so rate changes
 //!   add bias process noise; measured gyro vibration adds attitude process noise.
+//! - **Discretisation**: each sample is read as the mean over the interval that ends at its
+//!   time stamp. The gyro sample is integrated over that interval (exact for such samples,
+//!   and no output lag), and the accelerometer and magnetometer samples are rotated with the
+//!   attitude of the interval's middle ([`RobustConfig::mid_interval_pairing`]). The output
+//!   refers to the last sample's time stamp; a sensor's own latency is not the filter's
+//!   (`RobustConfig::output_lead_s`, off by default).
 //!
 //! # Layout
 //! - [`RobustFilter`]: the filter ([`crate::filter::AttitudeFilter`]).
