@@ -489,3 +489,93 @@ fn gyro_cross_axis_noise_keeps_the_tilt_in_a_sustained_turn() {
     assert!(on.iter().all(|e| *e < 0.5), "with cross-axis noise {on:?}");
     assert!(off[0].max(off[1]) > 1.0, "without {off:?}");
 }
+
+/// The gyro sample stamped `t_k` is integrated over the interval that ends there,
+/// `q_k = q_{k−1} ⊗ exp(ω_k·Δt)` (VQF's convention; exact when the sample is the mean rate over
+/// `[t_{k−1}, t_k]`, half a sample ahead when it is the instantaneous rate at `t_k`; see
+/// ROBUST.md, "Discretisation and output time"). A trapezoid rule would give half the turn
+/// here, and a rule that applied `ω_k` over `[t_k, t_{k+1}]` none until the next sample.
+#[test]
+fn gyro_sample_is_integrated_over_the_interval_it_ends() {
+    let mut f = RobustFilter::with_defaults();
+    let level = |t_us: u64, w_z: f64| ImuSample {
+        t_us,
+        gyro_rad_s: Vector3::new(0.0, 0.0, w_z),
+        accel_m_s2: Vector3::new(0.0, 0.0, -GRAVITY_M_S2),
+        mag_ut: None,
+    };
+    // Past the coarse alignment (0.5 s), but not yet "at rest" (1.5 s), so no rest update
+    // moves the heading.
+    let mut t_us = 0;
+    for _ in 0..200 {
+        f.update_imu(&level(t_us, 0.0));
+        t_us += DT_US;
+    }
+    assert!(f.status().initialised && !f.at_rest());
+    let yaw = |f: &RobustFilter| estimator::math::quaternion_to_euler(&f.attitude()).yaw_rad;
+    let yaw0 = yaw(&f);
+    let w_z = 1.0;
+    f.update_imu(&level(t_us, w_z));
+    let turned = yaw(&f) - yaw0;
+    assert!(
+        (turned - w_z * DT_S).abs() < 1e-3 * w_z * DT_S,
+        "turned {turned} rad in the sample's own step, expected {}",
+        w_z * DT_S
+    );
+    f.update_imu(&level(t_us + DT_US, 0.0));
+    let after = yaw(&f) - yaw0;
+    assert!(
+        (after - turned).abs() < 1e-3 * w_z * DT_S,
+        "the next (zero-rate) sample turned the body by {} rad",
+        after - turned
+    );
+}
+
+/// Tilt error (degrees, mean over the last 10 of 30 s) of a body rolling steadily at 3 rad/s
+/// about its level x axis, with exact interval-mean samples (each accelerometer sample is the
+/// mean body-frame specific force over its sample interval, as an integrating sensor gives).
+fn steady_roll_tilt_error_deg(mid_interval_pairing: bool) -> f64 {
+    let w = Vector3::new(3.0, 0.0, 0.0);
+    let f_ned = Vector3::new(0.0, 0.0, -GRAVITY_M_S2);
+    let truth = |t_s: f64| UnitQuaternion::from_scaled_axis(w * t_s);
+    let mut f = RobustFilter::new(RobustConfig {
+        mid_interval_pairing,
+        ..RobustConfig::default()
+    })
+    .unwrap();
+    let (mut sum, mut n) = (0.0, 0u32);
+    for k in 0..(30.0 / DT_S) as u64 {
+        let t1 = k as f64 * DT_S;
+        let sub = 32;
+        let accel = (0..sub)
+            .map(|j| truth(t1 - DT_S * (j as f64 + 0.5) / f64::from(sub)).inverse() * f_ned)
+            .sum::<Vector3<f64>>()
+            / f64::from(sub);
+        f.update_imu(&ImuSample {
+            t_us: k * DT_US,
+            gyro_rad_s: w,
+            accel_m_s2: accel,
+            mag_ut: None,
+        });
+        if t1 >= 20.0 {
+            sum += tilt_and_heading_error_deg(&f.attitude(), &truth(t1)).0;
+            n += 1;
+        }
+    }
+    sum / f64::from(n)
+}
+
+/// Rotating each accelerometer sample with the attitude of the middle of its interval pairs it
+/// with the attitude of the same instant. With the interval's start instead, a steady rotation
+/// about a horizontal axis turns the specific force by ω·Δt/2 in NED, which the velocity
+/// reference reads as a tilt of about that size (3 rad/s · 1.75 ms ≈ 0.3°).
+#[test]
+fn accelerometer_is_paired_with_the_mid_interval_attitude() {
+    let mid = steady_roll_tilt_error_deg(true);
+    let start = steady_roll_tilt_error_deg(false);
+    assert!(mid < 0.05, "mid-interval pairing: tilt error {mid:.3}°");
+    assert!(
+        start > 0.15,
+        "start-of-interval pairing: tilt error {start:.3}°"
+    );
+}

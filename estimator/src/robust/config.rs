@@ -24,8 +24,9 @@ pub struct RobustConfig {
     /// Gyro cross-axis sensitivity (off-diagonal scale terms, relative; 0.02 = 2 %). They are
     /// not states: a cross-axis error `C ω` acts as a bias that changes whenever the rate
     /// changes, so each step adds bias process noise of `gyro_cross_axis² · |Δω|²` per axis
-    /// (less the expected share of the gyro's measured white part: vibration is no
-    /// manoeuvre), and the bias re-converges after every change of manoeuvre. 0 = off.
+    /// (less the expected share of the gyro's measured white part, low-passed over
+    /// `vibration_filter_s / 2`: vibration is no manoeuvre), and the bias re-converges after
+    /// every change of manoeuvre. 0 = off.
     pub gyro_cross_axis: f64,
     /// Gyro bias random walk, rad/s/√s.
     pub gyro_bias_walk_rad_s_rt_s: f64,
@@ -125,7 +126,18 @@ pub struct RobustConfig {
     /// Latency compensation, s: [`crate::filter::AttitudeFilter::attitude`] is predicted this far ahead
     /// with the last bias-corrected rate (0 = the filter's own time). Causal: a prediction
     /// from past samples, for a sensor whose output lags the motion by a known group delay.
+    /// The integration itself adds no lag (each gyro sample acts over the interval that ends
+    /// at its time stamp), so this is the sensor's delay beyond that, not a discretisation
+    /// correction; off by default (ROBUST.md, "Discretisation and output time").
     pub output_lead_s: f64,
+    /// Rotate each accelerometer and magnetometer sample into NED with the attitude of the
+    /// middle of its sample interval, `q_{k−1} ⊗ exp(ω_k·Δt/2)`, instead of the interval's
+    /// start `q_{k−1}` (accelerometer) or end `q_k` (magnetometer). Under the sample model the
+    /// gyro integration assumes (each sample is the mean over `[t_{k−1}, t_k]`) this pairs each
+    /// sample with the attitude of the same instant, and makes the velocity increment
+    /// second-order accurate; it depends only on the sample interval. On by default
+    /// (ROBUST.md, "Discretisation and output time").
+    pub mid_interval_pairing: bool,
 }
 
 impl Default for RobustConfig {
@@ -173,6 +185,7 @@ impl Default for RobustConfig {
             align_s: 0.5,
             max_gap_s: 0.5,
             output_lead_s: 0.0,
+            mid_interval_pairing: true,
         }
     }
 }

@@ -31,6 +31,12 @@
 //!   much faster, at rest, where the gyro itself measures the bias. Cross-axis gyro errors
 //!   (`gyro_cross_axis`) act as a bias that moves whenever the rate changes, so rate changes
 //!   add bias process noise; measured gyro vibration adds attitude process noise.
+//! - **Discretisation**: each sample is read as the mean over the interval that ends at its
+//!   time stamp. The gyro sample is integrated over that interval (exact for such samples,
+//!   and no output lag), and the accelerometer and magnetometer samples are rotated with the
+//!   attitude of the interval's middle ([`RobustConfig::mid_interval_pairing`]). The output
+//!   refers to the last sample's time stamp; a sensor's own latency is not the filter's
+//!   (`RobustConfig::output_lead_s`, off by default).
 //!
 //! # Layout
 //! - [`RobustFilter`]: the filter ([`crate::filter::AttitudeFilter`]).
@@ -484,6 +490,10 @@ impl RobustFilter {
         }
         self.last_gyro_rad_s = Some(*gyro_raw_rad_s);
         self.vel_m_s += f_ned.xy() * dt_s;
+        // The sample stamped t_k acts over [t_{k-1}, t_k] (VQF's convention too): exact when
+        // it is the mean rate over that interval, half a sample ahead when it is the
+        // instantaneous rate at t_k, so this rule adds no output lag (ROBUST.md,
+        // "Discretisation and output time").
         self.q *= UnitQuaternion::from_scaled_axis(omega_rad_s * dt_s);
     }
 
@@ -652,7 +662,16 @@ impl RobustFilter {
         let omega = self.corrected_rate(&sample.gyro_rad_s);
         self.last_omega_rad_s = omega;
         self.watch_accel(&sample.accel_m_s2, dt_s);
-        let f_ned = self.q * (sample.accel_m_s2 - self.accel_bias_m_s2);
+        // Accelerometer and magnetometer samples are rotated with the attitude of their own
+        // instant: the middle of [t_{k-1}, t_k] for interval-mean samples (the model under
+        // which the gyro step is exact), i.e. half a gyro step after the interval's start and
+        // half a step before its end (ROBUST.md, "Discretisation and output time").
+        let half_step = if c.mid_interval_pairing {
+            UnitQuaternion::from_scaled_axis(omega * (0.5 * dt_s))
+        } else {
+            UnitQuaternion::identity()
+        };
+        let f_ned = self.q * half_step * (sample.accel_m_s2 - self.accel_bias_m_s2);
         let k_f = detectors::lowpass_gain(dt_s, 0.5 * c.vibration_filter_s);
         self.f_ned_lp += (f_ned - self.f_ned_lp) * k_f;
         self.predict(dt_s, &sample.gyro_rad_s, &omega, &f_ned, gps_fresh);
@@ -708,7 +727,8 @@ impl RobustFilter {
         self.status.mag_used = false;
         if let Some(m) = sample.mag_ut {
             let norm = m.norm();
-            let m_e = self.q * m;
+            // q_k ⊗ exp(−ω_k·Δt/2): the attitude of the interval's middle (see above).
+            let m_e = self.q * half_step.inverse() * m;
             let horiz = m_e.xy().norm();
             if norm > 1e-3 && horiz > 0.05 * norm {
                 let dip = m_e.z.atan2(horiz);
