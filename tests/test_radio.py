@@ -58,6 +58,9 @@ class PacedRadio:
         self.budget = budget
         self.messages = queue.Queue()
         self.counts = Counter()
+        self.vehicle_seq = None  # last sequence number from the vehicle (system 1)
+        self.vehicle_frames = 0
+        self.vehicle_gaps = 0  # frames missing between consecutive sequence numbers
         self.bytes_read = 0
         self.backlog = []
         self.lock = threading.Lock()
@@ -95,6 +98,12 @@ class PacedRadio:
                 if m.get_type() == "BAD_DATA":
                     continue
                 self.counts[m.get_type()] += 1
+                if m.get_srcSystem() == 1 and m.get_srcComponent() == 1:
+                    seq = m.get_seq()
+                    if self.vehicle_seq is not None:
+                        self.vehicle_gaps += (seq - self.vehicle_seq - 1) % 256
+                    self.vehicle_seq = seq
+                    self.vehicle_frames += 1
                 self.messages.put(m)
 
     def send(self, msg):
@@ -223,6 +232,10 @@ def test_radio_link_keeps_to_its_budget_while_missions_and_params_flow(binaries,
             f"radio: {rate:.0f} B/s of {BUDGET_BYTES_S}, backlog p95 {p95} B, max {waiting[-1]} B, "
             f"ATTITUDE {during['ATTITUDE'] / elapsed:.1f} Hz, params re-requested {rerequests}"
         )
+
+        # Thinning happens before the vehicle's frames are numbered: no false link loss.
+        assert radio.vehicle_frames > 1000
+        assert radio.vehicle_gaps <= radio.vehicle_frames * 0.005, (radio.vehicle_gaps, radio.vehicle_frames)
 
         # The UDP client is not held back by the radio: full 50 Hz ATTITUDE.
         m = mavutil.mavlink_connection(f"udpout:127.0.0.1:{udp_port}", source_system=254, dialect="development")

@@ -181,3 +181,44 @@ def test_setup_signing_only_over_secure_and_timestamps_persist(binaries, tmp_pat
         assert sig_timestamp(hb) > stored
     finally:
         g2.stop()
+
+
+def test_radio_requires_signing_by_default_once_a_key_is_configured(binaries, tmp_path):
+    import shutil
+    import subprocess
+
+    import pytest
+
+    if shutil.which("socat") is None:
+        pytest.skip("socat not installed")
+    a, b = tmp_path / "radio-a", tmp_path / "radio-b"
+    sock = subprocess.Popen(["socat", f"pty,raw,echo=0,link={a}", f"pty,raw,echo=0,link={b}"], stderr=subprocess.DEVNULL)
+    deadline = time.time() + 5
+    while not (a.exists() and b.exists()):
+        assert time.time() < deadline
+        time.sleep(0.05)
+    key_file = tmp_path / "signing.key"
+    key_file.write_bytes(KEY)  # the raw 32-byte form
+    g = Gateway(
+        binaries["gateway"],
+        tmp_path,
+        extra_toml=f'[mavlink.signing]\nkey_file = "{key_file}"\n',
+        endpoints=f'[[mavlink.endpoints]]\nkind = "serial"\npath = "{a}"\nbaud = 57600\n',
+    ).start()
+    try:
+        m = mavutil.mavlink_connection(str(b), baud=57600, source_system=255, dialect="development")
+        gcs_heartbeat(m)
+        hb = recv(m, "HEARTBEAT", timeout=5, cond=lambda h: h.get_srcSystem() == 1)
+        assert hb is not None and hb.get_signed() is False  # pymavlink without a key does not check
+        assert bytes(hb.get_msgbuf())[2] & 0x01, "the radio's frames are signed"
+        m.mav.command_long_send(1, 1, ML.MAV_CMD_REQUEST_MESSAGE, 0, ML.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
+        assert recv(m, "COMMAND_ACK", timeout=2, cond=lambda x: x.command == ML.MAV_CMD_REQUEST_MESSAGE) is None
+        m.setup_signing(KEY, sign_outgoing=True)
+        m.mav.command_long_send(1, 1, ML.MAV_CMD_REQUEST_MESSAGE, 0, ML.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
+        ack = recv(m, "COMMAND_ACK", timeout=3, cond=lambda x: x.command == ML.MAV_CMD_REQUEST_MESSAGE)
+        assert ack is not None and ack.get_signed()
+    finally:
+        log = g.stop()
+        sock.terminate()
+        sock.wait(timeout=5)
+    assert "refused: unsigned command" in log

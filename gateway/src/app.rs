@@ -78,11 +78,6 @@ pub async fn run(
     } = head::spawn(&config.head, &config.attitude, shutdown.clone()).await?;
 
     let (event_tx, mut router_events) = mpsc::channel(ROUTER_EVENTS);
-    let options = EndpointOptions {
-        queue_len: config.mavlink.queue_len,
-        peer_timeout: config.mavlink.peer_timeout(),
-    };
-    let tasks = endpoints::spawn_all(endpoints, &options, event_tx, &shutdown);
     let mut router = Router::new(
         config.vehicle.system_id,
         config.vehicle.component_id,
@@ -93,6 +88,13 @@ pub async fn run(
     if let Some(signer) = signer {
         router.set_signer(signer);
     }
+    let options = EndpointOptions {
+        queue_len: config.mavlink.queue_len,
+        peer_timeout: config.mavlink.peer_timeout(),
+        own_ids: (config.vehicle.system_id, config.vehicle.component_id),
+        signer: router.shared_signer(),
+    };
+    let tasks = endpoints::spawn_all(endpoints, &options, event_tx, &shutdown);
     tracing::info!(
         endpoints = tasks.len(),
         system_id = config.vehicle.system_id,
@@ -186,6 +188,7 @@ pub async fn run(
     }
     tracing::info!("shutting down");
     log_stats(&router);
+    router.persist_signing();
     // Endpoint tasks blocked on a full event channel see it closed and end.
     drop(router_events);
     let _ = tokio::time::timeout(Duration::from_secs(2), futures::future::join_all(tasks)).await;

@@ -353,16 +353,17 @@ impl MavEndpointConfig {
     /// The router's policy for this endpoint's clients; a serial endpoint requires signing
     /// unless told otherwise, the others sign nothing unless told otherwise.
     pub fn policy(&self) -> ClientPolicy {
-        let (mode, secure, default) = match self {
-            Self::UdpClient(c) => (c.signing, c.secure, SigningMode::Off),
-            Self::UdpServer(c) => (c.signing, c.secure, SigningMode::Off),
-            Self::TcpServer(c) => (c.signing, c.secure, SigningMode::Off),
-            Self::TcpClient(c) => (c.signing, c.secure, SigningMode::Off),
-            Self::Serial(c) => (c.signing, c.secure, SigningMode::Require),
+        let (mode, secure, default, shaped) = match self {
+            Self::UdpClient(c) => (c.signing, c.secure, SigningMode::Off, false),
+            Self::UdpServer(c) => (c.signing, c.secure, SigningMode::Off, false),
+            Self::TcpServer(c) => (c.signing, c.secure, SigningMode::Off, false),
+            Self::TcpClient(c) => (c.signing, c.secure, SigningMode::Off, false),
+            Self::Serial(c) => (c.signing, c.secure, SigningMode::Require, c.radio),
         };
         ClientPolicy {
             signing: mode.unwrap_or(default),
             secure,
+            shaped,
         }
     }
 }
@@ -671,9 +672,11 @@ mod tests {
             p[2],
             ClientPolicy {
                 signing: SigningMode::Sign,
-                secure: true
+                secure: true,
+                shaped: false,
             }
         );
+        assert!(p[0].shaped, "a radio finalises its own frames");
         assert!(!p[0].secure && !p[1].secure);
         let files = c.mavlink.signing.files().unwrap();
         assert_eq!(

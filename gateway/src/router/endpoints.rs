@@ -33,6 +33,7 @@ use tokio::sync::mpsc;
 use tokio::task::JoinHandle;
 
 use super::radio::{self, RadioSettings, RadioShaper};
+use super::signing::{self, SharedSigner};
 use super::{ClientPolicy, ClientStats, MavParser, RouterEvent};
 use crate::config::MavEndpointConfig;
 use crate::vehicle::EndpointId;
@@ -131,6 +132,10 @@ pub struct EndpointOptions {
     pub queue_len: usize,
     /// A UDP server peer silent this long is dropped.
     pub peer_timeout: Duration,
+    /// The vehicle's (system, component): a radio sequences and signs these frames itself.
+    pub own_ids: (u8, u8),
+    /// The router's signer, for the radios.
+    pub signer: SharedSigner,
 }
 
 /// Hands out client ids, unique for the gateway's lifetime.
@@ -307,6 +312,13 @@ async fn run_link(endpoint: EndpointConfig, name: String, radio: Option<RadioSet
         None => (link.tx.clone(), None),
     };
     let mut shaper = radio.map(RadioShaper::new);
+    let mut finaliser = Finaliser {
+        own: ctx.options.own_ids,
+        sequence: 0,
+        signing: ctx.policy.signing,
+        link_id: (id.0 & 0xFF) as u8,
+        signer: ctx.options.signer.clone(),
+    };
     if let Some(s) = &shaper {
         tracing::info!(
             client = %name,
@@ -349,13 +361,13 @@ async fn run_link(endpoint: EndpointConfig, name: String, radio: Option<RadioSet
                 for frame in radio::split_frames(&batch) {
                     s.offer(frame, t);
                 }
-                radio_send(s, &link.tx, t);
+                radio_send(s, &mut finaliser, &link.tx, t);
                 radio_log.maybe_log(&name, s);
                 continue;
             }
             () = sleep_until_us(clock, next_send) => {
                 if let Some(s) = shaper.as_mut() {
-                    radio_send(s, &link.tx, now_us());
+                    radio_send(s, &mut finaliser, &link.tx, now_us());
                 }
                 continue;
             }
@@ -385,9 +397,62 @@ async fn run_link(endpoint: EndpointConfig, name: String, radio: Option<RadioSet
     let _ = ctx.events.send(RouterEvent::Removed { id }).await;
 }
 
+/// Gives the vehicle's frames on a radio their sequence number (contiguous over what is
+/// actually sent) and, if the endpoint signs and a key is present, their signature.
+struct Finaliser {
+    own: (u8, u8),
+    sequence: u8,
+    signing: super::SigningMode,
+    link_id: u8,
+    signer: SharedSigner,
+}
+
+impl Finaliser {
+    /// The signature bytes each of the vehicle's frames will gain now.
+    fn overhead(&self) -> usize {
+        let keyed = signing::lock(&self.signer)
+            .as_ref()
+            .is_some_and(signing::Signer::has_key);
+        if keyed && self.signing != super::SigningMode::Off {
+            signing::SIGNATURE_LEN
+        } else {
+            0
+        }
+    }
+
+    fn finalise(&mut self, frame: Bytes) -> Bytes {
+        let Some((sys, comp, msg_id, len)) = radio::frame_info(&frame) else {
+            return frame;
+        };
+        if (sys, comp) != self.own || frame[0] != 0xFD || frame[2] & 0x01 != 0 || len != frame.len()
+        {
+            return frame;
+        }
+        use mavlink::Message as _;
+        let extra_crc = mavlink::dialects::development::MavMessage::extra_crc(msg_id);
+        let mut buf = bytes::BytesMut::with_capacity(frame.len() + signing::SIGNATURE_LEN);
+        buf.extend_from_slice(&frame);
+        super::set_sequence(&mut buf, self.sequence, extra_crc);
+        self.sequence = self.sequence.wrapping_add(1);
+        if self.signing != super::SigningMode::Off {
+            if let Some(s) = signing::lock(&self.signer).as_mut() {
+                let now = signing::timestamp_of(std::time::SystemTime::now());
+                s.sign_in_place(&mut buf, 0, extra_crc, self.link_id, now);
+            }
+        }
+        buf.freeze()
+    }
+}
+
 /// Writes what the radio's budget allows now, as one chunk.
-fn radio_send(shaper: &mut RadioShaper, tx: &mpsc::Sender<Bytes>, now_us: u64) {
-    let frames = shaper.poll(now_us);
+fn radio_send(
+    shaper: &mut RadioShaper,
+    finaliser: &mut Finaliser,
+    tx: &mpsc::Sender<Bytes>,
+    now_us: u64,
+) {
+    shaper.set_own_overhead(finaliser.own, finaliser.overhead());
+    let frames = shaper.poll_with(now_us, |f| finaliser.finalise(f));
     if frames.is_empty() {
         return;
     }
@@ -635,4 +700,70 @@ async fn run_tcp_client(stream: TcpStream, name: String, ctx: Ctx) {
     let _ = writer.await;
     tracing::info!(client = %name, "TCP client disconnected");
     let _ = ctx.events.send(RouterEvent::Removed { id }).await;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::router::signing::{Signer, SignerFiles, SigningKey, timestamp_of};
+    use crate::router::{MavParser, SigningMode, encode_v2};
+    use mavlink::MavHeader;
+    use mavlink::dialects::development::{HEARTBEAT_DATA, MavMessage};
+
+    fn frame(sys: u8) -> Bytes {
+        encode_v2(
+            MavHeader {
+                system_id: u32::from(sys),
+                component_id: 1,
+                sequence: 0,
+            },
+            &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()),
+        )
+    }
+
+    fn signer() -> Signer {
+        Signer::new(
+            Some(SigningKey::new([3; 32])),
+            SignerFiles {
+                key: None,
+                timestamp: None,
+            },
+            0,
+            timestamp_of(std::time::SystemTime::now()),
+        )
+    }
+
+    #[test]
+    fn the_radio_sequences_and_signs_the_vehicles_frames_as_they_leave() {
+        let shared = SharedSigner::default();
+        let mut f = Finaliser {
+            own: (1, 1),
+            sequence: 0,
+            signing: SigningMode::Require,
+            link_id: 9,
+            signer: shared.clone(),
+        };
+        assert_eq!(f.overhead(), 0);
+        // No key: sequenced, unsigned.
+        let a = f.finalise(frame(1));
+        let b = f.finalise(frame(1));
+        let mut p = MavParser::new();
+        p.push(&a);
+        p.push(&b);
+        let seqs: Vec<u8> = std::iter::from_fn(|| p.next_frame())
+            .map(|x| x.header.sequence)
+            .collect();
+        assert_eq!(seqs, [0, 1]);
+        // With a key: signed, verifiable, link id of the client.
+        *signing::lock(&shared) = Some(signer());
+        assert_eq!(f.overhead(), signing::SIGNATURE_LEN);
+        let c = f.finalise(frame(1));
+        assert!(signing::is_signed(&c));
+        assert_eq!(c[c.len() - 13], 9);
+        assert_eq!(c[4], 2);
+        assert_eq!(signer().verify(&c), Ok(()));
+        // Forwarded frames of other systems pass untouched.
+        let other = frame(42);
+        assert_eq!(f.finalise(other.clone()), other);
+    }
 }

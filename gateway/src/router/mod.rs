@@ -53,7 +53,7 @@ pub use parser::{MavParser, ParserCounters, RawFrame, UnknownCommand, command_ac
 const MSG_ID_COMMAND_ACK: u32 = 77;
 
 use crate::vehicle::{Dest, EndpointId};
-pub use signing::{Rejection, Signer, SigningMode};
+pub use signing::{Rejection, SharedSigner, Signer, SigningMode};
 
 /// How the router treats one client: its endpoint's signing mode and whether it may install
 /// a signing key with SETUP_SIGNING.
@@ -63,6 +63,9 @@ pub struct ClientPolicy {
     pub signing: SigningMode,
     /// SETUP_SIGNING is accepted from this client (a wired, trusted link).
     pub secure: bool,
+    /// The endpoint task sets the sequence numbers and signatures of the vehicle's frames
+    /// itself, as they leave (a radio that thins frames); the router queues them raw.
+    pub shaped: bool,
 }
 
 /// What the endpoint tasks tell the router.
@@ -262,6 +265,10 @@ impl Client {
     /// Appends one of the vehicle's own frames (`raw`, MAVLink 2, unsigned) with this client's
     /// sequence number, signed if the client's policy says so and `signer` has a key.
     fn push_own(&mut self, raw: &[u8], extra_crc: u8, signer: Option<&mut Signer>, now: u64) {
+        if self.policy.shaped {
+            self.push_forward(raw);
+            return;
+        }
         let signer = signer.filter(|s| s.has_key() && self.policy.signing != SigningMode::Off);
         let extra = if signer.is_some() {
             signing::SIGNATURE_LEN
@@ -319,7 +326,7 @@ impl Client {
 pub const MAX_BATCH: usize = 1400;
 
 /// Rewrites the sequence number of the MAVLink 2 frame `frame` and its CRC.
-fn set_sequence(frame: &mut [u8], sequence: u8, extra_crc: u8) {
+pub(crate) fn set_sequence(frame: &mut [u8], sequence: u8, extra_crc: u8) {
     if frame.len() < 12 {
         return;
     }
@@ -365,7 +372,7 @@ pub struct Router {
     /// the batches of the clients it goes to.
     scratch: Box<mavlink::MAVLinkV2MessageRaw>,
     max_batch: usize,
-    signer: Option<Signer>,
+    signer: SharedSigner,
 }
 
 impl Router {
@@ -386,19 +393,36 @@ impl Router {
             counters: RouterCounters::default(),
             scratch: Box::new(mavlink::MAVLinkV2MessageRaw::new()),
             max_batch: MAX_BATCH,
-            signer: None,
+            signer: SharedSigner::default(),
         }
     }
 
     /// Uses `signer` (key and timestamps) for the clients whose policy signs or requires
     /// signing.
     pub fn set_signer(&mut self, signer: Signer) {
-        self.signer = Some(signer);
+        *signing::lock(&self.signer) = Some(signer);
     }
 
-    /// The signer, if any.
-    pub fn signer(&self) -> Option<&Signer> {
-        self.signer.as_ref()
+    /// The signer, shared with the endpoint tasks that finalise frames themselves.
+    pub fn shared_signer(&self) -> SharedSigner {
+        self.signer.clone()
+    }
+
+    /// Writes the signing timestamp file now (at shutdown; also done every 10 s by
+    /// [`Router::expire`] and when the last holder drops the signer).
+    pub fn persist_signing(&self) {
+        if let Some(s) = signing::lock(&self.signer).as_mut() {
+            if let Err(e) = s.persist() {
+                tracing::warn!(error = %e, "signing timestamp not saved");
+            }
+        }
+    }
+
+    /// A signing key is present.
+    pub fn has_signing_key(&self) -> bool {
+        signing::lock(&self.signer)
+            .as_ref()
+            .is_some_and(Signer::has_key)
     }
 
     /// Sets the largest batch, bytes, for every client (default [`MAX_BATCH`]; 0 sends every
@@ -531,11 +555,12 @@ impl Router {
                 sender.1,
             );
             let now = signing::timestamp_of(std::time::SystemTime::now());
+            let mut signer = signing::lock(&self.signer);
             if let Some(c) = self.clients.get_mut(&from) {
                 c.push_own(
                     &ack,
                     MavMessage::extra_crc(MSG_ID_COMMAND_ACK),
-                    self.signer.as_mut(),
+                    signer.as_mut(),
                     now,
                 );
             }
@@ -554,7 +579,8 @@ impl Router {
         let Some(client) = self.clients.get_mut(&from) else {
             return Ok(());
         };
-        let Some(signer) = self.signer.as_mut().filter(|s| s.has_key()) else {
+        let mut guard = signing::lock(&self.signer);
+        let Some(signer) = guard.as_mut().filter(|s| s.has_key()) else {
             return Ok(());
         };
         let verdict = match client.policy.signing {
@@ -595,7 +621,8 @@ impl Router {
             };
         }
         if for_us {
-            let signer = self.signer.get_or_insert_with(|| {
+            let mut guard = signing::lock(&self.signer);
+            let signer = guard.get_or_insert_with(|| {
                 Signer::new(
                     None,
                     signing::SignerFiles {
@@ -731,7 +758,8 @@ impl Router {
         self.scratch.serialize_message(header, msg);
         let raw = self.scratch.raw_bytes();
         let extra_crc = MavMessage::extra_crc(msg.message_id());
-        let now = if self.signer.as_ref().is_some_and(Signer::has_key) {
+        let mut signer = signing::lock(&self.signer);
+        let now = if signer.as_ref().is_some_and(Signer::has_key) {
             signing::timestamp_of(std::time::SystemTime::now())
         } else {
             0
@@ -739,12 +767,12 @@ impl Router {
         match dest {
             Dest::All => {
                 for c in self.clients.values_mut() {
-                    c.push_own(raw, extra_crc, self.signer.as_mut(), now);
+                    c.push_own(raw, extra_crc, signer.as_mut(), now);
                 }
             }
             Dest::Only(e) => {
                 if let Some(c) = self.clients.get_mut(&e) {
-                    c.push_own(raw, extra_crc, self.signer.as_mut(), now);
+                    c.push_own(raw, extra_crc, signer.as_mut(), now);
                 }
             }
         }
@@ -762,7 +790,7 @@ impl Router {
     /// Forgets stale routes, reports lost heartbeats and saves the signing timestamp now and
     /// then.
     pub fn expire(&mut self, now_us: u64) {
-        if let Some(s) = self.signer.as_mut() {
+        if let Some(s) = signing::lock(&self.signer).as_mut() {
             if let Err(e) = s.persist_if_due() {
                 tracing::warn!(error = %e, "signing timestamp not saved");
             }
@@ -1103,6 +1131,7 @@ mod tests {
                 let policy = ClientPolicy {
                     signing: mode,
                     secure: i == 2,
+                    shaped: false,
                 };
                 f.router
                     .add_with(EndpointId(i as u32), format!("c{i}"), t, s.clone(), policy);
@@ -1213,6 +1242,37 @@ mod tests {
         }
 
         #[test]
+        fn shaped_clients_get_the_vehicles_frames_raw() {
+            let mut f = fixture(0, 64);
+            let (t, r) = mpsc::channel(64);
+            let policy = ClientPolicy {
+                signing: SigningMode::Require,
+                secure: false,
+                shaped: true,
+            };
+            f.router.add_with(
+                EndpointId(0),
+                "radio".into(),
+                t,
+                Arc::new(ClientStats::default()),
+                policy,
+            );
+            f.rx.push(r);
+            f.router.set_signer(Signer::new(
+                Some(SigningKey::new(KEY)),
+                no_files(),
+                0,
+                now(),
+            ));
+            f.router.send(Dest::All, &hb());
+            f.router.send(Dest::All, &hb());
+            f.router.flush();
+            let got = f.rx[0].try_recv().unwrap();
+            let one = encode_v2(f.router.own_header(), &hb());
+            assert_eq!(&got[..], [one.clone(), one].concat().as_slice());
+        }
+
+        #[test]
         fn setup_signing_only_over_a_secure_client_and_never_forwarded() {
             let mut f = fixture(0, 64);
             for (i, secure) in [(0u32, false), (1, true)] {
@@ -1221,6 +1281,7 @@ mod tests {
                 let policy = ClientPolicy {
                     signing: SigningMode::Require,
                     secure,
+                    shaped: false,
                 };
                 f.router
                     .add_with(EndpointId(i), format!("c{i}"), t, s.clone(), policy);
@@ -1237,7 +1298,7 @@ mod tests {
                 .router
                 .route(EndpointId(0), &frame(255, 190, setup.clone()), 0);
             assert_eq!(r.rejected, Some(Rejection::InsecureSetup));
-            assert!(f.router.signer().is_none());
+            assert!(!f.router.has_signing_key());
             // Before a key, nothing is required.
             let r = f
                 .router
@@ -1245,7 +1306,7 @@ mod tests {
             assert!(r.rejected.is_none());
             let r = f.router.route(EndpointId(1), &frame(255, 190, setup), 0);
             assert!(r.rejected.is_none() && !r.to_vehicle && r.forwarded_to.is_empty());
-            assert!(f.router.signer().is_some_and(Signer::has_key));
+            assert!(f.router.has_signing_key());
             f.router.flush();
             assert!(f.rx[0].try_recv().is_err(), "SETUP_SIGNING forwarded");
             // Now the key is in force.

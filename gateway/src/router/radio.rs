@@ -27,7 +27,9 @@
 //!   adds 20 ms, above 95 removes 40 ms and above 90 removes 20 ms (0–2 s).
 //!
 //! Frames thinned out and frames dropped from full queues are counted per message id
-//! ([`RadioStats`]). The shaper never blocks: it holds at most its queues' bytes plus one frame
+//! ([`RadioStats`]). The vehicle's own frames get their sequence number (and signature) only
+//! as they leave ([`RadioShaper::poll_with`]), so thinning leaves no gaps that a ground station
+//! would show as link loss. The shaper never blocks: it holds at most its queues' bytes plus one frame
 //! per telemetry message.
 
 use std::collections::{BTreeMap, VecDeque};
@@ -273,6 +275,8 @@ pub struct RadioShaper {
     /// `stats.tx_bytes` and dropped frames at the last adaptation.
     sent_at_adapt: u64,
     dropped_at_adapt: u64,
+    own: Option<(u8, u8)>,
+    own_extra: usize,
     stats: RadioStats,
 }
 
@@ -296,6 +300,8 @@ impl RadioShaper {
             adapted_us: None,
             sent_at_adapt: 0,
             dropped_at_adapt: 0,
+            own: None,
+            own_extra: 0,
             stats: RadioStats {
                 scale: 1.0,
                 ..RadioStats::default()
@@ -460,6 +466,17 @@ impl RadioShaper {
     /// The next frames to write at `now_us`, as many as the budget allows (urgent, then
     /// bulk, then the longest-waiting telemetry); empty if nothing may go yet.
     pub fn poll(&mut self, now_us: u64) -> Vec<Bytes> {
+        self.poll_with(now_us, |f| f)
+    }
+
+    /// As [`RadioShaper::poll`], passing each frame through `finalise` on its way out (the
+    /// endpoint sets the vehicle's sequence numbers and signatures there, so that only frames
+    /// that are sent use them); the budget is charged for the finalised frame.
+    pub fn poll_with(
+        &mut self,
+        now_us: u64,
+        mut finalise: impl FnMut(Bytes) -> Bytes,
+    ) -> Vec<Bytes> {
         self.refill(now_us);
         self.adapt(now_us);
         let mut out = Vec::new();
@@ -468,12 +485,32 @@ impl RadioShaper {
                 break;
             }
             let Some(frame) = self.pop() else { break };
+            let frame = finalise(frame);
             self.tokens -= frame.len() as f64;
             self.stats.tx_bytes += frame.len() as u64;
             self.stats.tx_frames += 1;
             out.push(frame);
         }
         out
+    }
+
+    /// Frames from `own` (system, component) that are unsigned MAVLink 2 will grow by
+    /// `extra` bytes when finalised (a signature: 13); the budget counts them so.
+    pub fn set_own_overhead(&mut self, own: (u8, u8), extra: usize) {
+        self.own = Some(own);
+        self.own_extra = extra;
+    }
+
+    /// What frame `f` will cost on the wire.
+    fn cost(&self, f: &Bytes) -> usize {
+        match (self.own, frame_info(f)) {
+            (Some(own), Some((sys, comp, _, _)))
+                if (sys, comp) == own && f[0] == 0xFD && f[2] & 0x01 == 0 =>
+            {
+                f.len() + self.own_extra
+            }
+            _ => f.len(),
+        }
     }
 
     /// When [`RadioShaper::poll`] next has something to write, µs (`None`: nothing waits).
@@ -487,15 +524,15 @@ impl RadioShaper {
     /// Length of the frame that goes next.
     fn head_len(&self) -> Option<usize> {
         if let Some((_, f)) = self.urgent.front() {
-            return Some(f.len());
+            return Some(self.cost(f));
         }
         if let Some((_, f)) = self.bulk.front() {
-            return Some(f.len());
+            return Some(self.cost(f));
         }
         self.oldest_slot()
             .and_then(|k| self.slots.get(&k))
             .and_then(|s| s.pending.as_ref())
-            .map(Bytes::len)
+            .map(|f| self.cost(f))
     }
 
     fn oldest_slot(&self) -> Option<(u8, u8, u32)> {
@@ -765,6 +802,45 @@ mod tests {
         });
         off.radio_status(0, 0, 0);
         assert_eq!(off.slowdown_us(), 0);
+    }
+
+    #[test]
+    fn finalised_frames_are_charged_at_their_final_size() {
+        let mut s = RadioShaper::new(RadioSettings::from_baud(2_400)); // 240 B/s, burst 280
+        s.set_own_overhead((1, 1), 13);
+        for _ in 0..20 {
+            s.offer(heartbeat(), 0);
+        }
+        let mut grown = 0;
+        let mut total = 0;
+        for i in 0..=100u64 {
+            for f in s.poll_with(i * 100_000, |f| {
+                let mut v = f.to_vec();
+                v.extend_from_slice(&[0; 13]);
+                grown += 1;
+                Bytes::from(v)
+            }) {
+                total += f.len();
+            }
+        }
+        assert_eq!(grown, 20);
+        assert_eq!(total, 20 * (heartbeat().len() + 13));
+        assert_eq!(s.stats().tx_bytes, total as u64);
+        // 20 × 34 B at 240 B/s after a 280 B burst: the last one leaves after ~1.7 s.
+        let mut s2 = RadioShaper::new(RadioSettings::from_baud(2_400));
+        s2.set_own_overhead((1, 1), 13);
+        for _ in 0..20 {
+            s2.offer(heartbeat(), 0);
+        }
+        let grow = |f: Bytes| Bytes::from([&f[..], &[0u8; 13]].concat());
+        assert_eq!(s2.poll_with(0, grow).len(), 280 / (heartbeat().len() + 13));
+        let mut last = 0;
+        for i in 1..=40u64 {
+            if !s2.poll_with(i * 100_000, grow).is_empty() {
+                last = i;
+            }
+        }
+        assert!((15..=20).contains(&last), "{last}");
     }
 
     #[test]

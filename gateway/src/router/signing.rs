@@ -88,6 +88,18 @@ pub enum SigningMode {
     Require,
 }
 
+/// The signer shared by the router and the endpoint tasks that finalise frames themselves
+/// (radios); `None` until a key file is configured or SETUP_SIGNING installs a key.
+pub type SharedSigner = std::sync::Arc<std::sync::Mutex<Option<Signer>>>;
+
+/// Locks a [`SharedSigner`] (a poisoned lock is used as it is: the signer holds no invariant
+/// a panic elsewhere could break).
+pub fn lock(signer: &SharedSigner) -> std::sync::MutexGuard<'_, Option<Signer>> {
+    signer
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
 /// SETUP_SIGNING's message id.
 pub const MSG_ID_SETUP_SIGNING: u32 = 256;
 
