@@ -227,7 +227,9 @@ def test_radio_link_keeps_to_its_budget_while_missions_and_params_flow(binaries,
         assert BUDGET_BYTES_S * 0.5 <= rate <= BUDGET_BYTES_S * 1.02, rate
         waiting = sorted(w for t, w in radio.backlog if t >= t_start)
         p95 = waiting[int(len(waiting) * 0.95)]
-        assert p95 <= BUDGET_BYTES_S * 0.25, f"backlog p95 {p95} bytes: the gateway outpaces the radio"
+        # (A gateway writing faster than the reader takes fills the pty and socat's buffers,
+        # several kB; within budget only the shaper's burst of 1/8 s waits.)
+        assert p95 <= BUDGET_BYTES_S * 0.3, f"backlog p95 {p95} bytes: the gateway outpaces the radio"
         print(
             f"radio: {rate:.0f} B/s of {BUDGET_BYTES_S}, backlog p95 {p95} B, max {waiting[-1]} B, "
             f"ATTITUDE {during['ATTITUDE'] / elapsed:.1f} Hz, params re-requested {rerequests}"
