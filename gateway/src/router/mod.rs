@@ -25,6 +25,13 @@
 //! stuck client loses its own messages (counted per frame in [`ClientStats`]), never slowing
 //! the others or the head link.
 //!
+//! Signing ([`signing`]) is checked first, per client policy ([`ClientPolicy`]): SETUP_SIGNING
+//! is taken only from a secure client and never routed; a frame the policy refuses (unsigned
+//! command where signing is required, bad signature, replay, stale stream) is counted and
+//! goes nowhere, not even into the routing table. The vehicle's frames are signed per client
+//! (link id = the client's id) for clients whose policy signs; a radio ([`ClientPolicy::shaped`])
+//! numbers and signs them itself as they leave its shaper ([`radio`]).
+//!
 //! # Layout
 //! - [`parser`]: the incremental v1/v2 frame parser (no IO) and the v2 encoder.
 //! - [`endpoints`]: the endpoint tasks (UDP client/server, TCP client/server, serial).
