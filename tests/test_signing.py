@@ -92,7 +92,11 @@ def test_require_signing_obeys_signed_refuses_unsigned_and_replays(binaries, tmp
         assert recv(a, "COMMAND_ACK", cond=lambda x: x.command == ML.MAV_CMD_COMPONENT_ARM_DISARM)
         assert not armed(a)
 
-        # Unsigned commands are refused: no answer, nothing changes.
+        # Unsigned commands are refused: no answer, nothing changes (parameters, arming,
+        # missions, actuator outputs).
+        servo_before = recv(a, "SERVO_OUTPUT_RAW", timeout=3)
+        assert servo_before is not None
+        b.mav.command_long_send(1, 1, ML.MAV_CMD_DO_SET_SERVO, 0, 1, 1900, 0, 0, 0, 0, 0)
         b.mav.param_set_send(1, 1, b"ACT1_MIN", 1500.0, ML.MAV_PARAM_TYPE_REAL32)
         b.mav.command_long_send(1, 1, ML.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
         b.mav.mission_count_send(1, 1, 3, ML.MAV_MISSION_TYPE_MISSION)
@@ -102,6 +106,8 @@ def test_require_signing_obeys_signed_refuses_unsigned_and_replays(binaries, tmp
         a.mav.mission_request_list_send(1, 1, ML.MAV_MISSION_TYPE_MISSION)
         count = recv(a, "MISSION_COUNT")
         assert count is not None and count.count == 0
+        servo_after = recv(a, "SERVO_OUTPUT_RAW", timeout=3)
+        assert servo_after is not None and servo_after.servo1_raw == servo_before.servo1_raw
 
         # Unsigned non-commands still pass: B's heartbeat and a radio's RADIO_STATUS reach C.
         gcs_heartbeat(b)
