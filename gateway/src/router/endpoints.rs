@@ -299,7 +299,17 @@ async fn run_link(endpoint: EndpointConfig, name: String, radio: Option<RadioSet
         channel_capacity: ctx.options.queue_len,
         ..LinkOptions::default()
     };
-    let mut link = transport::spawn(endpoint, &options, ctx.shutdown.clone());
+    let link = transport::spawn(endpoint, &options, ctx.shutdown.clone());
+    run_link_handle(link, name, radio, ctx).await;
+}
+
+/// The client of one links transport (any [`transport::LinkHandle`], a memory pair in tests).
+async fn run_link_handle(
+    mut link: transport::LinkHandle,
+    name: String,
+    radio: Option<RadioSettings>,
+    ctx: Ctx,
+) {
     let id = ctx.ids.next();
     let stats = Arc::new(ClientStats::default());
     // A radio gets the router's batches itself and paces them out; other links take them
@@ -731,6 +741,109 @@ mod tests {
             0,
             timestamp_of(std::time::SystemTime::now()),
         )
+    }
+
+    /// A radio endpoint task over an in-memory link: what it writes stays within the budget,
+    /// and a RADIO_STATUS read from the link slows its telemetry down.
+    #[tokio::test]
+    async fn a_radio_endpoint_keeps_to_its_budget_and_hears_radio_status() {
+        use mavlink::dialects::development::{ATTITUDE_DATA, RADIO_STATUS_DATA};
+        let shutdown = CancellationToken::new();
+        let (ours, mut far) = transport::memory::pair(&LinkOptions::default(), shutdown.clone());
+        let (events_tx, mut events) = mpsc::channel(64);
+        let ctx = Ctx {
+            ids: IdAllocator::default(),
+            events: events_tx,
+            options: EndpointOptions {
+                queue_len: 64,
+                peer_timeout: Duration::from_secs(30),
+                own_ids: (1, 1),
+                signer: SharedSigner::default(),
+            },
+            shutdown: shutdown.clone(),
+            policy: ClientPolicy {
+                shaped: true,
+                ..ClientPolicy::default()
+            },
+        };
+        let settings = RadioSettings::from_baud(4_800); // 480 B/s, burst 280 B
+        let task = tokio::spawn(run_link_handle(ours, "radio".into(), Some(settings), ctx));
+        let Some(RouterEvent::Added { tx, .. }) = events.recv().await else {
+            panic!("no client")
+        };
+        let attitude = encode_v2(
+            MavHeader {
+                system_id: 1,
+                component_id: 1,
+                sequence: 0,
+            },
+            &MavMessage::ATTITUDE(ATTITUDE_DATA::default()),
+        );
+        // 50 Hz ATTITUDE (≈ 1.6 kB/s offered) for 2 s, counting what comes out.
+        let mut got = 0usize;
+        let start = tokio::time::Instant::now();
+        let mut tick = tokio::time::interval(Duration::from_millis(20));
+        let count = |far: &mut transport::LinkHandle| {
+            let mut n = 0;
+            while let Ok(ev) = far.rx.try_recv() {
+                if let LinkEvent::Data(b) = ev {
+                    n += b.len();
+                }
+            }
+            n
+        };
+        while start.elapsed() < Duration::from_secs(2) {
+            tick.tick().await;
+            tx.try_send(attitude.clone()).unwrap();
+            got += count(&mut far);
+        }
+        let elapsed = start.elapsed().as_secs_f64();
+        assert!(
+            got as f64 <= 480.0 * elapsed + 280.0 + 64.0,
+            "{got} B in {elapsed} s"
+        );
+        assert!(
+            got as f64 >= 480.0 * elapsed * 0.5,
+            "{got} B in {elapsed} s"
+        );
+        // The radio reports a nearly full buffer several times: telemetry nearly stops.
+        let status = encode_v2(
+            MavHeader {
+                system_id: 51,
+                component_id: 68,
+                sequence: 0,
+            },
+            &MavMessage::RADIO_STATUS(RADIO_STATUS_DATA {
+                txbuf: 5,
+                ..Default::default()
+            }),
+        );
+        for _ in 0..30 {
+            far.tx.send(status.clone()).await.unwrap();
+        }
+        // Its RADIO_STATUS also went to the router, unchanged.
+        let mut routed = 0;
+        while routed < 30 {
+            match tokio::time::timeout(Duration::from_secs(2), events.recv()).await {
+                Ok(Some(RouterEvent::Frame { frame, .. })) => {
+                    assert!(matches!(frame.msg, MavMessage::RADIO_STATUS(_)));
+                    routed += 1;
+                }
+                other => panic!("{other:?}"),
+            }
+        }
+        let start = tokio::time::Instant::now();
+        let mut slow = 0usize;
+        while start.elapsed() < Duration::from_secs(1) {
+            tick.tick().await;
+            tx.try_send(attitude.clone()).unwrap();
+            slow += count(&mut far);
+        }
+        // 30 × 60 ms of slowdown (capped at 2 s): at most a frame or two in that second.
+        assert!(slow <= 3 * attitude.len(), "{slow}");
+        shutdown.cancel();
+        drop(tx);
+        let _ = task.await;
     }
 
     #[test]
