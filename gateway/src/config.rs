@@ -10,12 +10,15 @@
 //! [head]            # where the sensor head is (crate::head::HeadConfig)
 //! [attitude]        # which attitude estimate is reported (crate::head::AttitudeConfig)
 //! [vehicle]         # the MAVLink vehicle (crate::vehicle::VehicleConfig)
+//! [selector]        # the software gate in front of the head's selector (crate::selector::SelectorConfig)
 //! [mavlink]         # routing tunables
 //! [[mavlink.endpoints]]
 //! kind = "udp-client"          # or udp-server, tcp-server, tcp-client, serial
 //! address = "127.0.0.1:14550"
 //! [logging]
 //! level = "info"
+//! [tlog]            # telemetry logs (crate::tlog::TlogConfig)
+//! directory = "tlogs"
 //! ```
 
 use std::fmt;
@@ -27,6 +30,7 @@ use serde::Deserialize;
 
 use crate::head::{AttitudeConfig, HeadConfig, SimHeadConfig};
 use crate::router::{ClientPolicy, SigningMode};
+use crate::tlog::TlogConfig;
 use crate::vehicle::VehicleConfig;
 
 /// Why a configuration could not be loaded.
@@ -67,10 +71,14 @@ pub struct Config {
     pub attitude: AttitudeConfig,
     /// The MAVLink vehicle: ids, stream rates, parameter and mission files.
     pub vehicle: VehicleConfig,
+    /// The software gate in front of the head's selector (gates, timeouts, failsafe).
+    pub selector: crate::selector::SelectorConfig,
     /// MAVLink endpoints and routing.
     pub mavlink: MavlinkConfig,
     /// Logging.
     pub logging: LoggingConfig,
+    /// Telemetry logs (tlog files of every packet routed).
+    pub tlog: TlogConfig,
 }
 
 impl Config {
@@ -141,6 +149,17 @@ impl Config {
                 ),
             ));
         }
+        if let Err(crate::selector::SelectorConfigError::OutOfRange {
+            key,
+            value,
+            expected,
+        }) = self.selector.validate()
+        {
+            return Err((
+                format!("selector.{key}"),
+                format!("{value}: expected {expected}"),
+            ));
+        }
         if self.mavlink.queue_len == 0 {
             return Err((
                 "mavlink.queue_len".into(),
@@ -181,6 +200,7 @@ impl Config {
                 return Err((name.into(), format!("expected seconds > 0, got {value}")));
             }
         }
+        self.tlog.validate()?;
         Ok(())
     }
 }
@@ -629,6 +649,20 @@ mod tests {
                 "udp-server 0.0.0.0:14555"
             ]
         );
+    }
+
+    #[test]
+    fn tlog_keys_parse_and_are_checked() {
+        let c =
+            parse("[tlog]\ndirectory = \"/var/log/gw\"\nmax_file_bytes = 100000\nfiles_kept = 3\n")
+                .unwrap();
+        assert_eq!(c.tlog.directory, PathBuf::from("/var/log/gw"));
+        assert_eq!((c.tlog.max_file_bytes, c.tlog.files_kept), (100_000, 3));
+        assert!(c.tlog.enabled);
+        let err = parse("[tlog]\nmax_file_bytes = 10\n").unwrap_err();
+        assert!(err.to_string().contains("tlog.max_file_bytes"), "{err}");
+        let err = parse("[tlog]\nfiles = 3\n").unwrap_err();
+        assert!(err.to_string().contains("files_kept"), "{err}");
     }
 
     #[test]

@@ -18,10 +18,14 @@
 //!   commands, missions), pure logic with time passed in.
 //! - [`head`]: the head side: [`head::spawn`] starts the simulated or real head link and
 //!   returns a [`head::HeadHandle`] (state, requests, events); scenarios for the simulated head.
+//! - [`selector`]: the software gate in front of the head's hardware selector (gates, Auto
+//!   entry and fallback), pure logic on virtual time.
 //! - [`adapter`]: frames → estimator samples → filter → [`state::VehicleState`].
 //! - [`config`]: the typed TOML configuration ([`config::Config`]), validated at start-up.
 //! - [`router`]: MAVLink endpoints (UDP client/server, TCP client/server, serial) and routing
 //!   with mavlink-router semantics.
+//! - [`tlog`]: telemetry logs: every routed packet recorded as a standard tlog (size-based
+//!   rotation, one error and stop on a full disk), and [`tlog::replay`].
 //! - [`app`]: [`app::run`] wires head, vehicle and router together until shutdown.
 
 pub mod adapter;
@@ -29,5 +33,7 @@ pub mod app;
 pub mod config;
 pub mod head;
 pub mod router;
+pub mod selector;
 pub mod state;
+pub mod tlog;
 pub mod vehicle;

@@ -380,6 +380,8 @@ pub struct Router {
     scratch: Box<mavlink::MAVLinkV2MessageRaw>,
     max_batch: usize,
     signer: SharedSigner,
+    /// tlog hook (issue 6 §5): see [`Router::set_tlog`].
+    tlog: Option<crate::tlog::TlogTap>,
 }
 
 impl Router {
@@ -401,6 +403,21 @@ impl Router {
             scratch: Box::new(mavlink::MAVLinkV2MessageRaw::new()),
             max_batch: MAX_BATCH,
             signer: SharedSigner::default(),
+            tlog: None,
+        }
+    }
+
+    /// tlog hook (issue 6 §5): from now on every packet the router handles (each frame from a
+    /// client once, each of the vehicle's messages once) is also given to `tap`, which never
+    /// blocks.
+    pub fn set_tlog(&mut self, tap: crate::tlog::TlogTap) {
+        self.tlog = Some(tap);
+    }
+
+    /// tlog hook (issue 6 §5): the one place packets are handed to the tlog.
+    fn tlog_record(&self, bytes: &[u8]) {
+        if let Some(tap) = &self.tlog {
+            tap.record(bytes);
         }
     }
 
@@ -561,6 +578,7 @@ impl Router {
                 sender.0,
                 sender.1,
             );
+            self.tlog_record(&ack); // tlog hook (issue 6 §5)
             let now = signing::timestamp_of(std::time::SystemTime::now());
             let mut signer = signing::lock(&self.signer);
             if let Some(c) = self.clients.get_mut(&from) {
@@ -674,6 +692,7 @@ impl Router {
         bytes: &Bytes,
         now_us: u64,
     ) -> Routed {
+        self.tlog_record(bytes); // tlog hook (issue 6 §5)
         self.routes.insert(sender, (from, now_us));
         let mut routed = Routed::default();
         let targets: Vec<EndpointId> = match target.map(|t| t.0) {
@@ -764,6 +783,7 @@ impl Router {
         let header = self.own_header();
         self.scratch.serialize_message(header, msg);
         let raw = self.scratch.raw_bytes();
+        self.tlog_record(raw); // tlog hook (issue 6 §5)
         let extra_crc = MavMessage::extra_crc(msg.message_id());
         let mut signer = signing::lock(&self.signer);
         let now = if signer.as_ref().is_some_and(Signer::has_key) {

@@ -60,6 +60,25 @@ pub struct Context<'a> {
     pub mission_current: u16,
     /// Mission items stored.
     pub mission_count: u16,
+    /// The selector and the head's timing, for SYS_STATUS.
+    pub control: ControlStatus,
+}
+
+/// What SYS_STATUS reports of the selector and the head's timing, in its autopilot-specific
+/// error counters: `errors_count1` = the selector's closed gates (bit 0 head heartbeat, 1 RC
+/// switch, 2 RC signal, 3 controller heartbeat, 4 attitude, 5 actuator commands; 0 = all open),
+/// `errors_count2` = time-source switches, `errors_count3` = missed head cycles, `errors_count4`
+/// = the current time source (0 TIMEPULSE2, 1 TIMER).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ControlStatus {
+    /// Closed gates, [`crate::selector::GateSet::bits`].
+    pub closed_gates: u8,
+    /// Time-source switches seen.
+    pub time_switches: u64,
+    /// Head cycles missing from the counter sequence.
+    pub missed_cycles: u64,
+    /// The head's cycle is timed by the internal TIMER.
+    pub timer: bool,
 }
 
 impl Context<'_> {
@@ -171,10 +190,10 @@ fn sys_status(ctx: &Context<'_>) -> MavMessage {
         current_battery,
         drop_rate_comm,
         errors_comm,
-        errors_count1: 0,
-        errors_count2: 0,
-        errors_count3: 0,
-        errors_count4: 0,
+        errors_count1: u16::from(ctx.control.closed_gates),
+        errors_count2: ctx.control.time_switches.min(u64::from(u16::MAX)) as u16,
+        errors_count3: ctx.control.missed_cycles.min(u64::from(u16::MAX)) as u16,
+        errors_count4: u16::from(ctx.control.timer),
         battery_remaining,
         onboard_control_sensors_present_extended: dialect::MavSysStatusSensorExtended::empty(),
         onboard_control_sensors_enabled_extended: dialect::MavSysStatusSensorExtended::empty(),
@@ -501,6 +520,38 @@ pub fn build(id: StreamId, ctx: &Context<'_>) -> Option<MavMessage> {
                 throttle: thr,
                 alt: s.air.baro_altitude_m as f32,
                 climb: (-s.gps.vel_ned_m_s.z) as f32,
+            })
+        }
+        StreamId::SimState => {
+            let t = s.sim_truth.as_ref()?;
+            let q = t.attitude.quaternion();
+            let vel = t.vel_ned_m_s;
+            let f = t.specific_force_body_m_s2;
+            let w = t.rate_body_rad_s;
+            MavMessage::SIM_STATE(dialect::SIM_STATE_DATA {
+                q1: q.w as f32,
+                q2: q.i as f32,
+                q3: q.j as f32,
+                q4: q.k as f32,
+                roll: t.euler.roll_rad as f32,
+                pitch: t.euler.pitch_rad as f32,
+                yaw: t.euler.yaw_rad as f32,
+                xacc: f.x as f32,
+                yacc: f.y as f32,
+                zacc: f.z as f32,
+                xgyro: w.x as f32,
+                ygyro: w.y as f32,
+                zgyro: w.z as f32,
+                lat: t.lat_deg as f32,
+                lon: t.lon_deg as f32,
+                alt: t.alt_msl_m as f32,
+                std_dev_horz: 0.0,
+                std_dev_vert: 0.0,
+                vn: vel.x as f32,
+                ve: vel.y as f32,
+                vd: vel.z as f32,
+                lat_int: deg_e7(t.lat_deg),
+                lon_int: deg_e7(t.lon_deg),
             })
         }
         StreamId::SysStatus
