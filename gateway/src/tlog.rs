@@ -30,7 +30,7 @@ use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::mpsc::{self, Receiver, RecvTimeoutError, SyncSender, TrySendError};
+use std::sync::mpsc::{self, Receiver, SyncSender, TryRecvError, TrySendError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
@@ -45,6 +45,11 @@ pub const MAX_PACKET_LEN: usize = 280;
 pub const MIN_FILE_BYTES: u64 = 4096;
 /// The writer flushes its buffer when no packet arrived for this long.
 const IDLE_FLUSH: Duration = Duration::from_millis(250);
+/// The writer looks for packets this often when its queue is empty. It polls rather than
+/// blocks: a receiver blocked in `recv` is woken by every packet, a thread switch per packet
+/// that cost the gateway more CPU than everything else it does; polling drains the queue in
+/// batches (the queue holds `queue_len` packets, 4096 by default: 200 000 packets/s).
+const IDLE_POLL: Duration = Duration::from_millis(20);
 /// Packets dropped because the writer was behind are reported at most this often.
 const DROP_REPORT_EVERY: Duration = Duration::from_secs(10);
 /// File names: `gateway-<UTC stamp>-<index>.tlog`.
@@ -314,6 +319,9 @@ fn write_loop(mut writer: TlogWriter, rx: Receiver<(u64, Bytes)>, shared: &Share
         tracing::info!(file = %writer.current_path().display(), "tlog: recording");
         let mut drops_reported = 0;
         let mut last_report: Option<Instant> = None;
+        // Written since the last flush, and when the last packet was written.
+        let mut unflushed = false;
+        let mut last_write = Instant::now();
         loop {
             let dropped = shared.dropped.load(Ordering::Relaxed);
             if dropped > drops_reported
@@ -327,10 +335,23 @@ fn write_loop(mut writer: TlogWriter, rx: Receiver<(u64, Bytes)>, shared: &Share
                 drops_reported = dropped;
                 last_report = Some(Instant::now());
             }
-            let step = match rx.recv_timeout(IDLE_FLUSH) {
-                Ok((t_us, packet)) => writer.write(t_us, &packet),
-                Err(RecvTimeoutError::Timeout) => writer.flush(),
-                Err(RecvTimeoutError::Disconnected) => break,
+            let step = match rx.try_recv() {
+                Ok((t_us, packet)) => {
+                    unflushed = true;
+                    last_write = Instant::now();
+                    writer.write(t_us, &packet)
+                }
+                Err(TryRecvError::Empty) => {
+                    let flushed = if unflushed && last_write.elapsed() >= IDLE_FLUSH {
+                        unflushed = false;
+                        writer.flush()
+                    } else {
+                        Ok(())
+                    };
+                    std::thread::sleep(IDLE_POLL);
+                    flushed
+                }
+                Err(TryRecvError::Disconnected) => break,
             };
             if step.is_err() {
                 result = step;
