@@ -111,54 +111,57 @@ impl SelectorConfig {
     /// # Errors
     /// [`SelectorConfigError::OutOfRange`] naming the key.
     pub fn validate(&self) -> Result<(), SelectorConfigError> {
-        let bad = |key, value: u64, expected| {
-            Err(SelectorConfigError::OutOfRange {
-                key,
-                value,
-                expected,
-            })
-        };
-        if !(1..=250).contains(&self.head_heartbeat_cycles) {
-            return bad(
+        let checks: [(
+            &'static str,
+            u64,
+            std::ops::RangeInclusive<u64>,
+            &'static str,
+        ); 6] = [
+            (
                 "head_heartbeat_cycles",
                 self.head_heartbeat_cycles.into(),
+                1..=250,
                 "1–250 cycles",
-            );
-        }
-        if self.rc_switch_channel > 4 {
-            return bad(
+            ),
+            (
                 "rc_switch_channel",
                 self.rc_switch_channel.into(),
+                0..=4,
                 "0 (the head's reading) or an RC input 1–4",
-            );
-        }
-        if !(800..=2200).contains(&self.rc_switch_threshold_us) {
-            return bad(
+            ),
+            (
                 "rc_switch_threshold_us",
                 self.rc_switch_threshold_us.into(),
+                800..=2200,
                 "800–2200 µs",
-            );
-        }
-        if self.rc_switch_hysteresis_us > 400 {
-            return bad(
+            ),
+            (
                 "rc_switch_hysteresis_us",
                 self.rc_switch_hysteresis_us.into(),
+                0..=400,
                 "0–400 µs",
-            );
-        }
-        if !(100..=60_000).contains(&self.controller_timeout_ms) {
-            return bad(
+            ),
+            (
                 "controller_timeout_ms",
                 self.controller_timeout_ms.into(),
+                100..=60_000,
                 "100–60000 ms",
-            );
-        }
-        if self.actuator_timeout_ms > 60_000 {
-            return bad(
+            ),
+            (
                 "actuator_timeout_ms",
                 self.actuator_timeout_ms.into(),
+                0..=60_000,
                 "0 (off) – 60000 ms",
-            );
+            ),
+        ];
+        for (key, value, range, expected) in checks {
+            if !range.contains(&value) {
+                return Err(SelectorConfigError::OutOfRange {
+                    key,
+                    value,
+                    expected,
+                });
+            }
         }
         Ok(())
     }
