@@ -583,6 +583,48 @@ impl Selector {
 mod tests {
     use super::*;
 
+    #[test]
+    fn every_key_is_checked_at_both_ends_of_its_range() {
+        assert!(SelectorConfig::default().validate().is_ok());
+        type Setter = fn(&mut SelectorConfig, u32);
+        let cases: [(&str, Setter); 6] = [
+            ("head_heartbeat_cycles", |c, v| c.head_heartbeat_cycles = v),
+            ("rc_switch_channel", |c, v| c.rc_switch_channel = v as u8),
+            ("rc_switch_threshold_us", |c, v| {
+                c.rc_switch_threshold_us = v as u16
+            }),
+            ("rc_switch_hysteresis_us", |c, v| {
+                c.rc_switch_hysteresis_us = v as u16
+            }),
+            ("controller_timeout_ms", |c, v| c.controller_timeout_ms = v),
+            ("actuator_timeout_ms", |c, v| c.actuator_timeout_ms = v),
+        ];
+        let limits: [(u32, u32); 6] = [
+            (1, 250),
+            (0, 4),
+            (800, 2200),
+            (0, 400),
+            (100, 60_000),
+            (0, 60_000),
+        ];
+        for ((name, set), (lo, hi)) in cases.into_iter().zip(limits) {
+            for (v, ok) in [(lo, true), (hi, true), (hi + 1, false)]
+                .into_iter()
+                .chain(lo.checked_sub(1).map(|v| (v, false)))
+            {
+                let mut c = SelectorConfig::default();
+                set(&mut c, v);
+                match c.validate() {
+                    Ok(()) => assert!(ok, "{name} = {v} accepted"),
+                    Err(SelectorConfigError::OutOfRange { key, value, .. }) => {
+                        assert!(!ok, "{name} = {v} refused");
+                        assert_eq!((key, value), (name, u64::from(v)));
+                    }
+                }
+            }
+        }
+    }
+
     const GOOD: HeadObservation = HeadObservation {
         heartbeat: 0,
         rc_switch_manual: false,
