@@ -47,6 +47,8 @@ pub enum AppError {
 
 /// Capacity of the channel from the endpoint tasks to the router loop, events.
 const ROUTER_EVENTS: usize = 1024;
+/// How often the main loop forgets stale routes and logs statistics, µs.
+const HOUSEKEEPING_US: u64 = 1_000_000;
 
 /// Runs the gateway until `shutdown` is cancelled.
 ///
@@ -110,14 +112,19 @@ pub async fn run(
 
     let mut out: Vec<Outgoing> = Vec::new();
     let mut last_request = vehicle.head_request();
-    let mut housekeeping = tokio::time::interval(Duration::from_secs(1));
+    // Once a second: forget stale routes, log statistics. Checked on every turn of the loop
+    // (head frames come 50 times a second), so it needs no timer of its own while they do;
+    // its deadline below is only the fallback without frames.
+    let mut next_housekeeping_us = now_us() + HOUSEKEEPING_US;
     let stats_every = config.logging.stats_interval_s;
     let mut stats_at = stats_every;
     let mut head_alive = true;
     loop {
-        let deadline = tokio::time::Instant::from_std(
-            clock + Duration::from_micros(vehicle.next_poll_us().max(now_us())),
-        );
+        let wake_us = vehicle
+            .next_poll_us()
+            .min(next_housekeeping_us + crate::vehicle::CLOCK_SLACK_US)
+            .max(now_us());
+        let deadline = tokio::time::Instant::from_std(clock + Duration::from_micros(wake_us));
         tokio::select! {
             biased;
             () = shutdown.cancelled() => break,
@@ -170,16 +177,21 @@ pub async fn run(
                 }
             }
             () = tokio::time::sleep_until(deadline) => {
-                vehicle.poll(now_us(), &mut out);
+                let t = now_us();
+                if t >= vehicle.next_poll_us() {
+                    vehicle.poll(t, &mut out);
+                }
             }
-            _ = housekeeping.tick() => {
-                router.expire(now_us());
-                if stats_every > 0 {
-                    stats_at = stats_at.saturating_sub(1);
-                    if stats_at == 0 {
-                        stats_at = stats_every;
-                        log_stats(&router);
-                    }
+        }
+        let t = now_us();
+        if t >= next_housekeeping_us {
+            next_housekeeping_us = t + HOUSEKEEPING_US;
+            router.expire(t);
+            if stats_every > 0 {
+                stats_at = stats_at.saturating_sub(1);
+                if stats_at == 0 {
+                    stats_at = stats_every;
+                    log_stats(&router);
                 }
             }
         }

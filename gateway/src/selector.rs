@@ -563,19 +563,22 @@ impl Selector {
             return None;
         }
         let hb = u64::from(self.config.head_heartbeat_cycles) * CYCLE_US;
-        let mut deadlines = vec![
+        let actuators = if self.config.actuator_timeout_ms > 0 && self.request == Request::Auto {
+            self.last_actuator_us
+                .map(|t| t + u64::from(self.config.actuator_timeout_ms) * 1000 + 1)
+        } else {
+            None
+        };
+        [
             self.heartbeat.map(|(_, t)| t + hb + 1),
             self.last_frame_us.map(|t| t + hb + 1),
             self.controller_heartbeat_us
                 .map(|t| t + u64::from(self.config.controller_timeout_ms) * 1000 + 1),
-        ];
-        if self.config.actuator_timeout_ms > 0 && self.request == Request::Auto {
-            deadlines.push(
-                self.last_actuator_us
-                    .map(|t| t + u64::from(self.config.actuator_timeout_ms) * 1000 + 1),
-            );
-        }
-        deadlines.into_iter().flatten().min()
+            actuators,
+        ]
+        .into_iter()
+        .flatten()
+        .min()
     }
 }
 

@@ -7,7 +7,7 @@
 //! wall clock at start-up plus a monotonic clock, so they never go back within a session.
 //!
 //! The router holds a [`TlogTap`] and calls [`TlogTap::record`] for each packet. The tap never
-//! blocks routing: it `try_send`s into a bounded channel and counts what does not fit. A
+//! blocks routing: it appends the packet to a bounded batch and counts what does not fit. A
 //! writer **thread** (file IO is blocking and must not stall the single-threaded runtime)
 //! drains the channel into `DIR/gateway-YYYYMMDDTHHMMSSZ-NNNN.tlog`, starts the next file
 //! when one would exceed [`TlogConfig::max_file_bytes`] and deletes the oldest files beyond
@@ -30,11 +30,10 @@ use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::mpsc::{self, Receiver, SyncSender, TryRecvError, TrySendError};
+use std::sync::{Condvar, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use bytes::Bytes;
 use serde::Deserialize;
 
 /// Bytes of the timestamp before each packet.
@@ -43,13 +42,14 @@ pub const TIMESTAMP_LEN: usize = 8;
 pub const MAX_PACKET_LEN: usize = 280;
 /// The smallest allowed [`TlogConfig::max_file_bytes`].
 pub const MIN_FILE_BYTES: u64 = 4096;
-/// The writer flushes its buffer when no packet arrived for this long.
-const IDLE_FLUSH: Duration = Duration::from_millis(250);
-/// The writer looks for packets this often when its queue is empty. It polls rather than
-/// blocks: a receiver blocked in `recv` is woken by every packet, a thread switch per packet
-/// that cost the gateway more CPU than everything else it does; polling drains the queue in
-/// batches (the queue holds `queue_len` packets, 4096 by default: 200 000 packets/s).
-const IDLE_POLL: Duration = Duration::from_millis(20);
+/// The writer flushes its file buffer at least this often (at most this much of the log is
+/// lost if the machine loses power).
+const FLUSH_EVERY: Duration = Duration::from_secs(1);
+/// The writer takes the queued packets this often, or earlier when the queue is half full
+/// (`queue_len` packets, 4096 by default). Taking them in batches, rather than waking the
+/// writer thread for every packet, is what keeps the log's cost low: a thread wake-up costs
+/// more than writing the packet.
+const WRITER_PERIOD: Duration = Duration::from_millis(100);
 /// Packets dropped because the writer was behind are reported at most this often.
 const DROP_REPORT_EVERY: Duration = Duration::from_secs(10);
 /// File names: `gateway-<UTC stamp>-<index>.tlog`.
@@ -193,20 +193,75 @@ pub enum TlogError {
 // ---------------------------------------------------------------------------------------------
 // Recording
 
-/// Counters shared by the tap and the writer.
+/// Packets waiting for the writer, back to back as `[u16 LE length][u64 t_us][packet]`.
 #[derive(Debug, Default)]
-struct Shared {
-    /// The writer has stopped (error or shutdown): the tap sends nothing more.
-    stopped: AtomicBool,
-    /// Packets the tap could not queue (channel full).
-    dropped: AtomicU64,
+struct Batch {
+    bytes: Vec<u8>,
+    packets: usize,
 }
 
-/// The router's end of the tlog: cheap to call for every packet, never blocks.
+impl Batch {
+    fn push(&mut self, t_us: u64, packet: &[u8]) {
+        // A MAVLink packet is at most MAX_PACKET_LEN (280) bytes; longer input is cut there
+        // rather than corrupting the framing of the batch.
+        let packet = &packet[..packet.len().min(MAX_PACKET_LEN)];
+        self.bytes
+            .extend_from_slice(&(packet.len() as u16).to_le_bytes());
+        self.bytes.extend_from_slice(&t_us.to_le_bytes());
+        self.bytes.extend_from_slice(packet);
+        self.packets += 1;
+    }
+
+    /// The records in order: `(t_us, packet)`.
+    fn records(&self) -> impl Iterator<Item = (u64, &[u8])> {
+        let mut rest = self.bytes.as_slice();
+        std::iter::from_fn(move || {
+            let (len, tail) = rest.split_first_chunk::<2>()?;
+            let (t_us, tail) = tail.split_first_chunk::<8>()?;
+            let len = usize::from(u16::from_le_bytes(*len)).min(tail.len());
+            let (packet, tail) = tail.split_at(len);
+            rest = tail;
+            Some((u64::from_le_bytes(*t_us), packet))
+        })
+    }
+
+    fn clear(&mut self) {
+        self.bytes.clear();
+        self.packets = 0;
+    }
+}
+
+/// What the tap and the writer share.
+#[derive(Debug, Default)]
+struct Shared {
+    /// The writer has stopped (error or shutdown): the tap records nothing more.
+    stopped: AtomicBool,
+    /// Packets the tap could not queue (queue full).
+    dropped: AtomicU64,
+    /// The packets recorded since the writer last took them.
+    queue: Mutex<Queue>,
+    /// Wakes the writer early: the queue is half full, or the tap is gone.
+    wake: Condvar,
+}
+
+/// The queue proper, under [`Shared::queue`]'s lock.
+#[derive(Debug, Default)]
+struct Queue {
+    batch: Batch,
+    /// The tap has been dropped: the writer writes what is left and ends.
+    closed: bool,
+}
+
+/// The router's end of the tlog: cheap to call for every packet, never blocks on the disk.
+///
+/// It appends the packet's bytes to a shared batch under a lock that only the writer
+/// takes, once per [`WRITER_PERIOD`], to swap the batch for an empty one: no allocation
+/// and no thread wake-up per packet.
 #[derive(Debug)]
 pub struct TlogTap {
-    tx: SyncSender<(u64, Bytes)>,
     shared: Arc<Shared>,
+    /// Packets the batch may hold before the tap drops and counts them.
+    capacity: usize,
     epoch_us: u64,
     start: Instant,
     sequence: std::cell::Cell<u8>,
@@ -220,14 +275,19 @@ impl TlogTap {
             return;
         }
         let t_us = self.epoch_us + self.start.elapsed().as_micros() as u64;
-        match self.tx.try_send((t_us, Bytes::copy_from_slice(packet))) {
-            Ok(()) => {}
-            Err(TrySendError::Full(_)) => {
-                self.shared.dropped.fetch_add(1, Ordering::Relaxed);
-            }
-            Err(TrySendError::Disconnected(_)) => {
-                self.shared.stopped.store(true, Ordering::Relaxed);
-            }
+        let Ok(mut queue) = self.shared.queue.lock() else {
+            // The writer panicked holding the lock: nothing will be written any more.
+            self.shared.stopped.store(true, Ordering::Relaxed);
+            return;
+        };
+        if queue.batch.packets >= self.capacity {
+            self.shared.dropped.fetch_add(1, Ordering::Relaxed);
+            return;
+        }
+        queue.batch.push(t_us, packet);
+        if queue.batch.packets == self.capacity.div_ceil(2) {
+            // Half full before the writer's next turn: wake it now (rare: a flood).
+            self.shared.wake.notify_one();
         }
     }
 
@@ -247,6 +307,15 @@ impl TlogTap {
     /// Whether the writer has stopped (after an error): nothing more is recorded.
     pub fn stopped(&self) -> bool {
         self.shared.stopped.load(Ordering::Relaxed)
+    }
+}
+
+impl Drop for TlogTap {
+    fn drop(&mut self) {
+        if let Ok(mut queue) = self.shared.queue.lock() {
+            queue.closed = true;
+        }
+        self.shared.wake.notify_one();
     }
 }
 
@@ -292,7 +361,6 @@ impl TlogHandle {
 /// # Errors
 /// Only if the operating system cannot start a thread.
 pub fn start(config: &TlogConfig) -> io::Result<(TlogTap, TlogHandle)> {
-    let (tx, rx) = mpsc::sync_channel(config.queue_len.max(1));
     let shared = Arc::new(Shared::default());
     let epoch_us = SystemTime::now()
         .duration_since(UNIX_EPOCH)
@@ -301,10 +369,10 @@ pub fn start(config: &TlogConfig) -> io::Result<(TlogTap, TlogHandle)> {
     let thread_shared = shared.clone();
     let thread = std::thread::Builder::new()
         .name("tlog".into())
-        .spawn(move || write_loop(writer, rx, &thread_shared))?;
+        .spawn(move || write_loop(writer, &thread_shared))?;
     let tap = TlogTap {
-        tx,
         shared: shared.clone(),
+        capacity: config.queue_len.max(1),
         epoch_us,
         start: Instant::now(),
         sequence: std::cell::Cell::new(0),
@@ -312,16 +380,32 @@ pub fn start(config: &TlogConfig) -> io::Result<(TlogTap, TlogHandle)> {
     Ok((tap, TlogHandle { thread, shared }))
 }
 
+/// Waits until the writer's next turn (a [`WRITER_PERIOD`], or earlier if woken), then
+/// swaps the queued batch into `into` (which must be empty). Returns whether the tap is
+/// gone (after this batch there will be no more).
+fn take_batch(shared: &Shared, into: &mut Batch) -> bool {
+    let Ok(mut queue) = shared.queue.lock() else {
+        return true;
+    };
+    if queue.batch.packets == 0 && !queue.closed {
+        queue = match shared.wake.wait_timeout(queue, WRITER_PERIOD) {
+            Ok((queue, _)) => queue,
+            Err(_) => return true,
+        };
+    }
+    std::mem::swap(&mut queue.batch, into);
+    queue.closed
+}
+
 /// The writer thread: writes until the tap is dropped or an error stops it.
-fn write_loop(mut writer: TlogWriter, rx: Receiver<(u64, Bytes)>, shared: &Shared) -> TlogSummary {
+fn write_loop(mut writer: TlogWriter, shared: &Shared) -> TlogSummary {
     let mut result = writer.open_first();
     if result.is_ok() {
         tracing::info!(file = %writer.current_path().display(), "tlog: recording");
         let mut drops_reported = 0;
         let mut last_report: Option<Instant> = None;
-        // Written since the last flush, and when the last packet was written.
-        let mut unflushed = false;
-        let mut last_write = Instant::now();
+        let mut last_flush = Instant::now();
+        let mut batch = Batch::default();
         loop {
             let dropped = shared.dropped.load(Ordering::Relaxed);
             if dropped > drops_reported
@@ -335,36 +419,33 @@ fn write_loop(mut writer: TlogWriter, rx: Receiver<(u64, Bytes)>, shared: &Share
                 drops_reported = dropped;
                 last_report = Some(Instant::now());
             }
-            let step = match rx.try_recv() {
-                Ok((t_us, packet)) => {
-                    unflushed = true;
-                    last_write = Instant::now();
-                    writer.write(t_us, &packet)
+            let closed = take_batch(shared, &mut batch);
+            let mut step = Ok(());
+            for (t_us, packet) in batch.records() {
+                step = writer.write(t_us, packet);
+                if step.is_err() {
+                    break;
                 }
-                Err(TryRecvError::Empty) => {
-                    let flushed = if unflushed && last_write.elapsed() >= IDLE_FLUSH {
-                        unflushed = false;
-                        writer.flush()
-                    } else {
-                        Ok(())
-                    };
-                    std::thread::sleep(IDLE_POLL);
-                    flushed
-                }
-                Err(TryRecvError::Disconnected) => break,
-            };
+            }
+            batch.clear();
+            if step.is_ok() && (closed || last_flush.elapsed() >= FLUSH_EVERY) {
+                last_flush = Instant::now();
+                step = writer.flush();
+            }
             if step.is_err() {
                 result = step;
                 break;
             }
-        }
-        if result.is_ok() {
-            result = writer.flush();
+            if closed {
+                break;
+            }
         }
     }
     shared.stopped.store(true, Ordering::Relaxed);
-    // Dropping the receiver turns the tap into a no-op at its next packet.
-    drop(rx);
+    // Whatever is still queued will never be written: free it.
+    if let Ok(mut queue) = shared.queue.lock() {
+        queue.batch = Batch::default();
+    }
     let mut summary = writer.summary();
     if let Err(e) = result {
         tracing::error!(
@@ -895,7 +976,7 @@ mod tests {
     use mavlink::MavHeader;
     use mavlink::dialects::development::{HEARTBEAT_DATA, MavMessage};
 
-    fn packet(sys: u8, seq: u8) -> Bytes {
+    fn packet(sys: u8, seq: u8) -> bytes::Bytes {
         encode_v2(
             MavHeader {
                 system_id: u32::from(sys),
@@ -1084,11 +1165,11 @@ mod tests {
 
     #[test]
     fn tap_drops_and_counts_when_the_writer_is_behind() {
-        let (tx, rx) = mpsc::sync_channel(4);
+        // No writer thread: the queue fills up and stays full.
         let shared = Arc::new(Shared::default());
         let tap = TlogTap {
-            tx,
             shared: shared.clone(),
+            capacity: 4,
             epoch_us: 0,
             start: Instant::now(),
             sequence: std::cell::Cell::new(0),
@@ -1098,12 +1179,54 @@ mod tests {
             tap.record(&packet(1, i));
         }
         assert_eq!(tap.dropped(), 6);
-        let kept: Vec<(u64, Bytes)> = rx.try_iter().collect();
+        let mut batch = Batch::default();
+        assert!(!take_batch(&shared, &mut batch));
+        let kept: Vec<(u64, Vec<u8>)> = batch.records().map(|(t, p)| (t, p.to_vec())).collect();
         assert_eq!(kept.len(), 4);
         assert!(kept.windows(2).all(|w| w[0].0 <= w[1].0));
-        drop(rx);
-        tap.record(&packet(1, 0));
-        assert!(tap.stopped());
+        // The packets come out whole and in order (the sequence byte is 0, 1, 2, 3).
+        for (i, (_, p)) in kept.iter().enumerate() {
+            assert_eq!(p.as_slice(), &packet(1, i as u8)[..]);
+        }
+        // Taken: there is room again.
+        tap.record(&packet(1, 10));
+        assert_eq!(tap.dropped(), 6);
+        // A stopped writer makes the tap a no-op, neither queued nor counted.
+        shared.stopped.store(true, Ordering::Relaxed);
+        tap.record(&packet(1, 11));
+        assert_eq!(tap.dropped(), 6);
+        drop(tap);
+        let mut batch = Batch::default();
+        assert!(
+            take_batch(&shared, &mut batch),
+            "a dropped tap closes the queue"
+        );
+        assert_eq!(batch.records().count(), 1);
+    }
+
+    #[test]
+    fn writer_takes_a_flood_early_and_drops_nothing_it_can_keep_up_with() {
+        let dir = tmp_dir("flood");
+        let mut cfg = config(&dir, 1 << 24, 0);
+        cfg.queue_len = 64;
+        let (tap, handle) = start(&cfg).unwrap();
+        // 64 packets fit per turn; the half-full wake-up lets the writer drain them well
+        // before its 100 ms period, so a burst paced just below that is kept whole.
+        for i in 0..2000u32 {
+            tap.record(&packet(1, i as u8));
+            if i % 16 == 15 {
+                std::thread::sleep(Duration::from_millis(2));
+            }
+        }
+        drop(tap);
+        let summary = handle.finish();
+        assert_eq!(summary.error, None);
+        assert_eq!(summary.packets + summary.dropped, 2000);
+        assert!(
+            summary.dropped < 1000,
+            "the writer should be woken before the queue is full: {summary:?}"
+        );
+        fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -292,11 +292,47 @@ fn attitude_leaves_with_the_frame_and_the_clock_wakes_only_for_clock_streams() {
     assert_eq!(v.next_poll_us(), 0, "poll now");
     v.poll(SECOND / 2 + 3_333, &mut out);
     assert!(out.iter().any(|o| matches!(o.msg, MavMessage::ATTITUDE(_))));
-    assert_eq!(v.next_poll_us(), SECOND);
+    // Frames are arriving: the next clock-driven message rides on a frame, so the timer
+    // is set a little more than a frame after it (it fires only if the frames stop).
+    assert_eq!(v.next_poll_us(), SECOND + gateway::vehicle::CLOCK_SLACK_US);
     // Without a new frame, nothing head-driven is sent again.
     out.clear();
     v.poll(SECOND / 2 + 30_000, &mut out);
     assert!(out.is_empty());
+    // The frames have stopped (more than two periods): the clock is exact again.
+    v.poll(SECOND / 2 + 60_000, &mut out);
+    assert_eq!(v.next_poll_us(), SECOND);
+}
+
+#[test]
+fn clock_driven_messages_ride_on_frames_at_most_a_frame_late() {
+    // 50 Hz frames at a phase that never hits the heartbeat's whole seconds.
+    let mut v = vehicle();
+    v.endpoint_added(A, 0);
+    let mut out = Vec::new();
+    let mut sent = Vec::new();
+    let mut t = 7_000;
+    while t < 5 * SECOND {
+        v.update_state(&flying_state(t));
+        v.poll(t, &mut out);
+        // No timer falls between this frame and the next (the app would sleep until then).
+        assert!(
+            v.next_poll_us() > t + 20_000 || v.next_poll_us() <= t,
+            "{t}"
+        );
+        sent.extend(out.drain(..).map(|o| (t, o)));
+        t += 20_000;
+    }
+    let beats: Vec<u64> = sent
+        .iter()
+        .filter(|(_, o)| matches!(o.msg, MavMessage::HEARTBEAT(_)))
+        .map(|(t, _)| *t)
+        .collect();
+    // One a second, each with the first frame after its whole second (7 ms late here).
+    assert_eq!(beats.len(), 5, "{beats:?}");
+    for (k, t) in beats.iter().enumerate().skip(1) {
+        assert_eq!(*t, k as u64 * SECOND + 7_000);
+    }
 }
 
 #[test]

@@ -297,10 +297,17 @@ pub async fn run(
         last_auto: None,
     };
     let tx = link.tx.clone();
-    let mut tick = tokio::time::interval(options.keepalive.min(Duration::from_millis(100)));
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    // The housekeeping (lost-link check, error reports, keep-alive downlinks) runs only
+    // while the head is quiet: a keep-alive period after the last frame or the last
+    // housekeeping. While frames arrive every frame handles it, and the gateway does not
+    // wake between frames for a timer that has nothing to do.
+    let period = options.keepalive.min(Duration::from_millis(100));
+    let mut last_housekeeping = t0;
     let mut frames = Vec::new();
     loop {
+        let quiet_from = task
+            .last_frame
+            .map_or(last_housekeeping, |t| t.max(last_housekeeping));
         tokio::select! {
             () = shutdown.cancelled() => break,
             ev = link.rx.recv() => {
@@ -348,8 +355,9 @@ pub async fn run(
                     }
                 }
             }
-            _ = tick.tick() => {
+            () = tokio::time::sleep_until(quiet_from + period) => {
                 let now = Instant::now();
+                last_housekeeping = now;
                 task.check_lost(now, None);
                 task.report_errors(now);
                 let quiet = task

@@ -311,16 +311,15 @@ impl Vehicle {
     }
 
     /// When the control side next needs a poll, µs.
-    pub(super) fn control_deadline_us(&self) -> u64 {
-        let stats = if self.state.is_some() {
-            self.control.next_stats_us
-        } else {
-            u64::MAX
-        };
-        self.control
-            .selector
-            .next_deadline_us()
-            .map_or(stats, |d| d.min(stats))
+    pub(super) fn control_deadline_us(&self) -> ControlDeadlines {
+        ControlDeadlines {
+            selector_us: self.control.selector.next_deadline_us().unwrap_or(u64::MAX),
+            stats_us: if self.state.is_some() {
+                self.control.next_stats_us
+            } else {
+                u64::MAX
+            },
+        }
     }
 
     /// DEBUG_FLOAT_ARRAY `CYCLE` (layout: [`CycleStats::to_array`]).
@@ -621,6 +620,15 @@ pub fn available_mode(index: usize, numbering: modes::ModeNumbering) -> Option<M
         standard_mode: standard_mode(mode),
         mode_name: mode.name().into(),
     }))
+}
+
+/// When the control side next needs a poll, µs.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct ControlDeadlines {
+    /// A selector timeout (a gate closing in Auto): exact, never postponed.
+    pub(super) selector_us: u64,
+    /// The next cycle statistics (clock-driven, may ride on a head frame).
+    pub(super) stats_us: u64,
 }
 
 #[cfg(test)]

@@ -221,6 +221,11 @@ pub struct VehicleRequest {
 pub const MODE_MANUAL: u32 = 0;
 /// ArduPlane's AUTO mode number (`custom_mode`).
 pub const MODE_AUTO: u32 = 10;
+/// How late a clock-driven message may go out while head frames arrive, µs: a little more
+/// than one 50 Hz frame, so that the next frame's poll sends it (see [`Vehicle::poll`]).
+pub const CLOCK_SLACK_US: u64 = 25_000;
+/// Head states closer together than this count as a running stream of frames, µs.
+const STREAMING_GAP_US: u64 = 40_000;
 
 struct Endpoint {
     schedule: streams::EndpointSchedule,
@@ -243,6 +248,8 @@ pub struct Vehicle {
     next_poll_us: u64,
     /// A head frame arrived since the last poll.
     fresh_state: bool,
+    /// When the last head state arrived, µs (see [`CLOCK_SLACK_US`]).
+    last_state_us: Option<u64>,
     /// Parameter values the streams use, looked up once per change rather than per message.
     derived: Derived,
     /// Modes, actuators, the selector and the cycle statistics.
@@ -349,6 +356,7 @@ impl Vehicle {
             pending_text: Vec::with_capacity(8),
             next_poll_us: 0,
             fresh_state: false,
+            last_state_us: None,
         })
     }
 
@@ -566,6 +574,7 @@ impl Vehicle {
         }
         self.head_link_up = state.link.connected;
         self.state = Some(*state);
+        self.last_state_us = Some(now_us);
         // Head-driven streams go out on the next poll (the app polls right after this).
         self.fresh_state = true;
         self.next_poll_us = 0;
@@ -649,12 +658,25 @@ impl Vehicle {
                 now_us,
             );
         }
-        self.next_poll_us = self
+        let control = self.control_deadline_us();
+        let clock_driven = self
             .endpoints
             .values()
             .map(|e| e.schedule.next_due())
-            .fold(self.missions.next_deadline_us(), u64::min)
-            .min(self.control_deadline_us())
+            .fold(control.stats_us, u64::min);
+        // While head frames arrive, every frame polls the vehicle anyway: the clock-driven
+        // messages (heartbeats, SYS_STATUS, statistics, …) then go out with the first frame
+        // at or after their time, at most a frame late, instead of waking the gateway
+        // between frames. If the frames stop, the timer is at most CLOCK_SLACK_US late once.
+        // Selector timeouts and the mission protocol's are never postponed.
+        let streaming = self
+            .last_state_us
+            .is_some_and(|t| now_us.saturating_sub(t) < STREAMING_GAP_US);
+        let slack = if streaming { CLOCK_SLACK_US } else { 0 };
+        self.next_poll_us = clock_driven
+            .saturating_add(slack)
+            .min(self.missions.next_deadline_us())
+            .min(control.selector_us)
             // Never further than a second ahead (no endpoints: nothing scheduled), so the
             // caller's timer stays in range.
             .min(now_us.saturating_add(streams::HEARTBEAT_INTERVAL_US));
