@@ -3,6 +3,7 @@
 //! ```text
 //! gateway-bench latency   [--seconds 20]   frame sent to the gateway → its ATTITUDE datagram: p50/p99
 //! gateway-bench resources [--seconds 30]   CPU per second and RSS of the release binary, 50 Hz sim head, 3 clients
+//!                         [--baseline BIN [--rounds 4]]   … alternated with another gateway binary (an older build)
 //! gateway-bench routing   [--seconds 5]    UDP client → UDP client through the gateway and through MAVProxy
 //! ```
 //!
@@ -45,6 +46,13 @@ enum What {
         /// Measurement time, s.
         #[arg(long, default_value_t = 30)]
         seconds: u64,
+        /// Another gateway binary (e.g. a build of an earlier commit) to alternate with this
+        /// one, external head, so that both see the same machine load; prints the ratio.
+        #[arg(long)]
+        baseline: Option<PathBuf>,
+        /// Alternations with `--baseline`.
+        #[arg(long, default_value_t = 4)]
+        rounds: usize,
     },
     /// Routing throughput and latency between two UDP clients, gateway vs MAVProxy.
     Routing {
@@ -57,7 +65,16 @@ enum What {
 fn main() -> anyhow::Result<()> {
     match Args::parse().what {
         What::Latency { seconds } => latency(seconds),
-        What::Resources { seconds } => resources(seconds),
+        What::Resources {
+            seconds,
+            baseline: None,
+            ..
+        } => resources(seconds),
+        What::Resources {
+            seconds,
+            baseline: Some(baseline),
+            rounds,
+        } => resources_against(seconds, &baseline, rounds),
         What::Routing { seconds } => routing(seconds),
     }
 }
@@ -90,6 +107,10 @@ impl Drop for Running {
 }
 
 fn start_gateway(config: &str) -> anyhow::Result<Running> {
+    start_gateway_bin(&release_bin("gateway")?, config)
+}
+
+fn start_gateway_bin(bin: &std::path::Path, config: &str) -> anyhow::Result<Running> {
     let dir = std::env::temp_dir().join(format!("gateway-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let port = free_udp_port()?;
@@ -103,7 +124,7 @@ fn start_gateway(config: &str) -> anyhow::Result<Running> {
             tlog.display().to_string()
         ),
     )?;
-    let child = Command::new(release_bin("gateway")?)
+    let child = Command::new(bin)
         .arg("--config")
         .arg(&path)
         .env("RUST_LOG", "warn")
@@ -264,6 +285,46 @@ enum HeadKind {
 /// One resources measurement; `batch_bytes` overrides `mavlink.batch_bytes`. Returns the
 /// gateway's CPU, % of one core.
 fn resources_with(seconds: u64, head: HeadKind, batch_bytes: Option<usize>) -> anyhow::Result<f64> {
+    resources_of(&release_bin("gateway")?, seconds, head, batch_bytes)
+}
+
+/// This build against `baseline`, alternated `rounds` times (external head, defaults).
+fn resources_against(
+    seconds: u64,
+    baseline: &std::path::Path,
+    rounds: usize,
+) -> anyhow::Result<()> {
+    let this = release_bin("gateway")?;
+    let (mut ours, mut theirs) = (Vec::new(), Vec::new());
+    for _ in 0..rounds.max(1) {
+        theirs.push(resources_of(baseline, seconds, HeadKind::External, None)?);
+        ours.push(resources_of(&this, seconds, HeadKind::External, None)?);
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let median = |v: &[f64]| {
+        let mut v = v.to_vec();
+        v.sort_by(f64::total_cmp);
+        percentile(&v, 0.5)
+    };
+    println!(
+        "external head, {} alternations: this build mean {:.2} % (median {:.2}), baseline {} mean {:.2} % (median {:.2}), ratio of means {:.2}",
+        ours.len(),
+        mean(&ours),
+        median(&ours),
+        baseline.display(),
+        mean(&theirs),
+        median(&theirs),
+        mean(&ours) / mean(&theirs)
+    );
+    Ok(())
+}
+
+fn resources_of(
+    bin: &std::path::Path,
+    seconds: u64,
+    head: HeadKind,
+    batch_bytes: Option<usize>,
+) -> anyhow::Result<f64> {
     let clients: Vec<UdpSocket> = (0..3)
         .map(|_| UdpSocket::bind("127.0.0.1:0"))
         .collect::<Result<_, _>>()?;
@@ -281,7 +342,7 @@ fn resources_with(seconds: u64, head: HeadKind, batch_bytes: Option<usize>) -> a
             c.local_addr()?
         );
     }
-    let gw = start_gateway(&config)?;
+    let gw = start_gateway_bin(bin, &config)?;
     let _head = match head {
         HeadKind::Embedded => None,
         HeadKind::External => Some(Running(
@@ -334,7 +395,9 @@ fn resources_with(seconds: u64, head: HeadKind, batch_bytes: Option<usize>) -> a
     };
     let cpu = 100.0 * (cpu1 - cpu0) / wall;
     println!(
-        "resources over {wall:.0} s ({what}; 3 UDP clients, {batching}): gateway CPU {cpu:.2} % of one core, RSS {:.1} MB; datagrams per client {:?}",
+        "resources over {wall:.0} s ({what}; 3 UDP clients, {batching}; {}): gateway CPU {cpu:.2} % of one core, RSS {:.1} MB; datagrams per client {:?}",
+        bin.file_name()
+            .map_or_else(String::new, |n| n.to_string_lossy().into_owned()),
         rss as f64 / 1024.0,
         received
     );
