@@ -20,6 +20,10 @@
 //!   layout of Tables 4.7 / 4.8, plus the first seed's traces for [`crate::plot`].
 //! - [`scenario`] / [`SCENARIOS`]: named [`Disturbances`] (vibration, magnet, GPS outage) for
 //!   [`FlightOptions::disturbances`], as `estimator flights --scenario` uses them.
+//! - [`AccelCalibrationMode`] ([`FlightOptions::accel_calibration`]): the accelerometer
+//!   samples of [`FlightData::imu`] raw (the library's default), calibrated by the simulated
+//!   pre-flight procedure of [`crate::calibration`] run once per seed (`estimator flights`'s
+//!   default), or by a fixed calibration. Every filter sees the same samples.
 //!
 //! The flights (airspeed 25 m/s, 100 m above Pampulha, heading north, trimmed at t = 0):
 //!
@@ -35,6 +39,7 @@
 use nalgebra::Vector3;
 use serde::Serialize;
 
+use crate::calibration::{self, AccelCalibration, CalibrationError, CalibrationProcedure};
 use crate::filter::{AirSample, AttitudeFilter, GpsSample, ImuSample};
 use crate::math::{self, Euler};
 use crate::sensors::{SensorError, SensorProfile};
@@ -58,6 +63,9 @@ pub enum FlightError {
     /// A flight or evaluation option is unusable.
     #[error("flight options: {0}")]
     Options(String),
+    /// The simulated accelerometer calibration failed.
+    #[error("accelerometer calibration: {0}")]
+    Calibration(#[from] CalibrationError),
 }
 
 /// What the aircraft flies. Serialises as its [`Flight::name`].
@@ -255,6 +263,53 @@ pub struct FlightOptions {
     pub sim: SimConfig,
     /// Scenario knobs.
     pub disturbances: Disturbances,
+    /// How the accelerometer samples in [`FlightData::imu`] are calibrated.
+    pub accel_calibration: AccelCalibrationMode,
+}
+
+/// How [`generate_with`] calibrates the accelerometer samples it hands to the filters
+/// ([`FlightData::imu`]; the raw counts in [`FlightData::raw`] stay as the converter gave
+/// them, and [`SimulatedHead`] always streams raw readings, as a real head does).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub enum AccelCalibrationMode {
+    /// The sensor model's readings as they are: the profile's full accelerometer bias, scale
+    /// and misalignment reach the filters (thesis profile: a tilt of ≈ 2.9° at rest).
+    #[default]
+    None,
+    /// Before each flight the head is calibrated with this procedure, simulated with the
+    /// flight's profile and seed on the calibration's own random stream
+    /// ([`calibration::simulate_procedure`]), and that calibration is applied: what a user
+    /// who calibrates the accelerometer before flying gets, residual error included.
+    Simulated(CalibrationProcedure),
+    /// A fixed calibration (for example one stored with
+    /// [`AccelCalibration::to_toml_string`]).
+    Fixed(AccelCalibration),
+}
+
+impl AccelCalibrationMode {
+    /// The simulated procedure with its defaults ([`CalibrationProcedure::default`]).
+    pub fn simulated() -> Self {
+        Self::Simulated(CalibrationProcedure::default())
+    }
+
+    /// The calibration this mode applies to a flight with `profile` and `seed` (`None` for
+    /// raw readings).
+    ///
+    /// # Errors
+    /// [`FlightError::Calibration`] if the simulated procedure fails.
+    pub fn calibration_for(
+        &self,
+        profile: &SensorProfile,
+        seed: u64,
+    ) -> Result<Option<AccelCalibration>, FlightError> {
+        Ok(match self {
+            Self::None => None,
+            Self::Simulated(procedure) => {
+                Some(calibration::simulate_procedure(profile, seed, procedure)?.calibration())
+            }
+            Self::Fixed(c) => Some(*c),
+        })
+    }
 }
 
 /// Raw converter counts of one tick (what the head's frames carry with each sensor's scale).
@@ -299,6 +354,9 @@ pub struct FlightData {
     pub diff_pressure: Vec<DiffPressureSample>,
     /// Raw counts, 50 Hz.
     pub raw: Vec<RawCounts>,
+    /// The calibration applied to the accelerometer samples of [`FlightData::imu`], if any
+    /// ([`FlightOptions::accel_calibration`]).
+    pub accel_calibration: Option<AccelCalibration>,
 }
 
 impl FlightData {
@@ -348,7 +406,8 @@ pub fn generate(
 ///
 /// # Errors
 /// [`FlightError::Sensor`] for an invalid profile, [`FlightError::Sim`] if the aircraft
-/// cannot be trimmed or diverges, [`FlightError::Options`] for a bad duration.
+/// cannot be trimmed or diverges, [`FlightError::Options`] for a bad duration,
+/// [`FlightError::Calibration`] if the simulated accelerometer calibration fails.
 pub fn generate_with(
     flight: Flight,
     seed: u64,
@@ -375,10 +434,16 @@ pub fn generate_with(
         baro: Vec::with_capacity(n),
         diff_pressure: Vec::with_capacity(n),
         raw: Vec::with_capacity(n),
+        accel_calibration: options.accel_calibration.calibration_for(profile, seed)?,
     };
     for _ in 0..n {
         let tick = head.try_tick_with(&ServoOverride::NONE)?;
         data.push(&tick);
+    }
+    if let Some(c) = &data.accel_calibration {
+        for s in &mut data.imu {
+            *s = c.apply_imu(s);
+        }
     }
     Ok(data)
 }

@@ -5,6 +5,8 @@
 //! every sample, so every run is exactly reproducible.
 //!
 //! # Layout
+//! - [`calibration`]: pre-flight accelerometer calibration (ellipsoid fit, level trim) and
+//!   its simulated procedure.
 //! - [`math`]: NED/FRD, ZYX Euler, scalar-first Hamilton quaternions (body → NED), kinematics.
 //! - [`filter`]: the [`filter::AttitudeFilter`] trait and its sample types.
 //! - [`filters`]: the thesis's four filters (NLCF, EKF-7s, mEKF-4s, mEKF-7s), their settings
@@ -20,6 +22,7 @@
 //!   accelerometer bias and velocity; magnetic disturbance rejection; for aircraft, GPS
 //!   velocity and course, airspeed, and a known earth field), `estimator::robust::RobustFilter`.
 
+pub mod calibration;
 pub mod csv;
 pub mod filter;
 pub mod filters;

@@ -7,7 +7,11 @@
 //! - `estimator flights [--seeds N] [--json FILE] [--plots DIR]`: every filter on the thesis's
 //!   three simulated flights, mean and RMS error tables in the layout of Tables 4.7 / 4.8
 //!   (`--flights 1,2,3,turn,climb` for others, `--scenario vibration|magnet|gps-outage` for
-//!   the disturbances of `estimator::flights::scenario`).
+//!   the disturbances of `estimator::flights::scenario`, `--accel-calibration
+//!   simulated|none|FILE.toml` for the accelerometer: calibrated by the simulated pre-flight
+//!   procedure per seed (default), raw, or a stored calibration).
+//! - `estimator calibrate [--seed N] [--profile P.toml] [--output FILE.toml]`: the simulated
+//!   pre-flight accelerometer calibration, its report, and the calibration as TOML.
 
 use std::fs::File;
 use std::io::{BufRead, BufReader, BufWriter, Read, Write};
@@ -44,6 +48,22 @@ enum Command {
     /// Runs every filter on the thesis's three simulated flights over N seeds and prints the
     /// mean and RMS error tables (layout of Tables 4.7 and 4.8, mean ± std over the seeds).
     Flights(FlightsArgs),
+    /// Simulates the pre-flight accelerometer calibration (12 static poses and a level trim)
+    /// with the sensor profile, prints what it achieved and the calibration as TOML.
+    Calibrate(CalibrateArgs),
+}
+
+#[derive(clap::Args)]
+struct CalibrateArgs {
+    /// Seed of the calibration's sensor noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Sensor profile TOML (default: the thesis's).
+    #[arg(long)]
+    profile: Option<PathBuf>,
+    /// Write the calibration here (TOML, for `estimator flights --accel-calibration FILE`).
+    #[arg(long)]
+    output: Option<PathBuf>,
 }
 
 #[derive(clap::Args)]
@@ -76,6 +96,12 @@ struct FlightsArgs {
     /// three).
     #[arg(long, value_delimiter = ',')]
     flights: Vec<String>,
+    /// Accelerometer calibration the filters' samples get: `simulated` (the simulated
+    /// pre-flight procedure, once per seed, on its own noise stream: a user who calibrates
+    /// before flying), `none` (raw readings: the profile's full bias and scale errors), or a
+    /// calibration TOML file (`estimator calibrate --output`).
+    #[arg(long, default_value = "simulated")]
+    accel_calibration: String,
 }
 
 #[derive(clap::Args)]
@@ -114,12 +140,106 @@ fn main() -> Result<()> {
             Ok(())
         }
         Command::Flights(args) => flights_cmd(&args),
+        Command::Calibrate(args) => calibrate_cmd(&args),
     }
+}
+
+fn load_profile(path: Option<&Path>) -> Result<estimator::sensors::SensorProfile> {
+    use estimator::sensors::SensorProfile;
+    Ok(match path {
+        None => SensorProfile::thesis(),
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading profile {}", path.display()))?;
+            SensorProfile::from_toml_str(&text, &path.display().to_string())?
+        }
+    })
+}
+
+/// `simulated`, `none` or a calibration file.
+fn accel_calibration_mode(spec: &str) -> Result<estimator::flights::AccelCalibrationMode> {
+    use estimator::calibration::AccelCalibration;
+    use estimator::flights::AccelCalibrationMode;
+    Ok(match spec {
+        "simulated" => AccelCalibrationMode::simulated(),
+        "none" => AccelCalibrationMode::None,
+        path => {
+            let path = Path::new(path);
+            if !path.exists() {
+                bail!("--accel-calibration {spec:?}: neither simulated, none nor an existing file");
+            }
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading calibration {}", path.display()))?;
+            AccelCalibrationMode::Fixed(AccelCalibration::from_toml_str(
+                &text,
+                &path.display().to_string(),
+            )?)
+        }
+    })
+}
+
+fn print_calibration(c: &estimator::calibration::SimulatedCalibration) {
+    let fit = &c.report.fit;
+    let trim = &c.report.trim;
+    let mg = 1e-3 * estimator::math::GRAVITY_M_S2;
+    eprintln!(
+        "ellipsoid fit ({:?}): {} poses used, {} rejected, residual RMS {:.2} mg (max {:.2} mg), condition {:.1}, {} iterations",
+        fit.model,
+        fit.used.len(),
+        fit.rejected.len(),
+        fit.residual_rms_m_s2 / mg,
+        fit.residual_max_m_s2 / mg,
+        fit.condition,
+        fit.iterations
+    );
+    eprintln!(
+        "level trim: removed roll {:.3}°, pitch {:.3}° ({} samples)",
+        trim.roll_rad.to_degrees(),
+        trim.pitch_rad.to_degrees(),
+        trim.samples
+    );
+    for (label, r) in [
+        ("calibrated", &c.residual),
+        ("uncalibrated", &c.uncalibrated),
+    ] {
+        eprintln!(
+            "{label:>12}: bias [{:.2}, {:.2}, {:.2}] mg, matrix error ≤ {:.2} %, level error [{:.2}, {:.2}, {:.2}] mg, level tilt {:.3}°, worst tilt |roll| ≤ 60° |pitch| ≤ 30° {:.3}°",
+            r.bias_mg[0],
+            r.bias_mg[1],
+            r.bias_mg[2],
+            r.matrix_error_pct,
+            r.level_error_mg[0],
+            r.level_error_mg[1],
+            r.level_error_mg[2],
+            r.level_tilt_deg,
+            r.envelope_tilt_deg
+        );
+    }
+}
+
+fn calibrate_cmd(args: &CalibrateArgs) -> Result<()> {
+    use estimator::calibration::{CalibrationProcedure, simulate_procedure};
+    let profile = load_profile(args.profile.as_deref())?;
+    let procedure = CalibrationProcedure::default();
+    let c = simulate_procedure(&profile, args.seed, &procedure)?;
+    eprintln!(
+        "simulated accelerometer calibration, seed {}: {} poses of {} s, level {} s",
+        args.seed,
+        procedure.poses_deg.len(),
+        procedure.pose_s,
+        procedure.level_s
+    );
+    print_calibration(&c);
+    let text = c.calibration().to_toml_string();
+    print!("{text}");
+    if let Some(path) = &args.output {
+        std::fs::write(path, &text).with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
 }
 
 fn flights_cmd(args: &FlightsArgs) -> Result<()> {
     use estimator::flights::{self, EvalOptions, Flight, FlightOptions, Metric};
-    use estimator::sensors::SensorProfile;
 
     if args.seeds == 0 {
         bail!("--seeds must be at least 1");
@@ -151,6 +271,7 @@ fn flights_cmd(args: &FlightsArgs) -> Result<()> {
     };
     let options = FlightOptions {
         disturbances,
+        accel_calibration: accel_calibration_mode(&args.accel_calibration)?,
         ..FlightOptions::default()
     };
     let field = options.sim.site.mag_ned_ut;
@@ -163,14 +284,9 @@ fn flights_cmd(args: &FlightsArgs) -> Result<()> {
         field.y,
         field.z
     );
-    let profile = match &args.profile {
-        None => SensorProfile::thesis(),
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("reading profile {}", path.display()))?;
-            SensorProfile::from_toml_str(&text, &path.display().to_string())?
-        }
-    };
+    let profile = load_profile(args.profile.as_deref())?;
+    let seeds: Vec<u64> = (1..=args.seeds).collect();
+    describe_accel(&options.accel_calibration, &profile, &seeds)?;
     let names: Vec<&str> = if args.filters.is_empty() {
         filters::NAMES.to_vec()
     } else {
@@ -180,7 +296,6 @@ fn flights_cmd(args: &FlightsArgs) -> Result<()> {
         .iter()
         .map(|n| filters::by_name(n, &settings))
         .collect::<Result<Vec<_>, _>>()?;
-    let seeds: Vec<u64> = (1..=args.seeds).collect();
     let total = (flight_list.len() * seeds.len() * filters.len()) as u64;
     let bar = indicatif::ProgressBar::new(total);
     bar.set_style(
@@ -231,6 +346,53 @@ fn flights_cmd(args: &FlightsArgs) -> Result<()> {
             }
         }
         eprintln!("figures in {}", dir.display());
+    }
+    Ok(())
+}
+
+/// One stderr line on what the filters' accelerometer samples are.
+fn describe_accel(
+    mode: &estimator::flights::AccelCalibrationMode,
+    profile: &estimator::sensors::SensorProfile,
+    seeds: &[u64],
+) -> Result<()> {
+    use estimator::calibration::{AccelCalibration, CalibrationResidual, simulate_procedure};
+    use estimator::flights::AccelCalibrationMode;
+    match mode {
+        AccelCalibrationMode::None => {
+            let r = CalibrationResidual::of_profile(&AccelCalibration::IDENTITY, profile);
+            eprintln!(
+                "accelerometer: raw (not calibrated): level tilt {:.2}° from the profile's bias and scale",
+                r.level_tilt_deg
+            );
+        }
+        AccelCalibrationMode::Fixed(c) => {
+            let r = CalibrationResidual::of_profile(c, profile);
+            eprintln!(
+                "accelerometer: fixed calibration: residual level tilt {:.3}° against the profile",
+                r.level_tilt_deg
+            );
+        }
+        AccelCalibrationMode::Simulated(procedure) => {
+            let mut tilt = Vec::with_capacity(seeds.len());
+            let mut bias = Vec::with_capacity(seeds.len());
+            for &seed in seeds {
+                let c = simulate_procedure(profile, seed, procedure)?;
+                tilt.push(c.residual.level_tilt_deg);
+                bias.push(nalgebra::Vector3::from(c.residual.level_error_mg).norm());
+            }
+            let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+            let max = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
+            eprintln!(
+                "accelerometer: calibrated before each flight by the simulated procedure ({} poses, level trim; own noise per seed): residual level error {:.2} mg mean ({:.2} max), level tilt {:.3}° mean ({:.3}° max) over {} seed(s)",
+                procedure.poses_deg.len(),
+                mean(&bias),
+                max(&bias),
+                mean(&tilt),
+                max(&tilt),
+                seeds.len()
+            );
+        }
     }
     Ok(())
 }
