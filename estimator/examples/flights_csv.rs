@@ -5,32 +5,46 @@
 //! (rad) on stdout, which a magnetic-north filter's heading needs added.
 //!
 //! ```text
-//! cargo run -p estimator --release --example flights_csv -- DIR SEEDS [PROFILE.toml]
+//! cargo run -p estimator --release --example flights_csv -- DIR SEEDS [PROFILE.toml|-] [simulated|none|CAL.toml]
 //! ```
-//! Flights 1, 2, 3, turn and climb; every scenario of `estimator::flights::SCENARIOS`.
+//! Flights 1, 2, 3, turn and climb; every scenario of `estimator::flights::SCENARIOS`. The
+//! accelerometer columns are calibrated as `estimator flights --accel-calibration` would
+//! (default `simulated`: the simulated pre-flight calibration of each seed), so VQF sees the
+//! same samples as the project's filters; `-` for the thesis profile.
 
-use estimator::flights::{self, Flight, FlightOptions};
+use estimator::calibration::AccelCalibration;
+use estimator::flights::{self, AccelCalibrationMode, Flight, FlightOptions};
 use estimator::math::quat_to_wxyz;
 use estimator::sensors::SensorProfile;
 use std::fmt::Write as _;
 use std::process::ExitCode;
 
+const USAGE: &str = "usage: flights_csv DIR SEEDS [PROFILE.toml|-] [simulated|none|CAL.toml]";
+
 fn run() -> Result<(), String> {
     let mut args = std::env::args().skip(1);
-    let dir = args
-        .next()
-        .ok_or("usage: flights_csv DIR SEEDS [PROFILE.toml]")?;
+    let dir = args.next().ok_or(USAGE)?;
     let seeds: u64 = args
         .next()
-        .ok_or("usage: flights_csv DIR SEEDS [PROFILE.toml]")?
+        .ok_or(USAGE)?
         .parse()
         .map_err(|e| format!("SEEDS: {e}"))?;
-    let profile = match args.next() {
+    let profile = match args.next().as_deref() {
+        Some("-") | None => SensorProfile::thesis(),
         Some(path) => {
-            let text = std::fs::read_to_string(&path).map_err(|e| format!("{path}: {e}"))?;
-            SensorProfile::from_toml_str(&text, &path).map_err(|e| e.to_string())?
+            let text = std::fs::read_to_string(path).map_err(|e| format!("{path}: {e}"))?;
+            SensorProfile::from_toml_str(&text, path).map_err(|e| e.to_string())?
         }
-        None => SensorProfile::thesis(),
+    };
+    let accel_calibration = match args.next().as_deref() {
+        Some("simulated") | None => AccelCalibrationMode::simulated(),
+        Some("none") => AccelCalibrationMode::None,
+        Some(path) => {
+            let text = std::fs::read_to_string(path).map_err(|e| format!("{path}: {e}"))?;
+            AccelCalibrationMode::Fixed(
+                AccelCalibration::from_toml_str(&text, path).map_err(|e| e.to_string())?,
+            )
+        }
     };
     std::fs::create_dir_all(&dir).map_err(|e| format!("{dir}: {e}"))?;
     let flights_list = [
@@ -46,6 +60,7 @@ fn run() -> Result<(), String> {
             for seed in 1..=seeds {
                 let options = FlightOptions {
                     disturbances,
+                    accel_calibration: accel_calibration.clone(),
                     ..FlightOptions::default()
                 };
                 let data = flights::generate_with(flight, seed, &profile, &options)

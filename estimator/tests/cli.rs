@@ -225,6 +225,11 @@ fn flights_take_a_scenario_and_a_flight_list() {
     for (flag, value, want) in [
         ("--scenario", "storm", "unknown scenario \"storm\""),
         ("--flights", "4", "unknown flight \"4\""),
+        (
+            "--accel-calibration",
+            "bogus.toml",
+            "neither simulated, none nor an existing file",
+        ),
     ] {
         let o = bin()
             .args(["flights", "--seeds", "1", flag, value])
@@ -236,4 +241,70 @@ fn flights_take_a_scenario_and_a_flight_list() {
             stderr(&o)
         );
     }
+}
+
+#[test]
+fn calibrate_writes_a_calibration_that_flights_read() {
+    let dir = tmp_dir("calibrate");
+    let file = dir.join("accel.toml");
+    let o = bin()
+        .args(["calibrate", "--seed", "2", "--output"])
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(
+        err.contains("ellipsoid fit") && err.contains("level tilt"),
+        "{err}"
+    );
+    let text = std::fs::read_to_string(&file).unwrap();
+    assert_eq!(String::from_utf8(o.stdout).unwrap(), text);
+    let c = estimator::calibration::AccelCalibration::from_toml_str(&text, "accel.toml").unwrap();
+    let expect = estimator::calibration::simulate_procedure(
+        &estimator::sensors::SensorProfile::thesis(),
+        2,
+        &estimator::calibration::CalibrationProcedure::default(),
+    )
+    .unwrap()
+    .calibration();
+    assert_eq!(c, expect);
+    let rms = |mode: &std::ffi::OsStr| {
+        let o = bin()
+            .args([
+                "flights",
+                "--seeds",
+                "1",
+                "--flights",
+                "1",
+                "--filters",
+                "mekf7s",
+            ])
+            .args(["--settle-s", "10", "--accel-calibration"])
+            .arg(mode)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+        let text = String::from_utf8(o.stdout.clone()).unwrap();
+        let rms = text.split("RMS error").nth(1).unwrap().to_owned();
+        let roll: f64 = rms
+            .lines()
+            .find(|l| l.starts_with('1'))
+            .and_then(|l| l.split_whitespace().nth(2))
+            .and_then(|v| v.parse().ok())
+            .unwrap();
+        (roll, stderr(&o))
+    };
+    let (raw, raw_err) = rms(std::ffi::OsStr::new("none"));
+    let (stored, stored_err) = rms(file.as_os_str());
+    let (simulated, sim_err) = rms(std::ffi::OsStr::new("simulated"));
+    assert!(raw_err.contains("raw (not calibrated)"), "{raw_err}");
+    assert!(stored_err.contains("fixed calibration"), "{stored_err}");
+    assert!(sim_err.contains("simulated procedure"), "{sim_err}");
+    // Flight 1 roll: ≈ 2° raw, a few tenths calibrated either way.
+    assert!(
+        stored < raw / 3.0 && simulated < raw / 3.0,
+        "{raw} {stored} {simulated}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
 }
