@@ -382,7 +382,11 @@ impl Adapter {
             let imu = ImuSample {
                 t_us: head_t_us,
                 gyro_rad_s: gyro,
-                accel_m_s2: accel,
+                accel_m_s2: self
+                    .config
+                    .attitude
+                    .accel_calibration
+                    .map_or(accel, |c| c.apply(&accel)),
                 mag_ut: mag,
             };
             self.filter.update_imu(&imu);
@@ -508,5 +512,45 @@ mod tests {
         assert_eq!(s.attitude.source, AttitudeSource::Head);
         assert!(s.attitude.healthy);
         assert!(s.attitude.quaternion.angle_to(&q) < 1e-3);
+    }
+
+    #[test]
+    fn accel_calibration_is_applied_before_the_filter() {
+        // A head resting level whose accelerometer reads 8 counts (31 mg) on x: pitch 1.8°
+        // to a filter that takes it raw, level once the configured calibration removes it.
+        let lsb = links::frame::Ranges::default().accel_m_s2_per_lsb();
+        let pitch_after = |calibration| {
+            let cfg = AdapterConfig {
+                attitude: AttitudeConfig {
+                    filter: "nlcf".into(),
+                    accel_calibration: calibration,
+                    ..Default::default()
+                },
+                ..Default::default()
+            };
+            let mut a = Adapter::new(&cfg).unwrap();
+            let mut f = Uplink::default();
+            f.imu.accel_counts = [8, 0, -256];
+            let mut pitch_deg = f64::NAN;
+            for k in 0..500u32 {
+                f.timing.cycle = k;
+                let s = a.process(&f, u64::from(k) * CYCLE_US);
+                // The reported IMU stays as the head sent it.
+                assert!((s.imu.accel_m_s2.x - 8.0 * lsb).abs() < 1e-12);
+                pitch_deg = s.attitude.euler.pitch_rad.to_degrees();
+            }
+            pitch_deg
+        };
+        let raw = pitch_after(None);
+        assert!(
+            (raw - (8.0f64 / 256.0).atan().to_degrees()).abs() < 0.1,
+            "{raw}"
+        );
+        let calibration = estimator::calibration::AccelCalibration {
+            offset_m_s2: [8.0 * lsb, 0.0, 0.0],
+            ..Default::default()
+        };
+        let calibrated = pitch_after(Some(calibration));
+        assert!(calibrated.abs() < 0.05, "{calibrated}");
     }
 }

@@ -149,6 +149,9 @@ impl Config {
                 ),
             ));
         }
+        if let Some(Err(reason)) = self.attitude.accel_calibration.map(|c| c.validate()) {
+            return Err(("attitude.accel_calibration".into(), reason));
+        }
         if let Err(crate::selector::SelectorConfigError::OutOfRange {
             key,
             value,
@@ -596,6 +599,25 @@ mod tests {
             }
         }
         assert!(n >= 3, "only {n} configs");
+    }
+
+    #[test]
+    fn accel_calibration_is_read_and_checked() {
+        let text = "[attitude]\nfilter = \"robust\"\n[attitude.accel_calibration]\noffset_m_s2 = [0.28, 0.2, -0.13]\nmatrix = [[1.02, 0.0, 0.0], [0.0, 0.99, 0.0], [0.0, 0.0, 1.01]]\n";
+        let c = parse(text).unwrap();
+        let cal = c.attitude.accel_calibration.expect("calibration");
+        assert_eq!(cal.offset_m_s2, [0.28, 0.2, -0.13]);
+        // What `estimator calibrate --output` writes is accepted as the table's body.
+        let stored = estimator::calibration::AccelCalibration::IDENTITY.to_toml_string();
+        let c = parse(&format!("[attitude.accel_calibration]\n{stored}")).unwrap();
+        assert!(c.attitude.accel_calibration.is_some());
+        let singular = text.replace("1.01]]", "0.0]]");
+        let err = parse(&singular).unwrap_err();
+        assert!(
+            err.to_string().contains("attitude.accel_calibration")
+                && err.to_string().contains("determinant"),
+            "{err}"
+        );
     }
 
     #[test]

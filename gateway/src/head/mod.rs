@@ -97,6 +97,11 @@ pub struct AttitudeConfig {
     /// head, 0 for a real head (set it for your field: a wrong declination is a constant
     /// heading error of the same size).
     pub declination_deg: Option<f64>,
+    /// The head's pre-flight accelerometer calibration (`[attitude.accel_calibration]` with
+    /// `offset_m_s2` and `matrix`, as `estimator calibrate --output` writes it), applied to
+    /// the accelerometer samples before the gateway's filter (`calibrated = matrix · (raw −
+    /// offset_m_s2)`). The reported raw IMU is left as the head sent it. Unset: none.
+    pub accel_calibration: Option<estimator::calibration::AccelCalibration>,
 }
 
 /// The filter the gateway runs by default: the project's own `robust` filter
@@ -110,6 +115,7 @@ impl Default for AttitudeConfig {
             source: AttitudeSource::Gateway,
             filter: DEFAULT_FILTER.to_owned(),
             declination_deg: None,
+            accel_calibration: None,
         }
     }
 }
