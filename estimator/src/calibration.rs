@@ -123,6 +123,14 @@ pub enum CalibrationError {
     /// The sensor profile of a simulated procedure is invalid.
     #[error(transparent)]
     Sensor(#[from] SensorError),
+    /// A recorded pose file ([`parse_pose_csv`]) is malformed.
+    #[error("line {line}: {reason}")]
+    Csv {
+        /// 1-based line.
+        line: usize,
+        /// What is wrong.
+        reason: String,
+    },
 }
 
 /// An accelerometer calibration: `calibrated = matrix · (raw − offset_m_s2)`.
@@ -698,6 +706,98 @@ pub fn calibrate(
         fit,
         trim,
     })
+}
+
+/// Static poses recorded from a real head, as [`parse_pose_csv`] reads them.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct PoseRecording {
+    /// Pose labels, in order of first appearance (not `level`).
+    pub labels: Vec<String>,
+    /// Raw readings of each pose, m/s², in the order of `labels`.
+    pub poses: Vec<Vec<Vector3<f64>>>,
+    /// Raw readings of the pose labelled `level` (for [`level_trim`]).
+    pub level: Vec<Vector3<f64>>,
+}
+
+impl PoseRecording {
+    /// The poses as slices, for [`fit_ellipsoid`] / [`calibrate`].
+    pub fn pose_slices(&self) -> Vec<&[Vector3<f64>]> {
+        self.poses.iter().map(Vec::as_slice).collect()
+    }
+}
+
+/// Parses a recording of static poses: CSV text with a header naming (in any order, other
+/// columns ignored) `pose`, `acc_x_m_s2`, `acc_y_m_s2`, `acc_z_m_s2` (the accelerometer's raw
+/// reading, specific force, as in the `estimator run` input). `pose` labels the orientation a
+/// row was taken in (any text; rows of one pose need not be contiguous); the label `level`
+/// marks the level-trim samples. Blank lines are skipped.
+///
+/// # Errors
+/// [`CalibrationError::Csv`] naming the line: a missing column, a wrong number of cells, a
+/// cell that is not a number, an empty label.
+pub fn parse_pose_csv(text: &str) -> Result<PoseRecording, CalibrationError> {
+    let mut lines = text.lines().enumerate();
+    let header =
+        lines
+            .by_ref()
+            .find(|(_, l)| !l.trim().is_empty())
+            .ok_or(CalibrationError::Csv {
+                line: 1,
+                reason: "empty file: no header line".into(),
+            })?;
+    let names: Vec<&str> = header.1.split(',').map(str::trim).collect();
+    let column = |name: &str| {
+        names
+            .iter()
+            .position(|n| *n == name)
+            .ok_or_else(|| CalibrationError::Csv {
+                line: header.0 + 1,
+                reason: format!("no `{name}` column"),
+            })
+    };
+    let pose_col = column("pose")?;
+    let acc = [
+        column("acc_x_m_s2")?,
+        column("acc_y_m_s2")?,
+        column("acc_z_m_s2")?,
+    ];
+    let mut rec = PoseRecording::default();
+    for (i, line) in lines {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let bad = |reason: String| CalibrationError::Csv {
+            line: i + 1,
+            reason,
+        };
+        let cells: Vec<&str> = line.split(',').map(str::trim).collect();
+        if cells.len() != names.len() {
+            return Err(bad(format!(
+                "{} cells, the header has {}",
+                cells.len(),
+                names.len()
+            )));
+        }
+        let mut v = Vector3::zeros();
+        for (k, &c) in acc.iter().enumerate() {
+            v[k] = cells[c]
+                .parse::<f64>()
+                .map_err(|_| bad(format!("`{}` = {:?} is not a number", names[c], cells[c])))?;
+        }
+        let label = cells[pose_col];
+        if label.is_empty() {
+            return Err(bad("empty pose label".into()));
+        }
+        if label == "level" {
+            rec.level.push(v);
+        } else if let Some(k) = rec.labels.iter().position(|l| l == label) {
+            rec.poses[k].push(v);
+        } else {
+            rec.labels.push(label.to_owned());
+            rec.poses.push(vec![v]);
+        }
+    }
+    Ok(rec)
 }
 
 /// A simulated calibration procedure: the head resting still in each orientation for a few

@@ -11,7 +11,8 @@
 //!   simulated|none|FILE.toml` for the accelerometer: calibrated by the simulated pre-flight
 //!   procedure per seed (default), raw, or a stored calibration).
 //! - `estimator calibrate [--seed N] [--profile P.toml] [--output FILE.toml]`: the simulated
-//!   pre-flight accelerometer calibration, its report, and the calibration as TOML.
+//!   pre-flight accelerometer calibration, its report, and the calibration as TOML;
+//!   `--input POSES.csv` fits a real head's recorded poses instead.
 
 use std::fs::File;
 use std::io::{BufRead, BufReader, BufWriter, Read, Write};
@@ -64,6 +65,14 @@ struct CalibrateArgs {
     /// Write the calibration here (TOML, for `estimator flights --accel-calibration FILE`).
     #[arg(long)]
     output: Option<PathBuf>,
+    /// Fit a recording of a real head instead of simulating one: CSV with columns `pose`
+    /// (orientation label; `level` for the level-trim samples) and `acc_x_m_s2`, `acc_y_m_s2`,
+    /// `acc_z_m_s2` (raw readings).
+    #[arg(long)]
+    input: Option<PathBuf>,
+    /// Pitch of the level reference of a recording, degrees (an aircraft on its wheels).
+    #[arg(long, default_value_t = 0.0)]
+    level_pitch_deg: f64,
 }
 
 #[derive(clap::Args)]
@@ -217,8 +226,60 @@ fn print_calibration(c: &estimator::calibration::SimulatedCalibration) {
     }
 }
 
+fn calibrate_recording(args: &CalibrateArgs, path: &Path) -> Result<()> {
+    use estimator::calibration::{self, FitOptions, LevelReference};
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let rec = calibration::parse_pose_csv(&text).map_err(|e| match e {
+        calibration::CalibrationError::Csv { line, reason } => {
+            anyhow!("{}:{line}: {reason}", path.display())
+        }
+        e => anyhow!("{}: {e}", path.display()),
+    })?;
+    let reference = LevelReference {
+        roll_rad: 0.0,
+        pitch_rad: args.level_pitch_deg.to_radians(),
+    };
+    let report = calibration::calibrate(
+        &rec.pose_slices(),
+        &rec.level,
+        reference,
+        &FitOptions::default(),
+    )
+    .with_context(|| format!("calibrating from {}", path.display()))?;
+    let mg = 1e-3 * estimator::math::GRAVITY_M_S2;
+    let fit = &report.fit;
+    eprintln!(
+        "ellipsoid fit ({:?}): {} poses used, {} rejected, residual RMS {:.2} mg (max {:.2} mg), condition {:.1}",
+        fit.model,
+        fit.used.len(),
+        fit.rejected.len(),
+        fit.residual_rms_m_s2 / mg,
+        fit.residual_max_m_s2 / mg,
+        fit.condition
+    );
+    for r in &fit.rejected {
+        eprintln!("  rejected pose {:?}: {:?}", rec.labels[r.pose], r.reason);
+    }
+    eprintln!(
+        "level trim: removed roll {:.3}°, pitch {:.3}° ({} samples)",
+        report.trim.roll_rad.to_degrees(),
+        report.trim.pitch_rad.to_degrees(),
+        report.trim.samples
+    );
+    let text = report.calibration.to_toml_string();
+    print!("{text}");
+    if let Some(out) = &args.output {
+        std::fs::write(out, &text).with_context(|| format!("writing {}", out.display()))?;
+    }
+    Ok(())
+}
+
 fn calibrate_cmd(args: &CalibrateArgs) -> Result<()> {
     use estimator::calibration::{CalibrationProcedure, simulate_procedure};
+    if let Some(path) = &args.input {
+        return calibrate_recording(args, path);
+    }
     let profile = load_profile(args.profile.as_deref())?;
     let procedure = CalibrationProcedure::default();
     let c = simulate_procedure(&profile, args.seed, &procedure)?;

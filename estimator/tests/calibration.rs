@@ -510,3 +510,111 @@ fn calibrated_flights_have_less_tilt_error() {
         "robust flight 3: {none:.2}° raw, {with:.2}° calibrated"
     );
 }
+
+#[test]
+fn a_sensor_far_from_nominal_still_converges() {
+    // 0.3 g of offset, ±20 % scale, 5 % cross-axis: well outside a datasheet's tolerances,
+    // still inside the fit's basin from the nominal sensor.
+    let s = Matrix3::new(1.2, 0.05, -0.04, 0.05, 0.8, 0.03, -0.04, 0.03, 1.1);
+    let b = Vector3::new(0.3, -0.25, 0.2) * GRAVITY_M_S2;
+    let poses = exact_poses(&s, &b, &default_poses());
+    let options = FitOptions {
+        limits: StaticLimits {
+            max_norm_error_m_s2: 0.5 * GRAVITY_M_S2,
+            ..StaticLimits::default()
+        },
+        ..FitOptions::default()
+    };
+    let fit = calibration::fit_ellipsoid(&refs(&poses), &options).unwrap();
+    assert!((fit.calibration.offset() - b).amax() < 1e-9, "{fit:?}");
+    assert!((fit.calibration.matrix3() - s.try_inverse().unwrap()).amax() < 1e-9);
+    // With the default gross check, poses whose norm is 0.2 g off are not taken as gravity.
+    let err = calibration::fit_ellipsoid(&refs(&poses), &FitOptions::default()).unwrap_err();
+    assert!(
+        matches!(err, CalibrationError::TooFewOrientations { .. }),
+        "{err}"
+    );
+}
+
+/// A recording in the format of `parse_pose_csv`, with an extra column and poses interleaved.
+fn recording_csv(s: &Matrix3<f64>, b: &Vector3<f64>) -> String {
+    let mut text = String::from("t_s,acc_x_m_s2,acc_y_m_s2,acc_z_m_s2,pose\n");
+    let mut t = 0.0;
+    for round in 0..2 {
+        for (k, [r, p]) in default_poses().iter().enumerate() {
+            for _ in 0..40 {
+                let v = s * at_rest(*r, *p) + b;
+                text.push_str(&format!("{t},{},{},{},face{k}\n", v.x, v.y, v.z));
+                t += 0.02;
+            }
+        }
+        if round == 0 {
+            text.push('\n');
+        }
+    }
+    for _ in 0..100 {
+        let v = s * at_rest(0.0, 0.0) + b;
+        text.push_str(&format!("{t},{},{},{},level\n", v.x, v.y, v.z));
+        t += 0.02;
+    }
+    text
+}
+
+#[test]
+fn recorded_poses_parse_and_calibrate() {
+    let (s, b) = known_sensor();
+    let rec = calibration::parse_pose_csv(&recording_csv(&s, &b)).unwrap();
+    assert_eq!(rec.labels.len(), 12);
+    assert_eq!(rec.labels[3], "face3");
+    assert!(
+        rec.poses.iter().all(|p| p.len() == 80),
+        "both rounds joined"
+    );
+    assert_eq!(rec.level.len(), 100);
+    let report = calibration::calibrate(
+        &rec.pose_slices(),
+        &rec.level,
+        LevelReference::default(),
+        &FitOptions::default(),
+    )
+    .unwrap();
+    assert!((report.calibration.offset() - b).amax() < 1e-9);
+    let f = at_rest(0.0, 0.0);
+    assert!((report.calibration.apply(&(s * f + b)) - f).norm() < 1e-9);
+    // Malformed files name the line.
+    for (text, line, want) in [
+        ("", 1, "no header"),
+        ("pose,acc_x_m_s2,acc_y_m_s2\nlevel,0,0\n", 1, "acc_z_m_s2"),
+        (
+            "pose,acc_x_m_s2,acc_y_m_s2,acc_z_m_s2\nlevel,0,0,-9.8\nlevel,0,x,-9.8\n",
+            3,
+            "not a number",
+        ),
+        (
+            "pose,acc_x_m_s2,acc_y_m_s2,acc_z_m_s2\n\nlevel,0,0\n",
+            3,
+            "3 cells",
+        ),
+        (
+            "pose,acc_x_m_s2,acc_y_m_s2,acc_z_m_s2\n,0,0,-9.8\n",
+            2,
+            "empty pose label",
+        ),
+    ] {
+        match calibration::parse_pose_csv(text) {
+            Err(CalibrationError::Csv { line: l, reason }) => {
+                assert_eq!(l, line, "{text:?}: {reason}");
+                assert!(reason.contains(want), "{text:?}: {reason}");
+            }
+            other => panic!("{text:?}: {other:?}"),
+        }
+    }
+    // NaN parses as a number and is caught by the fit, naming pose and sample.
+    let text = "pose,acc_x_m_s2,acc_y_m_s2,acc_z_m_s2\na,NaN,0,-9.8\n";
+    let rec = calibration::parse_pose_csv(text).unwrap();
+    let err = calibration::fit_ellipsoid(&rec.pose_slices(), &FitOptions::default()).unwrap_err();
+    assert!(
+        matches!(err, CalibrationError::NonFinite { sample: 0, .. }),
+        "{err}"
+    );
+}

@@ -308,3 +308,64 @@ fn calibrate_writes_a_calibration_that_flights_read() {
     );
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn calibrate_fits_a_recorded_head() {
+    let dir = tmp_dir("calibrate-input");
+    let csv = dir.join("poses.csv");
+    // An exact sensor with a 0.2 m/s² x offset and 2 % z scale, in the default procedure's
+    // twelve attitudes, then level.
+    let scale = nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(1.0, 1.0, 1.02));
+    let offset = nalgebra::Vector3::new(0.2, 0.0, 0.0);
+    let mut text = String::from("pose,acc_x_m_s2,acc_y_m_s2,acc_z_m_s2\n");
+    let mut poses = estimator::calibration::CalibrationProcedure::default().poses_deg;
+    poses.push([0.0, 0.0]);
+    for (k, [r, p]) in poses.iter().enumerate() {
+        let f = estimator::math::Euler::from_degrees(*r, *p, 0.0)
+            .to_dcm()
+            .transpose()
+            * nalgebra::Vector3::new(0.0, 0.0, -estimator::math::GRAVITY_M_S2);
+        let v = scale * f + offset;
+        let label = if k == 12 {
+            "level".to_owned()
+        } else {
+            format!("p{k}")
+        };
+        for _ in 0..60 {
+            text.push_str(&format!("{label},{},{},{}\n", v.x, v.y, v.z));
+        }
+    }
+    std::fs::write(&csv, text).unwrap();
+    let o = bin()
+        .args(["calibrate", "--input"])
+        .arg(&csv)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("12 poses used"), "{}", stderr(&o));
+    let c = estimator::calibration::AccelCalibration::from_toml_str(
+        &String::from_utf8(o.stdout).unwrap(),
+        "out",
+    )
+    .unwrap();
+    assert!((c.offset() - offset).amax() < 1e-6, "{c:?}");
+    assert!((c.matrix3()[(2, 2)] - 1.0 / 1.02).abs() < 1e-6, "{c:?}");
+    // A bad line stops it with file and line.
+    std::fs::write(
+        &csv,
+        "pose,acc_x_m_s2,acc_y_m_s2,acc_z_m_s2\nlevel,0,zero,-9.8\n",
+    )
+    .unwrap();
+    let o = bin()
+        .args(["calibrate", "--input"])
+        .arg(&csv)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("poses.csv:2: `acc_y_m_s2`"),
+        "{}",
+        stderr(&o)
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
