@@ -818,8 +818,14 @@ pub struct CalibrationProcedure {
     pub handling_s: f64,
     /// Time resting in the level reference, s.
     pub level_s: f64,
-    /// The level reference (the trim's target attitude, exact in the simulation).
+    /// The level reference (the attitude the trim assumes).
     pub level: LevelReference,
+    /// Standard deviation of the head's actual roll and pitch about `level` during the trim,
+    /// deg. 0 by default: the simulated head rests exactly in the reference attitude (the
+    /// flights' truth is the airframe's axes, which the user's level pose defines). A real
+    /// table or airframe that is off by δ leaves a tilt error of δ in every flight, which no
+    /// calibration can see.
+    pub level_sigma_deg: f64,
     /// Sample rate, Hz (50: the head's loop).
     pub rate_hz: f64,
     /// The fit.
@@ -852,6 +858,7 @@ impl Default for CalibrationProcedure {
             handling_s: 5.0,
             level_s: 10.0,
             level: LevelReference::default(),
+            level_sigma_deg: 0.0,
             rate_hz: 50.0,
             fit: FitOptions::default(),
         }
@@ -958,6 +965,7 @@ pub fn simulate_procedure(
         && positive(p.level_s)
         && non_negative(p.handling_s)
         && non_negative(p.placement_sigma_deg)
+        && non_negative(p.level_sigma_deg)
         && p.poses_deg.iter().flatten().all(|x| x.is_finite())
         && p.level.roll_rad.is_finite()
         && p.level.pitch_rad.is_finite();
@@ -992,7 +1000,13 @@ pub fn simulate_procedure(
         let handling = if k == 0 { dt } else { p.handling_s + dt };
         poses.push(read_pose(euler, per_pose, handling));
     }
-    let level_euler = Euler::new(p.level.roll_rad, p.level.pitch_rad, 0.0);
+    let level_off_rad =
+        [0, 1].map(|_| (crate::sensors::normal(&mut rng) * p.level_sigma_deg).to_radians());
+    let level_euler = Euler::new(
+        p.level.roll_rad + level_off_rad[0],
+        p.level.pitch_rad + level_off_rad[1],
+        0.0,
+    );
     let level = read_pose(level_euler, level_n, p.handling_s + dt);
     let pose_refs: Vec<&[Vector3<f64>]> = poses.iter().map(Vec::as_slice).collect();
     let report = calibrate(&pose_refs, &level, p.level, &p.fit)?;

@@ -618,3 +618,30 @@ fn recorded_poses_parse_and_calibrate() {
         "{err}"
     );
 }
+
+#[test]
+fn a_level_pose_that_is_not_level_is_a_tilt_error_no_fit_can_see() {
+    let profile = SensorProfile::thesis();
+    let exact =
+        calibration::simulate_procedure(&profile, 5, &CalibrationProcedure::default()).unwrap();
+    let off = calibration::simulate_procedure(
+        &profile,
+        5,
+        &CalibrationProcedure {
+            level_sigma_deg: 1.0,
+            ..CalibrationProcedure::default()
+        },
+    )
+    .unwrap();
+    // The poses, and so the fit, are the same; only the trim moved, by the table's error.
+    assert_eq!(exact.report.fit, off.report.fit);
+    let moved = (off.report.trim.roll_rad - exact.report.trim.roll_rad)
+        .hypot(off.report.trim.pitch_rad - exact.report.trim.pitch_rad)
+        .to_degrees();
+    assert!(moved > 0.05, "{moved}");
+    assert!(
+        (off.residual.level_tilt_deg - moved).abs() < exact.residual.level_tilt_deg + 0.01,
+        "residual {} vs table error {moved}",
+        off.residual.level_tilt_deg
+    );
+}
