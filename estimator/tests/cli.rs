@@ -225,6 +225,11 @@ fn flights_take_a_scenario_and_a_flight_list() {
     for (flag, value, want) in [
         ("--scenario", "storm", "unknown scenario \"storm\""),
         ("--flights", "4", "unknown flight \"4\""),
+        (
+            "--accel-calibration",
+            "bogus.toml",
+            "neither simulated, none nor an existing file",
+        ),
     ] {
         let o = bin()
             .args(["flights", "--seeds", "1", flag, value])
@@ -236,4 +241,131 @@ fn flights_take_a_scenario_and_a_flight_list() {
             stderr(&o)
         );
     }
+}
+
+#[test]
+fn calibrate_writes_a_calibration_that_flights_read() {
+    let dir = tmp_dir("calibrate");
+    let file = dir.join("accel.toml");
+    let o = bin()
+        .args(["calibrate", "--seed", "2", "--output"])
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(
+        err.contains("ellipsoid fit") && err.contains("level tilt"),
+        "{err}"
+    );
+    let text = std::fs::read_to_string(&file).unwrap();
+    assert_eq!(String::from_utf8(o.stdout).unwrap(), text);
+    let c = estimator::calibration::AccelCalibration::from_toml_str(&text, "accel.toml").unwrap();
+    let expect = estimator::calibration::simulate_procedure(
+        &estimator::sensors::SensorProfile::thesis(),
+        2,
+        &estimator::calibration::CalibrationProcedure::default(),
+    )
+    .unwrap()
+    .calibration();
+    assert_eq!(c, expect);
+    let rms = |mode: &std::ffi::OsStr| {
+        let o = bin()
+            .args([
+                "flights",
+                "--seeds",
+                "1",
+                "--flights",
+                "1",
+                "--filters",
+                "mekf7s",
+            ])
+            .args(["--settle-s", "10", "--accel-calibration"])
+            .arg(mode)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+        let text = String::from_utf8(o.stdout.clone()).unwrap();
+        let rms = text.split("RMS error").nth(1).unwrap().to_owned();
+        let roll: f64 = rms
+            .lines()
+            .find(|l| l.starts_with('1'))
+            .and_then(|l| l.split_whitespace().nth(2))
+            .and_then(|v| v.parse().ok())
+            .unwrap();
+        (roll, stderr(&o))
+    };
+    let (raw, raw_err) = rms(std::ffi::OsStr::new("none"));
+    let (stored, stored_err) = rms(file.as_os_str());
+    let (simulated, sim_err) = rms(std::ffi::OsStr::new("simulated"));
+    assert!(raw_err.contains("raw (not calibrated)"), "{raw_err}");
+    assert!(stored_err.contains("fixed calibration"), "{stored_err}");
+    assert!(sim_err.contains("simulated procedure"), "{sim_err}");
+    // Flight 1 roll: ≈ 2° raw, a few tenths calibrated either way.
+    assert!(
+        stored < raw / 3.0 && simulated < raw / 3.0,
+        "{raw} {stored} {simulated}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn calibrate_fits_a_recorded_head() {
+    let dir = tmp_dir("calibrate-input");
+    let csv = dir.join("poses.csv");
+    // An exact sensor with a 0.2 m/s² x offset and 2 % z scale, in the default procedure's
+    // twelve attitudes, then level.
+    let scale = nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(1.0, 1.0, 1.02));
+    let offset = nalgebra::Vector3::new(0.2, 0.0, 0.0);
+    let mut text = String::from("pose,acc_x_m_s2,acc_y_m_s2,acc_z_m_s2\n");
+    let mut poses = estimator::calibration::CalibrationProcedure::default().poses_deg;
+    poses.push([0.0, 0.0]);
+    for (k, [r, p]) in poses.iter().enumerate() {
+        let f = estimator::math::Euler::from_degrees(*r, *p, 0.0)
+            .to_dcm()
+            .transpose()
+            * nalgebra::Vector3::new(0.0, 0.0, -estimator::math::GRAVITY_M_S2);
+        let v = scale * f + offset;
+        let label = if k == 12 {
+            "level".to_owned()
+        } else {
+            format!("p{k}")
+        };
+        for _ in 0..60 {
+            text.push_str(&format!("{label},{},{},{}\n", v.x, v.y, v.z));
+        }
+    }
+    std::fs::write(&csv, text).unwrap();
+    let o = bin()
+        .args(["calibrate", "--input"])
+        .arg(&csv)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("12 poses used"), "{}", stderr(&o));
+    let c = estimator::calibration::AccelCalibration::from_toml_str(
+        &String::from_utf8(o.stdout).unwrap(),
+        "out",
+    )
+    .unwrap();
+    assert!((c.offset() - offset).amax() < 1e-6, "{c:?}");
+    assert!((c.matrix3()[(2, 2)] - 1.0 / 1.02).abs() < 1e-6, "{c:?}");
+    // A bad line stops it with file and line.
+    std::fs::write(
+        &csv,
+        "pose,acc_x_m_s2,acc_y_m_s2,acc_z_m_s2\nlevel,0,zero,-9.8\n",
+    )
+    .unwrap();
+    let o = bin()
+        .args(["calibrate", "--input"])
+        .arg(&csv)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("poses.csv:2: `acc_y_m_s2`"),
+        "{}",
+        stderr(&o)
+    );
+    std::fs::remove_dir_all(&dir).ok();
 }
