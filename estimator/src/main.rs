@@ -187,9 +187,12 @@ fn accel_calibration_mode(spec: &str) -> Result<estimator::flights::AccelCalibra
     })
 }
 
-fn print_calibration(c: &estimator::calibration::SimulatedCalibration) {
-    let fit = &c.report.fit;
-    let trim = &c.report.trim;
+/// The fit's and the trim's figures, on stderr (`rejected` lists the poses left out).
+fn print_fit_and_trim(
+    fit: &estimator::calibration::EllipsoidFit,
+    trim: &estimator::calibration::LevelTrim,
+    rejected: impl Fn(&estimator::calibration::EllipsoidFit),
+) {
     let mg = 1e-3 * estimator::math::GRAVITY_M_S2;
     eprintln!(
         "ellipsoid fit ({:?}): {} poses used, {} rejected, residual RMS {:.2} mg (max {:.2} mg), condition {:.1}, {} iterations",
@@ -201,12 +204,17 @@ fn print_calibration(c: &estimator::calibration::SimulatedCalibration) {
         fit.condition,
         fit.iterations
     );
+    rejected(fit);
     eprintln!(
         "level trim: removed roll {:.3}°, pitch {:.3}° ({} samples)",
         trim.roll_rad.to_degrees(),
         trim.pitch_rad.to_degrees(),
         trim.samples
     );
+}
+
+fn print_calibration(c: &estimator::calibration::SimulatedCalibration) {
+    print_fit_and_trim(&c.report.fit, &c.report.trim, |_| {});
     for (label, r) in [
         ("calibrated", &c.residual),
         ("uncalibrated", &c.uncalibrated),
@@ -247,26 +255,11 @@ fn calibrate_recording(args: &CalibrateArgs, path: &Path) -> Result<()> {
         &FitOptions::default(),
     )
     .with_context(|| format!("calibrating from {}", path.display()))?;
-    let mg = 1e-3 * estimator::math::GRAVITY_M_S2;
-    let fit = &report.fit;
-    eprintln!(
-        "ellipsoid fit ({:?}): {} poses used, {} rejected, residual RMS {:.2} mg (max {:.2} mg), condition {:.1}",
-        fit.model,
-        fit.used.len(),
-        fit.rejected.len(),
-        fit.residual_rms_m_s2 / mg,
-        fit.residual_max_m_s2 / mg,
-        fit.condition
-    );
-    for r in &fit.rejected {
-        eprintln!("  rejected pose {:?}: {:?}", rec.labels[r.pose], r.reason);
-    }
-    eprintln!(
-        "level trim: removed roll {:.3}°, pitch {:.3}° ({} samples)",
-        report.trim.roll_rad.to_degrees(),
-        report.trim.pitch_rad.to_degrees(),
-        report.trim.samples
-    );
+    print_fit_and_trim(&report.fit, &report.trim, |fit| {
+        for r in &fit.rejected {
+            eprintln!("  rejected pose {:?}: {:?}", rec.labels[r.pose], r.reason);
+        }
+    });
     let text = report.calibration.to_toml_string();
     print!("{text}");
     if let Some(out) = &args.output {
