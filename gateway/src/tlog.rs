@@ -255,7 +255,7 @@ struct Queue {
 /// The router's end of the tlog: cheap to call for every packet, never blocks on the disk.
 ///
 /// It appends the packet's bytes to a shared batch under a lock that only the writer
-/// takes, once per [`WRITER_PERIOD`], to swap the batch for an empty one: no allocation
+/// takes, once per writer period (100 ms), to swap the batch for an empty one: no allocation
 /// and no thread wake-up per packet.
 #[derive(Debug)]
 pub struct TlogTap {
