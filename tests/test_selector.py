@@ -344,6 +344,39 @@ def test_actuators_refused_in_manual_accepted_in_auto_and_the_aircraft_responds(
     assert c.command_long(ML.MAV_CMD_DO_SET_SERVO, 2, 1111) == ML.MAV_RESULT_DENIED
 
 
+def test_in_auto_a_second_client_cannot_move_the_flight_outputs(scenario_gateway):
+    g = scenario_gateway('rc_switch = "auto"\n')
+    c = client(g)
+    engage_auto(c)  # c streams its actuator command (elevator at trim)
+    other = Client(g.udp_client(source_system=250))
+    other.last_hb = 0.0
+
+    def both(seconds):
+        # Keep the controller's command stream going (the actuator timeout is 500 ms).
+        deadline = time.time() + seconds
+        while time.time() < deadline:
+            c.pump(0.05)
+            other.pump(0.05)
+
+    both(1.2)  # the second client heartbeats too, as any GCS would
+    assert other.command_long(ML.MAV_CMD_DO_SET_SERVO, 2, 1900) == ML.MAV_RESULT_DENIED
+    other.wait_text("Outputs 1-4: AUTO is controlled by", 2.0)
+    for _ in range(5):
+        other.m.mav.rc_channels_override_send(1, 1, 0, 1900, 0, 0, 0, 0, 0, 0)
+        both(0.1)
+    seen = set()
+    deadline = time.time() + 1.5
+    while time.time() < deadline:
+        s = c.pump(0.3, lambda m: m.get_type() == "SERVO_OUTPUT_RAW")
+        if s is not None:
+            seen.add(s.servo2_raw)
+    assert seen and 1900 not in seen, seen
+    assert c.last["HEARTBEAT"].custom_mode == AUTO
+    # Outputs 5-8 are open to every client; the controller still flies.
+    assert other.command_long(ML.MAV_CMD_DO_SET_SERVO, 6, 1234) == ML.MAV_RESULT_ACCEPTED
+    assert c.command_long(ML.MAV_CMD_DO_SET_SERVO, 2, 1600) == ML.MAV_RESULT_ACCEPTED
+
+
 def test_actuator_timeout_falls_back_to_manual(scenario_gateway):
     g = scenario_gateway('rc_switch = "auto"\n')
     c = client(g)

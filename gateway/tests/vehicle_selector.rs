@@ -351,6 +351,80 @@ fn actuator_commands_in_manual_are_refused_and_never_reach_the_head() {
 }
 
 #[test]
+fn in_auto_only_the_controller_moves_the_flight_outputs() {
+    let (mut v, mut w) = in_auto();
+    assert_eq!(v.controller(), Some((255, 190)));
+    // (Within the 500 ms actuator timeout throughout: the controller commanded 100 ms ago.)
+    w.run(&mut v, 100);
+    assert_eq!(v.head_request().actuator_us[1], Some(1700));
+    let other = mavlink::MavHeader {
+        system_id: 250,
+        component_id: 190,
+        sequence: 0,
+    };
+    let mut from_other = |v: &mut Vehicle, w: &mut World, msg: MavMessage| {
+        let mut out = Vec::new();
+        v.handle_message(B, &other, &msg, w.t_us, &mut out);
+        out
+    };
+    // A second client's servo command on a flight output: denied, named, nothing moves.
+    let out = from_other(
+        &mut v,
+        &mut w,
+        command_long(MavCmd::MAV_CMD_DO_SET_SERVO, servo(2.0, 1300.0)),
+    );
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_DENIED);
+    assert!(
+        out.iter()
+            .any(|o| matches!(&o.msg, MavMessage::STATUSTEXT(t)
+        if t.text.to_str().unwrap_or("").contains("controlled by 255/190")))
+    );
+    // Nor by the other message kinds, nor by releasing an output.
+    let target =
+        MavMessage::SET_ACTUATOR_CONTROL_TARGET(dialect::SET_ACTUATOR_CONTROL_TARGET_DATA {
+            controls: [0.0, -1.0, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, f32::NAN],
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        });
+    from_other(&mut v, &mut w, target);
+    let release = MavMessage::RC_CHANNELS_OVERRIDE(dialect::RC_CHANNELS_OVERRIDE_DATA {
+        target_system: 1,
+        target_component: 1,
+        chan2_raw: 0,
+        ..Default::default()
+    });
+    from_other(&mut v, &mut w, release);
+    let manual = MavMessage::MANUAL_CONTROL(dialect::MANUAL_CONTROL_DATA {
+        target: 1,
+        x: -1000,
+        ..Default::default()
+    });
+    from_other(&mut v, &mut w, manual);
+    w.run(&mut v, 100);
+    assert_eq!(
+        v.head_request().actuator_us[1],
+        Some(1700),
+        "still the controller's"
+    );
+    assert_eq!(v.head_request().mode, RequestedMode::Auto);
+    // Outputs 5–8 stay open to every client.
+    let out = from_other(
+        &mut v,
+        &mut w,
+        command_long(MavCmd::MAV_CMD_DO_SET_SERVO, servo(6.0, 1800.0)),
+    );
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
+    // The controller itself still commands them.
+    assert_eq!(
+        w.command(&mut v, MavCmd::MAV_CMD_DO_SET_SERVO, servo(2.0, 1600.0)),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    w.run(&mut v, 300);
+    assert_eq!(v.head_request().actuator_us[1], Some(1600));
+}
+
+#[test]
 fn actuator_commands_in_auto_are_clamped_slewed_and_time_out() {
     let (mut v, mut w) = in_auto();
     // The elevator slews from trim (1500) at ACT_SLEW = 4000 µs/s to 1700.

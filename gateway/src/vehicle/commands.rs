@@ -294,13 +294,13 @@ pub(super) fn handle(
                     },
                 ))
             };
-            let (result, why) = v.actuator_request(cmds, &[], now_us);
+            let (result, why) = v.actuator_request(cmds, &[], header, now_us);
             text = why.map(|(s, t)| (s, t, reply));
             result
         }
         MavCmd::MAV_CMD_DO_SET_ACTUATOR => {
             let cmds = super::actuators::from_set_actuator(&p, |o| v.output_limits(o));
-            let (result, why) = v.actuator_request(cmds, &[], now_us);
+            let (result, why) = v.actuator_request(cmds, &[], header, now_us);
             text = why.map(|(s, t)| (s, t, reply));
             result
         }

@@ -445,6 +445,7 @@ impl Vehicle {
         &mut self,
         commands: Result<Vec<OutputCommand>, ActuatorError>,
         released: &[u8],
+        header: &MavHeader,
         now_us: u64,
     ) -> (MavResult, Option<(MavSeverity, String)>) {
         let auto = self.control.selector.request().is_auto();
@@ -457,6 +458,35 @@ impl Vehicle {
                 );
             }
         };
+        // In Auto the flight outputs (1–4) belong to the client that was granted Auto: a
+        // second ground station or script may not move them (nor release them), whole
+        // message refused as in Manual. Outputs 5–8 are open to every client in both modes.
+        let flight = |o: u8| (1..=actuators::SELECTED_OUTPUTS).contains(&usize::from(o));
+        let touches_flight =
+            commands.iter().any(|c| flight(c.output)) || released.iter().any(|&o| flight(o));
+        if let (true, true, Some(owner)) = (auto, touches_flight, self.control.controller) {
+            let who = sender(header);
+            if who != owner {
+                let text =
+                    Control::text_due(&mut self.control.last_refusal_text_us, now_us).then(|| {
+                        (
+                            MavSeverity::MAV_SEVERITY_WARNING,
+                            format!(
+                                "Outputs 1-4: AUTO is controlled by {}/{}, not {}/{}",
+                                owner.0, owner.1, who.0, who.1
+                            ),
+                        )
+                    });
+                if text.is_some() {
+                    tracing::info!(
+                        system = who.0,
+                        component = who.1,
+                        "actuator command refused: not the Auto controller"
+                    );
+                }
+                return (MavResult::MAV_RESULT_DENIED, text);
+            }
+        }
         // Releasing 1–4 in Manual is a no-op (they are not commanded then): allowed.
         match self.control.actuators.command(&commands, auto) {
             Ok(applied) => {
@@ -562,7 +592,7 @@ impl Vehicle {
                 let cmds = actuators::from_control_target(t.group_mlx, &t.controls, |o| {
                     self.output_limits(o)
                 });
-                let (r, t) = self.actuator_request(cmds, &[], now_us);
+                let (r, t) = self.actuator_request(cmds, &[], header, now_us);
                 (Some(r), t)
             }
             MavMessage::RC_CHANNELS_OVERRIDE(o) => {
@@ -576,7 +606,7 @@ impl Vehicle {
                     o.chan7_raw,
                     o.chan8_raw,
                 ]);
-                let (r, t) = self.actuator_request(Ok(cmds), &released, now_us);
+                let (r, t) = self.actuator_request(Ok(cmds), &released, header, now_us);
                 (Some(r), t)
             }
             MavMessage::MANUAL_CONTROL(m) => {
@@ -585,7 +615,7 @@ impl Vehicle {
                 }
                 let cmds =
                     actuators::from_manual_control(m.x, m.y, m.z, m.r, |o| self.output_limits(o));
-                let (r, t) = self.actuator_request(Ok(cmds), &[], now_us);
+                let (r, t) = self.actuator_request(Ok(cmds), &[], header, now_us);
                 (Some(r), t)
             }
             _ => return false,
