@@ -84,6 +84,10 @@ pub struct RobustConfig {
     /// (the default: on BROAD it changes nothing, and a heading that has drifted beyond the
     /// gate, e.g. under heavy vibration, is re-acquired only slowly).
     pub mag_gate_sigmas: f64,
+    /// Gate of the known-field dip measurement, in standard deviations of what the model
+    /// expects (estimate plus dip error): a larger innovation is a distortion within the
+    /// detector's tolerances and is not used.
+    pub mag_dip_gate_sigmas: f64,
     /// Magnetic disturbance: relative field-norm deviation from the learned reference.
     pub mag_norm_tolerance: f64,
     /// Magnetic disturbance: dip-angle deviation from the learned reference, rad.
@@ -138,6 +142,25 @@ pub struct RobustConfig {
     /// second-order accurate; it depends only on the sample interval. On by default
     /// (ROBUST.md, "Discretisation and output time").
     pub mid_interval_pairing: bool,
+    /// Coordinated flight as a bank reference (thesis §6.5; ROBUST.md, "Coordinated
+    /// flight"): while flying on airspeed (above `min_airspeed_m_s`), the lateral specific
+    /// force `f_y = ω_z·V − g·(R e_y)_z` is taken to be zero, a roll measurement that does not
+    /// use the accelerometer at all (the turn rate from the gyro times the airspeed gives the
+    /// centripetal acceleration the bank must balance). This is how far the real `f_y` may be
+    /// from zero (sideslip in manoeuvres, gusts), m/s², one standard deviation, correlated
+    /// over `coordinated_corr_s`; the gyro's measured white noise times the airspeed is added.
+    /// 0 = off (the default: a handheld IMU does not fly coordinated).
+    pub coordinated_sigma_m_s2: f64,
+    /// Correlation time of that lateral-force error, s.
+    pub coordinated_corr_s: f64,
+    /// Largest angle of attack the coordinated-flight reference believes, rad: the angle of
+    /// the ground velocity in body axes (from the velocity estimate and the GPS climb rate)
+    /// is clipped to it; it gives the `−ω_x·V·sin α` term of the centripetal acceleration.
+    pub coordinated_alpha_max_rad: f64,
+    /// Sideslip after rolling, for the coordinated-flight reference: the lateral force may be
+    /// off by this much per rad/s of RMS roll rate over `coordinated_corr_s`, m/s² per rad/s
+    /// (m/s).
+    pub coordinated_roll_slip_m_s: f64,
 }
 
 impl Default for RobustConfig {
@@ -168,6 +191,7 @@ impl Default for RobustConfig {
             mag_dip_rad: 0.0,
             mag_dip_sigma_rad: 0.0,
             mag_gate_sigmas: 0.0,
+            mag_dip_gate_sigmas: 3.0,
             mag_norm_tolerance: 0.1,
             mag_dip_tolerance_rad: 10.0_f64.to_radians(),
             mag_min_undisturbed_s: 0.5,
@@ -186,6 +210,10 @@ impl Default for RobustConfig {
             max_gap_s: 0.5,
             output_lead_s: 0.0,
             mid_interval_pairing: true,
+            coordinated_sigma_m_s2: 0.0,
+            coordinated_corr_s: 1.0,
+            coordinated_alpha_max_rad: 15.0_f64.to_radians(),
+            coordinated_roll_slip_m_s: 4.0,
         }
     }
 }
@@ -247,6 +275,7 @@ impl RobustConfig {
             mag_dip_sigma_rad: 0.3_f64.to_radians(),
             accel_range_m_s2: 2.0 * 9.80665,
             accel_bias_initial_m_s2: 0.4,
+            coordinated_sigma_m_s2: 0.1,
             ..Self::default()
         }
     }
@@ -294,6 +323,8 @@ impl RobustConfig {
             ("initial_heading_rad", self.initial_heading_rad),
             ("align_s", self.align_s),
             ("max_gap_s", self.max_gap_s),
+            ("coordinated_corr_s", self.coordinated_corr_s),
+            ("mag_dip_gate_sigmas", self.mag_dip_gate_sigmas),
         ];
         for (name, value) in positive {
             if !(value.is_finite() && value > 0.0) {
@@ -323,6 +354,32 @@ impl RobustConfig {
                 value: self.mag_dip_rad,
                 min: -std::f64::consts::FRAC_PI_2,
                 max: std::f64::consts::FRAC_PI_2,
+            });
+        }
+        if !(self.coordinated_sigma_m_s2.is_finite() && self.coordinated_sigma_m_s2 >= 0.0) {
+            return Err(RobustConfigError::OutOfRange {
+                name: "coordinated_sigma_m_s2",
+                value: self.coordinated_sigma_m_s2,
+                min: 0.0,
+                max: f64::INFINITY,
+            });
+        }
+        if !(self.coordinated_alpha_max_rad.is_finite()
+            && (0.0..std::f64::consts::FRAC_PI_2).contains(&self.coordinated_alpha_max_rad))
+        {
+            return Err(RobustConfigError::OutOfRange {
+                name: "coordinated_alpha_max_rad",
+                value: self.coordinated_alpha_max_rad,
+                min: 0.0,
+                max: std::f64::consts::FRAC_PI_2,
+            });
+        }
+        if !(self.coordinated_roll_slip_m_s.is_finite() && self.coordinated_roll_slip_m_s >= 0.0) {
+            return Err(RobustConfigError::OutOfRange {
+                name: "coordinated_roll_slip_m_s",
+                value: self.coordinated_roll_slip_m_s,
+                min: 0.0,
+                max: f64::INFINITY,
             });
         }
         if !(self.gyro_cross_axis.is_finite() && (0.0..1.0).contains(&self.gyro_cross_axis)) {

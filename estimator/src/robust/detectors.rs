@@ -79,6 +79,11 @@ pub(crate) struct MagDetectorSettings {
     pub(crate) min_undisturbed_s: f64,
     pub(crate) new_reference_s: f64,
     pub(crate) reference_filter_s: f64,
+    /// The earth field's dip from a model, when known: the reference dip from the start if
+    /// the first field seen does not contradict it (that field is measured in an attitude
+    /// that may still be degrees off, e.g. after aligning under vibration); the reference
+    /// then does not follow the measured dip.
+    pub(crate) known_dip_rad: Option<f64>,
 }
 
 /// Magnetic disturbance detection: the field's norm and dip against a learned reference.
@@ -97,6 +102,8 @@ pub(crate) struct MagDetector {
     cand_dip_rad: f64,
     cand_s: f64,
     has_candidate: bool,
+    /// The reference dip is the model's (`known_dip_rad`).
+    dip_from_model: bool,
 }
 
 impl MagDetector {
@@ -110,6 +117,7 @@ impl MagDetector {
             cand_dip_rad: 0.0,
             cand_s: 0.0,
             has_candidate: false,
+            dip_from_model: false,
         }
     }
 
@@ -125,26 +133,38 @@ impl MagDetector {
             && (dip_a - dip_b).abs() <= s.dip_tolerance_rad
     }
 
-    /// Feeds one field measurement (its norm and its dip in the current attitude estimate);
-    /// returns whether heading updates may use it.
+    /// Feeds one field measurement (its norm and its dip in the current attitude estimate,
+    /// whose tilt uncertainty is `tilt_sigma_rad`); returns whether heading updates may use
+    /// it.
     pub(crate) fn update(
         &mut self,
         s: &MagDetectorSettings,
         dt_s: f64,
         norm_ut: f64,
         dip_rad: f64,
+        tilt_sigma_rad: f64,
     ) -> bool {
         if !self.has_reference {
             self.ref_norm_ut = norm_ut;
             self.ref_dip_rad = dip_rad;
             self.has_reference = true;
+            if let Some(known) = s.known_dip_rad {
+                // The model's dip, unless this field contradicts it beyond the tolerance plus
+                // three standard deviations of the tilt it was measured in (a wrong site).
+                if (dip_rad - known).abs() <= s.dip_tolerance_rad + 3.0 * tilt_sigma_rad {
+                    self.ref_dip_rad = known;
+                    self.dip_from_model = true;
+                }
+            }
         }
         if Self::close(s, norm_ut, dip_rad, self.ref_norm_ut, self.ref_dip_rad) {
             self.has_candidate = false;
             self.undisturbed_s += dt_s;
             let k = lowpass_gain(dt_s, s.reference_filter_s);
             self.ref_norm_ut += (norm_ut - self.ref_norm_ut) * k;
-            self.ref_dip_rad += (dip_rad - self.ref_dip_rad) * k;
+            if !self.dip_from_model {
+                self.ref_dip_rad += (dip_rad - self.ref_dip_rad) * k;
+            }
             return self.undisturbed_s >= s.min_undisturbed_s;
         }
         self.undisturbed_s = 0.0;
@@ -164,6 +184,7 @@ impl MagDetector {
                 self.ref_norm_ut = self.cand_norm_ut;
                 self.ref_dip_rad = self.cand_dip_rad;
                 self.has_candidate = false;
+                self.dip_from_model = false;
             }
         }
         false
@@ -181,6 +202,7 @@ mod tests {
             min_undisturbed_s: 0.5,
             new_reference_s: 20.0,
             reference_filter_s: 30.0,
+            known_dip_rad: None,
         }
     }
 
@@ -201,18 +223,18 @@ mod tests {
         let dt = 0.01;
         let mut used = false;
         for _ in 0..100 {
-            used = d.update(&s, dt, 48.0, dip);
+            used = d.update(&s, dt, 48.0, dip, 0.0);
         }
         assert!(
             used,
             "undisturbed field must be used after min_undisturbed_s"
         );
         // A magnet: the norm doubles.
-        assert!(!d.update(&s, dt, 96.0, dip));
+        assert!(!d.update(&s, dt, 96.0, dip, 0.0));
         // It stays; after new_reference_s it is the new normal.
         let mut adopted_after = None;
         for i in 0..3000 {
-            if d.update(&s, dt, 96.0, dip) {
+            if d.update(&s, dt, 96.0, dip, 0.0) {
                 adopted_after = Some(i as f64 * dt);
                 break;
             }
@@ -223,15 +245,44 @@ mod tests {
     }
 
     #[test]
+    fn known_dip_is_the_reference_unless_the_field_contradicts_it() {
+        let known = -34.6f64.to_radians();
+        let s = MagDetectorSettings {
+            known_dip_rad: Some(known),
+            ..settings()
+        };
+        let dt = 0.02;
+        // Aligned 18° off under vibration, tilt still uncertain (10°): the model is the
+        // reference, so the true dip is accepted once the tilt has converged.
+        let mut d = MagDetector::new();
+        d.update(&s, dt, 23.4, -16.3f64.to_radians(), 10f64.to_radians());
+        assert_eq!(d.reference().unwrap().1, known);
+        let mut used = false;
+        for _ in 0..100 {
+            used = d.update(&s, dt, 23.4, -34.0f64.to_radians(), 0.01);
+        }
+        assert!(used, "the model's dip must be accepted");
+        assert_eq!(d.reference().unwrap().1, known, "the model's dip stays");
+        // Without the model the first, wrong dip would be the reference and reject it.
+        let mut d = MagDetector::new();
+        d.update(&settings(), dt, 23.4, -16.3f64.to_radians(), 10f64.to_radians());
+        assert!(!d.update(&settings(), dt, 23.4, -34.0f64.to_radians(), 0.01));
+        // A field 100° from the model (another site): learnt from the measurement.
+        let mut d = MagDetector::new();
+        d.update(&s, dt, 47.0, 65f64.to_radians(), 10f64.to_radians());
+        assert_eq!(d.reference().unwrap().1, 65f64.to_radians());
+    }
+
+    #[test]
     fn varying_disturbance_is_never_adopted() {
         let s = settings();
         let mut d = MagDetector::new();
         let dt = 0.01;
-        d.update(&s, dt, 48.0, 1.2);
+        d.update(&s, dt, 48.0, 1.2, 0.0);
         for i in 0..10_000 {
             // The field of a magnet attached to a rotating IMU: its norm swings.
             let norm = 70.0 + 25.0 * (i as f64 * 0.01).sin();
-            assert!(!d.update(&s, dt, norm, 0.3));
+            assert!(!d.update(&s, dt, norm, 0.3, 0.0));
         }
     }
 

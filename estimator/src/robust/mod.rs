@@ -109,6 +109,8 @@ pub struct NisStats {
     pub gps_velocity: NisSum,
     /// Magnetic dip against the known field (tilt).
     pub dip: NisSum,
+    /// Coordinated flight (bank against the turn rate times the airspeed).
+    pub coordinated: NisSum,
 }
 
 /// The robust attitude filter (see the [module docs](self)).
@@ -156,6 +158,15 @@ pub struct RobustFilter {
     align: Alignment,
     /// Time of the last GPS fix the course heading saw, µs.
     last_course_t_us: Option<u64>,
+    /// The previous GPS fix's time (µs) and altitude (m), for the climb rate.
+    last_gps_alt: Option<(u64, f64)>,
+    /// Low-passed GPS climb rate as a down velocity, m/s.
+    gps_down_m_s: f64,
+    /// Low-passed angle of attack estimate (direction of the velocity in body axes), rad.
+    alpha_rad: f64,
+    /// Low-passed squared roll rate (body x), (rad/s)²: how recently the aircraft rolled,
+    /// which is when it slips.
+    roll_rate_sq_lp: f64,
 }
 
 /// Coarse alignment: the first samples' accelerometer and magnetometer are averaged before
@@ -208,6 +219,7 @@ impl RobustFilter {
             min_undisturbed_s: config.mag_min_undisturbed_s,
             new_reference_s: config.mag_new_reference_s,
             reference_filter_s: config.mag_reference_filter_s,
+            known_dip_rad: (config.mag_dip_sigma_rad > 0.0).then_some(config.mag_dip_rad),
         };
         Ok(Self {
             config,
@@ -239,6 +251,10 @@ impl RobustFilter {
             f_ned_lp: Vector3::new(0.0, 0.0, -crate::math::GRAVITY_M_S2),
             steps_since_symmetrised: 0,
             last_course_t_us: None,
+            last_gps_alt: None,
+            gps_down_m_s: 0.0,
+            alpha_rad: 0.0,
+            roll_rate_sq_lp: 0.0,
             align: Alignment {
                 active: false,
                 t0_us: 0,
@@ -526,6 +542,66 @@ impl RobustFilter {
         y * y / s
     }
 
+    /// Coordinated flight (thesis §6.5): the lateral specific force is zero, so the bank
+    /// must balance the centripetal acceleration `ω_z·V` (body velocity along x). The
+    /// measurement, in units of g: `0 = f_y / g = ω_z V / g − (R e_y)_z`, with the earth-frame
+    /// attitude error entering as `−((R e_y) × ẑ)·δθ` and the gyro's z bias and scale error
+    /// through `ω_z` (ROBUST.md, "Coordinated flight").
+    fn coordinated_flight(
+        &mut self,
+        dx: &mut ErrVec,
+        gyro_raw_rad_s: &Vector3<f64>,
+        omega_rad_s: &Vector3<f64>,
+        airspeed_m_s: f64,
+        gps_fresh: bool,
+        dt_s: f64,
+    ) {
+        let c = self.config;
+        let g = crate::math::GRAVITY_M_S2;
+        // Angle of attack: the direction of the ground velocity in body axes (its vertical
+        // part is hardly changed by a horizontal wind), held through a GPS outage.
+        if gps_fresh {
+            let v_b =
+                self.q.inverse() * Vector3::new(self.vel_m_s.x, self.vel_m_s.y, self.gps_down_m_s);
+            if v_b.x > 1.0 {
+                let alpha = v_b
+                    .z
+                    .atan2(v_b.x)
+                    .clamp(-c.coordinated_alpha_max_rad, c.coordinated_alpha_max_rad);
+                let k = detectors::lowpass_gain(dt_s, 1.0);
+                self.alpha_rad += (alpha - self.alpha_rad) * k;
+            }
+        }
+        let (sa, ca) = self.alpha_rad.sin_cos();
+        let (vx, vz) = (airspeed_m_s * ca, airspeed_m_s * sa);
+        let ey = self.q * Vector3::y();
+        // a_y = (ω × v)_y = ω_z v_x − ω_x v_z.
+        let a_y = omega_rad_s.z * vx - omega_rad_s.x * vz;
+        let y = -(a_y / g - ey.z);
+        let own_gyro = c.gyro_noise_rad_s_rt_hz.powi(2) / dt_s;
+        let gyro_white = self.gyro_d2_var.max(own_gyro);
+        // A roll slips the aircraft for a while (adverse yaw, then the sideslip decays): an
+        // error of `coordinated_roll_slip_m_s · p_rms` correlated over `coordinated_corr_s`,
+        // p_rms the roll rate's RMS over that time.
+        let k_roll = detectors::lowpass_gain(dt_s, c.coordinated_corr_s);
+        let p2 = omega_rad_s.x * omega_rad_s.x;
+        self.roll_rate_sq_lp += (p2 - self.roll_rate_sq_lp) * k_roll;
+        let slip = c.coordinated_roll_slip_m_s.powi(2)
+            * self.roll_rate_sq_lp.max(p2 * dt_s / c.coordinated_corr_s);
+        // The gyro's z bias and scale error enter through ω_z·v_x; they are not corrected by
+        // this measurement (a slip would leak into the bias and so into the heading), only
+        // allowed for as noise.
+        let rate_err =
+            self.p[(BI + 2, BI + 2)] + gyro_raw_rad_s.z.powi(2) * self.p[(SC + 2, SC + 2)];
+        let r = ((c.coordinated_sigma_m_s2.powi(2) + slip) * c.coordinated_corr_s / dt_s
+            + (vx * vx + vz * vz) * gyro_white
+            + vx * vx * rate_err)
+            / (g * g);
+        let h = Vector3::new(-ey.y, ey.x, 0.0);
+        let nis = self.update_attitude_row(dx, &h, y, r);
+        self.nis.coordinated.add(nis);
+    }
+
     /// A velocity measurement (GPS, or the airspeed vector): an ordinary Kalman update, except
     /// that a jump the covariance cannot explain (the first fix, the end of an outage, a
     /// switch of reference) re-seats the velocity instead of being read as a tilt error.
@@ -722,6 +798,21 @@ impl RobustFilter {
             }
         }
         self.status.accel_used = self.clipped_s == 0.0;
+        if c.coordinated_sigma_m_s2 > 0.0 && !self.at_rest {
+            if let Some(air) = self.air.filter(|a| {
+                sample.t_us.saturating_sub(a.t_us) <= AIR_FRESH_US
+                    && a.airspeed_m_s >= c.min_airspeed_m_s
+            }) {
+                self.coordinated_flight(
+                    &mut dx,
+                    &sample.gyro_rad_s,
+                    &omega,
+                    air.airspeed_m_s,
+                    gps_fresh,
+                    dt_s,
+                );
+            }
+        }
 
         // Heading.
         self.status.mag_used = false;
@@ -732,7 +823,14 @@ impl RobustFilter {
             let horiz = m_e.xy().norm();
             if norm > 1e-3 && horiz > 0.05 * norm {
                 let dip = m_e.z.atan2(horiz);
-                if self.mag.update(&self.mag_settings, dt_s, norm, dip) {
+                let tilt_sigma_rad = self.p[(TH, TH)]
+                    .max(self.p[(TH + 1, TH + 1)])
+                    .max(0.0)
+                    .sqrt();
+                if self
+                    .mag
+                    .update(&self.mag_settings, dt_s, norm, dip, tilt_sigma_rad)
+                {
                     if c.mag_dip_sigma_rad > 0.0 {
                         // Rotating by ε about a = (−sin α, cos α, 0), α the field's horizontal
                         // direction, lowers the dip by ε: H = −a. Gated at 3σ of what the
@@ -745,7 +843,7 @@ impl RobustFilter {
                             + c.mag_dip_sigma_rad.powi(2))
                         .sqrt();
                         let dtheta = Vector3::new(dx[TH], dx[TH + 1], dx[TH + 2]);
-                        if (y - h.dot(&dtheta)).abs() <= 3.0 * expected {
+                        if (y - h.dot(&dtheta)).abs() <= c.mag_dip_gate_sigmas * expected {
                             let r = c.mag_dip_sigma_rad.powi(2) * c.mag_heading_corr_s / dt_s;
                             let nis = self.update_attitude_row(&mut dx, &h, y, r);
                             self.nis.dip.add(nis);
@@ -834,6 +932,21 @@ impl AttitudeFilter for RobustFilter {
     fn update_gps(&mut self, sample: &GpsSample) {
         if !(sample.speed_over_ground_m_s.is_finite() && sample.course_rad.is_finite()) {
             return;
+        }
+        if let Some((t0, h0)) = self.last_gps_alt {
+            if sample.t_us > t0 && sample.alt_msl_m.is_finite() {
+                let dt_s = (sample.t_us - t0) as f64 * 1e-6;
+                if dt_s < 2.0 {
+                    let down = -(sample.alt_msl_m - h0) / dt_s;
+                    let k = detectors::lowpass_gain(dt_s, 1.0);
+                    self.gps_down_m_s += (down - self.gps_down_m_s) * k;
+                } else {
+                    self.gps_down_m_s = 0.0;
+                }
+            }
+        }
+        if sample.alt_msl_m.is_finite() {
+            self.last_gps_alt = Some((sample.t_us, sample.alt_msl_m));
         }
         self.gps = Some(*sample);
         if !self.initialised {
