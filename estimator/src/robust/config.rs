@@ -276,6 +276,13 @@ impl RobustConfig {
             accel_range_m_s2: 2.0 * 9.80665,
             accel_bias_initial_m_s2: 0.4,
             coordinated_sigma_m_s2: 0.1,
+            // With the field known (declination from the model, ≈0.3–0.5°) and the
+            // magnetometer calibrated (≈1° residual): 1.5°, and an innovation gate at 3σ so
+            // that a distortion which passes the norm / dip detector (some orientations of a
+            // magnet in a turn do) cannot pull the heading (ROBUST.md, "Heading under
+            // vibration").
+            mag_heading_sigma_rad: 1.5_f64.to_radians(),
+            mag_gate_sigmas: 3.0,
             ..Self::default()
         }
     }

@@ -265,7 +265,13 @@ mod tests {
         assert_eq!(d.reference().unwrap().1, known, "the model's dip stays");
         // Without the model the first, wrong dip would be the reference and reject it.
         let mut d = MagDetector::new();
-        d.update(&settings(), dt, 23.4, -16.3f64.to_radians(), 10f64.to_radians());
+        d.update(
+            &settings(),
+            dt,
+            23.4,
+            -16.3f64.to_radians(),
+            10f64.to_radians(),
+        );
         assert!(!d.update(&settings(), dt, 23.4, -34.0f64.to_radians(), 0.01));
         // A field 100° from the model (another site): learnt from the measurement.
         let mut d = MagDetector::new();
