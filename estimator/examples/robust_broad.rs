@@ -60,7 +60,19 @@ fn set_field(c: &mut RobustConfig, key: &str, value: f64) -> Result<(), String> 
         "align_s" => &mut c.align_s,
         "max_gap_s" => &mut c.max_gap_s,
         "output_lead_s" => &mut c.output_lead_s,
-        _ => return Err(format!("unknown setting `{key}`")),
+        _ => {
+            // Any other field (booleans as 0/1), through the serde form of the settings.
+            let mut table = toml::Value::try_from(*c).map_err(|e| e.to_string())?;
+            let t = table.as_table_mut().ok_or("settings are not a table")?;
+            let v = match t.get(key) {
+                Some(toml::Value::Boolean(_)) => toml::Value::Boolean(value != 0.0),
+                Some(_) => toml::Value::Float(value),
+                None => return Err(format!("unknown setting `{key}`")),
+            };
+            t.insert(key.to_string(), v);
+            *c = table.try_into().map_err(|e| format!("{key}: {e}"))?;
+            return Ok(());
+        }
     };
     *slot = value;
     Ok(())

@@ -579,3 +579,77 @@ fn accelerometer_is_paired_with_the_mid_interval_attitude() {
         "start-of-interval pairing: tilt error {start:.3}°"
     );
 }
+
+/// Runs the robust filter over one simulated flight (seed 1) and returns the filter with its
+/// RMS error after 10 s (roll, pitch, yaw; degrees).
+fn fly(
+    flight: estimator::flights::Flight,
+    profile: &estimator::sensors::SensorProfile,
+    scenario: &str,
+    config: RobustConfig,
+) -> (RobustFilter, [f64; 3]) {
+    use estimator::flights::{self, EvalOptions, FlightOptions};
+    let options = FlightOptions {
+        disturbances: flights::scenario(scenario).expect("scenario"),
+        ..FlightOptions::default()
+    };
+    let data = flights::generate_with(flight, 1, profile, &options).expect("flight");
+    let mut f = RobustFilter::new(config).expect("config");
+    let rms = flights::evaluate_with(&data, &mut f, &EvalOptions { settle_s: 10.0 })
+        .0
+        .rms_deg;
+    (f, rms)
+}
+
+/// Coordinated flight as a bank reference (thesis §6.5): the lateral specific force is zero,
+/// so the bank balances the turn rate times the airspeed, with no accelerometer in it. Under
+/// 1 g of vibration (where the accelerometer alone leaves several degrees of roll) and with
+/// the thesis's uncalibrated accelerometer (whose y bias reads as roll in straight flight),
+/// roll stays well under a degree with it, and does not without it.
+#[test]
+fn coordinated_flight_holds_the_bank_under_vibration_and_accelerometer_bias() {
+    use estimator::flights::Flight;
+    use estimator::sensors::SensorProfile;
+    let profile = SensorProfile::thesis();
+    let off = RobustConfig {
+        coordinated_sigma_m_s2: 0.0,
+        ..RobustConfig::thesis_head()
+    };
+    for flight in [Flight::One, Flight::SustainedTurn] {
+        let (_, on_vib) = fly(flight, &profile, "vibration", RobustConfig::thesis_head());
+        let (_, off_vib) = fly(flight, &profile, "vibration", off);
+        assert!(on_vib[0] < 0.8, "{flight}, vibration, with: {on_vib:?}");
+        assert!(
+            off_vib[0] > 1.2,
+            "{flight}, vibration, without: {off_vib:?}"
+        );
+    }
+    let (f, on) = fly(Flight::One, &profile, "clean", RobustConfig::thesis_head());
+    let (_, without) = fly(Flight::One, &profile, "clean", off);
+    assert!(on[0] < 0.3, "clean, with: {on:?}");
+    assert!(without[0] > 1.5, "clean, without: {without:?}");
+    // The y accelerometer bias (−0.20 m/s² plus 1 % cross-axis of the −9.8 m/s² on z) is
+    // then found instead of being read as roll.
+    let b = f.accel_bias_m_s2();
+    assert!((b.y + 0.30).abs() < 0.05, "accelerometer bias {b:?}");
+    assert!(f.nis().coordinated.count > 2500);
+}
+
+/// The magnetic detector's reference dip is the known field's: the coarse alignment under
+/// 1 g of vibration is degrees off, and a reference learnt from it rejected the true field
+/// for the whole flight (the heading then ran on the gyro alone).
+#[test]
+fn magnetometer_is_used_under_vibration() {
+    use estimator::flights::Flight;
+    use estimator::sensors::SensorProfile;
+    let (f, rms) = fly(
+        Flight::One,
+        &SensorProfile::thesis(),
+        "vibration",
+        RobustConfig::thesis_head(),
+    );
+    // 60 s at 50 Hz: the heading is measured on nearly every sample.
+    assert!(f.nis().heading.count > 2500, "{:?}", f.nis().heading);
+    assert!(f.nis().dip.count > 2500, "{:?}", f.nis().dip);
+    assert!(rms.iter().all(|e| *e < 1.0), "{rms:?}");
+}
