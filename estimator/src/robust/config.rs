@@ -84,9 +84,6 @@ pub struct RobustConfig {
     /// (the default: on BROAD it changes nothing, and a heading that has drifted beyond the
     /// gate, e.g. under heavy vibration, is re-acquired only slowly).
     pub mag_gate_sigmas: f64,
-    /// Use the magnetic detector's learned reference dip instead of `mag_dip_rad` for the dip
-    /// measurement (a field whose direction is not known from a model but is steady).
-    pub mag_dip_learned: bool,
     /// Gate of the known-field dip measurement, in standard deviations of what the model
     /// expects (estimate plus dip error): a larger innovation is a distortion within the
     /// detector's tolerances and is not used.
@@ -195,7 +192,6 @@ impl Default for RobustConfig {
             mag_dip_sigma_rad: 0.0,
             mag_gate_sigmas: 0.0,
             mag_dip_gate_sigmas: 3.0,
-            mag_dip_learned: false,
             mag_norm_tolerance: 0.1,
             mag_dip_tolerance_rad: 10.0_f64.to_radians(),
             mag_min_undisturbed_s: 0.5,

@@ -838,12 +838,7 @@ impl RobustFilter {
                         // cannot tilt the estimate.
                         let (sa, ca) = (m_e.y / horiz, m_e.x / horiz);
                         let h = Vector3::new(sa, -ca, 0.0);
-                        let ref_dip = if c.mag_dip_learned {
-                            self.mag.reference().map_or(dip, |r| r.1)
-                        } else {
-                            c.mag_dip_rad
-                        };
-                        let y = ref_dip - dip;
+                        let y = c.mag_dip_rad - dip;
                         let expected = (h.dot(&(self.p.fixed_view::<3, 3>(TH, TH) * h))
                             + c.mag_dip_sigma_rad.powi(2))
                         .sqrt();
