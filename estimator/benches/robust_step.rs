@@ -7,7 +7,7 @@
 
 use criterion::measurement::Measurement;
 use criterion::{Criterion, criterion_group, criterion_main};
-use estimator::filter::{AttitudeFilter, GpsSample, ImuSample};
+use estimator::filter::{AirSample, AttitudeFilter, GpsSample, ImuSample};
 use estimator::robust::{RobustConfig, RobustFilter};
 use nalgebra::Vector3;
 use std::hint::black_box;
@@ -56,7 +56,8 @@ fn steps<M: Measurement + 'static>(c: &mut Criterion<M>, suffix: &str) {
 }
 
 /// The aircraft configuration (`RobustConfig::thesis_head`: known field, so dip and the
-/// tilt-coupled heading are used, 50 Hz) in a banked turn, a GPS fix every tenth step.
+/// tilt-coupled heading are used, and airspeed, so the coordinated-flight bank reference is;
+/// 50 Hz) in a banked turn, a GPS fix every tenth step.
 fn thesis_head_steps<M: Measurement + 'static>(c: &mut Criterion<M>, suffix: &str) {
     let mut filter = match RobustFilter::new(RobustConfig::thesis_head()) {
         Ok(f) => f,
@@ -76,6 +77,10 @@ fn thesis_head_steps<M: Measurement + 'static>(c: &mut Criterion<M>, suffix: &st
                     alt_msl_m: 889.0,
                 }));
             }
+            filter.update_air(black_box(&AirSample {
+                t_us,
+                airspeed_m_s: 25.0,
+            }));
             let yaw = k as f64 * 0.0045;
             filter.update_imu(black_box(&ImuSample {
                 t_us,

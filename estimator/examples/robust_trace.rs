@@ -90,6 +90,7 @@ fn run() -> Result<(), String> {
         ("heading", nis.heading),
         ("dip", nis.dip),
         ("gps velocity", nis.gps_velocity),
+        ("coordinated flight", nis.coordinated),
     ] {
         println!("NIS {name}: {:?} over {} updates", n.mean(), n.count);
     }

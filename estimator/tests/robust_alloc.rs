@@ -1,9 +1,11 @@
 //! The robust filter's step allocates nothing: a counting global allocator watches a run of
-//! 9-D, 6-D and GPS updates after construction.
+//! 9-D, 6-D and GPS updates after construction, with the default settings and with the
+//! aircraft's (`RobustConfig::thesis_head`: known field, airspeed and the coordinated-flight
+//! reference).
 #![allow(unsafe_code)] // a GlobalAlloc implementation is unsafe by definition
 
-use estimator::filter::{AttitudeFilter, GpsSample, ImuSample};
-use estimator::robust::RobustFilter;
+use estimator::filter::{AirSample, AttitudeFilter, GpsSample, ImuSample};
+use estimator::robust::{RobustConfig, RobustFilter};
 use nalgebra::Vector3;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -47,7 +49,6 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn step_does_not_allocate() {
-    let mut filter = RobustFilter::with_defaults();
     let samples: Vec<ImuSample> = (0..20_000u64)
         .map(|k| {
             let ph = k as f64 * 0.003;
@@ -69,27 +70,44 @@ fn step_does_not_allocate() {
         course_rad: 0.4,
         alt_msl_m: 300.0,
     };
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
-    WATCHED.with(|w| w.set(true));
-    for (k, s) in samples.iter().enumerate() {
-        filter.update_imu(s);
-        if k % 57 == 0 {
-            filter.update_gps(&GpsSample {
-                t_us: s.t_us,
-                ..gps
-            });
+    let aircraft = RobustFilter::new(RobustConfig::thesis_head()).expect("thesis_head");
+    let mut after = 0;
+    for (mut filter, air) in [(RobustFilter::with_defaults(), false), (aircraft, true)] {
+        let before = ALLOCATIONS.load(Ordering::SeqCst);
+        WATCHED.with(|w| w.set(true));
+        for (k, s) in samples.iter().enumerate() {
+            if air {
+                filter.update_air(&AirSample {
+                    t_us: s.t_us,
+                    airspeed_m_s: 22.0,
+                });
+            }
+            filter.update_imu(s);
+            if k % 57 == 0 {
+                filter.update_gps(&GpsSample {
+                    t_us: s.t_us,
+                    ..gps
+                });
+            }
+            std::hint::black_box(filter.attitude());
         }
-        std::hint::black_box(filter.attitude());
+        WATCHED.with(|w| w.set(false));
+        after = ALLOCATIONS.load(Ordering::SeqCst);
+        assert_eq!(
+            after - before,
+            0,
+            "the filter (airspeed: {air}) allocated {} times",
+            after - before
+        );
+        assert!(filter.status().healthy, "airspeed: {air}");
+        if air {
+            assert!(
+                filter.nis().coordinated.count > 10_000,
+                "{:?}",
+                filter.nis()
+            );
+        }
     }
-    WATCHED.with(|w| w.set(false));
-    let after = ALLOCATIONS.load(Ordering::SeqCst);
-    assert_eq!(
-        after - before,
-        0,
-        "the filter allocated {} times",
-        after - before
-    );
-    assert!(filter.status().healthy);
     // The counter works: a Vec allocation on the watched thread is seen.
     WATCHED.with(|w| w.set(true));
     let v = std::hint::black_box(vec![1u8; 64]);

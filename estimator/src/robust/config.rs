@@ -255,7 +255,9 @@ impl RobustConfig {
     /// Settings for the thesis's sensor head (ADXL345 / ITG-3200 / HMC5883L at 50 Hz, Tables
     /// 4.1–4.4): large gyro bias (up to ≈4.3 °/s), scale errors and cross-axis terms (≈2 %), noisier sensors,
     /// and the declination of Pampulha in 2013 (−22.4°), since its flights are scored against
-    /// true heading. Everything else as [`RobustConfig::default`].
+    /// true heading; the known field (dip, heading 1.5° gated at 3σ) and the coordinated-flight
+    /// bank reference, since it flies with airspeed. Everything else as
+    /// [`RobustConfig::default`].
     pub fn thesis_head() -> Self {
         Self {
             gyro_noise_rad_s_rt_hz: 3.0e-4,

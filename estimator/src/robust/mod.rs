@@ -27,6 +27,10 @@
 //!   flies), the heading measurement gets its full tilt-dependent Jacobian and the field's dip
 //!   against the model's becomes a tilt measurement independent of the accelerometer, which
 //!   separates tilt from accelerometer bias.
+//! - **Coordinated flight** (aircraft, with airspeed): the lateral specific force is zero, so
+//!   the bank must balance the turn rate times the airspeed; a bank measurement with no
+//!   accelerometer in it, which holds the roll under vibration and makes the accelerometer's
+//!   lateral bias observable (ROBUST.md, "Vibration (session 3)").
 //! - **Gyro bias** is estimated during motion through the attitude/bias cross-covariance and,
 //!   much faster, at rest, where the gyro itself measures the bias. Cross-axis gyro errors
 //!   (`gyro_cross_axis`) act as a bias that moves whenever the rate changes, so rate changes
