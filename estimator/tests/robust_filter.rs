@@ -653,3 +653,30 @@ fn magnetometer_is_used_under_vibration() {
     assert!(f.nis().dip.count > 2500, "{:?}", f.nis().dip);
     assert!(rms.iter().all(|e| *e < 1.0), "{rms:?}");
 }
+
+/// A 10 m/s crosswind crabs the course 23° off the heading on flight 3. With the field known
+/// the course heading stands in only while the magnetometer is disturbed
+/// (`course_heading_fallback`); read as heading all the time, its 2° allowance for the crab is
+/// wrong and the heading follows the course.
+#[test]
+fn crosswind_does_not_pull_the_heading_to_the_course() {
+    use estimator::flights::{self, EvalOptions, Flight, FlightOptions};
+    use estimator::sensors::SensorProfile;
+    let mut options = FlightOptions::default();
+    options.sim.wind_ned_m_s = Vector3::new(-6.0, 8.0, 0.0);
+    let data = flights::generate_with(Flight::Three, 1, &SensorProfile::thesis(), &options)
+        .expect("flight");
+    let rms = |config: RobustConfig| {
+        let mut f = RobustFilter::new(config).expect("config");
+        flights::evaluate_with(&data, &mut f, &EvalOptions { settle_s: 10.0 })
+            .0
+            .rms_deg
+    };
+    let fallback = rms(RobustConfig::thesis_head());
+    let always = rms(RobustConfig {
+        course_heading_fallback: false,
+        ..RobustConfig::thesis_head()
+    });
+    assert!(fallback.iter().all(|e| *e < 1.0), "fallback {fallback:?}");
+    assert!(always[2] > 3.0, "course always {always:?}");
+}

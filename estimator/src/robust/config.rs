@@ -106,6 +106,10 @@ pub struct RobustConfig {
     /// estimated bank below `course_max_roll_rad` and the turn rate below
     /// `course_max_turn_rate_rad_s`.
     pub course_heading_sigma_rad: f64,
+    /// Use the course heading only while the magnetometer is not (disturbed or rejected): a
+    /// known, undisturbed field is the better heading reference, and the course is off it by
+    /// the crab angle in a crosswind.
+    pub course_heading_fallback: bool,
     /// Straight flight for the course heading: largest bank, rad.
     pub course_max_roll_rad: f64,
     /// Straight flight for the course heading: largest turn rate, rad/s.
@@ -199,6 +203,7 @@ impl Default for RobustConfig {
             mag_reference_filter_s: 30.0,
             gps_velocity_sigma_m_s: 0.3,
             course_heading_sigma_rad: 2.0_f64.to_radians(),
+            course_heading_fallback: false,
             course_max_roll_rad: 10.0_f64.to_radians(),
             course_max_turn_rate_rad_s: 2.0_f64.to_radians(),
             min_airspeed_m_s: 8.0,
@@ -285,6 +290,11 @@ impl RobustConfig {
             // vibration").
             mag_heading_sigma_rad: 1.5_f64.to_radians(),
             mag_gate_sigmas: 3.0,
+            // In a crosswind the course is the heading plus the crab angle (14° for 6 m/s
+            // across 25 m/s), far beyond the 2° allowed for; with the field known, the
+            // magnetometer holds the heading and the course stands in only while it is
+            // disturbed (ROBUST.md, "Wind and the course heading").
+            course_heading_fallback: true,
             ..Self::default()
         }
     }

@@ -562,15 +562,16 @@ impl RobustFilter {
     ) {
         let c = self.config;
         let g = crate::math::GRAVITY_M_S2;
-        // Angle of attack: the direction of the ground velocity in body axes (its vertical
-        // part is hardly changed by a horizontal wind), held through a GPS outage.
+        // Angle of attack from the vertical plane only, so a horizontal wind does not enter:
+        // the air velocity V·(cos α, 0, sin α) in body axes has the down component
+        // V·(cos α·(R e_x)_z + sin α·(R e_z)_z), which must be the GPS climb rate's (no
+        // vertical wind). To first order in α: α = (v_d/V − (R e_x)_z) / (R e_z)_z. Held
+        // through a GPS outage and in steep banks.
         if gps_fresh {
-            let v_b =
-                self.q.inverse() * Vector3::new(self.vel_m_s.x, self.vel_m_s.y, self.gps_down_m_s);
-            if v_b.x > 1.0 {
-                let alpha = v_b
-                    .z
-                    .atan2(v_b.x)
+            let xz = (self.q * Vector3::x()).z;
+            let zz = (self.q * Vector3::z()).z;
+            if zz > 0.5 {
+                let alpha = ((self.gps_down_m_s / airspeed_m_s - xz) / zz)
                     .clamp(-c.coordinated_alpha_max_rad, c.coordinated_alpha_max_rad);
                 let k = detectors::lowpass_gain(dt_s, 1.0);
                 self.alpha_rad += (alpha - self.alpha_rad) * k;
@@ -647,6 +648,9 @@ impl RobustFilter {
             || roll.abs() > c.course_max_roll_rad
             || turn_rate.abs() > c.course_max_turn_rate_rad_s
         {
+            return;
+        }
+        if c.course_heading_fallback && self.status.mag_used {
             return;
         }
         let dt_s = match self.last_course_t_us.replace(sample.t_us) {
