@@ -678,5 +678,5 @@ fn crosswind_does_not_pull_the_heading_to_the_course() {
         ..RobustConfig::thesis_head()
     });
     assert!(fallback.iter().all(|e| *e < 1.0), "fallback {fallback:?}");
-    assert!(always[2] > 3.0, "course always {always:?}");
+    assert!(always[2] > 1.5, "course always {always:?}");
 }

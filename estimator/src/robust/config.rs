@@ -66,6 +66,16 @@ pub struct RobustConfig {
     pub mag_heading_sigma_rad: f64,
     /// Correlation time of that heading error, s.
     pub mag_heading_corr_s: f64,
+    /// The magnetometer's own white heading noise, rad, one standard deviation per sample.
+    /// Greater than 0: the field's heading error is a state (first-order Gauss–Markov with
+    /// `mag_heading_sigma_rad` and `mag_heading_corr_s`) measured with this noise, so that
+    /// heading changes are seen as precisely as the magnetometer allows. 0: the error is
+    /// allowed for by de-weighting each sample (`σ²·τ/Δt`), the default.
+    pub mag_heading_white_rad: f64,
+    /// With the field's heading error a state and the gate on: after this long of an
+    /// undisturbed field rejected by the gate without a break, the heading's variance is
+    /// reopened by `initial_heading_rad` (the heading, not the field, is wrong), s.
+    pub mag_reacquire_s: f64,
     /// Magnetic declination, rad (east of true north positive): the heading is true heading.
     /// 0 makes it magnetic heading (BROAD's truth is aligned to magnetic north).
     pub mag_declination_rad: f64,
@@ -191,6 +201,8 @@ impl Default for RobustConfig {
             rest_filter_s: 0.5,
             mag_heading_sigma_rad: 3.0_f64.to_radians(),
             mag_heading_corr_s: 30.0,
+            mag_heading_white_rad: 0.0,
+            mag_reacquire_s: 5.0,
             mag_declination_rad: 0.0,
             mag_dip_rad: 0.0,
             mag_dip_sigma_rad: 0.0,
@@ -289,6 +301,10 @@ impl RobustConfig {
             // magnet in a turn do) cannot pull the heading (ROBUST.md, "Heading under
             // vibration").
             mag_heading_sigma_rad: 1.5_f64.to_radians(),
+            // The field's heading error as a state, measured with the magnetometer's own
+            // noise (the HMC5883L's ≈0.2 µT on the ≈19 µT horizontal field: ≈0.5°), so that
+            // a heading jump (the cross-axis terms in a fast roll) is seen at once.
+            mag_heading_white_rad: 0.5_f64.to_radians(),
             mag_gate_sigmas: 3.0,
             // In a crosswind the course is the heading plus the crab angle (14° for 6 m/s
             // across 25 m/s), far beyond the 2° allowed for; with the field known, the
@@ -344,11 +360,20 @@ impl RobustConfig {
             ("max_gap_s", self.max_gap_s),
             ("coordinated_corr_s", self.coordinated_corr_s),
             ("mag_dip_gate_sigmas", self.mag_dip_gate_sigmas),
+            ("mag_reacquire_s", self.mag_reacquire_s),
         ];
         for (name, value) in positive {
             if !(value.is_finite() && value > 0.0) {
                 return Err(RobustConfigError::NotPositive { name, value });
             }
+        }
+        if !(self.mag_heading_white_rad.is_finite() && self.mag_heading_white_rad >= 0.0) {
+            return Err(RobustConfigError::OutOfRange {
+                name: "mag_heading_white_rad",
+                value: self.mag_heading_white_rad,
+                min: 0.0,
+                max: f64::INFINITY,
+            });
         }
         if !(self.mag_gate_sigmas.is_finite() && self.mag_gate_sigmas >= 0.0) {
             return Err(RobustConfigError::OutOfRange {

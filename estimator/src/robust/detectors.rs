@@ -122,7 +122,6 @@ impl MagDetector {
     }
 
     /// The learned reference `(norm µT, dip rad)`, once there is one.
-    #[cfg_attr(not(test), allow(dead_code))]
     pub(crate) fn reference(&self) -> Option<(f64, f64)> {
         self.has_reference
             .then_some((self.ref_norm_ut, self.ref_dip_rad))

@@ -59,8 +59,9 @@ use detectors::{MagDetector, MagDetectorSettings, RestDetector};
 use nalgebra::{SMatrix, SVector, UnitQuaternion, Vector2, Vector3};
 
 /// Error-state dimension: δθ (3, earth frame), δb (3, body), δs (3, gyro scale factors),
-/// δa (3, accelerometer bias, body), δv (2, north/east).
-const N: usize = 14;
+/// δa (3, accelerometer bias, body), δv (2, north/east), δm (1, the field's heading error;
+/// used only with `mag_heading_white_rad` > 0).
+const N: usize = 15;
 const TH: usize = 0;
 const BI: usize = 3;
 const SC: usize = 6;
@@ -68,6 +69,7 @@ const SC: usize = 6;
 const NG: usize = 6;
 const BA: usize = 9;
 const VE: usize = 12;
+const MH: usize = 14;
 
 type Cov = SMatrix<f64, N, N>;
 type ErrVec = SVector<f64, N>;
@@ -127,6 +129,11 @@ pub struct RobustFilter {
     scale: Vector3<f64>,
     accel_bias_m_s2: Vector3<f64>,
     vel_m_s: Vector2<f64>,
+    /// The field's heading error (what the magnetometer's heading reads beyond the true
+    /// heading), rad; a state only with `mag_heading_white_rad` > 0.
+    mag_heading_err_rad: f64,
+    /// How long the heading gate has rejected an undisturbed field without a break, s.
+    heading_rejected_s: f64,
     p: Cov,
     last_t_us: Option<u64>,
     initialised: bool,
@@ -233,6 +240,8 @@ impl RobustFilter {
             scale: Vector3::zeros(),
             accel_bias_m_s2: Vector3::zeros(),
             vel_m_s: Vector2::zeros(),
+            mag_heading_err_rad: 0.0,
+            heading_rejected_s: 0.0,
             p: Cov::zeros(),
             last_t_us: None,
             initialised: false,
@@ -348,6 +357,9 @@ impl RobustFilter {
         for i in 0..2 {
             self.p[(VE + i, VE + i)] = self.config.motion_speed_m_s.powi(2);
         }
+        if self.config.mag_heading_white_rad > 0.0 && self.p[(MH, MH)] <= 0.0 {
+            self.p[(MH, MH)] = self.config.mag_heading_sigma_rad.powi(2);
+        }
         self.update_status();
     }
 
@@ -376,6 +388,10 @@ impl RobustFilter {
             p[(VE + i, VE + i)] = c.motion_speed_m_s.powi(2);
         }
         p[(TH + 2, TH + 2)] = c.initial_heading_rad.powi(2);
+        if c.mag_heading_white_rad > 0.0 {
+            p[(MH, MH)] = c.mag_heading_sigma_rad.powi(2);
+        }
+        self.mag_heading_err_rad = 0.0;
         for i in 0..3 {
             p[(BI + i, BI + i)] = c.gyro_bias_initial_rad_s.powi(2);
             p[(SC + i, SC + i)] = c.gyro_scale_initial.powi(2);
@@ -497,6 +513,18 @@ impl RobustFilter {
         for i in 0..2 {
             np[(VE + i, VE + i)] += q_vel;
         }
+        // The field's heading error: first-order Gauss–Markov, σ mag_heading_sigma_rad,
+        // correlation time mag_heading_corr_s. Its row of F is φ·e_m and no other row reads
+        // it, so F P Fᵀ scales its row and column by φ.
+        if c.mag_heading_white_rad > 0.0 {
+            let phi = 1.0 - detectors::lowpass_gain(dt_s, c.mag_heading_corr_s);
+            for j in 0..N {
+                np[(MH, j)] *= phi;
+                np[(j, MH)] *= phi;
+            }
+            np[(MH, MH)] += c.mag_heading_sigma_rad.powi(2) * (1.0 - phi * phi);
+            self.mag_heading_err_rad *= phi;
+        }
 
         // State.
         if let Some(g0) = self.last_gyro_rad_s {
@@ -607,6 +635,54 @@ impl RobustFilter {
         self.nis.coordinated.add(nis);
     }
 
+    /// The field heading as `y = hᵀδθ + δm + white`, with the field's heading error `δm` a
+    /// state (slowly varying) and only the magnetometer's white noise as `R`: heading changes
+    /// are then measured as well as the magnetometer allows, the absolute heading only to
+    /// `mag_heading_sigma_rad` (ROBUST.md, "The field's heading error as a state"). The tilt
+    /// columns of `h` come from the reference field (the detector's reference dip, the
+    /// declination), not from the sample: a row that moved with each noisy sample would, with
+    /// this small `R`, feign tilt information at a static attitude (the EKF's spurious
+    /// observability). Gated at `mag_gate_sigmas` (when > 0) of the innovation's own σ.
+    fn heading_with_field_error(&mut self, dx: &mut ErrVec, y: f64, dt_s: f64) {
+        let c = self.config;
+        let h = match (c.mag_dip_sigma_rad > 0.0, self.mag.reference()) {
+            (true, Some((_, dip))) => {
+                // Rotating by δθ moves the azimuth of a field of dip δ and azimuth α by
+                // −tan δ (cos α δθ_x + sin α δθ_y) besides δθ_z.
+                let t = -dip.tan();
+                let (sa, ca) = c.mag_declination_rad.sin_cos();
+                Vector3::new(t * ca, t * sa, 1.0)
+            }
+            _ => Vector3::new(0.0, 0.0, 1.0),
+        };
+        let y = y
+            - self.mag_heading_err_rad
+            - h.dot(&Vector3::new(dx[TH], dx[TH + 1], dx[TH + 2]))
+            - dx[MH];
+        let col: ErrVec = self.p.fixed_columns::<3>(TH) * h + self.p.column(MH);
+        let r = c.mag_heading_white_rad.powi(2);
+        let s = h.dot(&Vector3::new(col[TH], col[TH + 1], col[TH + 2])) + col[MH] + r;
+        if !(s.is_finite() && s > 0.0) {
+            return;
+        }
+        if c.mag_gate_sigmas > 0.0 && y.abs() > c.mag_gate_sigmas * s.sqrt() {
+            // A field the detector calls undisturbed that the gate keeps rejecting: after
+            // `mag_reacquire_s` the heading itself is taken to be wrong (e.g. it settled while
+            // the tilt was still far off) and its variance is reopened.
+            self.heading_rejected_s += dt_s;
+            if self.heading_rejected_s >= c.mag_reacquire_s {
+                self.p[(TH + 2, TH + 2)] += c.initial_heading_rad.powi(2);
+                self.heading_rejected_s = 0.0;
+            }
+            return;
+        }
+        self.heading_rejected_s = 0.0;
+        dx.axpy(y / s, &col, 1.0);
+        self.p.ger(-1.0 / s, &col, &col, 1.0);
+        self.nis.heading.add(y * y / s);
+        self.status.mag_used = true;
+    }
+
     /// A velocity measurement (GPS, or the airspeed vector): an ordinary Kalman update, except
     /// that a jump the covariance cannot explain (the first fix, the end of an outage, a
     /// switch of reference) re-seats the velocity instead of being read as a tilt error.
@@ -673,6 +749,7 @@ impl RobustFilter {
         self.scale += Vector3::new(dx[SC], dx[SC + 1], dx[SC + 2]);
         self.accel_bias_m_s2 += Vector3::new(dx[BA], dx[BA + 1], dx[BA + 2]);
         self.vel_m_s += Vector2::new(dx[VE], dx[VE + 1]);
+        self.mag_heading_err_rad += dx[MH];
         // Keep P symmetric against round-off, now and then.
         self.steps_since_symmetrised += 1;
         if self.steps_since_symmetrised >= 64 {
@@ -858,29 +935,33 @@ impl RobustFilter {
                         }
                     }
                     let y = crate::math::wrap_pi(c.mag_declination_rad - m_e.y.atan2(m_e.x));
-                    // Innovation gate against the heading error the model expects (estimate
-                    // plus field error); while gated the heading variance grows by the field
-                    // error's own rate, so a real heading drift is re-acquired later.
-                    let expected =
-                        (self.p[(TH + 2, TH + 2)] + c.mag_heading_sigma_rad.powi(2)).sqrt();
-                    if c.mag_gate_sigmas == 0.0
-                        || (y - dx[TH + 2]).abs() <= c.mag_gate_sigmas * expected
-                    {
-                        let r = c.mag_heading_sigma_rad.powi(2) * c.mag_heading_corr_s / dt_s;
-                        let nis = if c.mag_dip_sigma_rad > 0.0 {
-                            // Known field: the horizontal direction of q·m depends on the tilt
-                            // too, dψ = δθ_z − (m_z / h²)(m_x δθ_x + m_y δθ_y).
-                            let k = -m_e.z / (horiz * horiz);
-                            let h = Vector3::new(k * m_e.x, k * m_e.y, 1.0);
-                            self.update_attitude_row(&mut dx, &h, y, r)
-                        } else {
-                            self.update_component(&mut dx, TH + 2, y, r)
-                        };
-                        self.nis.heading.add(nis);
-                        self.status.mag_used = true;
+                    if c.mag_heading_white_rad > 0.0 {
+                        self.heading_with_field_error(&mut dx, y, dt_s);
                     } else {
-                        self.p[(TH + 2, TH + 2)] +=
-                            c.mag_heading_sigma_rad.powi(2) / c.mag_heading_corr_s * dt_s;
+                        // Innovation gate against the heading error the model expects (estimate
+                        // plus field error); while gated the heading variance grows by the field
+                        // error's own rate, so a real heading drift is re-acquired later.
+                        let expected =
+                            (self.p[(TH + 2, TH + 2)] + c.mag_heading_sigma_rad.powi(2)).sqrt();
+                        if c.mag_gate_sigmas == 0.0
+                            || (y - dx[TH + 2]).abs() <= c.mag_gate_sigmas * expected
+                        {
+                            let r = c.mag_heading_sigma_rad.powi(2) * c.mag_heading_corr_s / dt_s;
+                            let nis = if c.mag_dip_sigma_rad > 0.0 {
+                                // Known field: the horizontal direction of q·m depends on the tilt
+                                // too, dψ = δθ_z − (m_z / h²)(m_x δθ_x + m_y δθ_y).
+                                let k = -m_e.z / (horiz * horiz);
+                                let h = Vector3::new(k * m_e.x, k * m_e.y, 1.0);
+                                self.update_attitude_row(&mut dx, &h, y, r)
+                            } else {
+                                self.update_component(&mut dx, TH + 2, y, r)
+                            };
+                            self.nis.heading.add(nis);
+                            self.status.mag_used = true;
+                        } else {
+                            self.p[(TH + 2, TH + 2)] +=
+                                c.mag_heading_sigma_rad.powi(2) / c.mag_heading_corr_s * dt_s;
+                        }
                     }
                 }
             }
