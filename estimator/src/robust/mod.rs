@@ -6,8 +6,9 @@
 //! # Design
 //! - **State**: attitude `q` (body → NED), gyro bias `b` and scale-factor errors `s` (body),
 //!   accelerometer bias `a` (body) and the horizontal velocity `v` (NED north/east, m/s)
-//!   integrated from the accelerometer. The error state is 14-D, with `δθ` in the *earth*
-//!   frame (roll/pitch errors are `δθ_x,y`, the heading error is `δθ_z`).
+//!   integrated from the accelerometer, and (with a known field) the field heading's slowly
+//!   varying error. The error state is 15-D, with `δθ` in the *earth* frame (roll/pitch
+//!   errors are `δθ_x,y`, the heading error is `δθ_z`).
 //! - **Gravity reference without trusting single accelerometer samples**: the accelerometer
 //!   is not a direct measurement of "down". Its specific force, rotated into NED, is
 //!   integrated into the horizontal velocity; a tilt error makes that velocity grow as
