@@ -680,3 +680,34 @@ fn crosswind_does_not_pull_the_heading_to_the_course() {
     assert!(fallback.iter().all(|e| *e < 1.0), "fallback {fallback:?}");
     assert!(always[2] > 1.5, "course always {always:?}");
 }
+
+/// The field's heading error as a slowly varying state (`mag_heading_white_rad` > 0): flight
+/// 3's 3 rad/s roll reversal puts ≈1.4° into the heading at once through the gyro's cross-axis
+/// terms, which the magnetometer then shows within a second; with the error only allowed for
+/// by de-weighting each sample it takes tens of seconds to remove.
+#[test]
+fn field_error_state_sees_a_heading_jump_at_once() {
+    use estimator::flights::Flight;
+    use estimator::sensors::SensorProfile;
+    let profile = SensorProfile::thesis();
+    let (f, with) = fly(
+        Flight::Three,
+        &profile,
+        "clean",
+        RobustConfig::thesis_head(),
+    );
+    let (_, without) = fly(
+        Flight::Three,
+        &profile,
+        "clean",
+        RobustConfig {
+            mag_heading_white_rad: 0.0,
+            ..RobustConfig::thesis_head()
+        },
+    );
+    assert!(with.iter().all(|e| *e < 0.45), "with the state {with:?}");
+    assert!(without[2] > 0.5, "without {without:?}");
+    // The 0.5° white figure is conservative for the simulated magnetometer (≈0.1°).
+    let nis = f.nis().heading.mean().expect("heading updates");
+    assert!(nis < 0.3, "heading NIS {nis}");
+}
