@@ -66,6 +66,16 @@ pub struct RobustConfig {
     pub mag_heading_sigma_rad: f64,
     /// Correlation time of that heading error, s.
     pub mag_heading_corr_s: f64,
+    /// The magnetometer's own white heading noise, rad, one standard deviation per sample.
+    /// Greater than 0: the field's heading error is a state (first-order Gauss–Markov with
+    /// `mag_heading_sigma_rad` and `mag_heading_corr_s`) measured with this noise, so that
+    /// heading changes are seen as precisely as the magnetometer allows. 0: the error is
+    /// allowed for by de-weighting each sample (`σ²·τ/Δt`), the default.
+    pub mag_heading_white_rad: f64,
+    /// With the field's heading error a state and the gate on: after this long of an
+    /// undisturbed field rejected by the gate without a break, the heading's variance is
+    /// reopened by `initial_heading_rad` (the heading, not the field, is wrong), s.
+    pub mag_reacquire_s: f64,
     /// Magnetic declination, rad (east of true north positive): the heading is true heading.
     /// 0 makes it magnetic heading (BROAD's truth is aligned to magnetic north).
     pub mag_declination_rad: f64,
@@ -84,6 +94,10 @@ pub struct RobustConfig {
     /// (the default: on BROAD it changes nothing, and a heading that has drifted beyond the
     /// gate, e.g. under heavy vibration, is re-acquired only slowly).
     pub mag_gate_sigmas: f64,
+    /// Gate of the known-field dip measurement, in standard deviations of what the model
+    /// expects (estimate plus dip error): a larger innovation is a distortion within the
+    /// detector's tolerances and is not used.
+    pub mag_dip_gate_sigmas: f64,
     /// Magnetic disturbance: relative field-norm deviation from the learned reference.
     pub mag_norm_tolerance: f64,
     /// Magnetic disturbance: dip-angle deviation from the learned reference, rad.
@@ -102,6 +116,10 @@ pub struct RobustConfig {
     /// estimated bank below `course_max_roll_rad` and the turn rate below
     /// `course_max_turn_rate_rad_s`.
     pub course_heading_sigma_rad: f64,
+    /// Use the course heading only while the magnetometer is not (disturbed or rejected): a
+    /// known, undisturbed field is the better heading reference, and the course is off it by
+    /// the crab angle in a crosswind.
+    pub course_heading_fallback: bool,
     /// Straight flight for the course heading: largest bank, rad.
     pub course_max_roll_rad: f64,
     /// Straight flight for the course heading: largest turn rate, rad/s.
@@ -138,6 +156,25 @@ pub struct RobustConfig {
     /// second-order accurate; it depends only on the sample interval. On by default
     /// (ROBUST.md, "Discretisation and output time").
     pub mid_interval_pairing: bool,
+    /// Coordinated flight as a bank reference (thesis §6.5; ROBUST.md, "Coordinated
+    /// flight"): while flying on airspeed (above `min_airspeed_m_s`), the lateral specific
+    /// force `f_y = ω_z·V − g·(R e_y)_z` is taken to be zero, a roll measurement that does not
+    /// use the accelerometer at all (the turn rate from the gyro times the airspeed gives the
+    /// centripetal acceleration the bank must balance). This is how far the real `f_y` may be
+    /// from zero (sideslip in manoeuvres, gusts), m/s², one standard deviation, correlated
+    /// over `coordinated_corr_s`; the gyro's measured white noise times the airspeed is added.
+    /// 0 = off (the default: a handheld IMU does not fly coordinated).
+    pub coordinated_sigma_m_s2: f64,
+    /// Correlation time of that lateral-force error, s.
+    pub coordinated_corr_s: f64,
+    /// Largest angle of attack the coordinated-flight reference believes, rad: the angle of
+    /// the ground velocity in body axes (from the velocity estimate and the GPS climb rate)
+    /// is clipped to it; it gives the `−ω_x·V·sin α` term of the centripetal acceleration.
+    pub coordinated_alpha_max_rad: f64,
+    /// Sideslip after rolling, for the coordinated-flight reference: the lateral force may be
+    /// off by this much per rad/s of RMS roll rate over `coordinated_corr_s`, m/s² per rad/s
+    /// (m/s).
+    pub coordinated_roll_slip_m_s: f64,
 }
 
 impl Default for RobustConfig {
@@ -164,10 +201,13 @@ impl Default for RobustConfig {
             rest_filter_s: 0.5,
             mag_heading_sigma_rad: 3.0_f64.to_radians(),
             mag_heading_corr_s: 30.0,
+            mag_heading_white_rad: 0.0,
+            mag_reacquire_s: 5.0,
             mag_declination_rad: 0.0,
             mag_dip_rad: 0.0,
             mag_dip_sigma_rad: 0.0,
             mag_gate_sigmas: 0.0,
+            mag_dip_gate_sigmas: 3.0,
             mag_norm_tolerance: 0.1,
             mag_dip_tolerance_rad: 10.0_f64.to_radians(),
             mag_min_undisturbed_s: 0.5,
@@ -175,6 +215,7 @@ impl Default for RobustConfig {
             mag_reference_filter_s: 30.0,
             gps_velocity_sigma_m_s: 0.3,
             course_heading_sigma_rad: 2.0_f64.to_radians(),
+            course_heading_fallback: false,
             course_max_roll_rad: 10.0_f64.to_radians(),
             course_max_turn_rate_rad_s: 2.0_f64.to_radians(),
             min_airspeed_m_s: 8.0,
@@ -186,6 +227,10 @@ impl Default for RobustConfig {
             max_gap_s: 0.5,
             output_lead_s: 0.0,
             mid_interval_pairing: true,
+            coordinated_sigma_m_s2: 0.0,
+            coordinated_corr_s: 1.0,
+            coordinated_alpha_max_rad: 15.0_f64.to_radians(),
+            coordinated_roll_slip_m_s: 4.0,
         }
     }
 }
@@ -227,7 +272,9 @@ impl RobustConfig {
     /// Settings for the thesis's sensor head (ADXL345 / ITG-3200 / HMC5883L at 50 Hz, Tables
     /// 4.1–4.4): large gyro bias (up to ≈4.3 °/s), scale errors and cross-axis terms (≈2 %), noisier sensors,
     /// and the declination of Pampulha in 2013 (−22.4°), since its flights are scored against
-    /// true heading. Everything else as [`RobustConfig::default`].
+    /// true heading; the known field (dip, heading 1.5° gated at 3σ) and the coordinated-flight
+    /// bank reference, since it flies with airspeed. Everything else as
+    /// [`RobustConfig::default`].
     pub fn thesis_head() -> Self {
         Self {
             gyro_noise_rad_s_rt_hz: 3.0e-4,
@@ -247,6 +294,23 @@ impl RobustConfig {
             mag_dip_sigma_rad: 0.3_f64.to_radians(),
             accel_range_m_s2: 2.0 * 9.80665,
             accel_bias_initial_m_s2: 0.4,
+            coordinated_sigma_m_s2: 0.1,
+            // With the field known (declination from the model, ≈0.3–0.5°) and the
+            // magnetometer calibrated (≈1° residual): 1.5°, and an innovation gate at 3σ so
+            // that a distortion which passes the norm / dip detector (some orientations of a
+            // magnet in a turn do) cannot pull the heading (ROBUST.md, "Heading under
+            // vibration").
+            mag_heading_sigma_rad: 1.5_f64.to_radians(),
+            // The field's heading error as a state, measured with the magnetometer's own
+            // noise (the HMC5883L's ≈0.2 µT on the ≈19 µT horizontal field: ≈0.5°), so that
+            // a heading jump (the cross-axis terms in a fast roll) is seen at once.
+            mag_heading_white_rad: 0.5_f64.to_radians(),
+            mag_gate_sigmas: 3.0,
+            // In a crosswind the course is the heading plus the crab angle (14° for 6 m/s
+            // across 25 m/s), far beyond the 2° allowed for; with the field known, the
+            // magnetometer holds the heading and the course stands in only while it is
+            // disturbed (ROBUST.md, "Wind and the course heading").
+            course_heading_fallback: true,
             ..Self::default()
         }
     }
@@ -294,11 +358,22 @@ impl RobustConfig {
             ("initial_heading_rad", self.initial_heading_rad),
             ("align_s", self.align_s),
             ("max_gap_s", self.max_gap_s),
+            ("coordinated_corr_s", self.coordinated_corr_s),
+            ("mag_dip_gate_sigmas", self.mag_dip_gate_sigmas),
+            ("mag_reacquire_s", self.mag_reacquire_s),
         ];
         for (name, value) in positive {
             if !(value.is_finite() && value > 0.0) {
                 return Err(RobustConfigError::NotPositive { name, value });
             }
+        }
+        if !(self.mag_heading_white_rad.is_finite() && self.mag_heading_white_rad >= 0.0) {
+            return Err(RobustConfigError::OutOfRange {
+                name: "mag_heading_white_rad",
+                value: self.mag_heading_white_rad,
+                min: 0.0,
+                max: f64::INFINITY,
+            });
         }
         if !(self.mag_gate_sigmas.is_finite() && self.mag_gate_sigmas >= 0.0) {
             return Err(RobustConfigError::OutOfRange {
@@ -323,6 +398,32 @@ impl RobustConfig {
                 value: self.mag_dip_rad,
                 min: -std::f64::consts::FRAC_PI_2,
                 max: std::f64::consts::FRAC_PI_2,
+            });
+        }
+        if !(self.coordinated_sigma_m_s2.is_finite() && self.coordinated_sigma_m_s2 >= 0.0) {
+            return Err(RobustConfigError::OutOfRange {
+                name: "coordinated_sigma_m_s2",
+                value: self.coordinated_sigma_m_s2,
+                min: 0.0,
+                max: f64::INFINITY,
+            });
+        }
+        if !(self.coordinated_alpha_max_rad.is_finite()
+            && (0.0..std::f64::consts::FRAC_PI_2).contains(&self.coordinated_alpha_max_rad))
+        {
+            return Err(RobustConfigError::OutOfRange {
+                name: "coordinated_alpha_max_rad",
+                value: self.coordinated_alpha_max_rad,
+                min: 0.0,
+                max: std::f64::consts::FRAC_PI_2,
+            });
+        }
+        if !(self.coordinated_roll_slip_m_s.is_finite() && self.coordinated_roll_slip_m_s >= 0.0) {
+            return Err(RobustConfigError::OutOfRange {
+                name: "coordinated_roll_slip_m_s",
+                value: self.coordinated_roll_slip_m_s,
+                min: 0.0,
+                max: f64::INFINITY,
             });
         }
         if !(self.gyro_cross_axis.is_finite() && (0.0..1.0).contains(&self.gyro_cross_axis)) {

@@ -6,8 +6,9 @@
 //! # Design
 //! - **State**: attitude `q` (body → NED), gyro bias `b` and scale-factor errors `s` (body),
 //!   accelerometer bias `a` (body) and the horizontal velocity `v` (NED north/east, m/s)
-//!   integrated from the accelerometer. The error state is 14-D, with `δθ` in the *earth*
-//!   frame (roll/pitch errors are `δθ_x,y`, the heading error is `δθ_z`).
+//!   integrated from the accelerometer, and (with a known field) the field heading's slowly
+//!   varying error. The error state is 15-D, with `δθ` in the *earth* frame (roll/pitch
+//!   errors are `δθ_x,y`, the heading error is `δθ_z`).
 //! - **Gravity reference without trusting single accelerometer samples**: the accelerometer
 //!   is not a direct measurement of "down". Its specific force, rotated into NED, is
 //!   integrated into the horizontal velocity; a tilt error makes that velocity grow as
@@ -27,6 +28,10 @@
 //!   flies), the heading measurement gets its full tilt-dependent Jacobian and the field's dip
 //!   against the model's becomes a tilt measurement independent of the accelerometer, which
 //!   separates tilt from accelerometer bias.
+//! - **Coordinated flight** (aircraft, with airspeed): the lateral specific force is zero, so
+//!   the bank must balance the turn rate times the airspeed; a bank measurement with no
+//!   accelerometer in it, which holds the roll under vibration and makes the accelerometer's
+//!   lateral bias observable (ROBUST.md, "Vibration (session 3)").
 //! - **Gyro bias** is estimated during motion through the attitude/bias cross-covariance and,
 //!   much faster, at rest, where the gyro itself measures the bias. Cross-axis gyro errors
 //!   (`gyro_cross_axis`) act as a bias that moves whenever the rate changes, so rate changes
@@ -55,8 +60,9 @@ use detectors::{MagDetector, MagDetectorSettings, RestDetector};
 use nalgebra::{SMatrix, SVector, UnitQuaternion, Vector2, Vector3};
 
 /// Error-state dimension: δθ (3, earth frame), δb (3, body), δs (3, gyro scale factors),
-/// δa (3, accelerometer bias, body), δv (2, north/east).
-const N: usize = 14;
+/// δa (3, accelerometer bias, body), δv (2, north/east), δm (1, the field's heading error;
+/// used only with `mag_heading_white_rad` > 0).
+const N: usize = 15;
 const TH: usize = 0;
 const BI: usize = 3;
 const SC: usize = 6;
@@ -64,6 +70,7 @@ const SC: usize = 6;
 const NG: usize = 6;
 const BA: usize = 9;
 const VE: usize = 12;
+const MH: usize = 14;
 
 type Cov = SMatrix<f64, N, N>;
 type ErrVec = SVector<f64, N>;
@@ -109,6 +116,8 @@ pub struct NisStats {
     pub gps_velocity: NisSum,
     /// Magnetic dip against the known field (tilt).
     pub dip: NisSum,
+    /// Coordinated flight (bank against the turn rate times the airspeed).
+    pub coordinated: NisSum,
 }
 
 /// The robust attitude filter (see the [module docs](self)).
@@ -121,6 +130,11 @@ pub struct RobustFilter {
     scale: Vector3<f64>,
     accel_bias_m_s2: Vector3<f64>,
     vel_m_s: Vector2<f64>,
+    /// The field's heading error (what the magnetometer's heading reads beyond the true
+    /// heading), rad; a state only with `mag_heading_white_rad` > 0.
+    mag_heading_err_rad: f64,
+    /// How long the heading gate has rejected an undisturbed field without a break, s.
+    heading_rejected_s: f64,
     p: Cov,
     last_t_us: Option<u64>,
     initialised: bool,
@@ -156,6 +170,15 @@ pub struct RobustFilter {
     align: Alignment,
     /// Time of the last GPS fix the course heading saw, µs.
     last_course_t_us: Option<u64>,
+    /// The previous GPS fix's time (µs) and altitude (m), for the climb rate.
+    last_gps_alt: Option<(u64, f64)>,
+    /// Low-passed GPS climb rate as a down velocity, m/s.
+    gps_down_m_s: f64,
+    /// Low-passed angle of attack estimate (direction of the velocity in body axes), rad.
+    alpha_rad: f64,
+    /// Low-passed squared roll rate (body x), (rad/s)²: how recently the aircraft rolled,
+    /// which is when it slips.
+    roll_rate_sq_lp: f64,
 }
 
 /// Coarse alignment: the first samples' accelerometer and magnetometer are averaged before
@@ -208,6 +231,7 @@ impl RobustFilter {
             min_undisturbed_s: config.mag_min_undisturbed_s,
             new_reference_s: config.mag_new_reference_s,
             reference_filter_s: config.mag_reference_filter_s,
+            known_dip_rad: (config.mag_dip_sigma_rad > 0.0).then_some(config.mag_dip_rad),
         };
         Ok(Self {
             config,
@@ -217,6 +241,8 @@ impl RobustFilter {
             scale: Vector3::zeros(),
             accel_bias_m_s2: Vector3::zeros(),
             vel_m_s: Vector2::zeros(),
+            mag_heading_err_rad: 0.0,
+            heading_rejected_s: 0.0,
             p: Cov::zeros(),
             last_t_us: None,
             initialised: false,
@@ -239,6 +265,10 @@ impl RobustFilter {
             f_ned_lp: Vector3::new(0.0, 0.0, -crate::math::GRAVITY_M_S2),
             steps_since_symmetrised: 0,
             last_course_t_us: None,
+            last_gps_alt: None,
+            gps_down_m_s: 0.0,
+            alpha_rad: 0.0,
+            roll_rate_sq_lp: 0.0,
             align: Alignment {
                 active: false,
                 t0_us: 0,
@@ -328,6 +358,9 @@ impl RobustFilter {
         for i in 0..2 {
             self.p[(VE + i, VE + i)] = self.config.motion_speed_m_s.powi(2);
         }
+        if self.config.mag_heading_white_rad > 0.0 && self.p[(MH, MH)] <= 0.0 {
+            self.p[(MH, MH)] = self.config.mag_heading_sigma_rad.powi(2);
+        }
         self.update_status();
     }
 
@@ -356,6 +389,10 @@ impl RobustFilter {
             p[(VE + i, VE + i)] = c.motion_speed_m_s.powi(2);
         }
         p[(TH + 2, TH + 2)] = c.initial_heading_rad.powi(2);
+        if c.mag_heading_white_rad > 0.0 {
+            p[(MH, MH)] = c.mag_heading_sigma_rad.powi(2);
+        }
+        self.mag_heading_err_rad = 0.0;
         for i in 0..3 {
             p[(BI + i, BI + i)] = c.gyro_bias_initial_rad_s.powi(2);
             p[(SC + i, SC + i)] = c.gyro_scale_initial.powi(2);
@@ -477,6 +514,18 @@ impl RobustFilter {
         for i in 0..2 {
             np[(VE + i, VE + i)] += q_vel;
         }
+        // The field's heading error: first-order Gauss–Markov, σ mag_heading_sigma_rad,
+        // correlation time mag_heading_corr_s. Its row of F is φ·e_m and no other row reads
+        // it, so F P Fᵀ scales its row and column by φ.
+        if c.mag_heading_white_rad > 0.0 {
+            let phi = 1.0 - detectors::lowpass_gain(dt_s, c.mag_heading_corr_s);
+            for j in 0..N {
+                np[(MH, j)] *= phi;
+                np[(j, MH)] *= phi;
+            }
+            np[(MH, MH)] += c.mag_heading_sigma_rad.powi(2) * (1.0 - phi * phi);
+            self.mag_heading_err_rad *= phi;
+        }
 
         // State.
         if let Some(g0) = self.last_gyro_rad_s {
@@ -526,6 +575,115 @@ impl RobustFilter {
         y * y / s
     }
 
+    /// Coordinated flight (thesis §6.5): the lateral specific force is zero, so the bank
+    /// must balance the centripetal acceleration `ω_z·V` (body velocity along x). The
+    /// measurement, in units of g: `0 = f_y / g = ω_z V / g − (R e_y)_z`, with the earth-frame
+    /// attitude error entering as `−((R e_y) × ẑ)·δθ` and the gyro's z bias and scale error
+    /// through `ω_z` (ROBUST.md, "Coordinated flight").
+    fn coordinated_flight(
+        &mut self,
+        dx: &mut ErrVec,
+        gyro_raw_rad_s: &Vector3<f64>,
+        omega_rad_s: &Vector3<f64>,
+        airspeed_m_s: f64,
+        gps_fresh: bool,
+        dt_s: f64,
+    ) {
+        let c = self.config;
+        let g = crate::math::GRAVITY_M_S2;
+        // Angle of attack from the vertical plane only, so a horizontal wind does not enter:
+        // the air velocity V·(cos α, 0, sin α) in body axes has the down component
+        // V·(cos α·(R e_x)_z + sin α·(R e_z)_z), which must be the GPS climb rate's (no
+        // vertical wind). To first order in α: α = (v_d/V − (R e_x)_z) / (R e_z)_z. Held
+        // through a GPS outage and in steep banks.
+        if gps_fresh {
+            let xz = (self.q * Vector3::x()).z;
+            let zz = (self.q * Vector3::z()).z;
+            if zz > 0.5 {
+                let alpha = ((self.gps_down_m_s / airspeed_m_s - xz) / zz)
+                    .clamp(-c.coordinated_alpha_max_rad, c.coordinated_alpha_max_rad);
+                let k = detectors::lowpass_gain(dt_s, 1.0);
+                self.alpha_rad += (alpha - self.alpha_rad) * k;
+            }
+        }
+        let (sa, ca) = self.alpha_rad.sin_cos();
+        let (vx, vz) = (airspeed_m_s * ca, airspeed_m_s * sa);
+        let ey = self.q * Vector3::y();
+        // a_y = (ω × v)_y = ω_z v_x − ω_x v_z.
+        let a_y = omega_rad_s.z * vx - omega_rad_s.x * vz;
+        let y = -(a_y / g - ey.z);
+        let own_gyro = c.gyro_noise_rad_s_rt_hz.powi(2) / dt_s;
+        let gyro_white = self.gyro_d2_var.max(own_gyro);
+        // A roll slips the aircraft for a while (adverse yaw, then the sideslip decays): an
+        // error of `coordinated_roll_slip_m_s · p_rms` correlated over `coordinated_corr_s`,
+        // p_rms the roll rate's RMS over that time.
+        let k_roll = detectors::lowpass_gain(dt_s, c.coordinated_corr_s);
+        let p2 = omega_rad_s.x * omega_rad_s.x;
+        self.roll_rate_sq_lp += (p2 - self.roll_rate_sq_lp) * k_roll;
+        let slip = c.coordinated_roll_slip_m_s.powi(2)
+            * self.roll_rate_sq_lp.max(p2 * dt_s / c.coordinated_corr_s);
+        // The gyro's z bias and scale error enter through ω_z·v_x; they are not corrected by
+        // this measurement (a slip would leak into the bias and so into the heading), only
+        // allowed for as noise.
+        let rate_err =
+            self.p[(BI + 2, BI + 2)] + gyro_raw_rad_s.z.powi(2) * self.p[(SC + 2, SC + 2)];
+        let r = ((c.coordinated_sigma_m_s2.powi(2) + slip) * c.coordinated_corr_s / dt_s
+            + (vx * vx + vz * vz) * gyro_white
+            + vx * vx * rate_err)
+            / (g * g);
+        let h = Vector3::new(-ey.y, ey.x, 0.0);
+        let nis = self.update_attitude_row(dx, &h, y, r);
+        self.nis.coordinated.add(nis);
+    }
+
+    /// The field heading as `y = hᵀδθ + δm + white`, with the field's heading error `δm` a
+    /// state (slowly varying) and only the magnetometer's white noise as `R`: heading changes
+    /// are then measured as well as the magnetometer allows, the absolute heading only to
+    /// `mag_heading_sigma_rad` (ROBUST.md, "The field's heading error as a state"). The tilt
+    /// columns of `h` come from the reference field (the detector's reference dip, the
+    /// declination), not from the sample: a row that moved with each noisy sample would, with
+    /// this small `R`, feign tilt information at a static attitude (the EKF's spurious
+    /// observability). Gated at `mag_gate_sigmas` (when > 0) of the innovation's own σ.
+    fn heading_with_field_error(&mut self, dx: &mut ErrVec, y: f64, dt_s: f64) {
+        let c = self.config;
+        let h = match (c.mag_dip_sigma_rad > 0.0, self.mag.reference()) {
+            (true, Some((_, dip))) => {
+                // Rotating by δθ moves the azimuth of a field of dip δ and azimuth α by
+                // −tan δ (cos α δθ_x + sin α δθ_y) besides δθ_z.
+                let t = -dip.tan();
+                let (sa, ca) = c.mag_declination_rad.sin_cos();
+                Vector3::new(t * ca, t * sa, 1.0)
+            }
+            _ => Vector3::new(0.0, 0.0, 1.0),
+        };
+        let y = y
+            - self.mag_heading_err_rad
+            - h.dot(&Vector3::new(dx[TH], dx[TH + 1], dx[TH + 2]))
+            - dx[MH];
+        let col: ErrVec = self.p.fixed_columns::<3>(TH) * h + self.p.column(MH);
+        let r = c.mag_heading_white_rad.powi(2);
+        let s = h.dot(&Vector3::new(col[TH], col[TH + 1], col[TH + 2])) + col[MH] + r;
+        if !(s.is_finite() && s > 0.0) {
+            return;
+        }
+        if c.mag_gate_sigmas > 0.0 && y.abs() > c.mag_gate_sigmas * s.sqrt() {
+            // A field the detector calls undisturbed that the gate keeps rejecting: after
+            // `mag_reacquire_s` the heading itself is taken to be wrong (e.g. it settled while
+            // the tilt was still far off) and its variance is reopened.
+            self.heading_rejected_s += dt_s;
+            if self.heading_rejected_s >= c.mag_reacquire_s {
+                self.p[(TH + 2, TH + 2)] += c.initial_heading_rad.powi(2);
+                self.heading_rejected_s = 0.0;
+            }
+            return;
+        }
+        self.heading_rejected_s = 0.0;
+        dx.axpy(y / s, &col, 1.0);
+        self.p.ger(-1.0 / s, &col, &col, 1.0);
+        self.nis.heading.add(y * y / s);
+        self.status.mag_used = true;
+    }
+
     /// A velocity measurement (GPS, or the airspeed vector): an ordinary Kalman update, except
     /// that a jump the covariance cannot explain (the first fix, the end of an outage, a
     /// switch of reference) re-seats the velocity instead of being read as a tilt error.
@@ -569,6 +727,9 @@ impl RobustFilter {
         {
             return;
         }
+        if c.course_heading_fallback && self.status.mag_used {
+            return;
+        }
         let dt_s = match self.last_course_t_us.replace(sample.t_us) {
             Some(t) if sample.t_us > t => ((sample.t_us - t) as f64 * 1e-6).min(1.0),
             _ => return,
@@ -589,6 +750,7 @@ impl RobustFilter {
         self.scale += Vector3::new(dx[SC], dx[SC + 1], dx[SC + 2]);
         self.accel_bias_m_s2 += Vector3::new(dx[BA], dx[BA + 1], dx[BA + 2]);
         self.vel_m_s += Vector2::new(dx[VE], dx[VE + 1]);
+        self.mag_heading_err_rad += dx[MH];
         // Keep P symmetric against round-off, now and then.
         self.steps_since_symmetrised += 1;
         if self.steps_since_symmetrised >= 64 {
@@ -722,6 +884,21 @@ impl RobustFilter {
             }
         }
         self.status.accel_used = self.clipped_s == 0.0;
+        if c.coordinated_sigma_m_s2 > 0.0 && !self.at_rest {
+            if let Some(air) = self.air.filter(|a| {
+                sample.t_us.saturating_sub(a.t_us) <= AIR_FRESH_US
+                    && a.airspeed_m_s >= c.min_airspeed_m_s
+            }) {
+                self.coordinated_flight(
+                    &mut dx,
+                    &sample.gyro_rad_s,
+                    &omega,
+                    air.airspeed_m_s,
+                    gps_fresh,
+                    dt_s,
+                );
+            }
+        }
 
         // Heading.
         self.status.mag_used = false;
@@ -732,7 +909,14 @@ impl RobustFilter {
             let horiz = m_e.xy().norm();
             if norm > 1e-3 && horiz > 0.05 * norm {
                 let dip = m_e.z.atan2(horiz);
-                if self.mag.update(&self.mag_settings, dt_s, norm, dip) {
+                let tilt_sigma_rad = self.p[(TH, TH)]
+                    .max(self.p[(TH + 1, TH + 1)])
+                    .max(0.0)
+                    .sqrt();
+                if self
+                    .mag
+                    .update(&self.mag_settings, dt_s, norm, dip, tilt_sigma_rad)
+                {
                     if c.mag_dip_sigma_rad > 0.0 {
                         // Rotating by ε about a = (−sin α, cos α, 0), α the field's horizontal
                         // direction, lowers the dip by ε: H = −a. Gated at 3σ of what the
@@ -745,36 +929,40 @@ impl RobustFilter {
                             + c.mag_dip_sigma_rad.powi(2))
                         .sqrt();
                         let dtheta = Vector3::new(dx[TH], dx[TH + 1], dx[TH + 2]);
-                        if (y - h.dot(&dtheta)).abs() <= 3.0 * expected {
+                        if (y - h.dot(&dtheta)).abs() <= c.mag_dip_gate_sigmas * expected {
                             let r = c.mag_dip_sigma_rad.powi(2) * c.mag_heading_corr_s / dt_s;
                             let nis = self.update_attitude_row(&mut dx, &h, y, r);
                             self.nis.dip.add(nis);
                         }
                     }
                     let y = crate::math::wrap_pi(c.mag_declination_rad - m_e.y.atan2(m_e.x));
-                    // Innovation gate against the heading error the model expects (estimate
-                    // plus field error); while gated the heading variance grows by the field
-                    // error's own rate, so a real heading drift is re-acquired later.
-                    let expected =
-                        (self.p[(TH + 2, TH + 2)] + c.mag_heading_sigma_rad.powi(2)).sqrt();
-                    if c.mag_gate_sigmas == 0.0
-                        || (y - dx[TH + 2]).abs() <= c.mag_gate_sigmas * expected
-                    {
-                        let r = c.mag_heading_sigma_rad.powi(2) * c.mag_heading_corr_s / dt_s;
-                        let nis = if c.mag_dip_sigma_rad > 0.0 {
-                            // Known field: the horizontal direction of q·m depends on the tilt
-                            // too, dψ = δθ_z − (m_z / h²)(m_x δθ_x + m_y δθ_y).
-                            let k = -m_e.z / (horiz * horiz);
-                            let h = Vector3::new(k * m_e.x, k * m_e.y, 1.0);
-                            self.update_attitude_row(&mut dx, &h, y, r)
-                        } else {
-                            self.update_component(&mut dx, TH + 2, y, r)
-                        };
-                        self.nis.heading.add(nis);
-                        self.status.mag_used = true;
+                    if c.mag_heading_white_rad > 0.0 {
+                        self.heading_with_field_error(&mut dx, y, dt_s);
                     } else {
-                        self.p[(TH + 2, TH + 2)] +=
-                            c.mag_heading_sigma_rad.powi(2) / c.mag_heading_corr_s * dt_s;
+                        // Innovation gate against the heading error the model expects (estimate
+                        // plus field error); while gated the heading variance grows by the field
+                        // error's own rate, so a real heading drift is re-acquired later.
+                        let expected =
+                            (self.p[(TH + 2, TH + 2)] + c.mag_heading_sigma_rad.powi(2)).sqrt();
+                        if c.mag_gate_sigmas == 0.0
+                            || (y - dx[TH + 2]).abs() <= c.mag_gate_sigmas * expected
+                        {
+                            let r = c.mag_heading_sigma_rad.powi(2) * c.mag_heading_corr_s / dt_s;
+                            let nis = if c.mag_dip_sigma_rad > 0.0 {
+                                // Known field: the horizontal direction of q·m depends on the tilt
+                                // too, dψ = δθ_z − (m_z / h²)(m_x δθ_x + m_y δθ_y).
+                                let k = -m_e.z / (horiz * horiz);
+                                let h = Vector3::new(k * m_e.x, k * m_e.y, 1.0);
+                                self.update_attitude_row(&mut dx, &h, y, r)
+                            } else {
+                                self.update_component(&mut dx, TH + 2, y, r)
+                            };
+                            self.nis.heading.add(nis);
+                            self.status.mag_used = true;
+                        } else {
+                            self.p[(TH + 2, TH + 2)] +=
+                                c.mag_heading_sigma_rad.powi(2) / c.mag_heading_corr_s * dt_s;
+                        }
                     }
                 }
             }
@@ -834,6 +1022,21 @@ impl AttitudeFilter for RobustFilter {
     fn update_gps(&mut self, sample: &GpsSample) {
         if !(sample.speed_over_ground_m_s.is_finite() && sample.course_rad.is_finite()) {
             return;
+        }
+        if let Some((t0, h0)) = self.last_gps_alt {
+            if sample.t_us > t0 && sample.alt_msl_m.is_finite() {
+                let dt_s = (sample.t_us - t0) as f64 * 1e-6;
+                if dt_s < 2.0 {
+                    let down = -(sample.alt_msl_m - h0) / dt_s;
+                    let k = detectors::lowpass_gain(dt_s, 1.0);
+                    self.gps_down_m_s += (down - self.gps_down_m_s) * k;
+                } else {
+                    self.gps_down_m_s = 0.0;
+                }
+            }
+        }
+        if sample.alt_msl_m.is_finite() {
+            self.last_gps_alt = Some((sample.t_us, sample.alt_msl_m));
         }
         self.gps = Some(*sample);
         if !self.initialised {
