@@ -362,7 +362,7 @@ fn in_auto_only_the_controller_moves_the_flight_outputs() {
         component_id: 190,
         sequence: 0,
     };
-    let mut from_other = |v: &mut Vehicle, w: &mut World, msg: MavMessage| {
+    let from_other = |v: &mut Vehicle, w: &mut World, msg: MavMessage| {
         let mut out = Vec::new();
         v.handle_message(B, &other, &msg, w.t_us, &mut out);
         out
