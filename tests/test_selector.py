@@ -297,6 +297,17 @@ def mean_pitch_deg(c, seconds):
     return statistics.mean(vals)
 
 
+def servo2_values(c, seconds):
+    """Every output-2 pulse width SERVO_OUTPUT_RAW shows for `seconds` (what the head drives)."""
+    seen = set()
+    deadline = time.time() + seconds
+    while time.time() < deadline:
+        s = c.pump(0.3, lambda m: m.get_type() == "SERVO_OUTPUT_RAW")
+        if s is not None:
+            seen.add(s.servo2_raw)
+    return seen
+
+
 def test_actuators_refused_in_manual_accepted_in_auto_and_the_aircraft_responds(scenario_gateway):
     g = scenario_gateway('rc_switch = "auto"\n')
     c = client(g)
@@ -311,12 +322,7 @@ def test_actuators_refused_in_manual_accepted_in_auto_and_the_aircraft_responds(
         c.m.mav.rc_channels_override_send(1, 1, 0, 1111, 0, 0, 0, 0, 0, 0)
         c.m.mav.manual_control_send(1, -1000, 0, 500, 0, 0)
         c.pump(0.2)
-    seen = set()
-    deadline = time.time() + 2.0
-    while time.time() < deadline:
-        s = c.pump(0.5, lambda m: m.get_type() == "SERVO_OUTPUT_RAW")
-        if s is not None:
-            seen.add(s.servo2_raw)
+    seen = servo2_values(c, 2.0)
     assert 1111 not in seen and 1000 not in seen, seen
     # Outputs 5-8 are the gateway's in Manual too.
     assert c.command_long(ML.MAV_CMD_DO_SET_SERVO, 6, 1234) == ML.MAV_RESULT_ACCEPTED
@@ -364,12 +370,7 @@ def test_in_auto_a_second_client_cannot_move_the_flight_outputs(scenario_gateway
     for _ in range(5):
         other.m.mav.rc_channels_override_send(1, 1, 0, 1900, 0, 0, 0, 0, 0, 0)
         both(0.1)
-    seen = set()
-    deadline = time.time() + 1.5
-    while time.time() < deadline:
-        s = c.pump(0.3, lambda m: m.get_type() == "SERVO_OUTPUT_RAW")
-        if s is not None:
-            seen.add(s.servo2_raw)
+    seen = servo2_values(c, 1.5)
     assert seen and 1900 not in seen, seen
     assert c.last["HEARTBEAT"].custom_mode == AUTO
     # Outputs 5-8 are open to every client; the controller still flies.
