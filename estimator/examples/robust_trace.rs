@@ -17,15 +17,12 @@ use std::process::ExitCode;
 /// `RobustConfig::thesis_head()` with the fields of `$ROBUST_TOML` replaced.
 fn config_from_env() -> Result<RobustConfig, String> {
     let base = RobustConfig::thesis_head();
-    let Ok(text) = std::env::var("ROBUST_TOML") else {
-        return Ok(base);
-    };
-    let mut table = toml::Value::try_from(base).map_err(|e| e.to_string())?;
-    let extra: toml::Table = text.parse().map_err(|e| format!("ROBUST_TOML: {e}"))?;
-    if let Some(t) = table.as_table_mut() {
-        t.extend(extra);
+    match std::env::var("ROBUST_TOML") {
+        Ok(text) => base
+            .with_overrides(&text)
+            .map_err(|e| format!("ROBUST_TOML: {e}")),
+        Err(_) => Ok(base),
     }
-    table.try_into().map_err(|e| format!("ROBUST_TOML: {e}"))
 }
 
 fn run() -> Result<(), String> {

@@ -62,14 +62,7 @@ impl World {
         while self.t_us < end {
             self.t_us += FRAME_US;
             if self.gcs && self.t_us % 1_000_000 == 0 {
-                let hb = MavMessage::HEARTBEAT(dialect::HEARTBEAT_DATA {
-                    custom_mode: 0,
-                    mavtype: dialect::MavType::MAV_TYPE_GCS,
-                    autopilot: dialect::MavAutopilot::MAV_AUTOPILOT_INVALID,
-                    base_mode: dialect::MavModeFlag::empty(),
-                    system_status: dialect::MavState::MAV_STATE_ACTIVE,
-                    mavlink_version: 3,
-                });
+                let hb = gcs_heartbeat();
                 v.handle_message(A, &GCS, &hb, self.t_us, &mut self.out);
             }
             // Polls due between frames (the selector's deadlines among them).
@@ -113,6 +106,13 @@ impl World {
         )
     }
 }
+
+/// A second ground station (system 250), beside [`GCS`].
+const OTHER_GCS: mavlink::MavHeader = mavlink::MavHeader {
+    system_id: 250,
+    component_id: 190,
+    sequence: 0,
+};
 
 fn servo(output: f32, us: f32) -> [f32; 7] {
     [output, us, 0.0, 0.0, 0.0, 0.0, 0.0]
@@ -254,21 +254,10 @@ fn the_controllers_heartbeat_counts_not_anyone_elses() {
     assert_eq!(v.controller(), Some((255, 190)));
     // Another GCS keeps heartbeating; the controller goes silent.
     w.gcs = false;
-    let other = mavlink::MavHeader {
-        system_id: 250,
-        component_id: 190,
-        sequence: 0,
-    };
+    let other = OTHER_GCS;
     let t0 = w.t_us;
     while w.t_us < t0 + 5_000_000 && v.head_request().mode == RequestedMode::Auto {
-        let hb = MavMessage::HEARTBEAT(dialect::HEARTBEAT_DATA {
-            custom_mode: 0,
-            mavtype: dialect::MavType::MAV_TYPE_GCS,
-            autopilot: dialect::MavAutopilot::MAV_AUTOPILOT_INVALID,
-            base_mode: dialect::MavModeFlag::empty(),
-            system_status: dialect::MavState::MAV_STATE_ACTIVE,
-            mavlink_version: 3,
-        });
+        let hb = gcs_heartbeat();
         v.handle_message(B, &other, &hb, w.t_us, &mut w.out);
         let _ = w.command(&mut v, MavCmd::MAV_CMD_DO_SET_SERVO, servo(2.0, 1700.0));
         w.run(&mut v, 200);
@@ -357,11 +346,7 @@ fn in_auto_only_the_controller_moves_the_flight_outputs() {
     // (Within the 500 ms actuator timeout throughout: the controller commanded 100 ms ago.)
     w.run(&mut v, 100);
     assert_eq!(v.head_request().actuator_us[1], Some(1700));
-    let other = mavlink::MavHeader {
-        system_id: 250,
-        component_id: 190,
-        sequence: 0,
-    };
+    let other = OTHER_GCS;
     let from_other = |v: &mut Vehicle, w: &mut World, msg: MavMessage| {
         let mut out = Vec::new();
         v.handle_message(B, &other, &msg, w.t_us, &mut out);

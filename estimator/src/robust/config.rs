@@ -269,6 +269,22 @@ pub enum RobustConfigError {
 }
 
 impl RobustConfig {
+    /// These settings with the fields given in `toml_text` (`key = value` lines, the field
+    /// names of this struct) replaced; an unknown field or a wrong type is an error.
+    ///
+    /// # Errors
+    /// The TOML parser's or serde's message.
+    pub fn with_overrides(&self, toml_text: &str) -> Result<Self, String> {
+        let mut table = toml::Value::try_from(self).map_err(|e| e.to_string())?;
+        let extra: toml::Table = toml_text
+            .parse::<toml::Table>()
+            .map_err(|e| e.to_string())?;
+        if let Some(t) = table.as_table_mut() {
+            t.extend(extra);
+        }
+        table.try_into().map_err(|e| e.to_string())
+    }
+
     /// Settings for the thesis's sensor head (ADXL345 / ITG-3200 / HMC5883L at 50 Hz, Tables
     /// 4.1–4.4): large gyro bias (up to ≈4.3 °/s), scale errors and cross-axis terms (≈2 %), noisier sensors,
     /// and the declination of Pampulha in 2013 (−22.4°), since its flights are scored against
@@ -476,6 +492,24 @@ impl RobustConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn overrides_replace_named_fields_and_reject_unknown_ones() {
+        let base = RobustConfig::thesis_head();
+        let c = base.with_overrides("mag_declination_rad = 0.0").unwrap();
+        assert_eq!(c.mag_declination_rad, 0.0);
+        assert_ne!(base.mag_declination_rad, 0.0);
+        assert_eq!(
+            RobustConfig {
+                mag_declination_rad: base.mag_declination_rad,
+                ..c
+            },
+            base
+        );
+        assert!(base.with_overrides("no_such_field = 1").is_err());
+        assert!(base.with_overrides("mag_declination_rad = \"x\"").is_err());
+        assert!(base.with_overrides("mag_declination_rad = ").is_err());
+    }
 
     #[test]
     fn default_is_valid_and_bad_values_are_named() {

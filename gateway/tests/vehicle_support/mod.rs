@@ -63,6 +63,18 @@ pub(crate) fn flying_state(t_us: u64) -> VehicleState {
     s
 }
 
+/// A ground station's HEARTBEAT (what opens the selector's controller gate).
+pub(crate) fn gcs_heartbeat() -> MavMessage {
+    MavMessage::HEARTBEAT(dialect::HEARTBEAT_DATA {
+        custom_mode: 0,
+        mavtype: dialect::MavType::MAV_TYPE_GCS,
+        autopilot: dialect::MavAutopilot::MAV_AUTOPILOT_INVALID,
+        base_mode: dialect::MavModeFlag::empty(),
+        system_status: dialect::MavState::MAV_STATE_ACTIVE,
+        mavlink_version: 3,
+    })
+}
+
 pub(crate) fn command_long(command: MavCmd, params: [f32; 7]) -> MavMessage {
     MavMessage::COMMAND_LONG(dialect::COMMAND_LONG_DATA {
         param1: params[0],
