@@ -119,15 +119,26 @@ pub async fn run(
     let stats_every = config.logging.stats_interval_s;
     let mut stats_at = stats_every;
     let mut head_alive = true;
+    // One shutdown watch and one timer for the whole loop (re-armed only when the deadline
+    // moves), not one of each registered and dropped per frame.
+    let cancelled = shutdown.clone().cancelled_owned();
+    tokio::pin!(cancelled);
+    let mut armed_us = now_us();
+    let timer = tokio::time::sleep_until(tokio::time::Instant::from_std(clock));
+    tokio::pin!(timer);
     loop {
         let wake_us = vehicle
             .next_poll_us()
             .min(next_housekeeping_us + crate::vehicle::CLOCK_SLACK_US)
             .max(now_us());
-        let deadline = tokio::time::Instant::from_std(clock + Duration::from_micros(wake_us));
+        if wake_us != armed_us {
+            armed_us = wake_us;
+            let deadline = tokio::time::Instant::from_std(clock + Duration::from_micros(wake_us));
+            timer.as_mut().reset(deadline);
+        }
         tokio::select! {
             biased;
-            () = shutdown.cancelled() => break,
+            () = &mut cancelled => break,
             changed = head_state.changed(), if head_alive => {
                 if changed.is_err() {
                     // The head task ended (only at shutdown); stop waiting on it.
@@ -176,7 +187,7 @@ pub async fn run(
                     vehicle.on_head_event(&vehicle_event(&event), &mut out);
                 }
             }
-            () = tokio::time::sleep_until(deadline) => {
+            () = &mut timer => {
                 let t = now_us();
                 if t >= vehicle.next_poll_us() {
                     vehicle.poll(t, &mut out);

@@ -161,6 +161,72 @@ async fn udp_client_survives_an_absent_peer() {
     client.task.await.unwrap();
 }
 
+/// `LinkHandle::sender` writes datagrams at once (no queue, no task hop) once the socket is
+/// bound and, for `udp-listen`, a peer was heard; before that, and for a peer that is not
+/// there, it drops and counts as the queue does; after shutdown nothing is sent.
+#[tokio::test]
+async fn udp_sender_writes_datagrams_directly_and_counts_what_it_drops() {
+    let shutdown = CancellationToken::new();
+    let mut server = transport::spawn(ep("udp-listen:127.0.0.1:0"), &options(), shutdown.clone());
+    let addr = listening(&mut server).await;
+    let to_peer = server.sender();
+    // No peer yet: the queue path, dropped by the task and counted.
+    to_peer.try_send(b"early").unwrap();
+    wait_until("early bytes counted", || {
+        server.stats.snapshot().bytes_tx_dropped == 5
+    })
+    .await;
+
+    // A plain non-blocking socket, so that "already there" is what the kernel says.
+    let peer = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    peer.set_nonblocking(true).unwrap();
+    peer.send_to(b"hi", addr).unwrap();
+    connected(&mut server).await;
+    data(&mut server, b"hi").await;
+    // Sent before this call returns: the datagram is already in the peer's socket.
+    let mut batch = bytes::BytesMut::from(&b"one"[..]);
+    to_peer.try_send_buf(&mut batch).unwrap();
+    assert!(batch.is_empty());
+    let mut buf = [0u8; 16];
+    let (n, from) = peer
+        .recv_from(&mut buf)
+        .expect("datagram already delivered");
+    assert_eq!((&buf[..n], from), (&b"one"[..], addr));
+    assert_eq!(server.stats.snapshot().bytes_tx, 3);
+
+    // A client link to a port with nobody on it: the ICMP errors are counted (by whichever of
+    // the task's receive and the next direct send sees them first), the link stays up and
+    // every byte is accounted for as sent or dropped.
+    let probe = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let absent = probe.local_addr().unwrap();
+    drop(probe);
+    let mut client = transport::spawn(ep(&format!("udp:{absent}")), &options(), shutdown.clone());
+    connected(&mut client).await;
+    let to_absent = client.sender();
+    let mut refused = 0;
+    for _ in 0..5 {
+        if to_absent.try_send(b"anyone?").is_err() {
+            refused += 1;
+        }
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    wait_until("transient errors counted", || {
+        client.stats.snapshot().transient_errors >= 1
+    })
+    .await;
+    let s = client.stats.snapshot();
+    assert_eq!(s.bytes_tx_dropped, 7 * refused);
+    assert_eq!(s.bytes_tx + s.bytes_tx_dropped, 5 * 7);
+    assert_eq!(s.disconnects, 0);
+
+    shutdown.cancel();
+    server.task.await.unwrap();
+    client.task.await.unwrap();
+    // The tasks withdrew their sockets: nothing leaves any more.
+    assert!(to_peer.try_send(b"late").is_err());
+    assert!(peer.recv_from(&mut buf).is_err());
+}
+
 #[tokio::test]
 async fn tcp_client_reconnects_and_reports_each_loss_once() {
     let probe = std::net::TcpListener::bind("127.0.0.1:0").unwrap();

@@ -10,7 +10,6 @@
 
 use std::time::Duration;
 
-use bytes::Bytes;
 use tokio::sync::{mpsc, watch};
 use tokio::time::Instant;
 
@@ -18,7 +17,7 @@ use super::{HeadEvent, HeadRequest};
 use crate::adapter::Adapter;
 use crate::state::{HeadLinkStatus, VehicleState};
 use links::frame::{AckResult, Downlink, Frame, HeadCommand, TimeSource};
-use links::transport::{CancellationToken, LinkEvent, LinkHandle};
+use links::transport::{CancellationToken, LinkEvent, LinkHandle, LinkSender};
 use links::{Decoder, FrameError};
 
 /// The ends of the channels the link task serves.
@@ -188,7 +187,7 @@ impl Task {
         self.last_error_report = Some(now);
     }
 
-    async fn send_downlink(&mut self, tx: &mpsc::Sender<Bytes>) {
+    fn send_downlink(&mut self, tx: &LinkSender) {
         let request = *self.channels.request.borrow();
         let d = self.builder.next(&request);
         let mut buf = [0u8; links::frame::DOWNLINK_FRAME_LEN];
@@ -196,8 +195,8 @@ impl Task {
             Ok(n) => {
                 // Never wait on a stuck transport: a stale actuator command is worse than
                 // none, and the next cycle brings a fresh one.
-                if tx.try_send(Bytes::copy_from_slice(&buf[..n])).is_err() {
-                    tracing::trace!("downlink dropped: transport queue full");
+                if let Err(e) = tx.try_send(&buf[..n]) {
+                    tracing::trace!(error = %e, "downlink dropped");
                 }
             }
             Err(e) => tracing::error!(error = %e, "downlink frame not encoded"),
@@ -296,7 +295,7 @@ pub async fn run(
         last_source: None,
         last_auto: None,
     };
-    let tx = link.tx.clone();
+    let tx = link.sender();
     // The housekeeping (lost-link check, error reports, keep-alive downlinks) runs only
     // while the head is quiet: a keep-alive period after the last frame or the last
     // housekeeping. While frames arrive every frame handles it, and the gateway does not
@@ -304,12 +303,15 @@ pub async fn run(
     let period = options.keepalive.min(Duration::from_millis(100));
     let mut last_housekeeping = t0;
     let mut frames = Vec::new();
+    // One shutdown watch for the whole loop, not one registered and dropped per frame.
+    let shutdown = shutdown.cancelled_owned();
+    tokio::pin!(shutdown);
     loop {
         let quiet_from = task
             .last_frame
             .map_or(last_housekeeping, |t| t.max(last_housekeeping));
         tokio::select! {
-            () = shutdown.cancelled() => break,
+            () = &mut shutdown => break,
             ev = link.rx.recv() => {
                 let now = Instant::now();
                 match ev {
@@ -330,7 +332,7 @@ pub async fn run(
                             }
                         }
                         for _ in 0..uplinks {
-                            task.send_downlink(&tx).await;
+                            task.send_downlink(&tx);
                         }
                         task.report_errors(now);
                     }
@@ -364,7 +366,7 @@ pub async fn run(
                     .last_frame
                     .is_none_or(|t| now.duration_since(t) >= options.keepalive);
                 if quiet {
-                    task.send_downlink(&tx).await;
+                    task.send_downlink(&tx);
                 }
             }
         }

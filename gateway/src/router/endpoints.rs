@@ -24,8 +24,8 @@ use std::time::{Duration, Instant};
 
 use bytes::Bytes;
 use links::transport::{
-    self, CancellationToken, EndpointConfig, LinkEvent, LinkOptions, SerialConfig, TcpConfig,
-    UdpConfig,
+    self, CancellationToken, EndpointConfig, LinkEvent, LinkOptions, LinkSender, SerialConfig,
+    TcpConfig, UdpConfig,
 };
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpListener, TcpStream, UdpSocket};
@@ -317,9 +317,9 @@ async fn run_link_handle(
     let (router_tx, mut radio_rx) = match radio {
         Some(_) => {
             let (tx, rx) = mpsc::channel(ctx.options.queue_len);
-            (tx, Some(rx))
+            (LinkSender::from(tx), Some(rx))
         }
-        None => (link.tx.clone(), None),
+        None => (link.sender(), None),
     };
     let mut shaper = radio.map(RadioShaper::new);
     let mut finaliser = Finaliser {
@@ -542,7 +542,6 @@ async fn stall_timer(pending: bool) {
 struct UdpPeer {
     id: EndpointId,
     reader: Reader,
-    tx: mpsc::Sender<Bytes>,
     last_rx: Instant,
 }
 
@@ -585,41 +584,24 @@ async fn run_udp_server(socket: UdpSocket, ctx: Ctx) {
                     let id = ctx.ids.next();
                     let name = format!("udp-server {local} peer {addr}");
                     let stats = Arc::new(ClientStats::default());
-                    let (tx, rx) = mpsc::channel(ctx.options.queue_len);
-                    tokio::spawn(udp_writer(socket.clone(), addr, rx, ctx.shutdown.clone()));
+                    // Datagrams to the peer leave from the router's flush at once.
+                    let tx = match LinkSender::datagram(&socket, addr) {
+                        Ok(tx) => tx,
+                        Err(e) => {
+                            tracing::warn!(client = %name, error = %e, "UDP peer ignored: socket not duplicated");
+                            continue;
+                        }
+                    };
                     tracing::info!(client = %name, "new UDP peer");
-                    if ctx.events.send(RouterEvent::Added { id, name: name.clone(), tx: tx.clone(), stats: stats.clone(), policy: ctx.policy }).await.is_err() {
+                    if ctx.events.send(RouterEvent::Added { id, name: name.clone(), tx, stats: stats.clone(), policy: ctx.policy }).await.is_err() {
                         break;
                     }
-                    slot.insert(UdpPeer { id, reader: Reader::new(id, name, stats), tx, last_rx: Instant::now() });
+                    slot.insert(UdpPeer { id, reader: Reader::new(id, name, stats), last_rx: Instant::now() });
                 }
                 let Some(peer) = peers.get_mut(&addr) else { continue };
                 peer.last_rx = Instant::now();
                 if !peer.reader.feed(&buf[..n], true, &ctx.events).await {
                     break;
-                }
-            }
-        }
-    }
-    // Dropping the peers' senders ends their writers.
-    for p in peers.into_values() {
-        drop(p.tx);
-    }
-}
-
-async fn udp_writer(
-    socket: Arc<UdpSocket>,
-    peer: SocketAddr,
-    mut rx: mpsc::Receiver<Bytes>,
-    shutdown: CancellationToken,
-) {
-    loop {
-        tokio::select! {
-            _ = shutdown.cancelled() => return,
-            next = rx.recv() => {
-                let Some(bytes) = next else { return };
-                if let Err(e) = socket.send_to(&bytes, peer).await {
-                    tracing::debug!(%peer, error = %e, "udp-server send failed");
                 }
             }
         }
@@ -660,7 +642,7 @@ async fn run_tcp_client(stream: TcpStream, name: String, ctx: Ctx) {
         .send(RouterEvent::Added {
             id,
             name: name.clone(),
-            tx,
+            tx: tx.into(),
             stats: stats.clone(),
             policy: ctx.policy,
         })
@@ -794,7 +776,7 @@ mod tests {
         };
         while start.elapsed() < Duration::from_secs(2) {
             tick.tick().await;
-            tx.try_send(attitude.clone()).unwrap();
+            tx.try_send(&attitude).unwrap();
             got += count(&mut far);
         }
         let elapsed = start.elapsed().as_secs_f64();
@@ -836,7 +818,7 @@ mod tests {
         let mut slow = 0usize;
         while start.elapsed() < Duration::from_secs(1) {
             tick.tick().await;
-            tx.try_send(attitude.clone()).unwrap();
+            tx.try_send(&attitude).unwrap();
             slow += count(&mut far);
         }
         // 30 × 60 ms of slowdown (capped at 2 s): at most a frame or two in that second.

@@ -52,7 +52,6 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use bytes::{Bytes, BytesMut};
 use mavlink::dialects::development::MavMessage;
 use mavlink::{MavHeader, Message as _};
-use tokio::sync::mpsc;
 
 pub use parser::{MavParser, ParserCounters, RawFrame, UnknownCommand, command_ack_v2, encode_v2};
 
@@ -60,6 +59,7 @@ pub use parser::{MavParser, ParserCounters, RawFrame, UnknownCommand, command_ac
 const MSG_ID_COMMAND_ACK: u32 = 77;
 
 use crate::vehicle::{Dest, EndpointId};
+use links::transport::LinkSender;
 pub use signing::{Rejection, SharedSigner, Signer, SigningMode};
 
 /// How the router treats one client: its endpoint's signing mode and whether it may install
@@ -84,8 +84,8 @@ pub enum RouterEvent {
         id: EndpointId,
         /// Its description for logs (`tcp-server 127.0.0.1:5760 client 127.0.0.1:40112`).
         name: String,
-        /// Its bounded send queue.
-        tx: mpsc::Sender<Bytes>,
+        /// Its sender: a bounded queue, or a datagram socket written at once.
+        tx: LinkSender,
         /// Its counters.
         stats: Arc<ClientStats>,
         /// Its endpoint's signing policy.
@@ -208,7 +208,7 @@ pub struct ClientHeartbeat {
 
 struct Client {
     name: String,
-    tx: mpsc::Sender<Bytes>,
+    tx: LinkSender,
     stats: Arc<ClientStats>,
     heartbeats: BTreeMap<(u8, u8), ClientHeartbeat>,
     /// Sequence number of the vehicle's next message on this client (per link, as
@@ -229,12 +229,7 @@ struct Client {
 }
 
 impl Client {
-    fn new(
-        name: String,
-        tx: mpsc::Sender<Bytes>,
-        stats: Arc<ClientStats>,
-        max_batch: usize,
-    ) -> Self {
+    fn new(name: String, tx: LinkSender, stats: Arc<ClientStats>, max_batch: usize) -> Self {
         Self {
             name,
             tx,
@@ -313,14 +308,14 @@ impl Client {
         }
     }
 
-    /// Sends the batch as one queue entry (one datagram, one write); counted per frame.
+    /// Sends the batch as one datagram or one write (directly on a UDP socket, else as one
+    /// queue entry); counted per frame.
     fn flush(&mut self) {
         if self.batch.is_empty() {
             return;
         }
         let frames = std::mem::take(&mut self.batch_frames);
-        let bytes = self.batch.split().freeze();
-        match self.tx.try_send(bytes) {
+        match self.tx.try_send_buf(&mut self.batch) {
             Ok(()) => self.stats.tx_frames.fetch_add(frames, Ordering::Relaxed),
             Err(_) => self.stats.tx_dropped.fetch_add(frames, Ordering::Relaxed),
         };
@@ -474,7 +469,7 @@ impl Router {
         &mut self,
         id: EndpointId,
         name: String,
-        tx: mpsc::Sender<Bytes>,
+        tx: impl Into<LinkSender>,
         stats: Arc<ClientStats>,
     ) {
         self.add_with(id, name, tx, stats, ClientPolicy::default());
@@ -485,11 +480,11 @@ impl Router {
         &mut self,
         id: EndpointId,
         name: String,
-        tx: mpsc::Sender<Bytes>,
+        tx: impl Into<LinkSender>,
         stats: Arc<ClientStats>,
         policy: ClientPolicy,
     ) {
-        let mut c = Client::new(name, tx, stats, self.max_batch);
+        let mut c = Client::new(name, tx.into(), stats, self.max_batch);
         c.policy = policy;
         // Link ids distinguish our signed streams per client (wrapping after 255 clients).
         c.link_id = (id.0 & 0xFF) as u8;
@@ -860,6 +855,7 @@ mod tests {
     use mavlink::dialects::development::{
         COMMAND_LONG_DATA, HEARTBEAT_DATA, MavCmd, PARAM_REQUEST_LIST_DATA,
     };
+    use tokio::sync::mpsc;
 
     fn frame(sys: u8, comp: u8, msg: MavMessage) -> RawFrame {
         let bytes = encode_v2(

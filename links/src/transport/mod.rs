@@ -39,6 +39,7 @@
 mod endpoint;
 pub mod memory;
 pub mod ports;
+mod sender;
 mod serial;
 mod spi;
 mod tcp;
@@ -60,6 +61,7 @@ pub use endpoint::{
     DEFAULT_BAUD, EndpointConfig, EndpointError, SerialConfig, SpiConfig, SpiMode, TcpConfig,
     TcpListenConfig, UdpConfig, UdpListenConfig,
 };
+pub use sender::{LinkSender, SendRefused};
 pub use spi::SpiTxQueue;
 
 /// What a link reports to its user, in order.
@@ -242,6 +244,15 @@ pub struct LinkHandle {
     pub stats: Arc<LinkStats>,
     /// The supervising task; it finishes after shutdown or once `rx` is dropped.
     pub task: JoinHandle<()>,
+    direct: Arc<sender::DirectSlot>,
+}
+
+impl LinkHandle {
+    /// A sender for this link: like [`LinkHandle::tx`], but UDP datagrams leave at once from
+    /// the caller's buffer, without the hop through the queue (see [`LinkSender`]).
+    pub fn sender(&self) -> LinkSender {
+        LinkSender::new(self.tx.clone(), self.direct.clone(), self.stats.clone())
+    }
 }
 
 /// Starts the supervised task for `endpoint` and returns its handle.
@@ -299,6 +310,7 @@ struct HandleParts {
     rx: mpsc::Receiver<LinkEvent>,
     tx: mpsc::Sender<Bytes>,
     stats: Arc<LinkStats>,
+    direct: Arc<sender::DirectSlot>,
 }
 
 impl HandleParts {
@@ -308,6 +320,7 @@ impl HandleParts {
             tx: self.tx,
             stats: self.stats,
             task,
+            direct: self.direct,
         }
     }
 }
@@ -337,6 +350,8 @@ struct LinkCtx {
     backoff: Backoff,
     read_buffer_bytes: usize,
     write_timeout: Duration,
+    /// Where a datagram transport lends its socket to [`LinkSender`]s.
+    direct: Arc<sender::DirectSlot>,
 }
 
 impl LinkCtx {
@@ -349,6 +364,7 @@ impl LinkCtx {
         let (events, rx) = mpsc::channel(capacity);
         let (tx, outgoing) = mpsc::channel(capacity);
         let stats = Arc::new(LinkStats::default());
+        let direct = Arc::new(sender::DirectSlot::default());
         let ctx = Self {
             name,
             events,
@@ -360,11 +376,26 @@ impl LinkCtx {
             backoff: Backoff::new(options.backoff_initial, options.backoff_max),
             read_buffer_bytes: options.read_buffer_bytes.max(1),
             write_timeout: options.write_timeout.max(Duration::from_millis(1)),
+            direct: direct.clone(),
         };
-        (ctx, HandleParts { rx, tx, stats })
+        (
+            ctx,
+            HandleParts {
+                rx,
+                tx,
+                stats,
+                direct,
+            },
+        )
     }
 
     async fn emit(&self, event: LinkEvent) -> Result<(), ConsumerGone> {
+        // The common case, room in the channel, needs no shutdown watch.
+        let event = match self.events.try_send(event) {
+            Ok(()) => return Ok(()),
+            Err(mpsc::error::TrySendError::Closed(_)) => return Err(ConsumerGone),
+            Err(mpsc::error::TrySendError::Full(event)) => event,
+        };
         tokio::select! {
             sent = self.events.send(event) => sent.map_err(|_| ConsumerGone),
             // A consumer that stopped reading must not keep the task alive past shutdown.
@@ -501,7 +532,9 @@ where
     S: AsyncRead + AsyncWrite + Unpin,
 {
     let mut buf = BytesMut::with_capacity(ctx.read_buffer_bytes);
-    let shutdown = ctx.shutdown.clone();
+    // One shutdown watch for the session, not one per read.
+    let shutdown = ctx.shutdown.clone().cancelled_owned();
+    tokio::pin!(shutdown);
     loop {
         if buf.capacity() - buf.len() < ctx.read_buffer_bytes / 4 + 1 {
             buf.reserve(ctx.read_buffer_bytes);
@@ -529,7 +562,7 @@ where
                     }
                 }
             }
-            () = shutdown.cancelled() => return SessionEnd::Stop,
+            () = &mut shutdown => return SessionEnd::Stop,
         }
     }
 }

@@ -72,7 +72,9 @@ pub(super) async fn run_server(cfg: TcpListenConfig, mut ctx: LinkCtx) {
     }
     let mut current: Option<(TcpStream, SocketAddr)> = None;
     let mut buf = BytesMut::with_capacity(ctx.read_buffer_bytes);
-    let shutdown = ctx.shutdown.clone();
+    // One shutdown watch for the whole loop, not one per read.
+    let shutdown = ctx.shutdown.clone().cancelled_owned();
+    tokio::pin!(shutdown);
     loop {
         if buf.capacity() - buf.len() < ctx.read_buffer_bytes / 4 + 1 {
             buf.reserve(ctx.read_buffer_bytes);
@@ -131,7 +133,7 @@ pub(super) async fn run_server(cfg: TcpListenConfig, mut ctx: LinkCtx) {
                     None
                 }
             },
-            () = shutdown.cancelled() => return,
+            () = &mut shutdown => return,
         };
         if let Some(error) = lost {
             current = None;

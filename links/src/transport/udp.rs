@@ -8,21 +8,39 @@
 //!   outgoing bytes before any peer was heard are dropped and counted. A change of peer is
 //!   reported as a new [`LinkEvent::Connected`](super::LinkEvent::Connected).
 
-use std::net::{Ipv4Addr, Ipv6Addr, SocketAddr};
+use std::net::{Ipv4Addr, Ipv6Addr, SocketAddr, UdpSocket as StdUdpSocket};
 
 use bytes::BytesMut;
 use tokio::net::UdpSocket;
 
+use super::sender::{DirectGuard, DirectSocket};
 use super::{ConnectionInfo, LinkCtx, TransportError, UdpConfig, UdpListenConfig};
 
 /// Largest UDP payload.
 const MAX_DATAGRAM: usize = 65_536;
 
-/// Binds `addr`, reporting failures once and retrying with backoff; `None` on shutdown.
-async fn bind_supervised(addr: SocketAddr, ctx: &mut LinkCtx) -> Option<UdpSocket> {
+/// Binds `addr` (and connects to `peer` if given) as a non-blocking socket: the tokio socket
+/// the task reads from, and a clone of it for direct sends ([`super::LinkSender`]).
+fn open(addr: SocketAddr, peer: Option<SocketAddr>) -> std::io::Result<(UdpSocket, StdUdpSocket)> {
+    let socket = StdUdpSocket::bind(addr)?;
+    if let Some(peer) = peer {
+        socket.connect(peer)?;
+    }
+    socket.set_nonblocking(true)?;
+    let direct = socket.try_clone()?;
+    Ok((UdpSocket::from_std(socket)?, direct))
+}
+
+/// Opens the socket ([`open`]), reporting failures once and retrying with backoff; `None` on
+/// shutdown.
+async fn open_supervised(
+    addr: SocketAddr,
+    peer: Option<SocketAddr>,
+    ctx: &mut LinkCtx,
+) -> Option<(UdpSocket, StdUdpSocket)> {
     loop {
-        match UdpSocket::bind(addr).await {
-            Ok(socket) => return Some(socket),
+        match open(addr, peer) {
+            Ok(sockets) => return Some(sockets),
             Err(source) => {
                 let error = TransportError::Open {
                     endpoint: ctx.endpoint(),
@@ -42,22 +60,8 @@ pub(super) async fn run_client(cfg: UdpConfig, mut ctx: LinkCtx) {
     } else {
         (Ipv6Addr::UNSPECIFIED, 0).into()
     };
-    let socket = loop {
-        let Some(socket) = bind_supervised(any, &mut ctx).await else {
-            return;
-        };
-        match socket.connect(cfg.peer).await {
-            Ok(()) => break socket,
-            Err(source) => {
-                let error = TransportError::Open {
-                    endpoint: ctx.endpoint(),
-                    source,
-                };
-                if ctx.disconnected(error).await.is_err() || !ctx.wait_backoff().await {
-                    return;
-                }
-            }
-        }
+    let Some((socket, direct)) = open_supervised(any, Some(cfg.peer), &mut ctx).await else {
+        return;
     };
     let info = ConnectionInfo {
         describe: format!("udp to {}", cfg.peer),
@@ -67,8 +71,15 @@ pub(super) async fn run_client(cfg: UdpConfig, mut ctx: LinkCtx) {
     if ctx.connected(info).await.is_err() {
         return;
     }
+    let _lent = DirectGuard(ctx.direct.clone());
+    ctx.direct.set(Some(DirectSocket {
+        socket: direct,
+        peer: None,
+    }));
     let mut buf = BytesMut::new();
-    let shutdown = ctx.shutdown.clone();
+    // One shutdown watch for the whole loop, not one registered and dropped per datagram.
+    let shutdown = ctx.shutdown.clone().cancelled_owned();
+    tokio::pin!(shutdown);
     loop {
         buf.clear();
         buf.reserve(MAX_DATAGRAM);
@@ -92,22 +103,25 @@ pub(super) async fn run_client(cfg: UdpConfig, mut ctx: LinkCtx) {
                     ctx.count_tx_dropped(bytes.len());
                 }
             },
-            () = shutdown.cancelled() => return,
+            () = &mut shutdown => return,
         }
     }
 }
 
 pub(super) async fn run_listen(cfg: UdpListenConfig, mut ctx: LinkCtx) {
-    let Some(socket) = bind_supervised(cfg.bind, &mut ctx).await else {
+    let Some((socket, direct)) = open_supervised(cfg.bind, None, &mut ctx).await else {
         return;
     };
+    let _lent = DirectGuard(ctx.direct.clone());
     let local_addr = socket.local_addr().unwrap_or(cfg.bind);
     if ctx.listening(local_addr).await.is_err() {
         return;
     }
     let mut peer: Option<SocketAddr> = None;
     let mut buf = BytesMut::new();
-    let shutdown = ctx.shutdown.clone();
+    // One shutdown watch for the whole loop, not one registered and dropped per datagram.
+    let shutdown = ctx.shutdown.clone().cancelled_owned();
+    tokio::pin!(shutdown);
     loop {
         buf.clear();
         buf.reserve(MAX_DATAGRAM);
@@ -123,6 +137,13 @@ pub(super) async fn run_listen(cfg: UdpListenConfig, mut ctx: LinkCtx) {
                         };
                         if ctx.connected(info).await.is_err() {
                             return;
+                        }
+                        // Direct sends go to the new peer from now on.
+                        if let Ok(socket) = direct.try_clone() {
+                            ctx.direct.set(Some(DirectSocket {
+                                socket,
+                                peer: Some(from),
+                            }));
                         }
                     }
                     if ctx.data(buf.split().freeze()).await.is_err() {
@@ -145,7 +166,7 @@ pub(super) async fn run_listen(cfg: UdpListenConfig, mut ctx: LinkCtx) {
                 },
                 None => ctx.count_tx_dropped(bytes.len()),
             },
-            () = shutdown.cancelled() => return,
+            () = &mut shutdown => return,
         }
     }
 }
