@@ -9,7 +9,7 @@
 //! sensitivity checks (the switch `mid_interval_pairing` takes 0 or 1); the defaults are what
 //! ROBUST.md reports. Flags: `6d` drops the
 //! magnetometer; `debug` also writes `<trial>.debug.csv` (bias, velocity, rest, mag use,
-//! attitude σ); `timing` writes nothing and prints the CPU time per step instead.
+//! attitude σ `sx,sy,sz`, gyro scale errors `kx,ky,kz`); `timing` writes nothing and prints the CPU time per step instead.
 
 use estimator::filter::{AttitudeFilter, ImuSample};
 use estimator::robust::{RobustConfig, RobustFilter};
@@ -202,7 +202,8 @@ fn run() -> Result<(), String> {
             let p = out.join(format!("{trial}.debug.csv"));
             let f = File::create(&p).map_err(|e| format!("{}: {e}", p.display()))?;
             let mut w = BufWriter::new(f);
-            writeln!(w, "t_s,bx,by,bz,vn,ve,rest,mag_used,sx,sy,sz").map_err(|e| e.to_string())?;
+            writeln!(w, "t_s,bx,by,bz,vn,ve,rest,mag_used,sx,sy,sz,kx,ky,kz")
+                .map_err(|e| e.to_string())?;
             Some(w)
         } else {
             None
@@ -222,9 +223,10 @@ fn run() -> Result<(), String> {
                 let b = filter.gyro_bias_rad_s();
                 let v = filter.velocity_ne_m_s();
                 let sg = filter.attitude_sigma_rad();
+                let k = filter.gyro_scale_error();
                 writeln!(
                     d,
-                    "{t_s},{},{},{},{},{},{},{},{},{},{}",
+                    "{t_s},{},{},{},{},{},{},{},{},{},{},{},{},{}",
                     b.x,
                     b.y,
                     b.z,
@@ -234,7 +236,10 @@ fn run() -> Result<(), String> {
                     u8::from(filter.status().mag_used),
                     sg.x,
                     sg.y,
-                    sg.z
+                    sg.z,
+                    k.x,
+                    k.y,
+                    k.z
                 )
                 .map_err(|e| e.to_string())?;
             }
