@@ -77,12 +77,12 @@ pub async fn run(
         }
         None => None,
     };
-    let head::HeadHandle {
-        state: mut head_state,
-        request: head_request,
-        events: mut head_events,
+    let head::HeadSide {
+        link: mut head_link,
+        mut head,
         sim_truth,
-    } = head::spawn(&config.head, &config.attitude, shutdown.clone()).await?;
+        mut sim_events,
+    } = head::open(&config.head, &config.attitude, shutdown.clone())?;
 
     let (event_tx, mut router_events) = mpsc::channel(ROUTER_EVENTS);
     let mut router = Router::new(
@@ -111,7 +111,7 @@ pub async fn run(
     );
 
     let mut out: Vec<Outgoing> = Vec::new();
-    let mut last_request = vehicle.head_request();
+    let mut request = head_request(&vehicle);
     // Once a second: forget stale routes, log statistics. Checked on every turn of the loop
     // (head frames come 50 times a second), so it needs no timer of its own while they do;
     // its deadline below is only the fallback without frames.
@@ -119,42 +119,43 @@ pub async fn run(
     let stats_every = config.logging.stats_interval_s;
     let mut stats_at = stats_every;
     let mut head_alive = true;
-    // One shutdown watch and one timer for the whole loop (re-armed only when the deadline
-    // moves), not one of each registered and dropped per frame.
+    // One shutdown watch for the whole loop, not one registered and dropped per frame; one
+    // timer, re-armed only when its deadline moves.
     let cancelled = shutdown.clone().cancelled_owned();
     tokio::pin!(cancelled);
-    let mut armed_us = now_us();
-    let timer = tokio::time::sleep_until(tokio::time::Instant::from_std(clock));
+    let mut armed = tokio::time::Instant::from_std(clock);
+    let timer = tokio::time::sleep_until(armed);
     tokio::pin!(timer);
     loop {
         let wake_us = vehicle
             .next_poll_us()
             .min(next_housekeeping_us + crate::vehicle::CLOCK_SLACK_US)
             .max(now_us());
-        if wake_us != armed_us {
-            armed_us = wake_us;
-            let deadline = tokio::time::Instant::from_std(clock + Duration::from_micros(wake_us));
-            timer.as_mut().reset(deadline);
+        let mut deadline = tokio::time::Instant::from_std(clock + Duration::from_micros(wake_us));
+        if head_alive {
+            deadline = deadline.min(head.next_housekeeping());
         }
+        if deadline < armed {
+            timer.as_mut().reset(deadline);
+        } else if deadline > armed {
+            // A new timer, not `reset`: tokio extends a timer lazily, leaving it in its wheel
+            // at the old deadline, which would wake the loop between frames for nothing
+            // (the head's housekeeping deadline moves with every frame).
+            timer.set(tokio::time::sleep_until(deadline));
+        }
+        armed = deadline;
         tokio::select! {
             biased;
             () = &mut cancelled => break,
-            changed = head_state.changed(), if head_alive => {
-                if changed.is_err() {
-                    // The head task ended (only at shutdown); stop waiting on it.
+            // The head link runs here, in this loop: a frame is decoded, filtered, answered
+            // with its downlink and handed to the vehicle without a task hop.
+            event = head_link.rx.recv(), if head_alive => match event {
+                Some(event) => head.on_event(event, &request),
+                None => {
+                    tracing::warn!("head link transport ended");
                     head_alive = false;
-                    continue;
                 }
-                let mut state = *head_state.borrow_and_update();
-                if let Some(truth) = &sim_truth {
-                    let truth = *truth.borrow();
-                    // Only this frame's own truth: never pair an estimate with another cycle.
-                    state.sim_truth = (truth.cycle == state.cycle).then_some(truth);
-                }
-                let t = now_us();
-                vehicle.update_state_at(&state, t);
-                vehicle.poll(t, &mut out);
-            }
+            },
             event = router_events.recv() => {
                 let Some(event) = event else { break };
                 match event {
@@ -181,18 +182,36 @@ pub async fn run(
                     }
                 }
             }
-            event = head_events.recv() => {
-                if let Some(event) = event {
+            event = recv_some(&mut sim_events) => match event {
+                Some(event) => {
                     tracing::info!(?event, "head event");
                     vehicle.on_head_event(&vehicle_event(&event), &mut out);
                 }
-            }
+                None => sim_events = None,
+            },
             () = &mut timer => {
+                if head_alive && tokio::time::Instant::now() >= head.next_housekeeping() {
+                    head.housekeeping(&request);
+                }
                 let t = now_us();
                 if t >= vehicle.next_poll_us() {
                     vehicle.poll(t, &mut out);
                 }
             }
+        }
+        for event in head.take_events() {
+            tracing::info!(?event, "head event");
+            vehicle.on_head_event(&vehicle_event(&event), &mut out);
+        }
+        if let Some(mut state) = head.take_state() {
+            if let Some(truth) = &sim_truth {
+                let truth = *truth.borrow();
+                // Only this frame's own truth: never pair an estimate with another cycle.
+                state.sim_truth = (truth.cycle == state.cycle).then_some(truth);
+            }
+            let t = now_us();
+            vehicle.update_state_at(&state, t);
+            vehicle.poll(t, &mut out);
         }
         let t = now_us();
         if t >= next_housekeeping_us {
@@ -211,15 +230,8 @@ pub async fn run(
         }
         // What this iteration produced leaves now, one datagram/write per client.
         router.flush();
-        let request = vehicle.head_request();
-        if request != last_request {
-            last_request = request;
-            head_request.send_replace(head::HeadRequest {
-                mode: request.mode,
-                actuator_us: request.actuator_us,
-                command: request.command,
-            });
-        }
+        // The next downlink carries what the vehicle asks for now.
+        request = head_request(&vehicle);
     }
     tracing::info!("shutting down");
     let c = vehicle.cycle_stats();
@@ -243,6 +255,24 @@ pub async fn run(
         finish_tlog(handle).await;
     }
     Ok(())
+}
+
+/// What the vehicle asks of the head now, for the next downlink.
+fn head_request(vehicle: &Vehicle) -> head::HeadRequest {
+    let r = vehicle.head_request();
+    head::HeadRequest {
+        mode: r.mode,
+        actuator_us: r.actuator_us,
+        command: r.command,
+    }
+}
+
+/// The next event of an optional channel; pending forever without one.
+pub(crate) async fn recv_some<T>(rx: &mut Option<mpsc::Receiver<T>>) -> Option<T> {
+    match rx {
+        Some(rx) => rx.recv().await,
+        None => std::future::pending().await,
+    }
 }
 
 /// Starts the tlog writer and gives its tap to the router (if `[tlog] enabled`). A writer

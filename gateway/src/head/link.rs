@@ -112,10 +112,16 @@ impl DownlinkBuilder {
     }
 }
 
-struct Task {
+/// The head link's logic without a task of its own: feed it the transport's events
+/// ([`HeadLink::on_event`]) and call [`HeadLink::housekeeping`] at
+/// [`HeadLink::next_housekeeping`]; take the latest state ([`HeadLink::take_state`]) and
+/// the notable events ([`HeadLink::take_events`]) after each call. [`run`] drives it as a task
+/// publishing on watch channels; the app drives it inline in its own loop, so a frame reaches
+/// the vehicle without a task hop.
+pub struct HeadLink {
     adapter: Adapter,
-    channels: Channels,
     options: LinkTaskOptions,
+    tx: LinkSender,
     decoder: Decoder,
     base_errors: u64,
     base_lost: u64,
@@ -123,6 +129,7 @@ struct Task {
     builder: DownlinkBuilder,
     t0: Instant,
     last_frame: Option<Instant>,
+    last_housekeeping: Instant,
     lost_reported: bool,
     describe: String,
     reported_errors: u64,
@@ -130,13 +137,138 @@ struct Task {
     last_error_report: Option<Instant>,
     last_source: Option<TimeSource>,
     last_auto: Option<bool>,
+    /// The latest state (the last frame's, with the link status as it is now).
+    state: VehicleState,
+    /// `state` changed since [`HeadLink::take_state`].
+    fresh: bool,
+    events: Vec<HeadEvent>,
+    frames: Vec<Result<Frame, FrameError>>,
 }
 
-impl Task {
-    fn emit(&self, event: HeadEvent) {
-        if self.channels.events.try_send(event).is_err() {
-            tracing::debug!("head event dropped: the receiver is full or gone");
+impl std::fmt::Debug for HeadLink {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("HeadLink")
+            .field("describe", &self.describe)
+            .field("status", &self.status)
+            .finish_non_exhaustive()
+    }
+}
+
+impl HeadLink {
+    /// A head link that sends its downlinks through `tx` (a [`LinkHandle::sender`]).
+    pub fn new(adapter: Adapter, options: LinkTaskOptions, tx: LinkSender) -> Self {
+        let t0 = Instant::now();
+        Self {
+            adapter,
+            options,
+            tx,
+            decoder: Decoder::new(),
+            base_errors: 0,
+            base_lost: 0,
+            status: HeadLinkStatus::default(),
+            builder: DownlinkBuilder::new(),
+            t0,
+            last_frame: None,
+            last_housekeeping: t0,
+            lost_reported: false,
+            describe: String::from("sensor head"),
+            reported_errors: 0,
+            last_error: None,
+            last_error_report: None,
+            last_source: None,
+            last_auto: None,
+            state: VehicleState::default(),
+            fresh: false,
+            events: Vec::new(),
+            frames: Vec::new(),
         }
+    }
+
+    /// The latest state if it changed since the last call (a new frame, or the link lost).
+    pub fn take_state(&mut self) -> Option<VehicleState> {
+        std::mem::take(&mut self.fresh).then_some(self.state)
+    }
+
+    /// The notable events since the last call, oldest first.
+    pub fn take_events(&mut self) -> std::vec::Drain<'_, HeadEvent> {
+        self.events.drain(..)
+    }
+
+    /// When [`HeadLink::housekeeping`] is due: a keep-alive period after the last frame or the
+    /// last housekeeping. While frames arrive every frame does its work, so this keeps moving
+    /// and a caller's timer never fires between frames.
+    pub fn next_housekeeping(&self) -> Instant {
+        let quiet_from = self
+            .last_frame
+            .map_or(self.last_housekeeping, |t| t.max(self.last_housekeeping));
+        quiet_from + self.options.keepalive.min(Duration::from_millis(100))
+    }
+
+    /// One event from the transport: frames are decoded, each uplink updates the state and is
+    /// answered with a downlink carrying `request`.
+    pub fn on_event(&mut self, event: LinkEvent, request: &HeadRequest) {
+        let now = Instant::now();
+        match event {
+            LinkEvent::Data(bytes) => {
+                let mut frames = std::mem::take(&mut self.frames);
+                self.decoder.decode(&bytes, |r| frames.push(r));
+                let mut uplinks = 0;
+                for r in frames.drain(..) {
+                    match r {
+                        Ok(Frame::Uplink(u)) => {
+                            self.on_uplink(&u, now);
+                            uplinks += 1;
+                        }
+                        Ok(Frame::Downlink(_)) => {
+                            tracing::debug!("downlink frame on the uplink ignored");
+                        }
+                        Err(e) => self.on_frame_error(e),
+                    }
+                }
+                self.frames = frames;
+                for _ in 0..uplinks {
+                    self.send_downlink(request);
+                }
+                self.report_errors(now);
+            }
+            LinkEvent::Connected(info) => {
+                self.describe = info.describe;
+            }
+            LinkEvent::Listening { local_addr } => {
+                tracing::info!(%local_addr, "head link waiting for the sensor head");
+            }
+            LinkEvent::Disconnected { error } => {
+                // Start afresh: a partial frame from before the loss is garbage.
+                let stats = *self.decoder.stats();
+                self.base_errors += stats.errors();
+                self.base_lost += stats.seq_gaps;
+                self.reported_errors = self.reported_errors.min(self.errors_total());
+                self.decoder = Decoder::new();
+                self.check_lost(now, Some(error.to_string()));
+            }
+        }
+    }
+
+    /// The quiet-head work: the lost-link check, error reports and keep-alive downlinks.
+    pub fn housekeeping(&mut self, request: &HeadRequest) {
+        let now = Instant::now();
+        self.last_housekeeping = now;
+        self.check_lost(now, None);
+        self.report_errors(now);
+        let quiet = self
+            .last_frame
+            .is_none_or(|t| now.duration_since(t) >= self.options.keepalive);
+        if quiet {
+            self.send_downlink(request);
+        }
+    }
+
+    fn emit(&mut self, event: HeadEvent) {
+        if self.events.len() >= super::EVENT_CAPACITY {
+            tracing::debug!("head event dropped: too many not taken");
+            return;
+        }
+        self.events.push(event);
     }
 
     fn errors_total(&self) -> u64 {
@@ -187,15 +319,14 @@ impl Task {
         self.last_error_report = Some(now);
     }
 
-    fn send_downlink(&mut self, tx: &LinkSender) {
-        let request = *self.channels.request.borrow();
-        let d = self.builder.next(&request);
+    fn send_downlink(&mut self, request: &HeadRequest) {
+        let d = self.builder.next(request);
         let mut buf = [0u8; links::frame::DOWNLINK_FRAME_LEN];
         match Frame::Downlink(d).encode(&mut buf) {
             Ok(n) => {
                 // Never wait on a stuck transport: a stale actuator command is worse than
                 // none, and the next cycle brings a fresh one.
-                if let Err(e) = tx.try_send(&buf[..n]) {
+                if let Err(e) = self.tx.try_send(&buf[..n]) {
                     tracing::trace!(error = %e, "downlink dropped");
                 }
             }
@@ -237,7 +368,8 @@ impl Task {
             tracing::info!(?command, ?result, "head acknowledged a command");
             self.emit(HeadEvent::CommandAck { command, result });
         }
-        self.channels.state.send_replace(state);
+        self.state = state;
+        self.fresh = true;
     }
 
     fn check_lost(&mut self, now: Instant, reason: Option<String>) {
@@ -263,111 +395,56 @@ impl Task {
         self.emit(HeadEvent::LinkLost { reason });
         self.lost_reported = true;
         self.status.connected = false;
-        self.channels.state.send_modify(|s| s.link = self.status);
+        self.state.link = self.status;
+        self.fresh = true;
     }
 }
 
-/// Runs the head link until `shutdown` (a lost link never ends it).
+/// Runs the head link as a task until `shutdown` (a lost link never ends it), publishing
+/// each state on [`Channels::state`] and each event on [`Channels::events`].
 pub async fn run(
-    mut link: LinkHandle,
+    link: LinkHandle,
     adapter: Adapter,
     channels: Channels,
     options: LinkTaskOptions,
     shutdown: CancellationToken,
 ) {
-    let t0 = Instant::now();
-    let mut task = Task {
-        adapter,
-        channels,
-        options,
-        decoder: Decoder::new(),
-        base_errors: 0,
-        base_lost: 0,
-        status: HeadLinkStatus::default(),
-        builder: DownlinkBuilder::new(),
-        t0,
-        last_frame: None,
-        lost_reported: false,
-        describe: String::from("sensor head"),
-        reported_errors: 0,
-        last_error: None,
-        last_error_report: None,
-        last_source: None,
-        last_auto: None,
-    };
-    let tx = link.sender();
-    // The housekeeping (lost-link check, error reports, keep-alive downlinks) runs only
-    // while the head is quiet: a keep-alive period after the last frame or the last
-    // housekeeping. While frames arrive every frame handles it, and the gateway does not
-    // wake between frames for a timer that has nothing to do.
-    let period = options.keepalive.min(Duration::from_millis(100));
-    let mut last_housekeeping = t0;
-    let mut frames = Vec::new();
+    let head = HeadLink::new(adapter, options, link.sender());
+    run_head(link, head, channels, shutdown).await;
+}
+
+/// [`run`] with the head link's logic already made.
+pub async fn run_head(
+    mut link: LinkHandle,
+    mut head: HeadLink,
+    channels: Channels,
+    shutdown: CancellationToken,
+) {
     // One shutdown watch for the whole loop, not one registered and dropped per frame.
     let shutdown = shutdown.cancelled_owned();
     tokio::pin!(shutdown);
     loop {
-        let quiet_from = task
-            .last_frame
-            .map_or(last_housekeeping, |t| t.max(last_housekeeping));
         tokio::select! {
             () = &mut shutdown => break,
             ev = link.rx.recv() => {
-                let now = Instant::now();
-                match ev {
-                    Some(LinkEvent::Data(bytes)) => {
-                        frames.clear();
-                        task.decoder.decode(&bytes, |r| frames.push(r));
-                        let mut uplinks = 0;
-                        for r in frames.drain(..) {
-                            match r {
-                                Ok(Frame::Uplink(u)) => {
-                                    task.on_uplink(&u, now);
-                                    uplinks += 1;
-                                }
-                                Ok(Frame::Downlink(_)) => {
-                                    tracing::debug!("downlink frame on the uplink ignored");
-                                }
-                                Err(e) => task.on_frame_error(e),
-                            }
-                        }
-                        for _ in 0..uplinks {
-                            task.send_downlink(&tx);
-                        }
-                        task.report_errors(now);
-                    }
-                    Some(LinkEvent::Connected(info)) => {
-                        task.describe = info.describe;
-                    }
-                    Some(LinkEvent::Listening { local_addr }) => {
-                        tracing::info!(%local_addr, "head link waiting for the sensor head");
-                    }
-                    Some(LinkEvent::Disconnected { error }) => {
-                        // Start afresh: a partial frame from before the loss is garbage.
-                        let stats = *task.decoder.stats();
-                        task.base_errors += stats.errors();
-                        task.base_lost += stats.seq_gaps;
-                        task.reported_errors = task.reported_errors.min(task.errors_total());
-                        task.decoder = Decoder::new();
-                        task.check_lost(now, Some(error.to_string()));
-                    }
-                    None => {
-                        tracing::warn!("head link transport ended");
-                        break;
-                    }
-                }
+                let Some(ev) = ev else {
+                    tracing::warn!("head link transport ended");
+                    break;
+                };
+                let request = *channels.request.borrow();
+                head.on_event(ev, &request);
             }
-            () = tokio::time::sleep_until(quiet_from + period) => {
-                let now = Instant::now();
-                last_housekeeping = now;
-                task.check_lost(now, None);
-                task.report_errors(now);
-                let quiet = task
-                    .last_frame
-                    .is_none_or(|t| now.duration_since(t) >= options.keepalive);
-                if quiet {
-                    task.send_downlink(&tx);
-                }
+            () = tokio::time::sleep_until(head.next_housekeeping()) => {
+                let request = *channels.request.borrow();
+                head.housekeeping(&request);
+            }
+        }
+        if let Some(state) = head.take_state() {
+            channels.state.send_replace(state);
+        }
+        for event in head.take_events() {
+            if channels.events.try_send(event).is_err() {
+                tracing::debug!("head event dropped: the receiver is full or gone");
             }
         }
     }

@@ -321,6 +321,76 @@ pub async fn spawn_with(
     adapter: &crate::adapter::AdapterConfig,
     shutdown: CancellationToken,
 ) -> Result<HeadHandle, HeadError> {
+    let (event_tx, event_rx) = mpsc::channel(EVENT_CAPACITY);
+    let HeadSide {
+        link,
+        head,
+        sim_truth,
+        ..
+    } = open_with(head, adapter, shutdown.clone(), event_tx.clone())?;
+    let (state_tx, state_rx) = watch::channel(VehicleState::default());
+    let (request_tx, request_rx) = watch::channel(HeadRequest::default());
+    tokio::spawn(link::run_head(
+        link,
+        head,
+        link::Channels {
+            state: state_tx,
+            request: request_rx,
+            events: event_tx,
+        },
+        shutdown,
+    ));
+    Ok(HeadHandle {
+        state: state_rx,
+        request: request_tx,
+        events: event_rx,
+        sim_truth,
+    })
+}
+
+/// The head side for a caller that drives the head link in its own loop (the app): the
+/// transport (or the simulated head's end of the in-memory pair) and the link's logic.
+#[derive(Debug)]
+pub struct HeadSide {
+    /// The transport to the head: feed its events to [`HeadSide::head`].
+    pub link: links::transport::LinkHandle,
+    /// The head link's logic ([`link::HeadLink`]).
+    pub head: link::HeadLink,
+    /// The embedded simulator's true state, one value per cycle (`None` for a real head).
+    pub sim_truth: Option<watch::Receiver<crate::state::SimTruth>>,
+    /// The embedded simulator's own events (scenario notes; `None` for a real head).
+    pub sim_events: Option<mpsc::Receiver<HeadEvent>>,
+}
+
+/// Starts the head's transport (and the simulated head, if configured) and returns it with the
+/// head link's logic, for the caller to drive ([`HeadSide`]).
+///
+/// # Errors
+/// As [`spawn`].
+pub fn open(
+    head: &HeadConfig,
+    attitude: &AttitudeConfig,
+    shutdown: CancellationToken,
+) -> Result<HeadSide, HeadError> {
+    let adapter = crate::adapter::AdapterConfig {
+        attitude: attitude.clone(),
+        ..Default::default()
+    };
+    let (events, rx) = mpsc::channel(EVENT_CAPACITY);
+    let mut side = open_with(head, &adapter, shutdown, events)?;
+    if side.sim_truth.is_some() {
+        side.sim_events = Some(rx);
+    }
+    Ok(side)
+}
+
+/// [`open`] with every adapter setting; the simulated head's events go to `sim_events`.
+fn open_with(
+    head: &HeadConfig,
+    adapter: &crate::adapter::AdapterConfig,
+    shutdown: CancellationToken,
+    sim_events: mpsc::Sender<HeadEvent>,
+) -> Result<HeadSide, HeadError> {
     let gains = (adapter.proc_battery, adapter.act_battery);
     let sim = match head {
         HeadConfig::Sim(cfg) => Some(sim::SimHead::new(&cfg.resolve()?)?),
@@ -335,11 +405,8 @@ pub async fn spawn_with(
     let mut adapter = adapter.clone();
     adapter.filter_settings.set_declination(declination_rad);
     let adapter = crate::adapter::Adapter::new(&adapter)?;
-    let (state_tx, state_rx) = watch::channel(VehicleState::default());
-    let (request_tx, request_rx) = watch::channel(HeadRequest::default());
-    let (event_tx, event_rx) = mpsc::channel(EVENT_CAPACITY);
     let mut sim_truth = None;
-    let link_handle = match head {
+    let link = match head {
         HeadConfig::Sim(_) => {
             let options = links::transport::LinkOptions::default();
             let (gateway_end, head_end) =
@@ -355,8 +422,8 @@ pub async fn spawn_with(
                 sim,
                 head_end,
                 sim::RunOptions::default(),
-                shutdown.clone(),
-                Some(event_tx.clone()),
+                shutdown,
+                Some(sim_events),
                 Some(truth_tx),
             ));
             gateway_end
@@ -366,26 +433,16 @@ pub async fn spawn_with(
             links::transport::spawn(
                 endpoint.clone(),
                 &links::transport::LinkOptions::default(),
-                shutdown.clone(),
+                shutdown,
             )
         }
     };
-    tokio::spawn(link::run(
-        link_handle,
-        adapter,
-        link::Channels {
-            state: state_tx,
-            request: request_rx,
-            events: event_tx,
-        },
-        link::LinkTaskOptions::default(),
-        shutdown,
-    ));
-    Ok(HeadHandle {
-        state: state_rx,
-        request: request_tx,
-        events: event_rx,
+    let head = link::HeadLink::new(adapter, link::LinkTaskOptions::default(), link.sender());
+    Ok(HeadSide {
+        link,
+        head,
         sim_truth,
+        sim_events: None,
     })
 }
 

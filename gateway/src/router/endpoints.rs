@@ -365,7 +365,7 @@ async fn run_link_handle(
                 }
                 continue;
             }
-            batch = recv_some(&mut radio_rx) => {
+            batch = crate::app::recv_some(&mut radio_rx) => {
                 let (Some(batch), Some(s)) = (batch, shaper.as_mut()) else { break };
                 let t = now_us();
                 for frame in radio::split_frames(&batch) {
@@ -507,14 +507,6 @@ impl RadioLog {
         } else if first {
             self.scale = stats.scale;
         }
-    }
-}
-
-/// The next batch from an optional channel; never resolves without one.
-async fn recv_some(rx: &mut Option<mpsc::Receiver<Bytes>>) -> Option<Bytes> {
-    match rx {
-        Some(rx) => rx.recv().await,
-        None => std::future::pending().await,
     }
 }
 
