@@ -1,18 +1,22 @@
 //! The running gateway: head, vehicle and router wired together.
 //!
 //! [`run`] takes the configuration, the endpoints already bound by the caller (so tests
-//! bind port 0 and read the addresses back) and a shutdown token. It spawns the head
-//! ([`crate::head::spawn`]) and one task per MAVLink endpoint, then runs one loop that owns
-//! the [`Vehicle`] and the [`Router`]:
+//! bind port 0 and read the addresses back) and a shutdown token. It opens the head
+//! ([`crate::head::open`]: its transport, or the embedded simulated head) and spawns one task
+//! per MAVLink endpoint, then runs one loop that owns the head link's logic
+//! ([`crate::head::link::HeadLink`]), the [`Vehicle`] and the [`Router`]:
 //!
-//! - each new [`crate::state::VehicleState`] from the head's watch channel is handed to the
-//!   vehicle, which is polled at once, so ATTITUDE leaves right after each frame;
+//! - each event of the head's transport is handled in the loop: a frame is decoded and
+//!   filtered, answered at once with a downlink carrying the vehicle's latest request, and its
+//!   [`crate::state::VehicleState`] handed to the vehicle, which is polled at once, so
+//!   ATTITUDE leaves right after each frame, without a task hop;
 //! - the vehicle is also polled at its own deadline ([`Vehicle::next_poll_us`]) for
-//!   heartbeats and the slower streams;
+//!   heartbeats and the slower streams, and the head link at its keep-alive deadline while the
+//!   head is quiet (one timer for both, which does not fire between frames while they arrive);
 //! - each frame from a client is routed ([`Router::route`]) and, when it is for the vehicle,
-//!   handled by it; whatever the vehicle sends goes out through the router as MAVLink 2;
-//! - head events become STATUSTEXT (through the vehicle); the vehicle's head request is
-//!   published on the head's request watch whenever it changes.
+//!   handled by it; whatever the vehicle sends goes out through the router as MAVLink 2 (UDP
+//!   datagrams straight from the router's batch, [`links::transport::LinkSender`]);
+//! - head events become STATUSTEXT (through the vehicle).
 //!
 //! Every packet the router handles is also recorded in the tlog ([`crate::tlog`]) when
 //! `[tlog] enabled`.
@@ -45,12 +49,25 @@ pub enum AppError {
     Signing(#[from] crate::router::signing::SigningError),
 }
 
+/// What the main loop did, returned by [`run`] when it ends (and logged at shutdown).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct LoopStats {
+    /// Head frames handed to the vehicle.
+    pub head_states: u64,
+    /// Times the loop's own timer woke it (vehicle deadlines, housekeeping, the head's
+    /// keep-alive). While the head's frames arrive almost everything rides on them, so this
+    /// stays a small fraction of `head_states`.
+    pub timer_wakes: u64,
+    /// Turns of the loop, for any reason.
+    pub turns: u64,
+}
+
 /// Capacity of the channel from the endpoint tasks to the router loop, events.
 const ROUTER_EVENTS: usize = 1024;
 /// How often the main loop forgets stale routes and logs statistics, µs.
 const HOUSEKEEPING_US: u64 = 1_000_000;
 
-/// Runs the gateway until `shutdown` is cancelled.
+/// Runs the gateway until `shutdown` is cancelled; returns what the main loop did.
 ///
 /// # Errors
 /// [`AppError`] if the vehicle or the head cannot be started; once running, nothing ends
@@ -59,7 +76,7 @@ pub async fn run(
     config: Config,
     endpoints: Vec<BoundEndpoint>,
     shutdown: CancellationToken,
-) -> Result<(), AppError> {
+) -> Result<LoopStats, AppError> {
     let clock = Instant::now();
     let now_us = move || clock.elapsed().as_micros() as u64;
 
@@ -119,6 +136,7 @@ pub async fn run(
     let stats_every = config.logging.stats_interval_s;
     let mut stats_at = stats_every;
     let mut head_alive = true;
+    let mut stats = LoopStats::default();
     // One shutdown watch for the whole loop, not one registered and dropped per frame; one
     // timer, re-armed only when its deadline moves.
     let cancelled = shutdown.clone().cancelled_owned();
@@ -190,6 +208,7 @@ pub async fn run(
                 None => sim_events = None,
             },
             () = &mut timer => {
+                stats.timer_wakes += 1;
                 if head_alive && tokio::time::Instant::now() >= head.next_housekeeping() {
                     head.housekeeping(&request);
                 }
@@ -199,6 +218,7 @@ pub async fn run(
                 }
             }
         }
+        stats.turns += 1;
         for event in head.take_events() {
             tracing::info!(?event, "head event");
             vehicle.on_head_event(&vehicle_event(&event), &mut out);
@@ -212,6 +232,7 @@ pub async fn run(
             let t = now_us();
             vehicle.update_state_at(&state, t);
             vehicle.poll(t, &mut out);
+            stats.head_states += 1;
         }
         let t = now_us();
         if t >= next_housekeeping_us {
@@ -233,7 +254,12 @@ pub async fn run(
         // The next downlink carries what the vehicle asks for now.
         request = head_request(&vehicle);
     }
-    tracing::info!("shutting down");
+    tracing::info!(
+        head_states = stats.head_states,
+        timer_wakes = stats.timer_wakes,
+        turns = stats.turns,
+        "shutting down"
+    );
     let c = vehicle.cycle_stats();
     tracing::info!(
         periods = c.count(),
@@ -254,7 +280,7 @@ pub async fn run(
     if let Some(handle) = tlog {
         finish_tlog(handle).await;
     }
-    Ok(())
+    Ok(stats)
 }
 
 /// What the vehicle asks of the head now, for the next downlink.

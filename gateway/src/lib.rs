@@ -16,8 +16,10 @@
 //!   produces (once per 50 Hz frame) and the MAVLink side reads. SI units, NED/FRD.
 //! - [`vehicle`]: the MAVLink vehicle as clients see it (heartbeat, streams, parameters,
 //!   commands, missions), pure logic with time passed in.
-//! - [`head`]: the head side: [`head::spawn`] starts the simulated or real head link and
-//!   returns a [`head::HeadHandle`] (state, requests, events); scenarios for the simulated head.
+//! - [`head`]: the head side: [`head::open`] starts the simulated or real head's transport
+//!   and returns it with the link logic ([`head::link::HeadLink`]) for the app's loop;
+//!   [`head::spawn`] runs both as a task behind a [`head::HeadHandle`] (state, requests,
+//!   events); scenarios for the simulated head.
 //! - [`selector`]: the software gate in front of the head's hardware selector (gates, Auto
 //!   entry and fallback), pure logic on virtual time.
 //! - [`adapter`]: frames → estimator samples → filter → [`state::VehicleState`].

@@ -1,7 +1,9 @@
 //! The head side of the gateway: the sensor head (simulated or real) behind a frame link,
 //! the decoder, the [`adapter`](crate::adapter) and the downlink.
 //!
-//! [`spawn`] starts one task that owns the head link. Every uplink frame is decoded with
+//! [`open`] starts the head's transport and returns it with the head link's logic
+//! ([`link::HeadLink`]) for a caller that drives both in its own loop (the app does); [`spawn`]
+//! starts one task that owns them instead. Every uplink frame is decoded with
 //! [`links::Decoder`], turned into a [`VehicleState`] by the adapter (running the configured
 //! attitude filter) and published on [`HeadHandle::state`]; every frame is answered with a
 //! downlink frame carrying the latest [`HeadRequest`]. Notable events (link lost or back,
