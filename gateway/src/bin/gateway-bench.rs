@@ -208,27 +208,48 @@ fn latency(seconds: u64) -> anyhow::Result<()> {
 /// CPU time of every thread of `pid`, s, from `/proc/PID/task/*/schedstat` (nanoseconds on
 /// the CPU; the clock-tick counters of `/proc/PID/stat` are too coarse for a process that
 /// uses ~1 % of a core); falls back to `/proc/PID/stat` where schedstat is missing.
-fn proc_cpu_s(pid: u32) -> anyhow::Result<f64> {
-    let mut ns = 0u64;
+fn proc_cpu_s(pid: u32) -> anyhow::Result<ProcCpu> {
+    let mut cpu = ProcCpu::default();
     let mut found = false;
     if let Ok(dir) = std::fs::read_dir(format!("/proc/{pid}/task")) {
         for task in dir.flatten() {
-            if let Ok(text) = std::fs::read_to_string(task.path().join("schedstat")) {
-                if let Some(v) = text
-                    .split_whitespace()
-                    .next()
-                    .and_then(|v| v.parse::<u64>().ok())
-                {
-                    ns += v;
-                    found = true;
-                }
+            let Ok(text) = std::fs::read_to_string(task.path().join("schedstat")) else {
+                continue;
+            };
+            let Some(ns) = text
+                .split_whitespace()
+                .next()
+                .and_then(|v| v.parse::<u64>().ok())
+            else {
+                continue;
+            };
+            let s = ns as f64 * 1e-9;
+            cpu.total_s += s;
+            let name = std::fs::read_to_string(task.path().join("comm")).unwrap_or_default();
+            if name.trim() == SIM_HEAD_THREAD {
+                cpu.sim_head_s += s;
             }
+            found = true;
         }
     }
     if found {
-        return Ok(ns as f64 * 1e-9);
+        return Ok(cpu);
     }
-    proc_stat_cpu_s(pid)
+    Ok(ProcCpu {
+        total_s: proc_stat_cpu_s(pid)?,
+        sim_head_s: 0.0,
+    })
+}
+
+/// The embedded simulated head's thread (aircraft, sensors, the head's DSP and its own
+/// filter): the stand-in for the hardware, counted apart from the gateway's own threads.
+const SIM_HEAD_THREAD: &str = "sim-head";
+
+/// CPU time of a process, s: all threads, and the simulated head's thread among them.
+#[derive(Debug, Clone, Copy, Default)]
+struct ProcCpu {
+    total_s: f64,
+    sim_head_s: f64,
 }
 
 fn proc_stat_cpu_s(pid: u32) -> anyhow::Result<f64> {
@@ -385,22 +406,33 @@ fn resources_of(
     let rss = proc_rss_kb(pid)?;
     stop.store(true, std::sync::atomic::Ordering::Relaxed);
     let received: Vec<u64> = counts.into_iter().map(|h| h.join().unwrap_or(0)).collect();
-    let what = match head {
-        HeadKind::Embedded => "embedded 50 Hz sim head + its filter, in the gateway process",
-        HeadKind::External => "50 Hz head in a separate sensorhead-sim process, over UDP",
-    };
     let batching = match batch_bytes {
         Some(0) => "one datagram per message",
         _ => "batched",
     };
-    let cpu = 100.0 * (cpu1 - cpu0) / wall;
-    println!(
-        "resources over {wall:.0} s ({what}; 3 UDP clients, {batching}; {}): gateway CPU {cpu:.2} % of one core, RSS {:.1} MB; datagrams per client {:?}",
-        bin.file_name()
-            .map_or_else(String::new, |n| n.to_string_lossy().into_owned()),
-        rss as f64 / 1024.0,
-        received
-    );
+    let name = bin
+        .file_name()
+        .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+    let pct = |s: f64| 100.0 * s / wall;
+    let total = pct(cpu1.total_s - cpu0.total_s);
+    let sim = pct(cpu1.sim_head_s - cpu0.sim_head_s);
+    let cpu = match head {
+        HeadKind::Embedded => {
+            println!(
+                "resources over {wall:.0} s (embedded 50 Hz sim head; 3 UDP clients, {batching}; {name}): gateway threads {:.2} % of one core, the simulated head's thread {sim:.2} %, whole process {total:.2} %; RSS {:.1} MB; datagrams per client {received:?}",
+                total - sim,
+                rss as f64 / 1024.0,
+            );
+            total - sim
+        }
+        HeadKind::External => {
+            println!(
+                "resources over {wall:.0} s (50 Hz head in a separate sensorhead-sim process, over UDP; 3 UDP clients, {batching}; {name}): gateway CPU {total:.2} % of one core, RSS {:.1} MB; datagrams per client {received:?}",
+                rss as f64 / 1024.0,
+            );
+            total
+        }
+    };
     Ok(cpu)
 }
 
