@@ -307,11 +307,7 @@ pub async fn spawn(
     attitude: &AttitudeConfig,
     shutdown: CancellationToken,
 ) -> Result<HeadHandle, HeadError> {
-    let adapter = crate::adapter::AdapterConfig {
-        attitude: attitude.clone(),
-        ..Default::default()
-    };
-    spawn_with(head, &adapter, shutdown).await
+    spawn_with(head, &adapter_for(attitude), shutdown).await
 }
 
 /// [`spawn`] with every adapter setting (filter tuning, battery channel gains).
@@ -374,16 +370,20 @@ pub fn open(
     attitude: &AttitudeConfig,
     shutdown: CancellationToken,
 ) -> Result<HeadSide, HeadError> {
-    let adapter = crate::adapter::AdapterConfig {
-        attitude: attitude.clone(),
-        ..Default::default()
-    };
     let (events, rx) = mpsc::channel(EVENT_CAPACITY);
-    let mut side = open_with(head, &adapter, shutdown, events)?;
+    let mut side = open_with(head, &adapter_for(attitude), shutdown, events)?;
     if side.sim_truth.is_some() {
         side.sim_events = Some(rx);
     }
     Ok(side)
+}
+
+/// The adapter settings for `attitude`, the rest at their defaults.
+fn adapter_for(attitude: &AttitudeConfig) -> crate::adapter::AdapterConfig {
+    crate::adapter::AdapterConfig {
+        attitude: attitude.clone(),
+        ..Default::default()
+    }
 }
 
 /// [`open`] with every adapter setting; the simulated head's events go to `sim_events`.
