@@ -3,7 +3,7 @@
 //! ```text
 //! gateway-bench latency   [--seconds 20]   frame sent to the gateway → its ATTITUDE datagram: p50/p99
 //! gateway-bench resources [--seconds 30]   CPU per second and RSS of the release binary, 50 Hz sim head, 3 clients
-//!                         [--baseline BIN [--rounds 4]]   … alternated with another gateway binary (an older build)
+//!                         [--baseline BIN [--rounds 4] [--head external|embedded]]   … alternated with another gateway binary
 //! gateway-bench routing   [--seconds 5]    UDP client → UDP client through the gateway and through MAVProxy
 //! ```
 //!
@@ -47,12 +47,17 @@ enum What {
         #[arg(long, default_value_t = 30)]
         seconds: u64,
         /// Another gateway binary (e.g. a build of an earlier commit) to alternate with this
-        /// one, external head, so that both see the same machine load; prints the ratio.
+        /// one, so that both see the same machine load; prints the ratio.
         #[arg(long)]
         baseline: Option<PathBuf>,
         /// Alternations with `--baseline`.
         #[arg(long, default_value_t = 4)]
         rounds: usize,
+        /// The head for `--baseline`: `external` (a `sensorhead-sim` process over UDP; the
+        /// whole gateway process is counted) or `embedded` (the gateway's own threads, the
+        /// simulated head's thread counted apart).
+        #[arg(long, default_value = "external")]
+        head: HeadArg,
     },
     /// Routing throughput and latency between two UDP clients, gateway vs MAVProxy.
     Routing {
@@ -74,7 +79,8 @@ fn main() -> anyhow::Result<()> {
             seconds,
             baseline: Some(baseline),
             rounds,
-        } => resources_against(seconds, &baseline, rounds),
+            head,
+        } => resources_against(seconds, &baseline, rounds, head.into()),
         What::Routing { seconds } => routing(seconds),
     }
 }
@@ -292,11 +298,27 @@ fn resources(seconds: u64) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// `--head` of `resources --baseline`.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum HeadArg {
+    External,
+    Embedded,
+}
+
+impl From<HeadArg> for HeadKind {
+    fn from(h: HeadArg) -> Self {
+        match h {
+            HeadArg::External => HeadKind::External,
+            HeadArg::Embedded => HeadKind::Embedded,
+        }
+    }
+}
+
 /// Where the 50 Hz head runs during a resources measurement.
 #[derive(Clone, Copy, PartialEq)]
 enum HeadKind {
-    /// Inside the gateway process (the simulated aircraft, its sensors and its own filter
-    /// are counted in the gateway's CPU).
+    /// Inside the gateway process: the simulated aircraft, its sensors, the head's DSP and its
+    /// own filter run on their own thread, which is counted apart from the gateway's threads.
     Embedded,
     /// In a separate `sensorhead-sim` process, sending frames over loopback UDP as a real
     /// head on a serial or network link would: only the gateway's own work is counted.
@@ -309,17 +331,18 @@ fn resources_with(seconds: u64, head: HeadKind, batch_bytes: Option<usize>) -> a
     resources_of(&release_bin("gateway")?, seconds, head, batch_bytes)
 }
 
-/// This build against `baseline`, alternated `rounds` times (external head, defaults).
+/// This build against `baseline`, alternated `rounds` times (defaults otherwise).
 fn resources_against(
     seconds: u64,
     baseline: &std::path::Path,
     rounds: usize,
+    head: HeadKind,
 ) -> anyhow::Result<()> {
     let this = release_bin("gateway")?;
     let (mut ours, mut theirs) = (Vec::new(), Vec::new());
     for _ in 0..rounds.max(1) {
-        theirs.push(resources_of(baseline, seconds, HeadKind::External, None)?);
-        ours.push(resources_of(&this, seconds, HeadKind::External, None)?);
+        theirs.push(resources_of(baseline, seconds, head, None)?);
+        ours.push(resources_of(&this, seconds, head, None)?);
     }
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
     let median = |v: &[f64]| {
@@ -328,7 +351,11 @@ fn resources_against(
         percentile(&v, 0.5)
     };
     println!(
-        "external head, {} alternations: this build mean {:.2} % (median {:.2}), baseline {} mean {:.2} % (median {:.2}), ratio of means {:.2}",
+        "{} head, {} alternations: this build mean {:.2} % (median {:.2}), baseline {} mean {:.2} % (median {:.2}), ratio of means {:.2}",
+        match head {
+            HeadKind::External => "external",
+            HeadKind::Embedded => "embedded (gateway threads)",
+        },
         ours.len(),
         mean(&ours),
         median(&ours),
