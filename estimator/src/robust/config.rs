@@ -383,98 +383,83 @@ impl RobustConfig {
                 return Err(RobustConfigError::NotPositive { name, value });
             }
         }
-        if !(self.mag_heading_white_rad.is_finite() && self.mag_heading_white_rad >= 0.0) {
-            return Err(RobustConfigError::OutOfRange {
-                name: "mag_heading_white_rad",
-                value: self.mag_heading_white_rad,
-                min: 0.0,
-                max: f64::INFINITY,
-            });
-        }
-        if !(self.mag_gate_sigmas.is_finite() && self.mag_gate_sigmas >= 0.0) {
-            return Err(RobustConfigError::OutOfRange {
-                name: "mag_gate_sigmas",
-                value: self.mag_gate_sigmas,
-                min: 0.0,
-                max: f64::INFINITY,
-            });
-        }
-        if !(self.mag_dip_sigma_rad.is_finite() && self.mag_dip_sigma_rad >= 0.0) {
-            return Err(RobustConfigError::OutOfRange {
-                name: "mag_dip_sigma_rad",
-                value: self.mag_dip_sigma_rad,
-                min: 0.0,
-                max: f64::INFINITY,
-            });
-        }
-        if !(self.mag_dip_rad.is_finite() && self.mag_dip_rad.abs() <= std::f64::consts::FRAC_PI_2)
-        {
-            return Err(RobustConfigError::OutOfRange {
-                name: "mag_dip_rad",
-                value: self.mag_dip_rad,
-                min: -std::f64::consts::FRAC_PI_2,
-                max: std::f64::consts::FRAC_PI_2,
-            });
-        }
-        if !(self.coordinated_sigma_m_s2.is_finite() && self.coordinated_sigma_m_s2 >= 0.0) {
-            return Err(RobustConfigError::OutOfRange {
-                name: "coordinated_sigma_m_s2",
-                value: self.coordinated_sigma_m_s2,
-                min: 0.0,
-                max: f64::INFINITY,
-            });
-        }
-        if !(self.coordinated_alpha_max_rad.is_finite()
-            && (0.0..std::f64::consts::FRAC_PI_2).contains(&self.coordinated_alpha_max_rad))
-        {
-            return Err(RobustConfigError::OutOfRange {
-                name: "coordinated_alpha_max_rad",
-                value: self.coordinated_alpha_max_rad,
-                min: 0.0,
-                max: std::f64::consts::FRAC_PI_2,
-            });
-        }
-        if !(self.coordinated_roll_slip_m_s.is_finite() && self.coordinated_roll_slip_m_s >= 0.0) {
-            return Err(RobustConfigError::OutOfRange {
-                name: "coordinated_roll_slip_m_s",
-                value: self.coordinated_roll_slip_m_s,
-                min: 0.0,
-                max: f64::INFINITY,
-            });
-        }
-        if !(self.gyro_cross_axis.is_finite() && (0.0..1.0).contains(&self.gyro_cross_axis)) {
-            return Err(RobustConfigError::OutOfRange {
-                name: "gyro_cross_axis",
-                value: self.gyro_cross_axis,
-                min: 0.0,
-                max: 1.0,
-            });
-        }
-        if !(self.accel_range_m_s2.is_finite() && self.accel_range_m_s2 >= 0.0) {
-            return Err(RobustConfigError::OutOfRange {
-                name: "accel_range_m_s2",
-                value: self.accel_range_m_s2,
-                min: 0.0,
-                max: f64::INFINITY,
-            });
-        }
-        if !(self.mag_declination_rad.is_finite()
-            && self.mag_declination_rad.abs() <= std::f64::consts::PI)
-        {
-            return Err(RobustConfigError::OutOfRange {
-                name: "mag_declination_rad",
-                value: self.mag_declination_rad,
-                min: -std::f64::consts::PI,
-                max: std::f64::consts::PI,
-            });
-        }
-        if !(self.output_lead_s.is_finite() && (0.0..=0.1).contains(&self.output_lead_s)) {
-            return Err(RobustConfigError::OutOfRange {
-                name: "output_lead_s",
-                value: self.output_lead_s,
-                min: 0.0,
-                max: 0.1,
-            });
+        use std::f64::consts::{FRAC_PI_2, PI};
+        // (name, value, min, max, whether max itself is allowed): finite and in range.
+        let ranged = [
+            (
+                "mag_heading_white_rad",
+                self.mag_heading_white_rad,
+                0.0,
+                f64::INFINITY,
+                true,
+            ),
+            (
+                "mag_gate_sigmas",
+                self.mag_gate_sigmas,
+                0.0,
+                f64::INFINITY,
+                true,
+            ),
+            (
+                "mag_dip_sigma_rad",
+                self.mag_dip_sigma_rad,
+                0.0,
+                f64::INFINITY,
+                true,
+            ),
+            ("mag_dip_rad", self.mag_dip_rad, -FRAC_PI_2, FRAC_PI_2, true),
+            (
+                "coordinated_sigma_m_s2",
+                self.coordinated_sigma_m_s2,
+                0.0,
+                f64::INFINITY,
+                true,
+            ),
+            (
+                "coordinated_alpha_max_rad",
+                self.coordinated_alpha_max_rad,
+                0.0,
+                FRAC_PI_2,
+                false,
+            ),
+            (
+                "coordinated_roll_slip_m_s",
+                self.coordinated_roll_slip_m_s,
+                0.0,
+                f64::INFINITY,
+                true,
+            ),
+            ("gyro_cross_axis", self.gyro_cross_axis, 0.0, 1.0, false),
+            (
+                "accel_range_m_s2",
+                self.accel_range_m_s2,
+                0.0,
+                f64::INFINITY,
+                true,
+            ),
+            (
+                "mag_declination_rad",
+                self.mag_declination_rad,
+                -PI,
+                PI,
+                true,
+            ),
+            ("output_lead_s", self.output_lead_s, 0.0, 0.1, true),
+        ];
+        for (name, value, min, max, max_allowed) in ranged {
+            let below_max = if max_allowed {
+                value <= max
+            } else {
+                value < max
+            };
+            if !(value.is_finite() && value >= min && below_max) {
+                return Err(RobustConfigError::OutOfRange {
+                    name,
+                    value,
+                    min,
+                    max,
+                });
+            }
         }
         let fractions = [
             ("gyro_scale_uncertainty", self.gyro_scale_uncertainty),
