@@ -247,7 +247,7 @@ fn uplink_bytes(seq: u8, version: Option<u8>) -> Vec<u8> {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn link_task_reports_version_mismatch_loss_and_return_and_answers_every_frame() {
     use gateway::adapter::{Adapter, AdapterConfig};
-    use gateway::head::link::{Channels, LinkTaskOptions, run};
+    use gateway::head::link::{Channels, HeadLink, LinkTaskOptions, run};
     use links::transport::{LinkEvent, LinkOptions, memory};
     use tokio::sync::{mpsc, watch};
 
@@ -261,15 +261,19 @@ async fn link_task_reports_version_mismatch_loss_and_return_and_answers_every_fr
         error_report_interval: Duration::from_secs(5),
         keepalive: Duration::from_millis(50),
     };
+    let head = HeadLink::new(
+        Adapter::new(&AdapterConfig::default()).unwrap(),
+        options,
+        gateway_end.sender(),
+    );
     tokio::spawn(run(
         gateway_end,
-        Adapter::new(&AdapterConfig::default()).unwrap(),
+        head,
         Channels {
             state: state_tx,
             request: request_rx,
             events: event_tx,
         },
-        options,
         shutdown.clone(),
     ));
     let mut actuators = [None; 8];

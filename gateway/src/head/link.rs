@@ -403,18 +403,6 @@ impl HeadLink {
 /// Runs the head link as a task until `shutdown` (a lost link never ends it), publishing
 /// each state on [`Channels::state`] and each event on [`Channels::events`].
 pub async fn run(
-    link: LinkHandle,
-    adapter: Adapter,
-    channels: Channels,
-    options: LinkTaskOptions,
-    shutdown: CancellationToken,
-) {
-    let head = HeadLink::new(adapter, options, link.sender());
-    run_head(link, head, channels, shutdown).await;
-}
-
-/// [`run`] with the head link's logic already made.
-pub async fn run_head(
     mut link: LinkHandle,
     mut head: HeadLink,
     channels: Channels,

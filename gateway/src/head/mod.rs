@@ -328,7 +328,7 @@ pub async fn spawn_with(
     } = open_with(head, adapter, shutdown.clone(), event_tx.clone())?;
     let (state_tx, state_rx) = watch::channel(VehicleState::default());
     let (request_tx, request_rx) = watch::channel(HeadRequest::default());
-    tokio::spawn(link::run_head(
+    tokio::spawn(link::run(
         link,
         head,
         link::Channels {
