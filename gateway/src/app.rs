@@ -200,7 +200,7 @@ pub async fn run(
                     }
                 }
             }
-            event = recv_some(&mut sim_events) => match event {
+            event = endpoints::recv_some(&mut sim_events) => match event {
                 Some(event) => {
                     tracing::info!(?event, "head event");
                     vehicle.on_head_event(&vehicle_event(&event), &mut out);
@@ -290,14 +290,6 @@ fn head_request(vehicle: &Vehicle) -> head::HeadRequest {
         mode: r.mode,
         actuator_us: r.actuator_us,
         command: r.command,
-    }
-}
-
-/// The next event of an optional channel; pending forever without one.
-pub(crate) async fn recv_some<T>(rx: &mut Option<mpsc::Receiver<T>>) -> Option<T> {
-    match rx {
-        Some(rx) => rx.recv().await,
-        None => std::future::pending().await,
     }
 }
 

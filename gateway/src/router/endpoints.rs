@@ -365,7 +365,7 @@ async fn run_link_handle(
                 }
                 continue;
             }
-            batch = crate::app::recv_some(&mut radio_rx) => {
+            batch = recv_some(&mut radio_rx) => {
                 let (Some(batch), Some(s)) = (batch, shaper.as_mut()) else { break };
                 let t = now_us();
                 for frame in radio::split_frames(&batch) {
@@ -507,6 +507,14 @@ impl RadioLog {
         } else if first {
             self.scale = stats.scale;
         }
+    }
+}
+
+/// The next event of an optional channel; pending forever without one.
+pub(crate) async fn recv_some<T>(rx: &mut Option<mpsc::Receiver<T>>) -> Option<T> {
+    match rx {
+        Some(rx) => rx.recv().await,
+        None => std::future::pending().await,
     }
 }
 
