@@ -387,3 +387,85 @@ async fn a_peer_that_stops_reading_is_dropped_after_the_write_timeout() {
     server.task.await.unwrap();
     feeder.abort();
 }
+
+/// A [`DatagramSocket`](transport::DatagramSocket) is registered for reading only: the
+/// write-readiness event that follows each datagram sent on it (when the receiver has read it
+/// and the kernel frees its buffer) must not wake the runtime, which never waits to write.
+/// tokio's own socket, registered for both, is woken about once per datagram: the baseline
+/// shows that the count sees those wake-ups.
+#[cfg(target_os = "linux")]
+#[test]
+fn datagram_socket_is_not_woken_by_the_sends_it_makes() {
+    let ours = sleeps_while_sending(|socket| async move {
+        let socket = transport::DatagramSocket::from_std(socket).unwrap();
+        let mut buf = [0u8; 16];
+        assert!(timeout(SENDING, socket.recv_from(&mut buf)).await.is_err());
+    });
+    let tokio_socket = sleeps_while_sending(|socket| async move {
+        let socket = UdpSocket::from_std(socket).unwrap();
+        let mut buf = [0u8; 16];
+        assert!(timeout(SENDING, socket.recv_from(&mut buf)).await.is_err());
+    });
+    assert!(ours <= 5, "{ours} sleeps while 100 datagrams were sent");
+    assert!(
+        tokio_socket >= 50,
+        "baseline: {tokio_socket} sleeps for tokio's socket"
+    );
+}
+
+/// How long [`sleeps_while_sending`] sends for, and each wait in it lasts.
+#[cfg(target_os = "linux")]
+const SENDING: Duration = Duration::from_millis(400);
+
+/// Registers a connected socket with a fresh current-thread runtime through `wait`, which
+/// then waits for a datagram that never comes, while another thread sends 100 datagrams on
+/// the same socket (every 2 ms) and a third reads them. Returns how often the runtime's
+/// thread blocked meanwhile.
+#[cfg(target_os = "linux")]
+fn sleeps_while_sending<F, Fut>(wait: F) -> u64
+where
+    F: FnOnce(std::net::UdpSocket) -> Fut,
+    Fut: std::future::Future<Output = ()>,
+{
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let peer = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    socket.connect(peer.local_addr().unwrap()).unwrap();
+    socket.set_nonblocking(true).unwrap();
+    let sender = socket.try_clone().unwrap();
+    runtime.block_on(async move {
+        let waiting = wait(socket);
+        let reader = std::thread::spawn(move || {
+            peer.set_read_timeout(Some(SENDING)).unwrap();
+            let mut buf = [0u8; 16];
+            while peer.recv(&mut buf).is_ok() {}
+        });
+        let writer = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(20));
+            for _ in 0..100 {
+                sender.send(b"x").unwrap();
+                std::thread::sleep(Duration::from_millis(2));
+            }
+        });
+        let before = thread_sleeps();
+        waiting.await;
+        let sleeps = thread_sleeps() - before;
+        writer.join().unwrap();
+        reader.join().unwrap();
+        sleeps
+    })
+}
+
+/// How often this thread has blocked so far: its voluntary context switches (Linux).
+#[cfg(target_os = "linux")]
+fn thread_sleeps() -> u64 {
+    let status = std::fs::read_to_string("/proc/thread-self/status").unwrap();
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("voluntary_ctxt_switches:"))
+        .and_then(|v| v.trim().parse().ok())
+        .unwrap()
+}

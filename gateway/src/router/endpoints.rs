@@ -24,11 +24,11 @@ use std::time::{Duration, Instant};
 
 use bytes::Bytes;
 use links::transport::{
-    self, CancellationToken, EndpointConfig, LinkEvent, LinkOptions, LinkSender, SerialConfig,
-    TcpConfig, UdpConfig,
+    self, CancellationToken, DatagramSocket, EndpointConfig, LinkEvent, LinkOptions, LinkSender,
+    SerialConfig, TcpConfig, UdpConfig,
 };
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
-use tokio::net::{TcpListener, TcpStream, UdpSocket};
+use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::mpsc;
 use tokio::task::JoinHandle;
 
@@ -53,7 +53,7 @@ pub enum BoundEndpoint {
         policy: ClientPolicy,
     },
     /// A bound UDP server socket and its clients' signing policy.
-    UdpServer(UdpSocket, ClientPolicy),
+    UdpServer(DatagramSocket, ClientPolicy),
     /// A bound TCP listener and its clients' signing policy.
     TcpServer(TcpListener, ClientPolicy),
 }
@@ -93,7 +93,7 @@ pub async fn bind(configs: &[MavEndpointConfig]) -> Result<Vec<BoundEndpoint>, B
         };
         out.push(match cfg {
             MavEndpointConfig::UdpServer(c) => {
-                BoundEndpoint::UdpServer(UdpSocket::bind(c.bind).await.map_err(err)?, cfg.policy())
+                BoundEndpoint::UdpServer(DatagramSocket::bind(c.bind).map_err(err)?, cfg.policy())
             }
             MavEndpointConfig::TcpServer(c) => BoundEndpoint::TcpServer(
                 TcpListener::bind(c.bind).await.map_err(err)?,
@@ -545,7 +545,7 @@ struct UdpPeer {
     last_rx: Instant,
 }
 
-async fn run_udp_server(socket: UdpSocket, ctx: Ctx) {
+async fn run_udp_server(socket: DatagramSocket, ctx: Ctx) {
     let socket = Arc::new(socket);
     let local = socket
         .local_addr()

@@ -36,6 +36,7 @@
 //! `tcp-listen:0.0.0.0:5000` and `spi:/dev/spidev0.0?hz=100000&mode=0&size=135`; in a TOML
 //! config either that string or a table with a `kind` key is accepted.
 
+mod datagram;
 mod endpoint;
 pub mod memory;
 pub mod ports;
@@ -57,6 +58,7 @@ use tokio::sync::mpsc;
 use tokio::task::JoinHandle;
 pub use tokio_util::sync::CancellationToken;
 
+pub use datagram::DatagramSocket;
 pub use endpoint::{
     DEFAULT_BAUD, EndpointConfig, EndpointError, SerialConfig, SpiConfig, SpiMode, TcpConfig,
     TcpListenConfig, UdpConfig, UdpListenConfig,

@@ -18,6 +18,7 @@ use bytes::{Bytes, BytesMut};
 use tokio::sync::mpsc;
 
 use super::LinkStats;
+use super::datagram::DatagramSocket;
 
 /// A UDP socket the transport task lent out for direct sends: connected (`peer` unset) or
 /// sending to the last peer heard.
@@ -117,8 +118,8 @@ impl LinkSender {
     ///
     /// # Errors
     /// The operating system's error if the socket cannot be duplicated.
-    pub fn datagram(socket: &tokio::net::UdpSocket, peer: SocketAddr) -> io::Result<Self> {
-        let socket = duplicate(socket)?;
+    pub fn datagram(socket: &DatagramSocket, peer: SocketAddr) -> io::Result<Self> {
+        let socket = socket.duplicate()?;
         let slot = Arc::new(DirectSlot::default());
         slot.set(Some(DirectSocket {
             socket,
@@ -164,17 +165,6 @@ impl LinkSender {
             }
         })
     }
-}
-
-/// A second, non-blocking handle on the same socket (sends through either reach the same peer).
-fn duplicate(socket: &tokio::net::UdpSocket) -> io::Result<UdpSocket> {
-    #[cfg(unix)]
-    let owned = std::os::fd::AsFd::as_fd(socket).try_clone_to_owned()?;
-    #[cfg(windows)]
-    let owned = std::os::windows::io::AsSocket::as_socket(socket).try_clone_to_owned()?;
-    let socket = UdpSocket::from(owned);
-    socket.set_nonblocking(true)?;
-    Ok(socket)
 }
 
 /// A sender on a plain queue (no direct path, no counters): what a radio shaper, a TCP writer

@@ -10,25 +10,28 @@
 
 use std::net::{Ipv4Addr, Ipv6Addr, SocketAddr, UdpSocket as StdUdpSocket};
 
-use bytes::BytesMut;
-use tokio::net::UdpSocket;
+use bytes::Bytes;
 
+use super::datagram::DatagramSocket;
 use super::sender::{DirectGuard, DirectSocket};
 use super::{ConnectionInfo, LinkCtx, TransportError, UdpConfig, UdpListenConfig};
 
 /// Largest UDP payload.
 const MAX_DATAGRAM: usize = 65_536;
 
-/// Binds `addr` (and connects to `peer` if given) as a non-blocking socket: the tokio socket
-/// the task reads from, and a clone of it for direct sends ([`super::LinkSender`]).
-fn open(addr: SocketAddr, peer: Option<SocketAddr>) -> std::io::Result<(UdpSocket, StdUdpSocket)> {
+/// Binds `addr` (and connects to `peer` if given): the socket the task reads from, and a
+/// duplicate of it for direct sends ([`super::LinkSender`]).
+fn open(
+    addr: SocketAddr,
+    peer: Option<SocketAddr>,
+) -> std::io::Result<(DatagramSocket, StdUdpSocket)> {
     let socket = StdUdpSocket::bind(addr)?;
     if let Some(peer) = peer {
         socket.connect(peer)?;
     }
-    socket.set_nonblocking(true)?;
-    let direct = socket.try_clone()?;
-    Ok((UdpSocket::from_std(socket)?, direct))
+    let socket = DatagramSocket::from_std(socket)?;
+    let direct = socket.duplicate()?;
+    Ok((socket, direct))
 }
 
 /// Opens the socket ([`open`]), reporting failures once and retrying with backoff; `None` on
@@ -37,7 +40,7 @@ async fn open_supervised(
     addr: SocketAddr,
     peer: Option<SocketAddr>,
     ctx: &mut LinkCtx,
-) -> Option<(UdpSocket, StdUdpSocket)> {
+) -> Option<(DatagramSocket, StdUdpSocket)> {
     loop {
         match open(addr, peer) {
             Ok(sockets) => return Some(sockets),
@@ -50,6 +53,21 @@ async fn open_supervised(
                     return None;
                 }
             }
+        }
+    }
+}
+
+/// Counts a chunk from the link's queue as sent or dropped; the queue is only used until
+/// the socket is lent for direct sends, and like those it never waits for the kernel.
+fn count_sent(ctx: &LinkCtx, len: usize, sent: std::io::Result<usize>) {
+    match sent {
+        Ok(_) => ctx.count_tx(len),
+        Err(e) => {
+            tracing::debug!(endpoint = %ctx.name, error = %e, "udp send error");
+            if e.kind() != std::io::ErrorKind::WouldBlock {
+                ctx.count_transient();
+            }
+            ctx.count_tx_dropped(len);
         }
     }
 }
@@ -76,17 +94,15 @@ pub(super) async fn run_client(cfg: UdpConfig, mut ctx: LinkCtx) {
         socket: direct,
         peer: None,
     }));
-    let mut buf = BytesMut::new();
+    let mut buf = vec![0; MAX_DATAGRAM];
     // One shutdown watch for the whole loop, not one registered and dropped per datagram.
     let shutdown = ctx.shutdown.clone().cancelled_owned();
     tokio::pin!(shutdown);
     loop {
-        buf.clear();
-        buf.reserve(MAX_DATAGRAM);
         tokio::select! {
-            received = socket.recv_buf(&mut buf) => match received {
-                Ok(_) => {
-                    if ctx.data(buf.split().freeze()).await.is_err() {
+            received = socket.recv_from(&mut buf) => match received {
+                Ok((n, _)) => {
+                    if ctx.data(Bytes::copy_from_slice(&buf[..n])).await.is_err() {
                         return;
                     }
                 }
@@ -95,14 +111,7 @@ pub(super) async fn run_client(cfg: UdpConfig, mut ctx: LinkCtx) {
                     ctx.count_transient();
                 }
             },
-            bytes = ctx.next_outgoing() => match socket.send(&bytes).await {
-                Ok(_) => ctx.count_tx(bytes.len()),
-                Err(e) => {
-                    tracing::debug!(endpoint = %ctx.name, error = %e, "udp send error");
-                    ctx.count_transient();
-                    ctx.count_tx_dropped(bytes.len());
-                }
-            },
+            bytes = ctx.next_outgoing() => count_sent(&ctx, bytes.len(), socket.try_send(&bytes)),
             () = &mut shutdown => return,
         }
     }
@@ -118,16 +127,14 @@ pub(super) async fn run_listen(cfg: UdpListenConfig, mut ctx: LinkCtx) {
         return;
     }
     let mut peer: Option<SocketAddr> = None;
-    let mut buf = BytesMut::new();
+    let mut buf = vec![0; MAX_DATAGRAM];
     // One shutdown watch for the whole loop, not one registered and dropped per datagram.
     let shutdown = ctx.shutdown.clone().cancelled_owned();
     tokio::pin!(shutdown);
     loop {
-        buf.clear();
-        buf.reserve(MAX_DATAGRAM);
         tokio::select! {
-            received = socket.recv_buf_from(&mut buf) => match received {
-                Ok((_, from)) => {
+            received = socket.recv_from(&mut buf) => match received {
+                Ok((n, from)) => {
                     if peer != Some(from) {
                         peer = Some(from);
                         let info = ConnectionInfo {
@@ -146,7 +153,7 @@ pub(super) async fn run_listen(cfg: UdpListenConfig, mut ctx: LinkCtx) {
                             }));
                         }
                     }
-                    if ctx.data(buf.split().freeze()).await.is_err() {
+                    if ctx.data(Bytes::copy_from_slice(&buf[..n])).await.is_err() {
                         return;
                     }
                 }
@@ -156,14 +163,7 @@ pub(super) async fn run_listen(cfg: UdpListenConfig, mut ctx: LinkCtx) {
                 }
             },
             bytes = ctx.next_outgoing() => match peer {
-                Some(to) => match socket.send_to(&bytes, to).await {
-                    Ok(_) => ctx.count_tx(bytes.len()),
-                    Err(e) => {
-                        tracing::debug!(endpoint = %ctx.name, error = %e, "udp send error");
-                        ctx.count_transient();
-                        ctx.count_tx_dropped(bytes.len());
-                    }
-                },
+                Some(to) => count_sent(&ctx, bytes.len(), socket.try_send_to(&bytes, to)),
                 None => ctx.count_tx_dropped(bytes.len()),
             },
             () = &mut shutdown => return,
