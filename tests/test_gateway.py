@@ -222,6 +222,29 @@ def test_two_clients_get_telemetry_and_see_each_other(gateway):
     assert recv(b, "STATUSTEXT", timeout=1.0, cond=lambda s: s.text == "from b") is None
 
 
+def test_frames_the_dialect_cannot_decode_are_still_routed(gateway):
+    """mavlink-router's semantics: a frame whose CRC checks out is routed by its header and
+    its target bytes even when the gateway's dialect cannot decode it (an enum value from a
+    newer MAVLink, a command number it does not know)."""
+    g = gateway()
+    a = g.udp_client(source_system=255)
+    b = g.tcp_client(source_system=254)
+    c = g.udp_client(source_system=253)
+    for m in (a, b, c):
+        gcs_heartbeat(m)
+    time.sleep(0.2)
+    # Broadcast: a HEARTBEAT of a MAV_TYPE the dialect does not have.
+    a.mav.heartbeat_send(200, ML.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+    hb = recv(b, "HEARTBEAT", cond=lambda h: h.get_srcSystem() == 255 and h.type == 200)
+    assert hb is not None
+    assert recv(c, "HEARTBEAT", cond=lambda h: h.get_srcSystem() == 255 and h.type == 200) is not None
+    # Targeted: a COMMAND_ACK for a command number the dialect does not have, for b only.
+    a.mav.command_ack_send(31337, ML.MAV_RESULT_ACCEPTED, 0, 0, 254, 190)
+    ack = recv(b, "COMMAND_ACK", cond=lambda k: k.command == 31337)
+    assert ack is not None and ack.get_srcSystem() == 255 and ack.target_system == 254
+    assert recv(c, "COMMAND_ACK", timeout=1.0, cond=lambda k: k.command == 31337) is None
+
+
 def wrap_deg(a):
     return (a + 180.0) % 360.0 - 180.0
 

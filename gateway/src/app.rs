@@ -188,8 +188,8 @@ pub async fn run(
                             tracing::info!(client = %name, "client gone: {stats}");
                         }
                     }
-                    RouterEvent::UnknownCommand { id, command } => {
-                        router.route_unknown_command(id, &command, now_us());
+                    RouterEvent::Undecoded { id, frame } => {
+                        router.route_undecoded(id, &frame, now_us());
                     }
                     RouterEvent::Frame { id, frame } => {
                         let t = now_us();

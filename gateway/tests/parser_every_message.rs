@@ -1,8 +1,8 @@
 //! Every message of the dialect, with arbitrary payloads of every length and a correct CRC,
 //! through the router's parser as a client's bytes reach it: it must never panic, and every
-//! frame is either returned or counted as refused, none is lost silently.
+//! frame comes back whole, decoded or not (the router forwards both), none is lost.
 
-use gateway::router::MavParser;
+use gateway::router::{MavParser, Parsed};
 use mavlink::Message as _;
 use mavlink::dialects::development::MavMessage;
 
@@ -46,36 +46,31 @@ fn frame_v1(msgid: u8, payload: &[u8], seq: u8) -> Vec<u8> {
     f
 }
 
-/// Feeds one frame to a parser with an empty buffer: the frame must come back first, or be
-/// counted as refused (a payload the dialect cannot decode, or an unknown command).
+/// Feeds one frame to a parser with an empty buffer: it must come back first, decoded or (a
+/// payload the dialect cannot decode, e.g. an enum value outside its range) undecoded but
+/// whole, for the router to forward. Returns whether it decoded.
 fn feed(parser: &mut MavParser, frame: &[u8]) -> bool {
-    let before = parser.counters();
     parser.push(frame);
-    let first = parser.next_frame();
-    while parser.next_frame().is_some() {}
+    let first = parser.next();
+    while parser.next().is_some() {}
     // What the parser kept back is the start of a frame it could not finish.
     parser.reset();
-    let after = parser.counters();
-    let refused =
-        after.bad_payload + after.unknown_commands > before.bad_payload + before.unknown_commands;
     match first {
-        Some(f) if f.bytes[..] == *frame => true,
-        _ => {
-            assert!(refused, "frame {frame:02x?} neither returned nor refused");
-            false
-        }
+        Some(Parsed::Frame(f)) if f.bytes[..] == *frame => true,
+        Some(Parsed::Undecoded(u)) if u.bytes[..] == *frame => false,
+        other => panic!("frame {frame:02x?} came back as {other:?}"),
     }
 }
 
 #[test]
-fn every_message_with_arbitrary_payloads_is_parsed_or_refused() {
+fn every_message_with_arbitrary_payloads_comes_back_whole() {
     let ids: Vec<u32> = (0..=u32::from(u16::MAX))
         .filter(|&id| MavMessage::default_message_from_id(id).is_some())
         .collect();
     assert!(ids.len() > 200, "{} message ids", ids.len());
     let mut rng = Bytes(0x9E37_79B9);
     let mut parser = MavParser::new();
-    let (mut returned, mut refused) = (0u64, 0u64);
+    let (mut decoded, mut undecoded) = (0u64, 0u64);
     for &id in &ids {
         for len in 0..=255usize {
             for fill in 0..3 {
@@ -92,19 +87,20 @@ fn every_message_with_arbitrary_payloads_is_parsed_or_refused() {
                 }
                 for frame in frames {
                     if feed(&mut parser, &frame) {
-                        returned += 1;
+                        decoded += 1;
                     } else {
-                        refused += 1;
+                        undecoded += 1;
                     }
                 }
             }
         }
     }
-    // Most frames are good ones (every length of every message: v2 zero-extends short
-    // payloads). Some are refused, for an enum value outside its range (random bytes, 0xFF, or
-    // zeros where an enum has no zero: PARAM_VALUE's type, COMMAND_ACK's command, ...).
+    // Most frames decode (every length of every message: v2 zero-extends short payloads).
+    // Some do not, for an enum value outside its range (random bytes, 0xFF, or zeros where an
+    // enum has no zero: PARAM_VALUE's type, COMMAND_ACK's command, ...).
     assert!(
-        returned > 2 * refused,
-        "{returned} returned, {refused} refused"
+        decoded > 2 * undecoded,
+        "{decoded} decoded, {undecoded} not"
     );
+    assert_eq!(parser.counters().undecoded, undecoded);
 }

@@ -34,7 +34,7 @@ use tokio::task::JoinHandle;
 
 use super::radio::{self, RadioSettings, RadioShaper};
 use super::signing::{self, SharedSigner};
-use super::{ClientPolicy, ClientStats, MavParser, RouterEvent};
+use super::{ClientPolicy, ClientStats, MavParser, Parsed, RouterEvent};
 use crate::config::MavEndpointConfig;
 use crate::vehicle::EndpointId;
 
@@ -217,19 +217,30 @@ impl Reader {
 
     /// Called when no bytes came for [`STALL`] while a frame was unfinished.
     async fn stalled(&mut self, events: &mpsc::Sender<RouterEvent>) -> bool {
-        for frame in self.parser.resync() {
-            if events
-                .send(RouterEvent::Frame {
-                    id: self.id,
-                    frame: Box::new(frame),
-                })
-                .await
-                .is_err()
-            {
+        for parsed in self.parser.resync() {
+            if !self.hand_on(parsed, events).await {
                 return false;
             }
         }
         self.feed(&[], false, events).await
+    }
+
+    /// Hands a parsed frame to the router, in the order the frames arrived; `false` if the
+    /// router is gone.
+    async fn hand_on(&mut self, parsed: Parsed, events: &mpsc::Sender<RouterEvent>) -> bool {
+        let event = match parsed {
+            Parsed::Frame(frame) => {
+                if let mavlink::dialects::development::MavMessage::RADIO_STATUS(r) = &frame.msg {
+                    self.radio_status = Some((r.txbuf, r.rssi, r.remrssi));
+                }
+                RouterEvent::Frame {
+                    id: self.id,
+                    frame: Box::new(frame),
+                }
+            }
+            Parsed::Undecoded(frame) => RouterEvent::Undecoded { id: self.id, frame },
+        };
+        events.send(event).await.is_ok()
     }
 
     /// Parses `data`; `datagram` resets the parser after it (a datagram holds whole frames).
@@ -241,30 +252,8 @@ impl Reader {
         events: &mpsc::Sender<RouterEvent>,
     ) -> bool {
         self.parser.push(data);
-        while let Some(frame) = self.parser.next_frame() {
-            if let mavlink::dialects::development::MavMessage::RADIO_STATUS(r) = &frame.msg {
-                self.radio_status = Some((r.txbuf, r.rssi, r.remrssi));
-            }
-            if events
-                .send(RouterEvent::Frame {
-                    id: self.id,
-                    frame: Box::new(frame),
-                })
-                .await
-                .is_err()
-            {
-                return false;
-            }
-        }
-        for command in self.parser.take_unknown_commands() {
-            if events
-                .send(RouterEvent::UnknownCommand {
-                    id: self.id,
-                    command,
-                })
-                .await
-                .is_err()
-            {
+        while let Some(parsed) = self.parser.next() {
+            if !self.hand_on(parsed, events).await {
                 return false;
             }
         }
@@ -284,7 +273,7 @@ impl Reader {
                 garbage_bytes = c.garbage_bytes,
                 bad_crc = c.bad_crc,
                 unknown_id = c.unknown_id,
-                bad_other = c.bad_payload + c.bad_flags,
+                bad_flags = c.bad_flags,
                 "bad MAVLink input (counted, skipped)"
             );
             self.rejected_reported = rejected;

@@ -53,7 +53,9 @@ use bytes::{Bytes, BytesMut};
 use mavlink::dialects::development::MavMessage;
 use mavlink::{MavHeader, Message as _};
 
-pub use parser::{MavParser, ParserCounters, RawFrame, UnknownCommand, command_ack_v2, encode_v2};
+pub use parser::{
+    MavParser, Parsed, ParserCounters, RawFrame, UndecodedFrame, command_ack_v2, encode_v2,
+};
 
 /// COMMAND_ACK's message id.
 const MSG_ID_COMMAND_ACK: u32 = 77;
@@ -96,12 +98,13 @@ pub enum RouterEvent {
         /// Its id.
         id: EndpointId,
     },
-    /// A COMMAND_LONG/COMMAND_INT with a command number the dialect does not know arrived.
-    UnknownCommand {
+    /// A frame with a good CRC that the dialect cannot decode arrived (a command number or
+    /// an enum value it does not know).
+    Undecoded {
         /// The client.
         id: EndpointId,
-        /// The command.
-        command: UnknownCommand,
+        /// The frame.
+        frame: UndecodedFrame,
     },
     /// A good frame arrived from a client.
     Frame {
@@ -150,13 +153,13 @@ pub struct ClientStatsSnapshot {
 impl ClientStats {
     /// Stores the parser's counters (called by the reading task after each read).
     pub fn set_parser(&self, c: &ParserCounters) {
-        self.rx_frames.store(c.frames, Ordering::Relaxed);
+        self.rx_frames
+            .store(c.frames + c.undecoded, Ordering::Relaxed);
         self.rx_garbage_bytes
             .store(c.garbage_bytes, Ordering::Relaxed);
         self.rx_bad_crc.store(c.bad_crc, Ordering::Relaxed);
         self.rx_unknown_id.store(c.unknown_id, Ordering::Relaxed);
-        self.rx_bad_other
-            .store(c.bad_payload + c.bad_flags, Ordering::Relaxed);
+        self.rx_bad_other.store(c.bad_flags, Ordering::Relaxed);
     }
 
     /// Reads all counters.
@@ -558,28 +561,27 @@ impl Router {
         self.deliver(from, sender, target, &frame.bytes, now_us)
     }
 
-    /// Routes a command the dialect cannot decode like any targeted message; if it is for
-    /// the vehicle, answers it with COMMAND_ACK UNSUPPORTED (every command gets an ACK).
-    pub fn route_unknown_command(
+    /// Routes a frame the dialect cannot decode by its header and target bytes, as any other
+    /// frame; a command among them that is for the vehicle is answered with COMMAND_ACK
+    /// UNSUPPORTED (every command gets an ACK). The vehicle cannot act on the others.
+    pub fn route_undecoded(
         &mut self,
         from: EndpointId,
-        cmd: &UnknownCommand,
+        frame: &UndecodedFrame,
         now_us: u64,
     ) -> Routed {
-        let sender = (cmd.header.system_id as u8, cmd.header.component_id);
-        let msg_id = radio::frame_info(&cmd.bytes).map_or(76, |i| i.2);
-        if let Err(why) = self.admit(from, &cmd.bytes, msg_id, sender) {
+        let sender = (frame.header.system_id as u8, frame.header.component_id);
+        if let Err(why) = self.admit(from, &frame.bytes, frame.msg_id, sender) {
             return Routed {
                 rejected: Some(why),
                 ..Routed::default()
             };
         }
-        let target = Some((cmd.target_system, cmd.target_component));
-        let routed = self.deliver(from, sender, target, &cmd.bytes, now_us);
-        if routed.to_vehicle {
+        let routed = self.deliver(from, sender, frame.target, &frame.bytes, now_us);
+        if let (true, Some(command)) = (routed.to_vehicle, frame.command) {
             let ack = command_ack_v2(
                 self.own_header(),
-                cmd.command,
+                command,
                 mavlink::dialects::development::MavResult::MAV_RESULT_UNSUPPORTED as u8,
                 sender.0,
                 sender.1,
@@ -595,6 +597,11 @@ impl Router {
                     now,
                 );
             }
+        } else if routed.to_vehicle {
+            tracing::debug!(
+                msg_id = frame.msg_id,
+                "message for the vehicle not decoded, not handled"
+            );
         }
         routed
     }

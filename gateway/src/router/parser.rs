@@ -3,7 +3,9 @@
 //! The parser scans for a start marker (0xFE for v1, 0xFD for v2), waits until the whole
 //! frame is buffered, checks the CRC with the dialect's CRC_EXTRA and decodes the payload.
 //! Anything that does not check out is counted and skipped **one byte** at a time, so a
-//! good frame hidden inside garbage (or right after a truncated one) is still found.
+//! good frame hidden inside garbage (or right after a truncated one) is still found. A frame
+//! whose CRC checks out but whose payload does not decode is handed out undecoded
+//! ([`Parsed::Undecoded`]) for the router to forward.
 //! Frames are kept as the raw bytes that arrived, so the router forwards them unchanged
 //! (sender's sequence number and signature intact), as mavlink-router does.
 
@@ -42,21 +44,34 @@ impl RawFrame {
     }
 }
 
-/// A COMMAND_LONG or COMMAND_INT whose command number this dialect does not know: the
-/// frame checks out but cannot be decoded (the command is an enum), yet the sender must get a
-/// COMMAND_ACK (UNSUPPORTED) and the frame may be for someone else.
+/// A frame whose CRC checks out but whose payload this dialect cannot decode: a
+/// COMMAND_LONG or COMMAND_INT with a command number it does not know, an enum value from a
+/// newer MAVLink, a COMMAND_ACK for an unknown command, ... It is routed by its header and its
+/// target bytes, as mavlink-router routes every frame without decoding it. The vehicle cannot
+/// act on it, but a command addressed to it still gets COMMAND_ACK UNSUPPORTED.
 #[derive(Debug, Clone)]
-pub struct UnknownCommand {
+pub struct UndecodedFrame {
     /// The frame's bytes as received.
     pub bytes: Bytes,
     /// Sender and sequence.
     pub header: MavHeader,
-    /// The command number.
-    pub command: u16,
-    /// Target system.
-    pub target_system: u8,
-    /// Target component.
-    pub target_component: u8,
+    /// The message id.
+    pub msg_id: u32,
+    /// Target system and component read at the message's target offsets (0 where a v2
+    /// payload was truncated before them); `None` for a message without a target system.
+    pub target: Option<(u8, u8)>,
+    /// For COMMAND_LONG and COMMAND_INT, the command number.
+    pub command: Option<u16>,
+}
+
+/// What [`MavParser::next`] found.
+#[derive(Debug, Clone)]
+#[allow(clippy::large_enum_variant)] // short-lived: handed on at once
+pub enum Parsed {
+    /// A frame that decoded.
+    Frame(RawFrame),
+    /// A frame with a good CRC whose payload does not decode.
+    Undecoded(UndecodedFrame),
 }
 
 const MSG_ID_COMMAND_INT: u32 = 75;
@@ -99,6 +114,36 @@ pub fn command_ack_v2(
     Bytes::from(out)
 }
 
+/// Offsets of a message's target system and component in its payload, bytes.
+type TargetOffsets = (Option<usize>, Option<usize>);
+
+/// Where each message's target system and component sit in its payload, bytes; found once by
+/// serialising the dialect's default message with two different values in each field.
+fn target_offsets(msg_id: u32) -> TargetOffsets {
+    static TABLE: std::sync::OnceLock<std::collections::HashMap<u32, TargetOffsets>> =
+        std::sync::OnceLock::new();
+    let table = TABLE.get_or_init(|| {
+        let offset = |id: u32, set: fn(&mut MavMessage) -> Option<&mut u8>| {
+            let mut bytes = [[0u8; 255]; 2];
+            for (value, out) in [0xA5u8, 0x5A].into_iter().zip(bytes.iter_mut()) {
+                let mut msg = MavMessage::default_message_from_id(id)?;
+                *set(&mut msg)? = value;
+                msg.ser(MavlinkVersion::V2, out);
+            }
+            bytes[0].iter().zip(&bytes[1]).position(|(a, b)| a != b)
+        };
+        (0..=u32::from(u16::MAX))
+            .filter(|&id| MavMessage::default_message_from_id(id).is_some())
+            .map(|id| {
+                let sys = offset(id, MavMessage::target_system_id_mut);
+                let comp = offset(id, MavMessage::target_component_id_mut);
+                (id, (sys, comp))
+            })
+            .collect()
+    });
+    table.get(&msg_id).copied().unwrap_or((None, None))
+}
+
 /// What the parser threw away, by reason (all monotonic).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct ParserCounters {
@@ -111,11 +156,9 @@ pub struct ParserCounters {
     /// Frames with a good-looking header but a message id this dialect does not know (the
     /// CRC cannot be checked without CRC_EXTRA, so they are not forwarded).
     pub unknown_id: u64,
-    /// Frames whose CRC matched but whose payload did not decode (e.g. a bad enum value).
-    pub bad_payload: u64,
-    /// COMMAND_LONG / COMMAND_INT with a command number the dialect does not know (handed
-    /// out as [`UnknownCommand`], not rejected).
-    pub unknown_commands: u64,
+    /// Frames whose CRC matched but whose payload did not decode (e.g. an enum value the
+    /// dialect does not know): handed out as [`UndecodedFrame`] and routed, not rejected.
+    pub undecoded: u64,
     /// v2 frames with incompatibility flags this parser does not support.
     pub bad_flags: u64,
 }
@@ -123,7 +166,7 @@ pub struct ParserCounters {
 impl ParserCounters {
     /// Every rejected unit of input, bytes and frames together (for "is anything wrong").
     pub fn rejected(&self) -> u64 {
-        self.garbage_bytes + self.bad_crc + self.unknown_id + self.bad_payload + self.bad_flags
+        self.garbage_bytes + self.bad_crc + self.unknown_id + self.bad_flags
     }
 }
 
@@ -132,7 +175,6 @@ impl ParserCounters {
 pub struct MavParser {
     buf: BytesMut,
     counters: ParserCounters,
-    unknown_commands: Vec<UnknownCommand>,
 }
 
 /// Largest frame: v2 header 10 + payload 255 + CRC 2 + signature 13.
@@ -156,11 +198,6 @@ impl MavParser {
         self.buf.clear();
     }
 
-    /// Takes the commands with unknown numbers found so far.
-    pub fn take_unknown_commands(&mut self) -> Vec<UnknownCommand> {
-        std::mem::take(&mut self.unknown_commands)
-    }
-
     /// Bytes waiting for the rest of a frame.
     pub fn pending(&self) -> usize {
         self.buf.len()
@@ -170,12 +207,12 @@ impl MavParser {
     /// otherwise swallow the next good one until more bytes come): skips its start marker and
     /// returns every good frame found in the rest; what remains unfinished is dropped as
     /// garbage.
-    pub fn resync(&mut self) -> Vec<RawFrame> {
+    pub fn resync(&mut self) -> Vec<Parsed> {
         let mut frames = Vec::new();
         while !self.buf.is_empty() {
             self.buf.advance(1);
             self.counters.garbage_bytes += 1;
-            while let Some(f) = self.next_frame() {
+            while let Some(f) = self.next() {
                 frames.push(f);
             }
         }
@@ -187,8 +224,21 @@ impl MavParser {
         self.counters
     }
 
-    /// The next good frame in the buffer, or `None` when more bytes are needed.
+    /// The next decoded frame in the buffer, or `None` when more bytes are needed; frames that
+    /// do not decode are skipped (and counted in [`ParserCounters::undecoded`]).
     pub fn next_frame(&mut self) -> Option<RawFrame> {
+        loop {
+            match self.next()? {
+                Parsed::Frame(f) => return Some(f),
+                Parsed::Undecoded(_) => {}
+            }
+        }
+    }
+
+    /// The next frame with a good CRC in the buffer, decoded or not, or `None` when more bytes
+    /// are needed.
+    #[allow(clippy::should_implement_trait)] // not an iterator: `None` means "push more bytes"
+    pub fn next(&mut self) -> Option<Parsed> {
         loop {
             // Skip to a start marker.
             let start = self.buf.iter().position(|&b| b == STX_V1 || b == STX_V2);
@@ -207,7 +257,6 @@ impl MavParser {
             match self.try_frame() {
                 Step::NeedMore => return None,
                 Step::Frame(f) => return Some(f),
-                Step::NeedMoreOrNext => {}
                 Step::Skip => {
                     // Not a frame here; move on one byte and look again.
                     self.buf.advance(1);
@@ -262,7 +311,7 @@ impl MavParser {
             Ok(msg) => {
                 self.counters.frames += 1;
                 let bytes = self.buf.split_to(total).freeze();
-                Step::Frame(RawFrame {
+                Step::Frame(Parsed::Frame(RawFrame {
                     bytes,
                     version,
                     header: MavHeader {
@@ -271,33 +320,30 @@ impl MavParser {
                         sequence: seq,
                     },
                     msg,
-                })
+                }))
             }
-            Err(_) if msgid == MSG_ID_COMMAND_LONG || msgid == MSG_ID_COMMAND_INT => {
-                // Both messages have command, target system, target component at 28..32
-                // (v2 may truncate trailing zeros).
-                let mut p = [0u8; 32];
+            Err(_) => {
                 let payload = &b[header_len..crc_at];
-                let n = payload.len().min(32);
-                p[..n].copy_from_slice(&payload[..n]);
-                self.counters.unknown_commands += 1;
+                // v2 drops trailing zero bytes: what is missing reads as 0.
+                let byte_at = |at: usize| payload.get(at).copied().unwrap_or(0);
+                let (sys_at, comp_at) = target_offsets(msgid);
+                let target = sys_at.map(|s| (byte_at(s), comp_at.map_or(0, byte_at)));
+                // COMMAND_LONG and COMMAND_INT both have the command at 28..30.
+                let command = (msgid == MSG_ID_COMMAND_LONG || msgid == MSG_ID_COMMAND_INT)
+                    .then(|| u16::from_le_bytes([byte_at(28), byte_at(29)]));
+                self.counters.undecoded += 1;
                 let bytes = self.buf.split_to(total).freeze();
-                self.unknown_commands.push(UnknownCommand {
+                Step::Frame(Parsed::Undecoded(UndecodedFrame {
                     bytes,
                     header: MavHeader {
                         system_id: u32::from(sys),
                         component_id: comp,
                         sequence: seq,
                     },
-                    command: u16::from_le_bytes([p[28], p[29]]),
-                    target_system: p[30],
-                    target_component: p[31],
-                });
-                Step::NeedMoreOrNext
-            }
-            Err(_) => {
-                self.counters.bad_payload += 1;
-                Step::Skip
+                    msg_id: msgid,
+                    target,
+                    command,
+                }))
             }
         }
     }
@@ -306,9 +352,7 @@ impl MavParser {
 #[allow(clippy::large_enum_variant)] // short-lived, never stored
 enum Step {
     NeedMore,
-    /// A frame was consumed but not returned; look for the next.
-    NeedMoreOrNext,
-    Frame(RawFrame),
+    Frame(Parsed),
     Skip,
 }
 
@@ -405,7 +449,7 @@ mod tests {
     }
 
     #[test]
-    fn unknown_command_is_handed_out_and_acked() {
+    fn unknown_command_is_handed_out_in_order_with_its_target() {
         let known = MavMessage::COMMAND_LONG(mavlink::dialects::development::COMMAND_LONG_DATA {
             target_system: 1,
             target_component: 1,
@@ -421,18 +465,28 @@ mod tests {
         let mut p = MavParser::new();
         p.push(&raw);
         p.push(&encode_v2(header(255, 6), &hb()));
-        assert_eq!(drain(&mut p).len(), 1);
-        let u = p.take_unknown_commands();
-        assert_eq!(u.len(), 1);
+        let Some(Parsed::Undecoded(u)) = p.next() else {
+            panic!("the command first")
+        };
         assert_eq!(
-            (u[0].command, u[0].target_system, u[0].target_component),
-            (31337, 1, 1)
+            (u.msg_id, u.command, u.target, &u.bytes[..]),
+            (76, Some(31337), Some((1, 1)), &raw[..])
         );
-        // An ACK for an unknown number has a good CRC (only the enum fails to decode here).
+        assert!(matches!(p.next(), Some(Parsed::Frame(_))));
+        assert_eq!(p.counters().undecoded, 1);
+        assert_eq!(p.counters().rejected(), 0);
+        // An ACK for an unknown number has a good CRC (only the enum fails to decode here):
+        // handed out with its target, not dropped.
         let mut q = MavParser::new();
         q.push(&command_ack_v2(header(1, 0), 31337, 3, 255, 190));
-        assert!(q.next_frame().is_none());
-        assert_eq!((q.counters().bad_crc, q.counters().bad_payload), (0, 1));
+        let Some(Parsed::Undecoded(u)) = q.next() else {
+            panic!("an undecoded ACK")
+        };
+        assert_eq!(
+            (u.msg_id, u.command, u.target),
+            (77, None, Some((255, 190)))
+        );
+        assert_eq!(q.counters().bad_crc, 0);
         // For a known number it decodes to what was asked.
         q.push(&command_ack_v2(header(1, 0), 512, 3, 255, 190));
         let f = q.next_frame().expect("the crafted ACK parses");
@@ -448,6 +502,37 @@ mod tests {
             mavlink::dialects::development::MavResult::MAV_RESULT_UNSUPPORTED
         );
         assert_eq!((a.target_system, a.target_component), (255, 190));
+    }
+
+    #[test]
+    fn target_offsets_are_where_the_dialect_puts_the_targets() {
+        // Fields sorted by size: COMMAND_LONG's seven floats and its command come first.
+        assert_eq!(target_offsets(76), (Some(30), Some(31)));
+        assert_eq!(target_offsets(23), (Some(4), Some(5))); // PARAM_SET, after its float
+        assert_eq!(target_offsets(0), (None, None)); // HEARTBEAT
+        assert_eq!(target_offsets(9_999_999), (None, None));
+        // Every message with a target: the offset found reads the field back.
+        for id in 0..=u32::from(u16::MAX) {
+            let Some(mut msg) = MavMessage::default_message_from_id(id) else {
+                continue;
+            };
+            let (sys, comp) = target_offsets(id);
+            assert_eq!(sys.is_some(), msg.target_system_id().is_some(), "{id}");
+            if let Some(t) = msg.target_system_id_mut() {
+                *t = 0x77;
+            }
+            if let Some(t) = msg.target_component_id_mut() {
+                *t = 0x99;
+            }
+            let mut payload = [0u8; 255];
+            msg.ser(MavlinkVersion::V2, &mut payload);
+            if let Some(at) = sys {
+                assert_eq!(payload[at], 0x77, "{id}");
+            }
+            if let Some(at) = comp {
+                assert_eq!(payload[at], 0x99, "{id}");
+            }
+        }
     }
 
     #[test]
@@ -469,7 +554,10 @@ mod tests {
         assert!(drain(&mut p).is_empty());
         let frames = p.resync();
         assert_eq!(frames.len(), 1);
-        assert_eq!(frames[0].bytes, good);
+        let Parsed::Frame(f) = &frames[0] else {
+            panic!("{frames:?}")
+        };
+        assert_eq!(f.bytes, good);
         assert_eq!(p.pending(), 0);
     }
 
