@@ -198,6 +198,26 @@ def test_mission_upload_download_clear(gateway):
     assert count is not None and count.count == 0
 
 
+def test_mission_item_with_an_unknown_command_ends_the_upload_at_once(gateway):
+    """A mission item whose command number the gateway's dialect does not know cannot be
+    stored: MISSION_ACK UNSUPPORTED at once (as ArduPilot answers), not the same request again
+    until the ground station gives up. The stored mission is unchanged."""
+    g = gateway()
+    m = g.udp_client()
+    m.mav.mission_count_send(1, 1, 2, ML.MAV_MISSION_TYPE_MISSION)
+    req = recv(m, ["MISSION_REQUEST_INT", "MISSION_REQUEST"])
+    assert req is not None and req.seq == 0
+    m.mav.mission_item_int_send(
+        1, 1, 0, ML.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 31337,
+        0, 1, 0, 0, 0, 0, 387000000, -91000000, 100.0, ML.MAV_MISSION_TYPE_MISSION,
+    )
+    ack = recv(m, "MISSION_ACK", timeout=1.0)
+    assert ack is not None and ack.type == ML.MAV_MISSION_UNSUPPORTED
+    m.mav.mission_request_list_send(1, 1, ML.MAV_MISSION_TYPE_MISSION)
+    count = recv(m, "MISSION_COUNT")
+    assert count is not None and count.count == 0
+
+
 def test_two_clients_get_telemetry_and_see_each_other(gateway):
     g = gateway()
     a = g.udp_client(source_system=255)

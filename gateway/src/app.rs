@@ -189,7 +189,10 @@ pub async fn run(
                         }
                     }
                     RouterEvent::Undecoded { id, frame } => {
-                        router.route_undecoded(id, &frame, now_us());
+                        let t = now_us();
+                        if router.route_undecoded(id, &frame, t).to_vehicle {
+                            vehicle.handle_undecoded(id, &frame.header, frame.msg_id, &mut out);
+                        }
                     }
                     RouterEvent::Frame { id, frame } => {
                         let t = now_us();

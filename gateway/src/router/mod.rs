@@ -597,11 +597,6 @@ impl Router {
                     now,
                 );
             }
-        } else if routed.to_vehicle {
-            tracing::debug!(
-                msg_id = frame.msg_id,
-                "message for the vehicle not decoded, not handled"
-            );
         }
         routed
     }

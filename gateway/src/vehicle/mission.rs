@@ -590,6 +590,35 @@ impl Missions {
         }
     }
 
+    /// A MISSION_ITEM or MISSION_ITEM_INT whose payload the dialect cannot decode (a command
+    /// number it does not know) arrived from `from`. During that client's upload, the item cannot be
+    /// stored, so the upload ends with MISSION_ACK UNSUPPORTED at once, as ArduPilot answers
+    /// an unknown command, instead of asking for the item again until the uploader gives up.
+    pub fn undecodable_item(
+        &mut self,
+        from: EndpointId,
+        header: &MavHeader,
+        out: &mut Vec<Outgoing>,
+    ) {
+        let partner = (header.system_id.min(255) as u8, header.component_id);
+        let Some(up) = &self.upload else {
+            return;
+        };
+        if up.endpoint != from || up.partner != partner {
+            return;
+        }
+        let kind = up.kind;
+        self.upload = None;
+        out.push(Outgoing {
+            dest: Dest::Only(from),
+            msg: ack(
+                partner,
+                kind.to_mav(),
+                MavMissionResult::MAV_MISSION_UNSUPPORTED,
+            ),
+        });
+    }
+
     #[allow(clippy::too_many_arguments)]
     fn upload_item(
         &mut self,

@@ -434,6 +434,29 @@ impl Vehicle {
         sys_ok && comp_ok
     }
 
+    /// A frame for the vehicle that the dialect cannot decode (message `msg_id`) arrived from
+    /// `from`. Commands among them are answered by the router (COMMAND_ACK UNSUPPORTED); a
+    /// mission item with an unknown command ends its upload with MISSION_ACK UNSUPPORTED.
+    /// Anything else cannot be acted on.
+    pub fn handle_undecoded(
+        &mut self,
+        from: EndpointId,
+        header: &MavHeader,
+        msg_id: u32,
+        out: &mut Vec<Outgoing>,
+    ) {
+        match msg_id {
+            // MISSION_ITEM, MISSION_ITEM_INT.
+            39 | 73 => self.missions.undecodable_item(from, header, out),
+            // COMMAND_INT, COMMAND_LONG: the router has answered them.
+            75 | 76 => {}
+            _ => tracing::debug!(
+                msg_id,
+                "a message for the vehicle did not decode; not handled"
+            ),
+        }
+    }
+
     /// Handle a message from endpoint `from`; replies go to `out` (most to `from` only).
     /// Messages targeted elsewhere, and our own, are ignored.
     pub fn handle_message(
