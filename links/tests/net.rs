@@ -391,8 +391,9 @@ async fn a_peer_that_stops_reading_is_dropped_after_the_write_timeout() {
 /// A [`DatagramSocket`](transport::DatagramSocket) is registered for reading only: the
 /// write-readiness event that follows each datagram sent on it (when the receiver has read it
 /// and the kernel frees its buffer) must not wake the runtime, which never waits to write.
-/// tokio's own socket, registered for both, is woken about once per datagram: the baseline
-/// shows that the count sees those wake-ups.
+/// tokio's own socket, registered for both, is woken about once per datagram (102 times for
+/// 100 on an idle machine; wake-ups that fall together under load merge): the baseline shows
+/// that the count sees those wake-ups.
 #[cfg(target_os = "linux")]
 #[test]
 fn datagram_socket_is_not_woken_by_the_sends_it_makes() {
@@ -408,7 +409,7 @@ fn datagram_socket_is_not_woken_by_the_sends_it_makes() {
     });
     assert!(ours <= 5, "{ours} sleeps while 100 datagrams were sent");
     assert!(
-        tokio_socket >= 50,
+        tokio_socket >= 20,
         "baseline: {tokio_socket} sleeps for tokio's socket"
     );
 }
