@@ -604,16 +604,21 @@ impl Missions {
         let Some(up) = &self.upload else {
             return;
         };
-        if up.endpoint != from || up.partner != partner {
-            return;
+        if up.endpoint == from && up.partner == partner {
+            self.refuse_upload(from, partner, out);
         }
-        let kind = up.kind;
-        self.upload = None;
+    }
+
+    /// Ends the upload in progress with MISSION_ACK UNSUPPORTED to its uploader.
+    fn refuse_upload(&mut self, from: EndpointId, partner: (u8, u8), out: &mut Vec<Outgoing>) {
+        let Some(up) = self.upload.take() else {
+            return;
+        };
         out.push(Outgoing {
             dest: Dest::Only(from),
             msg: ack(
                 partner,
-                kind.to_mav(),
+                up.kind.to_mav(),
                 MavMissionResult::MAV_MISSION_UNSUPPORTED,
             ),
         });
@@ -643,16 +648,7 @@ impl Missions {
         if seq == expected && !up.kind.accepts(item.command) {
             // A fence list holds fence commands, a rally list rally points: refuse the
             // upload (the spec's MAV_MISSION_UNSUPPORTED) rather than store nonsense.
-            let kind = up.kind;
-            self.upload = None;
-            out.push(Outgoing {
-                dest: Dest::Only(from),
-                msg: ack(
-                    partner,
-                    kind.to_mav(),
-                    MavMissionResult::MAV_MISSION_UNSUPPORTED,
-                ),
-            });
+            self.refuse_upload(from, partner, out);
             return;
         }
         if seq == expected {
