@@ -139,7 +139,7 @@ pub struct ClientStatsSnapshot {
     pub rx_bad_crc: u64,
     /// Received frames with a message id the dialect does not know.
     pub rx_unknown_id: u64,
-    /// Received frames rejected otherwise (bad payload, unsupported flags).
+    /// Received v2 frames rejected for incompatibility flags this parser does not support.
     pub rx_bad_other: u64,
     /// Frames queued for sending.
     pub tx_frames: u64,

@@ -605,19 +605,19 @@ impl Missions {
             return;
         };
         if up.endpoint == from && up.partner == partner {
-            self.refuse_upload(from, partner, out);
+            self.refuse_upload(out);
         }
     }
 
     /// Ends the upload in progress with MISSION_ACK UNSUPPORTED to its uploader.
-    fn refuse_upload(&mut self, from: EndpointId, partner: (u8, u8), out: &mut Vec<Outgoing>) {
+    fn refuse_upload(&mut self, out: &mut Vec<Outgoing>) {
         let Some(up) = self.upload.take() else {
             return;
         };
         out.push(Outgoing {
-            dest: Dest::Only(from),
+            dest: Dest::Only(up.endpoint),
             msg: ack(
-                partner,
+                up.partner,
                 up.kind.to_mav(),
                 MavMissionResult::MAV_MISSION_UNSUPPORTED,
             ),
@@ -648,7 +648,7 @@ impl Missions {
         if seq == expected && !up.kind.accepts(item.command) {
             // A fence list holds fence commands, a rally list rally points: refuse the
             // upload (the spec's MAV_MISSION_UNSUPPORTED) rather than store nonsense.
-            self.refuse_upload(from, partner, out);
+            self.refuse_upload(out);
             return;
         }
         if seq == expected {

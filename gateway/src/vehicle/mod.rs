@@ -445,11 +445,13 @@ impl Vehicle {
         msg_id: u32,
         out: &mut Vec<Outgoing>,
     ) {
+        use mavlink::MessageData as _;
         match msg_id {
-            // MISSION_ITEM, MISSION_ITEM_INT.
-            39 | 73 => self.missions.undecodable_item(from, header, out),
-            // COMMAND_INT, COMMAND_LONG: the router has answered them.
-            75 | 76 => {}
+            dialect::MISSION_ITEM_DATA::ID | dialect::MISSION_ITEM_INT_DATA::ID => {
+                self.missions.undecodable_item(from, header, out);
+            }
+            // The router has answered them.
+            dialect::COMMAND_INT_DATA::ID | dialect::COMMAND_LONG_DATA::ID => {}
             _ => tracing::debug!(
                 msg_id,
                 "a message for the vehicle did not decode; not handled"
