@@ -351,6 +351,50 @@ def test_losing_the_controllers_heartbeat_in_auto_falls_to_manual(scenario_gatew
     assert c.wait_mode(MANUAL) is not None
 
 
+def test_a_signed_controller_is_not_kept_in_auto_by_unsigned_heartbeats_with_its_ids(
+    scenario_gateway, tmp_path
+):
+    """Auto taken by a signed request over a `require` endpoint: when the controller falls
+    silent, an unsigned station with the same default ids (255/190, a second QGroundControl,
+    or a forger) heartbeating on the same endpoint does not hold gate (c) open."""
+    key = bytes(range(1, 33))
+    key_file = tmp_path / "signing.key"
+    key_file.write_text(key.hex() + "\n")
+    port = free_port()
+    g = scenario_gateway(
+        'rc_switch = "auto"\n',
+        extra_toml=f'[mavlink.signing]\nkey_file = "{key_file}"\n',
+        endpoints=f'[[mavlink.endpoints]]\nkind = "udp-server"\nbind = "127.0.0.1:{port}"\nsigning = "require"\n',
+    )
+
+    def station():
+        return mavutil.mavlink_connection(
+            f"udpout:127.0.0.1:{port}", source_system=255, source_component=190, dialect="development"
+        )
+
+    signed = station()
+    signed.setup_signing(key, sign_outgoing=True)
+    gcs_heartbeat(signed)
+    c = Client(signed)
+    c.last_hb = time.time()
+    engage_auto(c)
+    c.wait_text("AUTO: controlled by 255/190 (signed)", 2.0)
+    twin = station()  # unsigned, same ids, same endpoint
+    c.pump(1.2)
+    c.heartbeats = False
+    t_last = c.last_hb
+    t_twin = 0.0
+    deadline = time.time() + 6.0
+    while time.time() < deadline and c.text_time("MANUAL: ") is None:
+        if time.time() - t_twin >= 1.0:
+            gcs_heartbeat(twin)
+            t_twin = time.time()
+        c.pump(0.1)
+    t_fell = c.wait_text("MANUAL: no GCS/controller heartbeat", 0.5)
+    assert 2.8 <= t_fell - t_last <= 3.8, f"{t_fell - t_last:.2f} s after the last signed heartbeat"
+    assert "unsigned HEARTBEAT with the Auto controller's ids" in g.read_log()
+
+
 def test_auto_refused_without_a_heartbeat_of_its_own(scenario_gateway):
     g = scenario_gateway('rc_switch = "auto"\n')
     c = client(g)
@@ -449,7 +493,7 @@ def test_in_auto_a_second_client_cannot_move_the_flight_outputs(scenario_gateway
 
     both(1.2)  # the second client heartbeats too, as any GCS would
     assert other.command_long(ML.MAV_CMD_DO_SET_SERVO, 2, 1900) == ML.MAV_RESULT_DENIED
-    other.wait_text("Outputs 1-4: AUTO is controlled by", 2.0)
+    other.wait_text("Outputs 1-4: AUTO controlled by", 2.0)
     for _ in range(5):
         other.m.mav.rc_channels_override_send(1, 1, 0, 1900, 0, 0, 0, 0, 0, 0)
         both(0.1)

@@ -33,7 +33,7 @@ use crate::head::{self, HeadError};
 use crate::router::endpoints::{self, BoundEndpoint, EndpointOptions};
 use crate::router::{Router, RouterEvent, Signer};
 use crate::tlog;
-use crate::vehicle::{Outgoing, Vehicle, VehicleError, VehicleEvent};
+use crate::vehicle::{Origin, Outgoing, Vehicle, VehicleError, VehicleEvent};
 
 /// Why the gateway could not start.
 #[derive(Debug, thiserror::Error)]
@@ -198,7 +198,13 @@ pub async fn run(
                         let t = now_us();
                         let routed = router.route(id, &frame, t);
                         if routed.to_vehicle {
-                            vehicle.handle_message(id, &frame.header, &frame.msg, t, &mut out);
+                            vehicle.handle_message(
+                                Origin { endpoint: id, signed: routed.signed },
+                                &frame.header,
+                                &frame.msg,
+                                t,
+                                &mut out,
+                            );
                         }
                     }
                 }

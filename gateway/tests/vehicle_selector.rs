@@ -8,7 +8,7 @@ mod vehicle_support;
 
 use gateway::state::VehicleState;
 use gateway::vehicle::modes::ModeNumbering;
-use gateway::vehicle::{Dest, Outgoing, Vehicle, VehicleConfig};
+use gateway::vehicle::{Dest, Origin, Outgoing, Vehicle, VehicleConfig};
 use links::frame::RequestedMode;
 use mavlink::dialects::development::{self as dialect, MavCmd, MavMessage, MavResult};
 use vehicle_support::*;
@@ -24,6 +24,8 @@ struct World {
     dsp_alive: bool,
     frames: bool,
     gcs: bool,
+    /// The GCS signs its heartbeats and commands (its endpoint checks signatures).
+    signed: bool,
     out: Vec<Outgoing>,
 }
 
@@ -38,6 +40,7 @@ impl World {
             dsp_alive: true,
             frames: true,
             gcs: true,
+            signed: false,
             out: Vec::new(),
         }
     }
@@ -63,7 +66,7 @@ impl World {
             self.t_us += FRAME_US;
             if self.gcs && self.t_us % 1_000_000 == 0 {
                 let hb = gcs_heartbeat();
-                v.handle_message(A, &GCS, &hb, self.t_us, &mut self.out);
+                v.handle_message(self.origin(), &GCS, &hb, self.t_us, &mut self.out);
             }
             // Polls due between frames (the selector's deadlines among them).
             while v.next_poll_us() < self.t_us {
@@ -91,8 +94,16 @@ impl World {
             .collect()
     }
 
+    /// Where the GCS's messages come from.
+    fn origin(&self) -> Origin {
+        Origin {
+            endpoint: A,
+            signed: self.signed,
+        }
+    }
+
     fn command(&mut self, v: &mut Vehicle, cmd: MavCmd, p: [f32; 7]) -> MavResult {
-        let out = send(v, A, command_long(cmd, p), self.t_us);
+        let out = send(v, self.origin(), command_long(cmd, p), self.t_us);
         let ack = acks(&out);
         self.out.extend(out);
         ack[0].result
@@ -419,6 +430,101 @@ fn texts_with_dest(out: &[Outgoing]) -> Vec<(Dest, String)> {
         .collect()
 }
 
+/// In Auto, granted to the GCS's signed request over A, a signed servo command applied.
+fn in_signed_auto() -> (Vehicle, World) {
+    let mut v = vehicle();
+    v.endpoint_added(A, 0);
+    v.endpoint_added(B, 0);
+    let mut w = World::new();
+    w.signed = true;
+    w.run(&mut v, 1500);
+    assert_eq!(w.set_auto(&mut v), MavResult::MAV_RESULT_ACCEPTED);
+    assert!(
+        w.texts()
+            .contains(&"AUTO: controlled by 255/190 (signed)".to_owned())
+    );
+    assert_eq!(
+        w.command(&mut v, MavCmd::MAV_CMD_DO_SET_SERVO, servo(2.0, 1700.0)),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    w.run(&mut v, 300);
+    assert_eq!(v.head_request().actuator_us[1], Some(1700));
+    (v, w)
+}
+
+#[test]
+fn a_signed_controller_is_obeyed_only_in_signed_frames() {
+    let (mut v, w) = in_signed_auto();
+    // An unsigned command with the controller's ids does not move the flight outputs.
+    let out = send(
+        &mut v,
+        A,
+        command_long(MavCmd::MAV_CMD_DO_SET_SERVO, servo(2.0, 1300.0)),
+        w.t_us,
+    );
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_DENIED);
+    assert!(
+        texts_with_dest(&out)
+            .iter()
+            .any(|(_, t)| t == "Outputs 1-4: AUTO controlled by 255/190 (signed)"),
+        "{out:?}"
+    );
+    assert_eq!(v.head_request().actuator_us[1], Some(1700));
+}
+
+#[test]
+fn a_signed_controller_is_kept_only_by_signed_heartbeats() {
+    // The controller falls silent. Heartbeats with its ids go on over B: signed in the first
+    // run (Auto stays), unsigned in the second (a forgery, or a second ground station with
+    // the same default ids: Manual within gate (c)'s bound).
+    for signed in [true, false] {
+        let (mut v, mut w) = in_signed_auto();
+        w.gcs = false;
+        let t0 = w.t_us;
+        while w.t_us < t0 + 5_000_000 && v.head_request().mode == RequestedMode::Auto {
+            let from = Origin {
+                endpoint: B,
+                signed,
+            };
+            v.handle_message(from, &GCS, &gcs_heartbeat(), w.t_us, &mut w.out);
+            let _ = w.command(&mut v, MavCmd::MAV_CMD_DO_SET_SERVO, servo(2.0, 1700.0));
+            w.run(&mut v, 200);
+        }
+        let texts = w.texts();
+        if signed {
+            assert_eq!(v.head_request().mode, RequestedMode::Auto, "{texts:?}");
+        } else {
+            assert_eq!(v.head_request().mode, RequestedMode::Manual);
+            assert!(
+                texts
+                    .iter()
+                    .any(|t| t.contains("no GCS/controller heartbeat")),
+                "{texts:?}"
+            );
+            assert!(w.t_us - t0 <= 4_200_000, "{} us", w.t_us - t0);
+        }
+    }
+}
+
+#[test]
+fn a_signed_auto_request_needs_a_signed_heartbeat() {
+    let mut v = vehicle();
+    v.endpoint_added(A, 0);
+    // The GCS's heartbeats arrive unsigned; its Auto request is signed.
+    let mut w = World::new();
+    w.run(&mut v, 1500);
+    w.signed = true;
+    assert_eq!(w.set_auto(&mut v), MavResult::MAV_RESULT_DENIED);
+    assert!(
+        w.texts()
+            .iter()
+            .any(|t| t.contains("no GCS/controller heartbeat"))
+    );
+    // Once its heartbeats are signed too, Auto is granted.
+    w.run(&mut v, 1000);
+    assert_eq!(w.set_auto(&mut v), MavResult::MAV_RESULT_ACCEPTED);
+}
+
 #[test]
 fn auto_passing_to_another_client_is_told_to_every_client() {
     let (mut v, mut w) = in_auto();
@@ -457,7 +563,7 @@ fn auto_passing_to_another_client_is_told_to_every_client() {
     assert!(
         texts
             .iter()
-            .any(|t| t == "Outputs 1-4: AUTO is controlled by 250/190"),
+            .any(|t| t == "Outputs 1-4: AUTO controlled by 250/190"),
         "{texts:?}"
     );
 }

@@ -384,6 +384,9 @@ pub struct Routed {
     pub forwarded_to: Vec<EndpointId>,
     /// Refused by signing (then neither handled nor forwarded).
     pub rejected: Option<Rejection>,
+    /// The frame carried a signature that the signing key verified (only on endpoints that
+    /// check signatures): the vehicle may trust its sender ids.
+    pub signed: bool,
 }
 
 /// Router-wide counters.
@@ -583,12 +586,15 @@ impl Router {
         if let MavMessage::SETUP_SIGNING(setup) = &frame.msg {
             return self.setup_signing(from, sender, setup);
         }
-        if let Err(why) = self.admit(from, &frame.bytes, frame.msg.message_id(), sender) {
-            return Routed {
-                rejected: Some(why),
-                ..Routed::default()
-            };
-        }
+        let signed = match self.admit(from, &frame.bytes, frame.msg.message_id(), sender) {
+            Ok(signed) => signed,
+            Err(why) => {
+                return Routed {
+                    rejected: Some(why),
+                    ..Routed::default()
+                };
+            }
+        };
         // After signing, so that a signed replay is reported as one.
         if self.is_repeat(from, sender, &frame.bytes, frame.msg.message_id(), now_us) {
             return Routed::default();
@@ -599,7 +605,10 @@ impl Router {
         let target = frame
             .target_system()
             .map(|s| (s, frame.target_component().unwrap_or(0)));
-        self.deliver(from, sender, target, &frame.bytes, now_us)
+        Routed {
+            signed,
+            ..self.deliver(from, sender, target, &frame.bytes, now_us)
+        }
     }
 
     /// Routes a frame the dialect cannot decode by its header and target bytes, as any other
@@ -696,26 +705,27 @@ impl Router {
         true
     }
 
-    /// Applies client `from`'s signing policy to an incoming frame.
+    /// Applies client `from`'s signing policy to an incoming frame: whether it carried a
+    /// signature that verified, or why it is refused.
     fn admit(
         &mut self,
         from: EndpointId,
         bytes: &[u8],
         msg_id: u32,
         sender: (u8, u8),
-    ) -> Result<(), Rejection> {
+    ) -> Result<bool, Rejection> {
         let Some(client) = self.clients.get_mut(&from) else {
-            return Ok(());
+            return Ok(false);
         };
         let mut guard = signing::lock(&self.signer);
         let Some(signer) = guard.as_mut().filter(|s| s.has_key()) else {
-            return Ok(());
+            return Ok(false);
         };
         let verdict = match client.policy.signing {
-            SigningMode::Off => Ok(()),
-            _ if signing::is_signed(bytes) => signer.verify(bytes),
+            SigningMode::Off => Ok(false),
+            _ if signing::is_signed(bytes) => signer.verify(bytes).map(|()| true),
             SigningMode::Require if signing::needs_signature(msg_id) => Err(Rejection::Unsigned),
-            _ => Ok(()),
+            _ => Ok(false),
         };
         if let Err(why) = verdict {
             client.rejected(why, msg_id, sender.0, sender.1);
@@ -1429,9 +1439,20 @@ mod tests {
             let mut peer = Signer::new(Some(SigningKey::new(KEY)), no_files(), 0, now());
             let good = signed_frame(&mut peer, cmd(1, 1));
             let r = f.router.route(EndpointId(0), &good, 0);
-            assert!(r.rejected.is_none() && r.to_vehicle, "{r:?}");
+            assert!(r.rejected.is_none() && r.to_vehicle && r.signed, "{r:?}");
             let again = f.router.route(EndpointId(0), &good, 1);
             assert_eq!(again.rejected, Some(Rejection::Replayed));
+            // The vehicle is told which frames were signed: a heartbeat signed on a sign-only
+            // client is; the same unsigned, or signed where signatures are not looked at
+            // (off), is not.
+            let signed_hb = signed_frame(&mut peer, hb());
+            assert!(f.router.route(EndpointId(1), &signed_hb, 0).signed);
+            let r = f.router.route(EndpointId(1), &frame(255, 190, hb()), 0);
+            assert!(r.to_vehicle && !r.signed, "{r:?}");
+            let r = f
+                .router
+                .route(EndpointId(2), &signed_frame(&mut peer, hb()), 0);
+            assert!(r.to_vehicle && !r.signed, "{r:?}");
             // A different key is a bad signature, also on a sign-only client.
             let mut stranger = Signer::new(Some(SigningKey::new([1; 32])), no_files(), 0, now());
             let bad = signed_frame(&mut stranger, cmd(1, 1));
@@ -1439,7 +1460,7 @@ mod tests {
             assert_eq!(r.rejected, Some(Rejection::BadSignature));
             // An off client does not look at signatures at all.
             let r = f.router.route(EndpointId(2), &bad, 0);
-            assert!(r.rejected.is_none());
+            assert!(r.rejected.is_none() && !r.signed);
         }
 
         #[test]

@@ -8,8 +8,9 @@
 use mavlink::MavHeader;
 use mavlink::dialects::development::{self as dialect, MavCmd, MavMessage, MavResult};
 
+use super::control::Sender;
 use super::streams::{RateOverride, StreamId};
-use super::{Dest, EndpointId, Outgoing, Vehicle};
+use super::{Dest, EndpointId, Origin, Outgoing, Vehicle};
 
 /// A command, from either COMMAND_LONG or COMMAND_INT, with its parameters as floats
 /// (COMMAND_INT's x/y scaled back from 1e7 degrees only where a command needs them).
@@ -153,13 +154,15 @@ pub fn ftp_nak(
 /// Handle one command: the ACK and any reply go to the sender.
 pub(super) fn handle(
     v: &mut Vehicle,
-    from: EndpointId,
+    origin: Origin,
     header: &MavHeader,
     cmd: &Command,
     now_us: u64,
     out: &mut Vec<Outgoing>,
 ) {
+    let from = origin.endpoint;
     let reply = Dest::Only(from);
+    let who = Sender::of(header, origin.signed);
     let mut follow: [Option<MavMessage>; 2] = [None, None];
     let mut text: Option<(dialect::MavSeverity, String, Dest)> = None;
     let p = cmd.params;
@@ -269,7 +272,7 @@ pub(super) fn handle(
         },
         MavCmd::MAV_CMD_DO_SET_MODE => {
             let mode = super::modes::parse_do_set_mode(p[0], p[1], p[2], v.config.mode_numbering);
-            let (result, why) = v.mode_request(mode, header, reply, now_us);
+            let (result, why) = v.mode_request(mode, who, reply, now_us);
             text = why;
             if result == MavResult::MAV_RESULT_ACCEPTED {
                 // The heartbeat that follows shows the mode the head is in (the change
@@ -294,13 +297,13 @@ pub(super) fn handle(
                     },
                 ))
             };
-            let (result, why) = v.actuator_request(cmds, &[], header, now_us);
+            let (result, why) = v.actuator_request(cmds, &[], who, now_us);
             text = why.map(|(s, t)| (s, t, reply));
             result
         }
         MavCmd::MAV_CMD_DO_SET_ACTUATOR => {
             let cmds = super::actuators::from_set_actuator(&p, |o| v.output_limits(o));
-            let (result, why) = v.actuator_request(cmds, &[], header, now_us);
+            let (result, why) = v.actuator_request(cmds, &[], who, now_us);
             text = why.map(|(s, t)| (s, t, reply));
             result
         }
@@ -319,7 +322,7 @@ pub(super) fn handle(
         }
         MavCmd::MAV_CMD_DO_SET_STANDARD_MODE => {
             let mode = super::modes::parse_standard_mode(p[0]);
-            let (result, why) = v.mode_request(mode, header, reply, now_us);
+            let (result, why) = v.mode_request(mode, who, reply, now_us);
             text = why;
             result
         }

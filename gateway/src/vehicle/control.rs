@@ -7,6 +7,9 @@
 //! - The client whose Auto request was accepted is the **controlling client**: gate (c)
 //!   follows its HEARTBEAT only. In Manual any ground station or companion (a HEARTBEAT from
 //!   MAV_TYPE_GCS, MAV_TYPE_ONBOARD_CONTROLLER or MAV_AUTOPILOT_INVALID) keeps gate (c) open.
+//!   A client that took Auto with a signed request is the controller only in signed frames:
+//!   an unsigned HEARTBEAT or actuator command with its ids (a forgery, or a second ground
+//!   station with the same default ids) neither keeps gate (c) open nor moves outputs 1–4.
 //! - Actuator commands ([`super::actuators`]) for outputs 1–4 are refused in Manual and never
 //!   reach the head; accepted ones feed the actuator-command timeout.
 //! - When a gate closes in Auto: Manual at once, outputs 1–4 released, a STATUSTEXT naming the
@@ -39,8 +42,10 @@ pub(super) struct Control {
     pub(super) selector: Selector,
     pub(super) actuators: Actuators,
     pub(super) timing: CycleStats,
-    heartbeats: BTreeMap<(u8, u8), u64>,
-    controller: Option<(u8, u8)>,
+    heartbeats: BTreeMap<(u8, u8), Seen>,
+    controller: Option<Sender>,
+    /// An unsigned HEARTBEAT with the signed controller's ids was logged (once per grant).
+    unsigned_heartbeat_logged: bool,
     last_refusal_text_us: Option<u64>,
     last_clamp_text_us: Option<u64>,
     reported_auto: Option<bool>,
@@ -63,6 +68,7 @@ impl Control {
             timing: CycleStats::new(),
             heartbeats: BTreeMap::new(),
             controller: None,
+            unsigned_heartbeat_logged: false,
             last_refusal_text_us: None,
             last_clamp_text_us: None,
             reported_auto: None,
@@ -74,7 +80,17 @@ impl Control {
     }
 
     fn any_heartbeat_us(&self) -> Option<u64> {
-        self.heartbeats.values().copied().max()
+        self.heartbeats.values().map(|s| s.any_us).max()
+    }
+
+    /// The last HEARTBEAT that speaks for `who`: a signed one if `who` is signed.
+    fn heartbeat_of(&self, who: Sender) -> Option<u64> {
+        let seen = self.heartbeats.get(&who.ids)?;
+        if who.signed {
+            seen.signed_us
+        } else {
+            Some(seen.any_us)
+        }
     }
 
     fn text_due(last: &mut Option<u64>, now_us: u64) -> bool {
@@ -83,6 +99,46 @@ impl Control {
         }
         *last = Some(now_us);
         true
+    }
+}
+
+/// When a sender's HEARTBEATs were last seen, µs.
+#[derive(Debug, Clone, Copy)]
+struct Seen {
+    any_us: u64,
+    signed_us: Option<u64>,
+}
+
+/// A message's sender as the selector sees it: its (system, component) ids, and whether its
+/// signature verified.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) struct Sender {
+    ids: (u8, u8),
+    signed: bool,
+}
+
+impl Sender {
+    pub(super) fn of(header: &MavHeader, signed: bool) -> Self {
+        Sender {
+            ids: (header.system_id.min(255) as u8, header.component_id),
+            signed,
+        }
+    }
+
+    /// Whether a message from `self` may act as `owner`: the same ids, and signed if the
+    /// owner's grant was.
+    fn speaks_for(self, owner: Sender) -> bool {
+        self.ids == owner.ids && (self.signed || !owner.signed)
+    }
+}
+
+impl std::fmt::Display for Sender {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}/{}", self.ids.0, self.ids.1)?;
+        if self.signed {
+            f.write_str(" (signed)")?;
+        }
+        Ok(())
     }
 }
 
@@ -105,10 +161,6 @@ pub fn is_controller_heartbeat(h: &dialect::HEARTBEAT_DATA) -> bool {
     h.mavtype == dialect::MavType::MAV_TYPE_GCS
         || h.mavtype == dialect::MavType::MAV_TYPE_ONBOARD_CONTROLLER
         || h.autopilot == dialect::MavAutopilot::MAV_AUTOPILOT_INVALID
-}
-
-fn sender(header: &MavHeader) -> (u8, u8) {
-    (header.system_id.min(255) as u8, header.component_id)
 }
 
 /// "MANUAL: gate, gate, …" with every closed gate, the first (most basic) first. Longer than
@@ -152,7 +204,7 @@ impl Vehicle {
 
     /// The controlling client (system, component), while Auto is granted to one.
     pub fn controller(&self) -> Option<(u8, u8)> {
-        self.control.controller
+        self.control.controller.map(|c| c.ids)
     }
 
     /// The selector's gates closed at `now_us`.
@@ -348,24 +400,40 @@ impl Vehicle {
     /// A HEARTBEAT from a client.
     pub(super) fn on_client_heartbeat(
         &mut self,
-        header: &MavHeader,
+        who: Sender,
         h: &dialect::HEARTBEAT_DATA,
         now_us: u64,
     ) {
         if !is_controller_heartbeat(h) {
             return;
         }
-        let who = sender(header);
-        self.control.heartbeats.insert(who, now_us);
+        let seen = self.control.heartbeats.entry(who.ids).or_insert(Seen {
+            any_us: now_us,
+            signed_us: None,
+        });
+        seen.any_us = now_us;
+        if who.signed {
+            seen.signed_us = Some(now_us);
+        }
         match self.control.controller {
-            Some(c) if c == who => self.control.selector.on_controller_heartbeat(now_us),
+            Some(c) if who.speaks_for(c) => self.control.selector.on_controller_heartbeat(now_us),
+            Some(c) if c.ids == who.ids => {
+                if !std::mem::replace(&mut self.control.unsigned_heartbeat_logged, true) {
+                    tracing::warn!(
+                        system = who.ids.0,
+                        component = who.ids.1,
+                        "an unsigned HEARTBEAT with the Auto controller's ids does not keep AUTO: \
+                         it was granted to a signed request, so only signed heartbeats count"
+                    );
+                }
+            }
             Some(_) => {}
             None => self.control.selector.on_controller_heartbeat(now_us),
         }
         // Forget clients silent for a minute (the map stays small).
         self.control
             .heartbeats
-            .retain(|_, t| now_us.saturating_sub(*t) < 60_000_000);
+            .retain(|_, s| now_us.saturating_sub(s.any_us) < 60_000_000);
     }
 
     /// A mode request from the sender of `header`, whose replies go to `reply`: the result for
@@ -374,7 +442,7 @@ impl Vehicle {
     pub(super) fn mode_request(
         &mut self,
         mode: Result<FlightMode, modes::ModeError>,
-        header: &MavHeader,
+        who: Sender,
         reply: Dest,
         now_us: u64,
     ) -> (MavResult, Option<(MavSeverity, String, Dest)>) {
@@ -387,7 +455,6 @@ impl Vehicle {
                 );
             }
         };
-        let who = sender(header);
         match mode {
             FlightMode::Manual => {
                 let was_auto = self.control.selector.request().is_auto();
@@ -395,7 +462,11 @@ impl Vehicle {
                 self.control.actuators.release_selected();
                 self.control.controller = None;
                 if was_auto {
-                    tracing::info!(system = who.0, component = who.1, "MANUAL requested");
+                    tracing::info!(
+                        system = who.ids.0,
+                        component = who.ids.1,
+                        "MANUAL requested"
+                    );
                 }
                 (
                     MavResult::MAV_RESULT_ACCEPTED,
@@ -403,35 +474,33 @@ impl Vehicle {
                 )
             }
             FlightMode::Auto => {
-                let hb = self.control.heartbeats.get(&who).copied();
+                // A signed request needs a signed heartbeat: an unsigned one with the same ids
+                // may be anyone's.
+                let hb = self.control.heartbeat_of(who);
                 let previous = self.control.controller;
                 self.control.selector.set_controller_heartbeat(hb);
                 match self.control.selector.request_mode(true, now_us) {
                     Ok(_) => {
                         self.control.controller = Some(who);
+                        self.control.unsigned_heartbeat_logged = false;
                         let text = match previous {
-                            Some(p) if p != who => {
+                            Some(p) if !who.speaks_for(p) => {
                                 tracing::warn!(
-                                    from_system = p.0,
-                                    from_component = p.1,
-                                    system = who.0,
-                                    component = who.1,
+                                    from = %p,
+                                    to = %who,
                                     "AUTO control passed to another client"
                                 );
                                 (
                                     MavSeverity::MAV_SEVERITY_WARNING,
-                                    format!(
-                                        "AUTO: control passed from {}/{} to {}/{}",
-                                        p.0, p.1, who.0, who.1
-                                    ),
+                                    format!("AUTO: control passed from {p} to {who}"),
                                     Dest::All,
                                 )
                             }
                             _ => {
-                                tracing::info!(system = who.0, component = who.1, "AUTO granted");
+                                tracing::info!(controller = %who, "AUTO granted");
                                 (
                                     MavSeverity::MAV_SEVERITY_INFO,
-                                    format!("AUTO: controlled by {}/{}", who.0, who.1),
+                                    format!("AUTO: controlled by {who}"),
                                     reply,
                                 )
                             }
@@ -441,7 +510,7 @@ impl Vehicle {
                     Err(refused) => {
                         // Still as before: restore gate (c)'s source.
                         let t = match previous {
-                            Some(c) => self.control.heartbeats.get(&c).copied(),
+                            Some(c) => self.control.heartbeat_of(c),
                             None => self.control.any_heartbeat_us(),
                         };
                         self.control.selector.set_controller_heartbeat(t);
@@ -466,7 +535,7 @@ impl Vehicle {
         &mut self,
         commands: Result<Vec<OutputCommand>, ActuatorError>,
         released: &[u8],
-        header: &MavHeader,
+        who: Sender,
         now_us: u64,
     ) -> (MavResult, Option<(MavSeverity, String)>) {
         let auto = self.control.selector.request().is_auto();
@@ -486,19 +555,18 @@ impl Vehicle {
         let touches_flight =
             commands.iter().any(|c| flight(c.output)) || released.iter().any(|&o| flight(o));
         if let (true, true, Some(owner)) = (auto, touches_flight, self.control.controller) {
-            let who = sender(header);
-            if who != owner {
+            if !who.speaks_for(owner) {
                 let text =
                     Control::text_due(&mut self.control.last_refusal_text_us, now_us).then(|| {
                         (
                             MavSeverity::MAV_SEVERITY_WARNING,
-                            format!("Outputs 1-4: AUTO is controlled by {}/{}", owner.0, owner.1),
+                            format!("Outputs 1-4: AUTO controlled by {owner}"),
                         )
                     });
                 if text.is_some() {
                     tracing::info!(
-                        system = who.0,
-                        component = who.1,
+                        sender = %who,
+                        controller = %owner,
                         "actuator command refused: not the Auto controller"
                     );
                 }
@@ -589,22 +657,23 @@ impl Vehicle {
     /// Handle a message that commands actuators or modes; `true` if it was one.
     pub(super) fn handle_control_message(
         &mut self,
-        from: super::EndpointId,
+        from: super::Origin,
         header: &MavHeader,
         msg: &MavMessage,
         now_us: u64,
         out: &mut Vec<Outgoing>,
     ) -> bool {
-        let reply = Dest::Only(from);
+        let reply = Dest::Only(from.endpoint);
+        let who = Sender::of(header, from.signed);
         let (result, text) = match msg {
             MavMessage::HEARTBEAT(h) => {
-                self.on_client_heartbeat(header, h, now_us);
+                self.on_client_heartbeat(who, h, now_us);
                 return true;
             }
             MavMessage::SET_MODE(m) => {
                 let mode = modes::parse_custom_mode(m.custom_mode);
                 if let (_, Some((severity, text, dest))) =
-                    self.mode_request(mode, header, reply, now_us)
+                    self.mode_request(mode, who, reply, now_us)
                 {
                     out.extend(self.statustext_to(dest, severity, &text));
                 }
@@ -614,7 +683,7 @@ impl Vehicle {
                 let cmds = actuators::from_control_target(t.group_mlx, &t.controls, |o| {
                     self.output_limits(o)
                 });
-                let (r, t) = self.actuator_request(cmds, &[], header, now_us);
+                let (r, t) = self.actuator_request(cmds, &[], who, now_us);
                 (Some(r), t)
             }
             MavMessage::RC_CHANNELS_OVERRIDE(o) => {
@@ -628,7 +697,7 @@ impl Vehicle {
                     o.chan7_raw,
                     o.chan8_raw,
                 ]);
-                let (r, t) = self.actuator_request(Ok(cmds), &released, header, now_us);
+                let (r, t) = self.actuator_request(Ok(cmds), &released, who, now_us);
                 (Some(r), t)
             }
             MavMessage::MANUAL_CONTROL(m) => {
@@ -637,7 +706,7 @@ impl Vehicle {
                 }
                 let cmds =
                     actuators::from_manual_control(m.x, m.y, m.z, m.r, |o| self.output_limits(o));
-                let (r, t) = self.actuator_request(Ok(cmds), &[], header, now_us);
+                let (r, t) = self.actuator_request(Ok(cmds), &[], who, now_us);
                 (Some(r), t)
             }
             _ => return false,

@@ -65,6 +65,26 @@ pub use streams::{StreamId, StreamRates};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct EndpointId(pub u32);
 
+/// Where a message came from: the endpoint, and whether the router verified its MAVLink 2
+/// signature (only endpoints that check signatures say so). An [`EndpointId`] alone is an
+/// unsigned message.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Origin {
+    /// The endpoint it arrived over.
+    pub endpoint: EndpointId,
+    /// Its signature verified with the signing key.
+    pub signed: bool,
+}
+
+impl From<EndpointId> for Origin {
+    fn from(endpoint: EndpointId) -> Self {
+        Origin {
+            endpoint,
+            signed: false,
+        }
+    }
+}
+
 /// Where an outgoing message goes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Dest {
@@ -462,16 +482,19 @@ impl Vehicle {
         }
     }
 
-    /// Handle a message from endpoint `from`; replies go to `out` (most to `from` only).
-    /// Messages targeted elsewhere, and our own, are ignored.
+    /// Handle a message from `from` (an endpoint, or an [`Origin`] that says whether it was
+    /// signed); replies go to `out` (most to the endpoint only). Messages targeted elsewhere,
+    /// and our own, are ignored.
     pub fn handle_message(
         &mut self,
-        from: EndpointId,
+        from: impl Into<Origin>,
         header: &MavHeader,
         msg: &MavMessage,
         now_us: u64,
         out: &mut Vec<Outgoing>,
     ) {
+        let origin = from.into();
+        let from = origin.endpoint;
         if header.system_id == u32::from(self.config.system_id)
             && header.component_id == self.config.component_id
         {
@@ -487,11 +510,11 @@ impl Vehicle {
         match msg {
             MavMessage::COMMAND_LONG(c) => {
                 let cmd = commands::Command::from_long(c);
-                self.handle_command(from, header, &cmd, now_us, out);
+                self.handle_command(origin, header, &cmd, now_us, out);
             }
             MavMessage::COMMAND_INT(c) => {
                 let cmd = commands::Command::from_int(c);
-                self.handle_command(from, header, &cmd, now_us, out);
+                self.handle_command(origin, header, &cmd, now_us, out);
             }
             MavMessage::PARAM_REQUEST_LIST(_) => {
                 for index in 0..self.params.count() {
@@ -562,7 +585,7 @@ impl Vehicle {
                     });
                 }
             }
-            other if self.handle_control_message(from, header, other, now_us, out) => {}
+            other if self.handle_control_message(origin, header, other, now_us, out) => {}
             other => {
                 self.missions
                     .handle(from, header, other, now_us, out, &self.config);
@@ -912,7 +935,7 @@ impl Vehicle {
 
     fn handle_command(
         &mut self,
-        from: EndpointId,
+        from: Origin,
         header: &MavHeader,
         cmd: &commands::Command,
         now_us: u64,

@@ -3,7 +3,7 @@
 #![allow(dead_code, deprecated)]
 
 use gateway::state::{GpsFixType, VehicleState};
-use gateway::vehicle::{Dest, EndpointId, Outgoing, Vehicle, VehicleConfig};
+use gateway::vehicle::{Dest, EndpointId, Origin, Outgoing, Vehicle, VehicleConfig};
 use links::frame::SensorBits;
 use mavlink::MavHeader;
 use mavlink::dialects::development::{self as dialect, MavCmd, MavMessage};
@@ -94,7 +94,7 @@ pub(crate) fn command_long(command: MavCmd, params: [f32; 7]) -> MavMessage {
 /// Send `msg` from endpoint `from` as the GCS; return what the vehicle answered.
 pub(crate) fn send(
     v: &mut Vehicle,
-    from: EndpointId,
+    from: impl Into<Origin>,
     msg: MavMessage,
     now_us: u64,
 ) -> Vec<Outgoing> {
