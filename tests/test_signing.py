@@ -228,3 +228,33 @@ def test_radio_requires_signing_by_default_once_a_key_is_configured(binaries, tm
         sock.terminate()
         sock.wait(timeout=5)
     assert "refused: unsigned command" in log
+
+
+def test_signing_timestamps_move_up_to_the_gps_time(binaries, tmp_path):
+    """A companion whose clock is behind (no real-time clock after a power cut) signs with the
+    GPS time once the head has a 3-D fix: the spec's max of stored value, clock and GPS time.
+    The simulated head's GPS says 2033; this machine's clock is years behind that."""
+    from test_selector import ScenarioGateway
+
+    gps_start_unix_s = 2_000_000_000
+    key_file = tmp_path / "signing.key"
+    key_file.write_text(KEY.hex() + "\n")
+    port = free_port()
+    g = ScenarioGateway(
+        binaries["gateway"],
+        tmp_path,
+        f'flight = "circuit"\nseed = 3\nutc_start_unix_s = {gps_start_unix_s}\n',
+        extra_toml=f'[mavlink.signing]\nkey_file = "{key_file}"\n',
+        endpoints=f'[[mavlink.endpoints]]\nkind = "udp-server"\nbind = "127.0.0.1:{port}"\nsigning = "require"\n',
+    ).start()
+    try:
+        a = udp(port, 255, KEY)
+        gps_ts = (gps_start_unix_s - 1_420_070_400) * 100_000  # 10 us units since 2015
+        fix = recv(a, "GPS_RAW_INT", timeout=15, cond=lambda m: m.fix_type >= 3)
+        assert fix is not None, "no 3-D fix"
+        hb = recv(a, "HEARTBEAT", timeout=3, cond=lambda h: h.get_srcSystem() == 1)
+        assert hb is not None
+        assert sig_timestamp(hb) >= gps_ts, f"{sig_timestamp(hb)} < GPS {gps_ts}"
+        assert "signing timestamp moved up to the GPS time" in g.read_log()
+    finally:
+        g.stop()

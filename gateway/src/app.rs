@@ -32,6 +32,7 @@ use crate::config::Config;
 use crate::head::{self, HeadError};
 use crate::router::endpoints::{self, BoundEndpoint, EndpointOptions};
 use crate::router::{Router, RouterEvent, Signer};
+use crate::state::GpsFixType;
 use crate::tlog;
 use crate::vehicle::{Origin, Outgoing, Vehicle, VehicleError, VehicleEvent};
 
@@ -237,6 +238,13 @@ pub async fn run(
                 let truth = *truth.borrow();
                 // Only this frame's own truth: never pair an estimate with another cycle.
                 state.sim_truth = (truth.cycle == state.cycle).then_some(truth);
+            }
+            if let (true, GpsFixType::Fix3d | GpsFixType::Dgps, Some(unix_us)) = (
+                state.gps.new_this_frame,
+                state.gps.fix,
+                state.gps.unix_time_us,
+            ) {
+                router.observe_gps_time(unix_us);
             }
             let t = now_us();
             vehicle.update_state_at(&state, t);

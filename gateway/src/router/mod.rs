@@ -927,6 +927,21 @@ impl Router {
         }
     }
 
+    /// The head's GPS time (µs since the Unix epoch, from a 3-D fix): the signing timestamp
+    /// moves up to it if it is ahead ([`Signer::adopt_gps_time`]); logged when that moves it
+    /// by more than a second (the computer's clock is behind).
+    pub fn observe_gps_time(&mut self, unix_us: u64) {
+        if let Some(s) = signing::lock(&self.signer).as_mut().filter(|s| s.has_key()) {
+            let ahead = s.adopt_gps_time(unix_us);
+            if ahead > 100_000 {
+                tracing::info!(
+                    ahead_s = ahead as f64 * 1e-5,
+                    "signing timestamp moved up to the GPS time (this computer's clock is behind)"
+                );
+            }
+        }
+    }
+
     /// Forgets stale routes and signing streams, reports lost heartbeats and saves the
     /// signing timestamp now and then.
     pub fn expire(&mut self, now_us: u64) {

@@ -10,6 +10,7 @@
 //!   greater than the last one used, and at least the clock's; the last one is written to the
 //!   timestamp file now and then ([`Signer::persist_if_due`]) and when the signer is dropped,
 //!   and the next start begins after it, so timestamps never go back even if the clock does.
+//!   The GPS time moves it up too ([`Signer::adopt_gps_time`]).
 //! - **Incoming** ([`Signer::verify`]): per (link id, system, component) stream the last
 //!   accepted timestamp is kept; a frame whose timestamp is not newer is a replay, a new stream
 //!   more than a minute behind our time is stale; both are rejected, as is a bad signature.
@@ -345,6 +346,19 @@ impl Signer {
         Ok(())
     }
 
+    /// The GPS's UTC (µs since the Unix epoch, from a 3-D fix): the timestamp moves up to it
+    /// if it is ahead, as the spec asks (the max of the stored value, the clock and GPS time).
+    /// A companion computer without a real-time clock or network time starts from the stored
+    /// value after a power cut, possibly long behind; ground stations would refuse its signed
+    /// frames as a new stream more than a minute behind theirs until one of their own signed
+    /// frames moved ours up. Returns how far it moved, in timestamp units (10 µs).
+    pub fn adopt_gps_time(&mut self, unix_us: u64) -> u64 {
+        let ts = (unix_us.saturating_sub(EPOCH_2015_UNIX_S * 1_000_000) / 10) & 0xFFFF_FFFF_FFFF;
+        let ahead = ts.saturating_sub(self.timestamp);
+        self.timestamp = self.timestamp.max(ts);
+        ahead
+    }
+
     fn next_timestamp(&mut self, now: u64) -> u64 {
         self.timestamp = (self.timestamp + 1).max(now) & 0xFFFF_FFFF_FFFF;
         self.timestamp
@@ -554,6 +568,25 @@ mod tests {
             now,
         );
         buf.to_vec()
+    }
+
+    #[test]
+    fn gps_time_ahead_moves_the_timestamp_up_and_behind_never_back() {
+        // Stored value and clock both a day behind the GPS (no real-time clock).
+        let gps_unix_us = (EPOCH_2015_UNIX_S + 300_000_000) * 1_000_000;
+        let gps_ts = (gps_unix_us - EPOCH_2015_UNIX_S * 1_000_000) / 10;
+        let day = 86_400 * 100_000;
+        let mut s = signer(gps_ts - day, gps_ts - day);
+        assert_eq!(s.adopt_gps_time(gps_unix_us), day);
+        assert_eq!(s.timestamp(), gps_ts);
+        let frame = signed(&mut s, 1, 0, 0);
+        let n = frame.len();
+        let mut ts = [0u8; 8];
+        ts[..6].copy_from_slice(&frame[n - 12..n - 6]);
+        assert_eq!(u64::from_le_bytes(ts), gps_ts + 1);
+        // A GPS time behind ours (a receiver's week rollover, say) changes nothing.
+        assert_eq!(s.adopt_gps_time(gps_unix_us - 3_600_000_000), 0);
+        assert_eq!(s.timestamp(), gps_ts + 1);
     }
 
     #[test]
