@@ -34,7 +34,7 @@ from pymavlink import mavutil
 ML = mavutil.mavlink
 
 # QGroundControl's timeouts (Vehicle.h, ParameterManager.cc, PlanManager.h), seconds.
-COMMAND_ACK_TIMEOUT_S = 3.0
+COMMAND_ACK_TIMEOUT_S = 1.2  # per try (MavCommandQueue); QGC retries after it
 PARAM_FIRST_TIMEOUT_S = 5.0
 PARAM_GAP_TIMEOUT_S = 3.0
 PLAN_ACK_TIMEOUT_S = 1.5

@@ -208,9 +208,11 @@ def test_radio_link_keeps_to_its_budget_while_missions_and_params_flow(binaries,
         count, got, rerequests = download_params(radio)
         assert count and count > 10
         assert sorted(got) == list(range(count)), "parameter download incomplete"
-        # A command still gets its ACK promptly behind all that.
+        # A command still gets its ACK promptly behind all that: within QGroundControl's 1.2 s
+        # per try (MAVSDK's 0.5 s is a loopback figure; at 57600 baud it retries, as it would
+        # with any vehicle on such a radio).
         radio.send(radio.mav.command_long_encode(1, 1, 31337, 0, 0, 0, 0, 0, 0, 0, 0))
-        cmd_ack = radio.recv("COMMAND_ACK", timeout=3, cond=lambda a: a.command == 31337)
+        cmd_ack = radio.recv("COMMAND_ACK", timeout=1.2, cond=lambda a: a.command == 31337)
         assert cmd_ack is not None and cmd_ack.result == ML.MAV_RESULT_UNSUPPORTED
         time.sleep(3)
 

@@ -365,6 +365,6 @@ def test_gateway_survives_chaos_on_every_link(binaries, tmp_path):
     assert rss_kb and max(rss_kb) < 20_000, rss_kb
     # The radio, flooded with what the other clients send, still carried the vehicle's
     # HEARTBEAT (urgent, first in line) every second or so: a ground station on it never
-    # saw the link as lost (they give up after 3-5 s).
+    # saw the link as lost (MAVSDK gives up after 3 s, QGroundControl after 3.5 s).
     assert len(radio_heartbeats) >= SOAK_S * 0.8, len(radio_heartbeats)
-    assert max(gaps) < 5, max(gaps)
+    assert max(gaps) < 3, max(gaps)
