@@ -1,6 +1,7 @@
 """MAVSDK's real server (`mavsdk_server` from the PyPI package `mavsdk-grpc`) through the
 gateway (issue 6 §2): discovery, telemetry (attitude_euler, position, gps_info, rc_status,
-health, flight_mode), param get and set, arm.
+health, flight_mode, actuator_output_status), param get and set, arm, and the Mission plugin's
+upload, download and clear.
 
 mavsdk_server listens for the vehicle on `udpin://127.0.0.1:PORT` (the gateway's udp-client
 endpoint sends there, as a vehicle sends to a ground station) and serves gRPC on a free port;
@@ -16,6 +17,7 @@ from pathlib import Path
 
 import mavsdk_grpc as mavsdk
 import pytest
+from pymavlink import mavutil
 from mavsdk_grpc import System
 from mavsdk_grpc.telemetry import FlightMode
 
@@ -211,3 +213,76 @@ def test_flight_mode_px4_numbering(make_stack):
     manual, auto = run(body())
     assert manual == FlightMode.MANUAL
     assert auto == FlightMode.MISSION
+
+
+def test_actuator_output_status_shows_what_the_head_drives(stack):
+    """MAVSDK's actuator_output_status (ACTUATOR_OUTPUT_STATUS) carries the head's eight servo
+    outputs: output 6, open to every client in Manual, commanded to 1800 us over pymavlink,
+    reads 1800 in MAVSDK, and outputs 1-4 agree with SERVO_OUTPUT_RAW's pilot values."""
+    g, server = stack
+
+    async def body():
+        drone = await connect(server)
+        m = g.udp_client()
+        m.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_DO_SET_SERVO, 0, 6, 1800, 0, 0, 0, 0, 0)
+        ack = recv(m, "COMMAND_ACK", cond=lambda a: a.command == mavutil.mavlink.MAV_CMD_DO_SET_SERVO)
+        assert ack is not None and ack.result == mavutil.mavlink.MAV_RESULT_ACCEPTED
+        status = await first(
+            drone.telemetry.actuator_output_status(), cond=lambda s: len(s.actuator) > 5 and s.actuator[5] == 1800
+        )
+        raw = recv(m, "SERVO_OUTPUT_RAW")
+        return status, raw
+
+    status, raw = run(body())
+    assert status.active == 8, status
+    assert all(800 <= a <= 2200 for a in status.actuator[:8]), status.actuator
+    assert raw.servo6_raw == 1800, raw
+    # The pilot's sticks move slowly: the two messages, a few tens of ms apart, agree.
+    for i in range(4):
+        assert abs(status.actuator[i] - getattr(raw, f"servo{i + 1}_raw")) <= 50, (status.actuator, raw)
+
+
+def test_mission_upload_download_and_clear(stack):
+    """MAVSDK's Mission plugin: a three-waypoint plan uploads (MISSION_ITEM_INT, the
+    MISSION_INT capability), downloads unchanged, is what a pymavlink client downloads too,
+    and clears."""
+    from mavsdk_grpc.mission import MissionItem, MissionPlan
+
+    g, server = stack
+    points = [(-22.9001, -43.2001, 50.0), (-22.9011, -43.2023, 60.0), (-22.8995, -43.2042, 70.0)]
+
+    def item(lat, lon, alt):
+        return MissionItem(
+            lat, lon, alt, 20.0, True, float("nan"), float("nan"), MissionItem.CameraAction.NONE,
+            float("nan"), float("nan"), 5.0, float("nan"), float("nan"), MissionItem.VehicleAction.NONE,
+        )
+
+    async def body():
+        drone = await connect(server)
+        await drone.mission.upload_mission(MissionPlan([item(*p) for p in points]))
+        down = await drone.mission.download_mission()
+        m = g.udp_client()
+        m.mav.mission_request_list_send(1, 1, 0)
+        count = recv(m, "MISSION_COUNT", timeout=3)
+        items = []
+        for seq in range(count.count if count else 0):
+            m.mav.mission_request_int_send(1, 1, seq, 0)
+            items.append(recv(m, "MISSION_ITEM_INT", timeout=3, cond=lambda i, seq=seq: i.seq == seq))
+        m.mav.mission_ack_send(1, 1, 0, 0)
+        await drone.mission.clear_mission()
+        m.mav.mission_request_list_send(1, 1, 0)
+        after = recv(m, "MISSION_COUNT", timeout=3)
+        return down, items, after
+
+    down, items, after = run(body())
+    # MAVSDK sends each waypoint as NAV_WAYPOINT, with DO_CHANGE_SPEED items for the speed.
+    waypoints = [i for i in items if i.command == mavutil.mavlink.MAV_CMD_NAV_WAYPOINT]
+    assert [(i.x, i.y) for i in waypoints] == [(round(lat * 1e7), round(lon * 1e7)) for lat, lon, _ in points], items
+    assert [i.z for i in waypoints] == [alt for _, _, alt in points]
+    speeds = [i for i in items if i.command == mavutil.mavlink.MAV_CMD_DO_CHANGE_SPEED]
+    assert speeds and all(i.param2 == 20.0 for i in speeds), items
+    got = [(i.latitude_deg, i.longitude_deg, i.relative_altitude_m) for i in down.mission_items]
+    assert len(got) == 3, got
+    for (lat, lon, alt), (glat, glon, galt) in zip(points, got):
+        assert abs(lat - glat) < 1e-6 and abs(lon - glon) < 1e-6 and abs(alt - galt) < 0.01, got
+    assert after is not None and after.count == 0, after
