@@ -338,6 +338,9 @@ impl Vehicle {
                 component_id: config.component_id,
             });
         }
+        if let Some(w) = config.ids_warning() {
+            tracing::warn!("{w}");
+        }
         for id in StreamId::ALL {
             let hz = config.stream_rates_hz.get(id);
             if !(0.0..=streams::MAX_RATE_HZ).contains(&hz) {
@@ -945,6 +948,21 @@ impl Vehicle {
     }
 }
 
+impl VehicleConfig {
+    /// What is legal but will puzzle the ground stations: a `component_id` other than 1
+    /// (MAV_COMP_ID_AUTOPILOT1), where MAVSDK's `first_autopilot()` and QGroundControl look
+    /// for the vehicle.
+    pub fn ids_warning(&self) -> Option<String> {
+        (self.component_id != 1).then(|| {
+            format!(
+                "vehicle.component_id = {}: ground stations look for the autopilot at component \
+                 1 (MAVSDK's first_autopilot() will not find this vehicle)",
+                self.component_id
+            )
+        })
+    }
+}
+
 /// A parameter name from a 16-byte MAVLink id (NUL-terminated unless 16 long).
 fn param_name(id: &mavlink::types::CharArray<16>) -> &str {
     id.to_str().unwrap_or("")
@@ -970,6 +988,18 @@ mod tests {
         );
         let err = toml::from_str::<VehicleConfig>("[streams]\nattitud = 1.0\n").unwrap_err();
         assert!(err.to_string().contains("attitud"), "{err}");
+    }
+
+    #[test]
+    fn a_component_id_other_than_the_autopilots_is_warned_about() {
+        let mut c = VehicleConfig::default();
+        assert_eq!(c.ids_warning(), None);
+        c.component_id = 2;
+        let w = c.ids_warning().unwrap();
+        assert!(
+            w.contains("component_id = 2") && w.contains("first_autopilot"),
+            "{w}"
+        );
     }
 
     #[test]
