@@ -123,6 +123,19 @@ class Gateway:
         return m
 
 
+def require_signing(workdir, key):
+    """Writes `key` to a key file in `workdir`; returns the gateway config for it and one
+    UDP server that requires signing: (extra_toml, endpoints, port)."""
+    key_file = Path(workdir) / "signing.key"
+    key_file.write_text(key.hex() + "\n")
+    port = free_port()
+    return (
+        f'[mavlink.signing]\nkey_file = "{key_file}"\n',
+        f'[[mavlink.endpoints]]\nkind = "udp-server"\nbind = "127.0.0.1:{port}"\nsigning = "require"\n',
+        port,
+    )
+
+
 def gcs_heartbeat(m):
     m.mav.heartbeat_send(
         mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0

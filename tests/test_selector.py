@@ -16,7 +16,7 @@ import time
 import pytest
 from pymavlink import mavutil
 
-from conftest import Gateway, free_port, gcs_heartbeat, recv
+from conftest import Gateway, free_port, gcs_heartbeat, recv, require_signing
 
 ML = mavutil.mavlink
 MANUAL, AUTO = 0, 10  # ArduPlane numbers (the gateway's default mode_numbering)
@@ -358,14 +358,8 @@ def test_a_signed_controller_is_not_kept_in_auto_by_unsigned_heartbeats_with_its
     silent, an unsigned station with the same default ids (255/190, a second QGroundControl,
     or a forger) heartbeating on the same endpoint does not hold gate (c) open."""
     key = bytes(range(1, 33))
-    key_file = tmp_path / "signing.key"
-    key_file.write_text(key.hex() + "\n")
-    port = free_port()
-    g = scenario_gateway(
-        'rc_switch = "auto"\n',
-        extra_toml=f'[mavlink.signing]\nkey_file = "{key_file}"\n',
-        endpoints=f'[[mavlink.endpoints]]\nkind = "udp-server"\nbind = "127.0.0.1:{port}"\nsigning = "require"\n',
-    )
+    extra_toml, endpoints, port = require_signing(tmp_path, key)
+    g = scenario_gateway('rc_switch = "auto"\n', extra_toml=extra_toml, endpoints=endpoints)
 
     def station():
         return mavutil.mavlink_connection(

@@ -14,7 +14,7 @@ import time
 
 from pymavlink import mavutil
 
-from conftest import Gateway, free_port, gcs_heartbeat, recv
+from conftest import Gateway, free_port, gcs_heartbeat, recv, require_signing
 
 mavutil.set_dialect("development")
 ML = mavutil.mavlink
@@ -237,15 +237,13 @@ def test_signing_timestamps_move_up_to_the_gps_time(binaries, tmp_path):
     from test_selector import ScenarioGateway
 
     gps_start_unix_s = 2_000_000_000
-    key_file = tmp_path / "signing.key"
-    key_file.write_text(KEY.hex() + "\n")
-    port = free_port()
+    extra_toml, endpoints, port = require_signing(tmp_path, KEY)
     g = ScenarioGateway(
         binaries["gateway"],
         tmp_path,
         f'flight = "circuit"\nseed = 3\nutc_start_unix_s = {gps_start_unix_s}\n',
-        extra_toml=f'[mavlink.signing]\nkey_file = "{key_file}"\n',
-        endpoints=f'[[mavlink.endpoints]]\nkind = "udp-server"\nbind = "127.0.0.1:{port}"\nsigning = "require"\n',
+        extra_toml=extra_toml,
+        endpoints=endpoints,
     ).start()
     try:
         a = udp(port, 255, KEY)
