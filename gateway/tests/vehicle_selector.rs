@@ -820,3 +820,205 @@ fn a_link_lost_update_is_not_a_frame() {
     );
     assert!(w.texts().iter().any(|t| t.contains("head heartbeat lost")));
 }
+
+fn param_set(name: &str, value: f32) -> MavMessage {
+    MavMessage::PARAM_SET(dialect::PARAM_SET_DATA {
+        param_value: value,
+        target_system: 1,
+        target_component: 1,
+        param_id: name.into(),
+        param_type: dialect::MavParamType::MAV_PARAM_TYPE_REAL32,
+    })
+}
+
+fn auto_request() -> MavMessage {
+    command_long(
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 10.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    )
+}
+
+#[test]
+fn an_unsigned_request_does_not_take_auto_from_a_signed_controller() {
+    let (mut v, mut w) = in_signed_auto();
+    // The same ids, unsigned (a second ground station with the default ids, or a forger whose
+    // frames pass gate (c) on the real station's heartbeats): refused, nothing changes.
+    let out = send(&mut v, A, auto_request(), w.t_us);
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_DENIED);
+    assert_eq!(
+        texts_with_dest(&out),
+        [(
+            Dest::Only(A),
+            "AUTO denied: held by 255/190 (signed)".to_owned()
+        )]
+    );
+    let out = send(
+        &mut v,
+        A,
+        command_long(MavCmd::MAV_CMD_DO_SET_SERVO, servo(2.0, 1300.0)),
+        w.t_us,
+    );
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_DENIED);
+    // Another station, unsigned with a heartbeat of its own: refused too.
+    let mut out = Vec::new();
+    v.handle_message(B, &OTHER_GCS, &gcs_heartbeat(), w.t_us, &mut out);
+    v.handle_message(B, &OTHER_GCS, &auto_request(), w.t_us, &mut out);
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_DENIED);
+    assert_eq!(v.controller(), Some((255, 190)));
+    w.run(&mut v, 200);
+    assert_eq!(v.head_request().actuator_us[1], Some(1700));
+    // A signed station may take it over, and everyone is told.
+    let signed_b = Origin {
+        endpoint: B,
+        signed: true,
+    };
+    let mut out = Vec::new();
+    v.handle_message(signed_b, &OTHER_GCS, &gcs_heartbeat(), w.t_us, &mut out);
+    v.handle_message(signed_b, &OTHER_GCS, &auto_request(), w.t_us, &mut out);
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
+    // (Longer than one STATUSTEXT: two chunks, to every client.)
+    let told = texts_with_dest(&out);
+    assert!(told.iter().all(|(d, _)| *d == Dest::All), "{told:?}");
+    let joined: String = told.iter().map(|(_, t)| t.as_str()).collect();
+    assert_eq!(
+        joined,
+        "AUTO: control passed from 255/190 (signed) to 250/190 (signed)"
+    );
+}
+
+#[test]
+fn only_flight_output_commands_keep_the_actuator_timeout_quiet() {
+    let (mut v, mut w) = in_auto();
+    // The controller stops commanding the surfaces; another client (and the controller
+    // itself) keep streaming output 6. Auto must still time out, at the actuator timeout.
+    let t0 = w.t_us;
+    while v.head_request().mode == RequestedMode::Auto && w.t_us < t0 + 2_000_000 {
+        let out = send(
+            &mut v,
+            B,
+            command_long(MavCmd::MAV_CMD_DO_SET_SERVO, servo(6.0, 1800.0)),
+            w.t_us,
+        );
+        assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
+        let _ = w.command(&mut v, MavCmd::MAV_CMD_DO_SET_SERVO, servo(7.0, 1200.0));
+        w.run(&mut v, 20);
+    }
+    let after = w.t_us - t0;
+    assert_eq!(v.head_request().mode, RequestedMode::Manual);
+    assert!(after <= 560_000, "after {after} µs");
+    assert!(
+        w.texts()
+            .iter()
+            .any(|t| t.contains("actuator commands timed out"))
+    );
+    // Outputs 5-8 are still driven.
+    assert_eq!(v.head_request().actuator_us[5], Some(1800));
+}
+
+#[test]
+fn a_limit_changed_in_flight_moves_the_output_at_the_slew_rate() {
+    let (mut v, mut w) = in_auto();
+    w.run(&mut v, 100);
+    assert_eq!(v.head_request().actuator_us[1], Some(1700));
+    // Any client lowers ACT2_MAX under the output: it follows at ACT_SLEW (4000 µs/s,
+    // 80 µs a frame), it does not jump 500 µs.
+    let out = send(&mut v, B, param_set("ACT2_MAX", 1200.0), w.t_us);
+    assert!(
+        out.iter()
+            .any(|o| matches!(o.msg, MavMessage::PARAM_VALUE(_)))
+    );
+    let mut last = 1700;
+    for _ in 0..10 {
+        let _ = w.command(&mut v, MavCmd::MAV_CMD_DO_SET_SERVO, servo(2.0, 1700.0));
+        w.run(&mut v, 20);
+        let now = v.head_request().actuator_us[1].unwrap();
+        assert!(last - now <= 81, "{last} -> {now}");
+        last = now;
+    }
+    assert_eq!(last, 1200);
+}
+
+#[test]
+fn setting_one_selector_parameter_keeps_the_other_bound() {
+    let selector = gateway::selector::SelectorConfig {
+        controller_timeout_ms: 1000,
+        ..Default::default()
+    };
+    let mut v = Vehicle::with_selector(VehicleConfig::default(), selector).unwrap();
+    let _ = send(&mut v, A, param_set("SEL_HB_CYCLES", 7.0), 0);
+    assert_eq!(v_selector(&v).head_heartbeat_cycles, 7);
+    assert_eq!(v_selector(&v).controller_timeout_ms, 1000);
+    let _ = send(&mut v, A, param_set("SEL_GCS_TMO_S", 2.0), 0);
+    assert_eq!(v_selector(&v).controller_timeout_ms, 2000);
+    assert_eq!(v_selector(&v).head_heartbeat_cycles, 7);
+}
+
+fn v_selector(v: &Vehicle) -> gateway::selector::SelectorConfig {
+    v.selector_config().clone()
+}
+
+#[test]
+fn rc_override_leaves_a_channel_at_uint16_max_as_it_is() {
+    let (mut v, mut w) = in_auto();
+    assert_eq!(
+        w.command(&mut v, MavCmd::MAV_CMD_DO_SET_SERVO, servo(6.0, 1800.0)),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    w.run(&mut v, 100);
+    assert_eq!(v.head_request().actuator_us[5], Some(1800));
+    // Only channel 7 given; the others UINT16_MAX ("ignore this field"): output 6 and the
+    // controller's output 2 stay commanded.
+    let mut chans = [u16::MAX; 8];
+    chans[6] = 1600;
+    let msg = MavMessage::RC_CHANNELS_OVERRIDE(dialect::RC_CHANNELS_OVERRIDE_DATA {
+        target_system: 1,
+        target_component: 1,
+        chan1_raw: chans[0],
+        chan2_raw: chans[1],
+        chan3_raw: chans[2],
+        chan4_raw: chans[3],
+        chan5_raw: chans[4],
+        chan6_raw: chans[5],
+        chan7_raw: chans[6],
+        chan8_raw: chans[7],
+        ..Default::default()
+    });
+    let _ = send(&mut v, A, msg, w.t_us);
+    w.run(&mut v, 100);
+    let a = v.head_request().actuator_us;
+    assert_eq!(
+        (a[1], a[5], a[6]),
+        (Some(1700), Some(1800), Some(1600)),
+        "{a:?}"
+    );
+}
+
+#[test]
+fn command_int_set_actuator_leaves_x_and_y_at_int32_max_alone() {
+    let (mut v, mut w) = in_auto();
+    // Outputs 7-12 (param 7 = 1): output 7 to +0.5, the rest unset; COMMAND_INT's x and y
+    // (outputs 11 and 12, which do not exist) at INT32_MAX, the message's "unset".
+    let msg = MavMessage::COMMAND_INT(dialect::COMMAND_INT_DATA {
+        command: MavCmd::MAV_CMD_DO_SET_ACTUATOR,
+        param1: 0.5,
+        param2: f32::NAN,
+        param3: f32::NAN,
+        param4: f32::NAN,
+        x: i32::MAX,
+        y: i32::MAX,
+        z: 1.0,
+        target_system: 1,
+        target_component: 1,
+        ..Default::default()
+    });
+    let out = send(&mut v, A, msg, w.t_us);
+    assert_eq!(
+        acks(&out)[0].result,
+        MavResult::MAV_RESULT_ACCEPTED,
+        "{out:?}"
+    );
+    w.run(&mut v, 300);
+    let a = v.head_request().actuator_us;
+    assert!(a[6].is_some_and(|us| us > 1500), "{a:?}");
+    assert_eq!((a[4], a[5], a[7]), (None, None, None), "{a:?}");
+}

@@ -140,7 +140,9 @@ impl Actuators {
         a
     }
 
-    /// New limits from changed parameters (targets are clamped again).
+    /// New limits from changed parameters: the targets are clamped again and the outputs
+    /// follow them at the slew rate, as they follow any command (a limit changed in flight
+    /// must not jump a surface).
     pub fn set_limits(&mut self, limits: [Limits; OUTPUTS], slew_us_per_s: f32) {
         self.limits = limits.map(Limits::sane);
         self.slew_us_per_s = if slew_us_per_s.is_finite() && slew_us_per_s > 0.0 {
@@ -152,9 +154,6 @@ impl Actuators {
             let l = self.limits[i];
             if let Some(t) = &mut self.target_us[i] {
                 *t = t.clamp(l.min_us, l.max_us);
-            }
-            if let Some(o) = &mut self.output_us[i] {
-                *o = o.clamp(l.min_us, l.max_us);
             }
         }
     }
@@ -359,14 +358,16 @@ pub fn from_set_actuator(
     Ok(out)
 }
 
-/// RC_CHANNELS_OVERRIDE channels 1–8 → (commands, released outputs).
+/// RC_CHANNELS_OVERRIDE channels 1–8 → (commands, released outputs). As the message
+/// defines them: 0 releases a channel, UINT16_MAX leaves it as it is.
 pub fn from_rc_override(chan_us: [u16; 8]) -> (Vec<OutputCommand>, Vec<u8>) {
     let mut commands = Vec::new();
     let mut released = Vec::new();
     for (i, &us) in chan_us.iter().enumerate() {
         let output = i as u8 + 1;
         match us {
-            0 | u16::MAX => released.push(output),
+            u16::MAX => {}
+            0 => released.push(output),
             us => commands.push(OutputCommand {
                 output,
                 us: f32::from(us),
@@ -544,7 +545,8 @@ mod tests {
 
         let (c, r) = from_rc_override([1600, 0, 65535, 1000, 0, 0, 0, 2000]);
         assert_eq!(c, vec![cmd(1, 1600.0), cmd(4, 1000.0), cmd(8, 2000.0)]);
-        assert_eq!(r, vec![2, 3, 5, 6, 7]);
+        // 0 releases; UINT16_MAX (channel 3) leaves the output as it is.
+        assert_eq!(r, vec![2, 5, 6, 7]);
 
         let c = from_manual_control(1000, -500, 500, i16::MAX, l);
         assert_eq!(c, vec![cmd(1, 1250.0), cmd(2, 2000.0), cmd(3, 1500.0)]);

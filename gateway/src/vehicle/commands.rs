@@ -18,7 +18,8 @@ use super::{Dest, EndpointId, Origin, Outgoing, Vehicle};
 pub struct Command {
     /// The command.
     pub command: MavCmd,
-    /// Parameters 1–7 (for COMMAND_INT, 5 and 6 are the raw x and y as floats).
+    /// Parameters 1–7 (for COMMAND_INT, 5 and 6 are the raw x and y as floats, and NaN where
+    /// they are INT32_MAX, the message's "unset" for its integer parameters).
     pub params: [f32; 7],
     /// Came as COMMAND_INT.
     pub is_int: bool,
@@ -41,11 +42,23 @@ impl Command {
         Command {
             command: c.command,
             params: [
-                c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z,
+                c.param1,
+                c.param2,
+                c.param3,
+                c.param4,
+                int_param(c.x),
+                int_param(c.y),
+                c.z,
             ],
             is_int: true,
         }
     }
+}
+
+/// COMMAND_INT's x or y as a float parameter: INT32_MAX marks it unset, as NaN does a float
+/// parameter (the message's definition).
+fn int_param(v: i32) -> f32 {
+    if v == i32::MAX { f32::NAN } else { v as f32 }
 }
 
 /// The COMMAND_ACK for `command` to the sender of `header`.

@@ -207,6 +207,11 @@ impl Vehicle {
         self.control.controller.map(|c| c.ids)
     }
 
+    /// The selector's settings in use (`[selector]`, then the `SEL_*` parameters).
+    pub fn selector_config(&self) -> &crate::selector::SelectorConfig {
+        self.control.selector.config()
+    }
+
     /// The selector's gates closed at `now_us`.
     pub fn closed_gates(&self, now_us: u64) -> GateSet {
         self.control.selector.closed_gates(now_us)
@@ -474,10 +479,24 @@ impl Vehicle {
                 )
             }
             FlightMode::Auto => {
+                let previous = self.control.controller;
+                // A controller whose grant was signed is taken over by a signed request only:
+                // otherwise an unsigned one with its ids (or any other) would take Auto and
+                // then move the surfaces with unsigned commands.
+                if let Some(p) = previous.filter(|p| p.signed && !who.signed) {
+                    tracing::info!(sender = %who, controller = %p, "AUTO refused: unsigned takeover");
+                    return (
+                        MavResult::MAV_RESULT_DENIED,
+                        Some((
+                            MavSeverity::MAV_SEVERITY_WARNING,
+                            format!("AUTO denied: held by {p}"),
+                            reply,
+                        )),
+                    );
+                }
                 // A signed request needs a signed heartbeat: an unsigned one with the same ids
                 // may be anyone's.
                 let hb = self.control.heartbeat_of(who);
-                let previous = self.control.controller;
                 self.control.selector.set_controller_heartbeat(hb);
                 match self.control.selector.request_mode(true, now_us) {
                     Ok(_) => {
@@ -579,7 +598,10 @@ impl Vehicle {
                 for &o in released {
                     self.control.actuators.release(o);
                 }
-                if auto && !commands.is_empty() {
+                // Only the flight outputs' commands (the controller's, checked above) keep
+                // the actuator timeout quiet: a stream for outputs 5–8, from anyone, must not
+                // hold the surfaces at the controller's last command after it fell silent.
+                if auto && commands.iter().any(|c| flight(c.output)) {
                     self.control.selector.on_actuator_command(now_us);
                 }
                 let clamped: Vec<_> = applied.iter().filter(|a| a.clamped).collect();

@@ -867,16 +867,16 @@ impl Vehicle {
             Ok(index) => {
                 self.derived = Derived::from_params(&self.params);
                 self.control_params_changed();
+                // Each changes its own bound only: the other keeps its value, whether it came
+                // from the parameter or from `[selector]`.
                 if name == params::SEL_HB_CYCLES || name == params::SEL_GCS_TMO_S {
                     let mut c = self.control.selector.config().clone();
-                    c.head_heartbeat_cycles = self
-                        .params
-                        .value(params::SEL_HB_CYCLES)
-                        .unwrap_or(5.0)
-                        .round() as u32;
-                    c.controller_timeout_ms =
-                        (self.params.value(params::SEL_GCS_TMO_S).unwrap_or(5.0) * 1000.0).round()
-                            as u32;
+                    let v = self.params.value(name).unwrap_or(s.param_value);
+                    if name == params::SEL_HB_CYCLES {
+                        c.head_heartbeat_cycles = v.round() as u32;
+                    } else {
+                        c.controller_timeout_ms = (v * 1000.0).round() as u32;
+                    }
                     if let Err(e) = self.control.selector.set_config(c) {
                         tracing::warn!("{e}");
                     }
