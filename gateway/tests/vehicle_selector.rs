@@ -1022,3 +1022,52 @@ fn command_int_set_actuator_leaves_x_and_y_at_int32_max_alone() {
     assert!(a[6].is_some_and(|us| us > 1500), "{a:?}");
     assert_eq!((a[4], a[5], a[7]), (None, None, None), "{a:?}");
 }
+
+#[test]
+fn the_trim_failsafe_puts_every_commanded_output_at_its_trim_and_keeps_auto() {
+    use gateway::selector::{ActuatorFailsafe, SelectorConfig};
+    let selector = SelectorConfig {
+        actuator_failsafe: ActuatorFailsafe::Trim,
+        ..Default::default()
+    };
+    let mut v = Vehicle::with_selector(VehicleConfig::default(), selector).unwrap();
+    v.endpoint_added(A, 0);
+    let mut w = World::new();
+    w.run(&mut v, 1500);
+    assert_eq!(w.set_auto(&mut v), MavResult::MAV_RESULT_ACCEPTED);
+    for (output, us) in [(2.0, 1700.0), (6.0, 1800.0)] {
+        assert_eq!(
+            w.command(&mut v, MavCmd::MAV_CMD_DO_SET_SERVO, servo(output, us)),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+    }
+    w.run(&mut v, 300);
+    let a = v.head_request().actuator_us;
+    assert_eq!((a[1], a[5]), (Some(1700), Some(1800)));
+    w.texts();
+    // Silence: after the 500 ms timeout every commanded output slews to its trim (1500), the
+    // others stay uncommanded, and Auto stays.
+    w.run(&mut v, 800);
+    let texts = w.texts();
+    assert!(
+        texts
+            .iter()
+            .any(|t| t == "Actuator commands timed out: outputs to trim"),
+        "{texts:?}"
+    );
+    let a = v.head_request().actuator_us;
+    assert_eq!(v.head_request().mode, RequestedMode::Auto);
+    assert_eq!((a[1], a[5]), (Some(1500), Some(1500)), "{a:?}");
+    assert_eq!(
+        (a[0], a[2], a[3], a[4], a[6], a[7]),
+        (None, None, None, None, None, None)
+    );
+    // Commands back: said so, and the output follows them again.
+    assert_eq!(
+        w.command(&mut v, MavCmd::MAV_CMD_DO_SET_SERVO, servo(2.0, 1600.0)),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    w.run(&mut v, 200);
+    assert!(w.texts().iter().any(|t| t == "Actuator commands back"));
+    assert_eq!(v.head_request().actuator_us[1], Some(1600));
+}
