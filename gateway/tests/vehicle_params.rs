@@ -23,16 +23,6 @@ fn request_list() -> MavMessage {
     })
 }
 
-fn set(name: &str, value: f32) -> MavMessage {
-    MavMessage::PARAM_SET(dialect::PARAM_SET_DATA {
-        param_value: value,
-        target_system: 1,
-        target_component: 1,
-        param_id: name.into(),
-        param_type: dialect::MavParamType::MAV_PARAM_TYPE_REAL32,
-    })
-}
-
 fn read_by_name(name: &str) -> MavMessage {
     MavMessage::PARAM_REQUEST_READ(dialect::PARAM_REQUEST_READ_DATA {
         param_index: -1,
@@ -107,14 +97,14 @@ fn set_is_echoed_to_everyone_and_out_of_range_is_not_applied() {
     let mut v = vehicle();
     v.endpoint_added(A, 0);
     v.endpoint_added(B, 0);
-    let out = send(&mut v, A, set("ACT2_MIN", 1100.0), 0);
+    let out = send(&mut v, A, param_set("ACT2_MIN", 1100.0), 0);
     let values = param_values(&out);
     assert_eq!(values.len(), 1);
     assert_eq!(values[0].param_value, 1100.0);
     assert_eq!(values[0].param_id.to_str().unwrap(), "ACT2_MIN");
     assert_eq!(out[0].dest, Dest::All);
 
-    let out = send(&mut v, A, set("ACT2_MIN", 5000.0), 0);
+    let out = send(&mut v, A, param_set("ACT2_MIN", 5000.0), 0);
     assert_eq!(param_values(&out)[0].param_value, 1100.0);
     assert_eq!(v.params().value("ACT2_MIN"), Some(1100.0));
 }
@@ -128,8 +118,8 @@ fn set_survives_a_new_vehicle_from_the_same_file() {
     };
     {
         let mut v = Vehicle::new(config.clone()).unwrap();
-        send(&mut v, A, set("SR_GPS_RAW_HZ", 2.0), 0);
-        send(&mut v, A, set("SEL_GCS_TMO_S", 7.5), 0);
+        send(&mut v, A, param_set("SR_GPS_RAW_HZ", 2.0), 0);
+        send(&mut v, A, param_set("SEL_GCS_TMO_S", 7.5), 0);
     }
     assert!(!dir.join("vehicle.params.tmp").exists());
     let mut v = Vehicle::new(config).unwrap();

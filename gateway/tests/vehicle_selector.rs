@@ -821,16 +821,6 @@ fn a_link_lost_update_is_not_a_frame() {
     assert!(w.texts().iter().any(|t| t.contains("head heartbeat lost")));
 }
 
-fn param_set(name: &str, value: f32) -> MavMessage {
-    MavMessage::PARAM_SET(dialect::PARAM_SET_DATA {
-        param_value: value,
-        target_system: 1,
-        target_component: 1,
-        param_id: name.into(),
-        param_type: dialect::MavParamType::MAV_PARAM_TYPE_REAL32,
-    })
-}
-
 fn auto_request() -> MavMessage {
     command_long(
         MavCmd::MAV_CMD_DO_SET_MODE,

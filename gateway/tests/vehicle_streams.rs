@@ -233,18 +233,7 @@ fn stream_rate_parameter_changes_the_default_for_all() {
         ),
         0,
     );
-    send(
-        &mut v,
-        A,
-        MavMessage::PARAM_SET(dialect::PARAM_SET_DATA {
-            param_value: 10.0,
-            target_system: 1,
-            target_component: 1,
-            param_id: "SR_ATT_HZ".into(),
-            param_type: dialect::MavParamType::MAV_PARAM_TYPE_REAL32,
-        }),
-        0,
-    );
+    send(&mut v, A, param_set("SR_ATT_HZ", 10.0), 0);
     let sent = run_with_head(&mut v, 0, 10 * SECOND - 1);
     assert_eq!(count_for(&sent, A, ATTITUDE), 100);
     assert_eq!(count_for(&sent, B, ATTITUDE), 20);

@@ -91,6 +91,17 @@ pub(crate) fn command_long(command: MavCmd, params: [f32; 7]) -> MavMessage {
     })
 }
 
+/// PARAM_SET of `name` to `value` (REAL32) for the vehicle.
+pub(crate) fn param_set(name: &str, value: f32) -> MavMessage {
+    MavMessage::PARAM_SET(dialect::PARAM_SET_DATA {
+        param_value: value,
+        target_system: 1,
+        target_component: 1,
+        param_id: name.into(),
+        param_type: dialect::MavParamType::MAV_PARAM_TYPE_REAL32,
+    })
+}
+
 /// Send `msg` from endpoint `from` as the GCS; return what the vehicle answered.
 pub(crate) fn send(
     v: &mut Vehicle,
