@@ -30,6 +30,11 @@ usage:
       one body-fixed tilt offset fitted to all trials at once (the same IMU and marker mount in
       every trial): what an IMU-to-marker misalignment or an accelerometer bias shared by the
       recordings would be worth.
+  broad_incl_probe.py final-scale DATA EST OUT
+      OUT gets every trial with its gyro pre-corrected by the scale-factor errors the filter
+      itself ends that trial with (kx,ky,kz of the last row of EST's <trial>.debug.csv, from
+      `robust_broad ... debug`): a filter that knew its gyro's scale from the first sample.
+      Run the filter on OUT (session 9: inclination 0.62-0.65 against 0.63).
 EST as for broad_eval.py (<trial>.quat.csv, body -> NED)."""
 import glob, gzip, os, sys
 import numpy as np
@@ -118,6 +123,18 @@ def gyro_fit(data, out, mode):
         print(f'{trial[:34]:34s} M - I (%): {np.round(100 * err, 2).tolist()}')
         imu = imu.copy()
         imu[:, 1:4] = imu[:, 1:4] @ np.linalg.inv(np.eye(3) + err).T
+        write(out, trial, hdr, imu, data)
+
+
+def final_scale(data, est, out):
+    for trial in trials(data):
+        hdr, imu, _ = load(data, trial)
+        dhdr, dbg = be.read_csv(f'{est}/{trial}.debug.csv')
+        k = dbg[-1, [dhdr.index(c) for c in ('kx', 'ky', 'kz')]]
+        print(f'{trial[:34]:34s} scale errors (%): {np.round(100 * k, 3).tolist()}')
+        imu = imu.copy()
+        # The filter's rate is gyro - gyro * k - b (RobustFilter::corrected_rate).
+        imu[:, 1:4] = imu[:, 1:4] * (1.0 - k)
         write(out, trial, hdr, imu, data)
 
 
@@ -241,6 +258,8 @@ def main():
         pivot(a[1])
     elif len(a) == 3 and a[0] == 'orthogonal':
         orthogonal(a[1], a[2])
+    elif len(a) == 4 and a[0] == 'final-scale':
+        final_scale(a[1], a[2], a[3])
     elif len(a) == 3 and a[0] == 'common-offset':
         common_offset(a[1], a[2])
     else:
