@@ -129,10 +129,13 @@ fn servo(output: f32, us: f32) -> [f32; 7] {
     [output, us, 0.0, 0.0, 0.0, 0.0, 0.0]
 }
 
-fn in_auto() -> (Vehicle, World) {
+/// In Auto, granted to the GCS over A (its frames signed if `signed`), a servo command
+/// applied.
+fn in_auto_as(signed: bool) -> (Vehicle, World) {
     let mut v = vehicle();
     v.endpoint_added(A, 0);
     let mut w = World::new();
+    w.signed = signed;
     w.run(&mut v, 1500);
     assert_eq!(
         w.set_auto(&mut v),
@@ -140,6 +143,13 @@ fn in_auto() -> (Vehicle, World) {
         "{:?}",
         w.texts()
     );
+    let granted = if signed {
+        "AUTO: controlled by 255/190 (signed)"
+    } else {
+        "AUTO: controlled by 255/190"
+    };
+    let texts = w.texts();
+    assert!(texts.iter().any(|t| t == granted), "{texts:?}");
     assert_eq!(
         w.command(&mut v, MavCmd::MAV_CMD_DO_SET_SERVO, servo(2.0, 1700.0)),
         MavResult::MAV_RESULT_ACCEPTED
@@ -149,6 +159,10 @@ fn in_auto() -> (Vehicle, World) {
     assert_eq!(v.reported_mode(), gateway::vehicle::modes::FlightMode::Auto);
     w.texts();
     (v, w)
+}
+
+fn in_auto() -> (Vehicle, World) {
+    in_auto_as(false)
 }
 
 #[test]
@@ -432,22 +446,8 @@ fn texts_with_dest(out: &[Outgoing]) -> Vec<(Dest, String)> {
 
 /// In Auto, granted to the GCS's signed request over A, a signed servo command applied.
 fn in_signed_auto() -> (Vehicle, World) {
-    let mut v = vehicle();
-    v.endpoint_added(A, 0);
-    v.endpoint_added(B, 0);
-    let mut w = World::new();
-    w.signed = true;
-    w.run(&mut v, 1500);
-    assert_eq!(w.set_auto(&mut v), MavResult::MAV_RESULT_ACCEPTED);
-    assert!(
-        w.texts()
-            .contains(&"AUTO: controlled by 255/190 (signed)".to_owned())
-    );
-    assert_eq!(
-        w.command(&mut v, MavCmd::MAV_CMD_DO_SET_SERVO, servo(2.0, 1700.0)),
-        MavResult::MAV_RESULT_ACCEPTED
-    );
-    w.run(&mut v, 300);
+    let (mut v, mut w) = in_auto_as(true);
+    w.run(&mut v, 200);
     assert_eq!(v.head_request().actuator_us[1], Some(1700));
     (v, w)
 }
