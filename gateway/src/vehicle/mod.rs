@@ -191,14 +191,22 @@ fn selector_from_params(
             .filter(|x| x.value != x.default)
             .map(|x| x.value)
     };
-    if let Some(v) = changed(params::SEL_HB_CYCLES) {
-        s.head_heartbeat_cycles = v.round() as u32;
-    }
-    if let Some(v) = changed(params::SEL_GCS_TMO_S) {
-        s.controller_timeout_ms = (v * 1000.0).round() as u32;
+    for name in [params::SEL_HB_CYCLES, params::SEL_GCS_TMO_S] {
+        if let Some(v) = changed(name) {
+            apply_selector_param(&mut s, name, v);
+        }
     }
     s.validate()?;
     Ok(s)
+}
+
+/// Sets the selector bound that `SEL_*` parameter `name` holds (other names: no change).
+fn apply_selector_param(s: &mut crate::selector::SelectorConfig, name: &str, value: f32) {
+    if name == params::SEL_HB_CYCLES {
+        s.head_heartbeat_cycles = value.round() as u32;
+    } else if name == params::SEL_GCS_TMO_S {
+        s.controller_timeout_ms = (value * 1000.0).round() as u32;
+    }
 }
 
 /// Something the head side reports that clients should hear of (STATUSTEXT), mapped by
@@ -872,11 +880,7 @@ impl Vehicle {
                 if name == params::SEL_HB_CYCLES || name == params::SEL_GCS_TMO_S {
                     let mut c = self.control.selector.config().clone();
                     let v = self.params.value(name).unwrap_or(s.param_value);
-                    if name == params::SEL_HB_CYCLES {
-                        c.head_heartbeat_cycles = v.round() as u32;
-                    } else {
-                        c.controller_timeout_ms = (v * 1000.0).round() as u32;
-                    }
+                    apply_selector_param(&mut c, name, v);
                     if let Err(e) = self.control.selector.set_config(c) {
                         tracing::warn!("{e}");
                     }
