@@ -353,7 +353,7 @@ impl Signer {
     /// frames as a new stream more than a minute behind theirs until one of their own signed
     /// frames moved ours up. Returns how far it moved, in timestamp units (10 µs).
     pub fn adopt_gps_time(&mut self, unix_us: u64) -> u64 {
-        let ts = (unix_us.saturating_sub(EPOCH_2015_UNIX_S * 1_000_000) / 10) & 0xFFFF_FFFF_FFFF;
+        let ts = timestamp_of(UNIX_EPOCH + std::time::Duration::from_micros(unix_us));
         let ahead = ts.saturating_sub(self.timestamp);
         self.timestamp = self.timestamp.max(ts);
         ahead
