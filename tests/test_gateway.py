@@ -136,7 +136,8 @@ def test_ack_for_every_command_and_unsupported(gateway):
         (ML.MAV_CMD_SET_MESSAGE_INTERVAL, [ML.MAVLINK_MSG_ID_VFR_HUD, 200_000, 0, 0, 0, 0, 0]),
         (ML.MAV_CMD_GET_HOME_POSITION, [0] * 7),
         (ML.MAV_CMD_COMPONENT_ARM_DISARM, [1, 0, 0, 0, 0, 0, 0]),
-        (ML.MAV_CMD_COMPONENT_ARM_DISARM, [0, 0, 0, 0, 0, 0, 0]),
+        # The simulated aircraft flies: a disarm takes the force code (param2 21196).
+        (ML.MAV_CMD_COMPONENT_ARM_DISARM, [0, 21196, 0, 0, 0, 0, 0]),
         (31337, [0] * 7),
     ]
     for cmd, p in commands:

@@ -178,19 +178,31 @@ def test_param_get_and_set(stack):
     assert not everything.int_params
 
 
-def test_arm(stack):
+def test_arm_and_disarm_in_flight(stack):
+    """The simulated aircraft flies: MAVSDK's `disarm` (param2 0) is refused, as ArduPlane and
+    PX4 refuse it, and `kill` (param2 21196, the force code) disarms."""
     g, server = stack
 
     async def body():
         drone = await connect(server)
         await drone.action.arm()
         armed = await first(drone.telemetry.armed(), cond=lambda a: a)
-        await drone.action.disarm()
+        refused = None
+        try:
+            await drone.action.disarm()
+        except mavsdk.action.ActionError as e:
+            refused = e._result.result
+        await asyncio.sleep(0.5)
+        still_armed = await first(drone.telemetry.armed())
+        await drone.action.kill()
         disarmed = await first(drone.telemetry.armed(), cond=lambda a: not a)
-        return armed, disarmed
+        return armed, refused, still_armed, disarmed
 
-    armed, disarmed = run(body())
-    assert armed is True and disarmed is False
+    armed, refused, still_armed, disarmed = run(body())
+    assert armed is True
+    assert refused is not None, "disarm in flight was accepted"
+    assert still_armed is True
+    assert disarmed is False
 
 
 def test_flight_mode_px4_numbering(make_stack):

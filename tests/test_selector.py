@@ -556,8 +556,14 @@ def test_a_disarmed_vehicle_keeps_its_throttle_at_the_minimum(scenario_gateway):
     up = c.pump(2.0, lambda m: m.get_type() == "SERVO_OUTPUT_RAW" and m.servo3_raw == 1800)
     assert up is not None, c.last.get("SERVO_OUTPUT_RAW")
     assert c.last["HEARTBEAT"].custom_mode == AUTO
-    # Disarmed in Auto: back to the minimum, the command stream still running.
-    assert c.command_long(ML.MAV_CMD_COMPONENT_ARM_DISARM, 0) == ML.MAV_RESULT_ACCEPTED
+    # A plain disarm in flight is refused (as ArduPlane and PX4 refuse it): the throttle stays.
+    assert c.command_long(ML.MAV_CMD_COMPONENT_ARM_DISARM, 0) == ML.MAV_RESULT_FAILED
+    c.wait_text("Disarm refused: in flight (force: param2 21196)", 1.0)
+    for _ in range(10):
+        assert c.servo(3) == 1800
+    assert c.last["HEARTBEAT"].base_mode & armed
+    # Disarmed (forced) in Auto: back to the minimum, the command stream still running.
+    assert c.command_long(ML.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196) == ML.MAV_RESULT_ACCEPTED
     down = c.pump(1.0, lambda m: m.get_type() == "SERVO_OUTPUT_RAW" and m.servo3_raw == 1000)
     assert down is not None, c.last.get("SERVO_OUTPUT_RAW")
     for _ in range(5):

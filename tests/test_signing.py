@@ -88,8 +88,10 @@ def test_require_signing_obeys_signed_refuses_unsigned_and_replays(binaries, tmp
         ack = recv(a, "COMMAND_ACK", cond=lambda x: x.command == ML.MAV_CMD_COMPONENT_ARM_DISARM)
         assert ack is not None and ack.result == ML.MAV_RESULT_ACCEPTED
         assert armed(a)
-        a.mav.command_long_send(1, 1, ML.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, 0, 0, 0, 0, 0)
-        assert recv(a, "COMMAND_ACK", cond=lambda x: x.command == ML.MAV_CMD_COMPONENT_ARM_DISARM)
+        # (In flight a disarm takes the force code, param2 21196.)
+        a.mav.command_long_send(1, 1, ML.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 21196, 0, 0, 0, 0, 0)
+        ack = recv(a, "COMMAND_ACK", cond=lambda x: x.command == ML.MAV_CMD_COMPONENT_ARM_DISARM)
+        assert ack is not None and ack.result == ML.MAV_RESULT_ACCEPTED
         assert not armed(a)
 
         # Unsigned commands are refused: no answer, nothing changes (parameters, arming,

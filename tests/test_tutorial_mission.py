@@ -13,7 +13,8 @@ switch instead of the scenario).
    refuses (COMMAND_ACK DENIED) and its STATUSTEXT names the closed gate.
 5. In Auto, command the elevator (SET_ACTUATOR_CONTROL_TARGET, 20 Hz: in Auto the gateway falls
    back to Manual if commands stop) and watch SERVO_OUTPUT_RAW and the aircraft's pitch respond.
-6. Hand back to MANUAL, check the pilot's inputs drive the outputs again, and disarm.
+6. Hand back to MANUAL, check the pilot's inputs drive the outputs again, and disarm: refused
+   while flying, so with the force code (the simulated aircraft never lands).
 """
 
 import math
@@ -207,7 +208,18 @@ def test_tutorial_scripted_mission(gateway):
         outputs_follow_the_receiver(
             lambda t: recv(m, ["SERVO_OUTPUT_RAW", "RC_CHANNELS"], timeout=t), [1, 2, 3, 4]
         )
-        m.arducopter_disarm()
+        # Still flying: a disarm is refused (FAILED, and a STATUSTEXT says why) until the pilot
+        # has landed, as ArduPlane and PX4 refuse it. Only the force code (param2 21196)
+        # disarms in flight: here, because the simulated aircraft never lands.
+        m.arducopter_disarm()  # COMMAND_LONG MAV_CMD_COMPONENT_ARM_DISARM, param1 = 0
+        ack = recv(m, "COMMAND_ACK", cond=lambda a: a.command == ML.MAV_CMD_COMPONENT_ARM_DISARM)
+        assert ack is not None and ack.result == ML.MAV_RESULT_FAILED
+        why = recv(m, "STATUSTEXT", cond=lambda t: t.text.startswith("Disarm refused"))
+        assert why is not None and why.text == "Disarm refused: in flight (force: param2 21196)"
+        assert m.motors_armed()
+        m.mav.command_long_send(
+            m.target_system, m.target_component, ML.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 21196, 0, 0, 0, 0, 0
+        )
         disarmed = recv(m, "HEARTBEAT", cond=lambda h: h.get_srcSystem() == 1 and not m.motors_armed())
         assert disarmed is not None, "never disarmed"
     finally:

@@ -218,6 +218,11 @@ fn arm_and_disarm_show_in_the_heartbeat() {
     );
     assert_eq!(hb.system_status, dialect::MavState::MAV_STATE_ACTIVE);
 
+    // (On the ground: in flight a disarm takes the force code, see below.)
+    let mut parked = flying_state(0);
+    parked.gps.speed_over_ground_m_s = 0.0;
+    parked.air.airspeed_m_s = 0.0;
+    v.update_state(&parked);
     let out = send(&mut v, A, p1(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 0.0), 0);
     assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
     assert!(
@@ -228,6 +233,96 @@ fn arm_and_disarm_show_in_the_heartbeat() {
     );
     let out = send(&mut v, A, p1(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 3.0), 0);
     assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_DENIED);
+}
+
+fn texts(out: &[gateway::vehicle::Outgoing]) -> Vec<(Dest, String)> {
+    out.iter()
+        .filter_map(|o| match &o.msg {
+            MavMessage::STATUSTEXT(t) => Some((o.dest, t.text.to_str().unwrap_or("").to_owned())),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn a_disarm_in_flight_needs_the_force_code() {
+    use gateway::vehicle::commands::{DISARM_REFUSED_IN_FLIGHT, FORCE_DISARM};
+    let disarm = |force: f32| {
+        command_long(
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            [0.0, force, 0.0, 0.0, 0.0, 0.0, 0.0],
+        )
+    };
+    let mut v = vehicle();
+    v.update_state(&flying_state(0));
+    let out = send(&mut v, A, p1(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0), 0);
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
+
+    // Flying (17 m/s airspeed, 18 m/s over the ground): refused, said to the asker only, and
+    // the vehicle stays armed (the heartbeat is not sent as a confirmation either).
+    let out = send(&mut v, A, disarm(0.0), 0);
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_FAILED);
+    assert_eq!(
+        texts(&out),
+        vec![(Dest::Only(A), DISARM_REFUSED_IN_FLIGHT.to_owned())]
+    );
+    assert!(DISARM_REFUSED_IN_FLIGHT.len() <= 50);
+    assert!(v.armed());
+    assert!(heartbeat_of(&out).is_none());
+    // Either speed alone is flying: airspeed with no GPS fix, ground speed with the airspeed
+    // sensor reading nothing.
+    let mut no_gps = flying_state(0);
+    no_gps.gps.fix = gateway::state::GpsFixType::NoFix;
+    let mut no_air = flying_state(0);
+    no_air.air.airspeed_m_s = 0.0;
+    for s in [&no_gps, &no_air] {
+        v.update_state(s);
+        let out = send(&mut v, A, disarm(0.0), 0);
+        assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_FAILED);
+        assert!(v.armed());
+    }
+    // Any other param2 is no force code.
+    let out = send(&mut v, A, disarm(21195.0), 0);
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_FAILED);
+    assert!(v.armed());
+
+    // The force code disarms in flight, and everyone is told.
+    let out = send(&mut v, A, disarm(FORCE_DISARM), 0);
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
+    assert!(!v.armed());
+    assert_eq!(
+        texts(&out),
+        vec![(Dest::All, "Disarmed in flight (forced)".to_owned())]
+    );
+    assert!(
+        !heartbeat_of(&out)
+            .unwrap()
+            .base_mode
+            .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED)
+    );
+    // Already disarmed: a plain disarm in flight is a no-op, accepted.
+    let out = send(&mut v, A, disarm(0.0), 0);
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
+
+    // On the ground (the EXTENDED_SYS_STATE ON_GROUND case): a plain disarm is obeyed.
+    assert_eq!(
+        acks(&send(
+            &mut v,
+            A,
+            p1(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0),
+            0
+        ))[0]
+            .result,
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    let mut parked = flying_state(0);
+    parked.gps.speed_over_ground_m_s = 0.2;
+    parked.air.airspeed_m_s = 1.0;
+    v.update_state(&parked);
+    let out = send(&mut v, A, disarm(0.0), 0);
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
+    assert!(!v.armed());
+    assert_eq!(texts(&out), vec![(Dest::All, "Disarmed".to_owned())]);
 }
 
 #[test]

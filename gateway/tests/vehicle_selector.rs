@@ -7,6 +7,7 @@
 mod vehicle_support;
 
 use gateway::state::VehicleState;
+use gateway::vehicle::commands::FORCE_DISARM;
 use gateway::vehicle::modes::ModeNumbering;
 use gateway::vehicle::{Dest, Origin, Outgoing, Vehicle, VehicleConfig};
 use links::frame::RequestedMode;
@@ -1151,8 +1152,10 @@ fn the_trim_failsafe_puts_every_commanded_output_at_its_trim_and_keeps_auto() {
     assert_eq!(v.head_request().actuator_us[1], Some(1600));
 }
 
+/// Arms, or disarms with the force code (the world flies: a plain disarm is refused).
 fn arm(w: &mut World, v: &mut Vehicle, arm: bool) {
-    let p = [f32::from(u8::from(arm)), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    let force = if arm { 0.0 } else { FORCE_DISARM };
+    let p = [f32::from(u8::from(arm)), force, 0.0, 0.0, 0.0, 0.0, 0.0];
     assert_eq!(
         w.command(v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, p),
         MavResult::MAV_RESULT_ACCEPTED
@@ -1235,11 +1238,26 @@ fn a_disarmed_vehicle_holds_its_throttle_at_the_minimum() {
         let _ = w.command(&mut v, MavCmd::MAV_CMD_DO_SET_SERVO, full);
     }
     assert!(!w.texts().iter().any(|t| t == held));
-    // Disarmed again: the throttle drops to its minimum at once, the elevator stays.
+    // A plain disarm in flight is refused: the throttle stays where it was commanded.
+    assert_eq!(
+        w.command(
+            &mut v,
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        ),
+        MavResult::MAV_RESULT_FAILED
+    );
+    for _ in 0..3 {
+        w.run(&mut v, 100);
+        let _ = w.command(&mut v, MavCmd::MAV_CMD_DO_SET_SERVO, full);
+    }
+    assert!(v.armed());
+    assert_eq!(v.head_request().actuator_us[2], Some(1900));
+    // Disarmed (forced): the throttle drops to its minimum at once, the elevator stays.
     arm(&mut w, &mut v, false);
     let a = v.head_request().actuator_us;
     assert_eq!((a[1], a[2]), (Some(1600), Some(1000)), "{a:?}");
-    assert!(w.texts().iter().any(|t| t == "Disarmed"));
+    assert!(w.texts().iter().any(|t| t == "Disarmed in flight (forced)"));
     // THR_CHAN moves the hold: output 3 is free, output 5 held (in Manual too).
     let _ = send(&mut v, A, param_set("THR_CHAN", 5.0), w.t_us);
     for (output, us) in [(3.0, 1900.0), (5.0, 1800.0)] {

@@ -10,6 +10,7 @@ use mavlink::dialects::development::{self as dialect, MavCmd, MavMessage, MavRes
 
 use super::control::Sender;
 use super::streams::{RateOverride, StreamId};
+use super::telemetry::in_air;
 use super::{Dest, EndpointId, Origin, Outgoing, Vehicle};
 
 /// A command, from either COMMAND_LONG or COMMAND_INT, with its parameters as floats
@@ -269,6 +270,24 @@ pub(super) fn handle(
                 ));
                 MavResult::MAV_RESULT_TEMPORARILY_REJECTED
             }
+            0 if v.armed && p[1] != FORCE_DISARM && v.state.as_ref().is_some_and(in_air) => {
+                // As ArduPlane and PX4 do: a ground station's disarm in flight would cut an
+                // Auto throttle, so it takes the force code. The pilot's switch to Manual
+                // gives the throttle back to the stick without it.
+                if let Some(s) = &v.state {
+                    tracing::info!(
+                        airspeed_m_s = s.air.airspeed_m_s,
+                        ground_speed_m_s = s.gps.speed_over_ground_m_s,
+                        "disarm refused: in flight"
+                    );
+                }
+                text = Some((
+                    dialect::MavSeverity::MAV_SEVERITY_WARNING,
+                    DISARM_REFUSED_IN_FLIGHT.into(),
+                    reply,
+                ));
+                MavResult::MAV_RESULT_FAILED
+            }
             1 | 0 => {
                 let arm = p[0] as i32 == 1;
                 if v.armed != arm {
@@ -276,7 +295,14 @@ pub(super) fn handle(
                     v.apply_arming();
                     text = Some((
                         dialect::MavSeverity::MAV_SEVERITY_INFO,
-                        if arm { "Armed" } else { "Disarmed" }.into(),
+                        if arm {
+                            "Armed"
+                        } else if v.state.as_ref().is_some_and(in_air) {
+                            "Disarmed in flight (forced)"
+                        } else {
+                            "Disarmed"
+                        }
+                        .into(),
                         Dest::All,
                     ));
                 }
@@ -466,6 +492,11 @@ pub struct UnparsedCommand {
 
 /// COMMAND_INT's message id.
 pub const COMMAND_INT_ID: u32 = 75;
+/// COMPONENT_ARM_DISARM's param2 that disarms in flight too (MAVLink's `MAV_CMD_COMPONENT_ARM_DISARM`
+/// force value, as ArduPilot, PX4, MAVSDK's `kill` and MAVProxy's `disarm force` use it).
+pub const FORCE_DISARM: f32 = 21196.0;
+/// The STATUSTEXT that answers a disarm refused in flight (one text: within 50 characters).
+pub const DISARM_REFUSED_IN_FLIGHT: &str = "Disarm refused: in flight (force: param2 21196)";
 /// COMMAND_LONG's message id.
 pub const COMMAND_LONG_ID: u32 = 76;
 /// COMMAND_ACK's message id.
