@@ -64,6 +64,19 @@ class MavProxy:
                 return t
         raise AssertionError(f"no {text!r} within {timeout} s:\n" + self.output())
 
+    def wait_for_all(self, texts, timeout):
+        """Waits until every one of `texts` is in a line read from now on, in any order."""
+        deadline = time.time() + timeout
+        left = list(texts)
+        while left:
+            try:
+                _, line = self.lines.get(timeout=0.1)
+            except queue.Empty:
+                assert self.proc.poll() is None, "MAVProxy exited:\n" + self.output()
+                assert time.time() < deadline, f"no {left!r} within {timeout} s:\n" + self.output()
+                continue
+            left = [t for t in left if t not in line]
+
     def command(self, line):
         self.proc.stdin.write(line + "\n")
         self.proc.stdin.flush()
@@ -116,6 +129,15 @@ def session(mp, g):
     mp.wait_for("DO_SET_MODE: ACCEPTED", timeout=10)
     mp.command("mode AUTO")
     mp.wait_for("DO_SET_MODE: DENIED", timeout=10)
+    # Arming; in flight MAVProxy's `disarm` is refused (the reason shown), `disarm force` obeyed.
+    mp.command("arm throttle")
+    mp.wait_for_all(["COMPONENT_ARM_DISARM: ACCEPTED", "ARMED"], timeout=10)
+    mp.command("disarm")
+    mp.wait_for_all(
+        ["COMPONENT_ARM_DISARM: FAILED", "Disarm refused: in flight (force: param2 21196)"], timeout=10
+    )
+    mp.command("disarm force")
+    mp.wait_for_all(["Disarmed in flight (forced)", "DISARMED"], timeout=10)
     time.sleep(3.0)  # telemetry keeps flowing into the tlog (at 4 Hz if MAVProxy asked for its stream rate)
     mp.stop()
     return read_tlog(mp.tlog), count
