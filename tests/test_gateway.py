@@ -102,7 +102,7 @@ def fetch_params(m, timeout=10.0):
 
 
 def test_param_list_set_and_restart(gateway, tmp_path):
-    params = tmp_path / "params.toml"
+    params = tmp_path / "params.txt"
     extra = f'[vehicle]\nparams_path = "{params}"\n'
     g = gateway(extra_toml=extra)
     m = g.udp_client()

@@ -4,7 +4,7 @@
 mod vehicle_support;
 
 use gateway::vehicle::mission::MissionKind;
-use gateway::vehicle::{Dest, Outgoing, Vehicle, VehicleConfig};
+use gateway::vehicle::{Dest, Outgoing, StreamId, Vehicle, VehicleConfig};
 use mavlink::dialects::development::{
     self as dialect, MavCmd, MavFrame, MavMessage, MavMissionResult, MavMissionType,
 };
@@ -245,6 +245,75 @@ fn missions_survive_a_new_vehicle_from_the_same_file() {
         err.contains("missions.txt") && err.contains("line 2"),
         "{err}"
     );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn the_mission_file_holds_what_an_upload_would_accept_and_keeps_the_current_item() {
+    let dir = temp_dir("missions-checked");
+    let path = dir.join("missions.txt");
+    let config = VehicleConfig {
+        missions_path: Some(path.clone()),
+        ..VehicleConfig::default()
+    };
+    let mission_current = |v: &mut Vehicle| match v.stream_message(StreamId::MissionCurrent, 0) {
+        Some(MavMessage::MISSION_CURRENT(c)) => c.seq,
+        other => panic!("{other:?}"),
+    };
+    {
+        // Item 2 uploaded as current, with the flags at 5 and 7 (anything non-zero is true):
+        // stored as 1, so the file always reads back.
+        let mut v = Vehicle::new(config.clone()).unwrap();
+        let mut out = send(
+            &mut v,
+            A,
+            MavMessage::MISSION_COUNT(dialect::MISSION_COUNT_DATA {
+                count: 3,
+                target_system: 1,
+                target_component: 1,
+                mission_type: TYPES[0],
+                opaque_id: 0,
+            }),
+            0,
+        );
+        for seq in 0..3 {
+            assert!(matches!(only(&out), MavMessage::MISSION_REQUEST_INT(_)));
+            let mut it = item(seq, TYPES[0]);
+            it.current = if seq == 2 { 5 } else { 0 };
+            it.autocontinue = 7;
+            out = send(&mut v, A, MavMessage::MISSION_ITEM_INT(it), 0);
+        }
+        assert_eq!(
+            mission_ack(&out).mavtype,
+            dialect::MavMissionResult::MAV_MISSION_ACCEPTED
+        );
+        assert_eq!(mission_current(&mut v), 2);
+        let got = download(&mut v, TYPES[0]);
+        let flags: Vec<_> = got.iter().map(|i| (i.current, i.autocontinue)).collect();
+        assert_eq!(flags, [(0, 1), (0, 1), (1, 1)]);
+    }
+    // A restart keeps the current item, as the upload set it.
+    let mut v = Vehicle::new(config.clone()).unwrap();
+    assert_eq!(mission_current(&mut v), 2);
+    assert_eq!(download(&mut v, TYPES[0]).len(), 3);
+
+    // A hand-edited file is held to what an upload accepts, naming the line and the field.
+    let good = "mission 3 16 0 1 0 0 0 0 1 2 3\nfence 3 5001 0 1 0 0 0 0 1 2 3\nrally 3 5100 0 1 0 0 0 0 1 2 3\n";
+    std::fs::write(&path, good).unwrap();
+    assert!(Vehicle::new(config.clone()).is_ok());
+    for (bad, expected) in [
+        ("mission 3 16 2 1 0 0 0 0 1 2 3", "CURRENT = 0 or 1"),
+        ("mission 3 16 0 9 0 0 0 0 1 2 3", "AUTOCONTINUE = 0 or 1"),
+        ("fence 3 16 0 1 0 0 0 0 1 2 3", "a fence command"),
+        ("rally 3 5001 0 1 0 0 0 0 1 2 3", "MAV_CMD_NAV_RALLY_POINT"),
+    ] {
+        std::fs::write(&path, format!("{good}{bad}\n")).unwrap();
+        let err = Vehicle::new(config.clone()).unwrap_err().to_string();
+        assert!(
+            err.contains("missions.txt") && err.contains("line 4") && err.contains(expected),
+            "{bad}: {err}"
+        );
+    }
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

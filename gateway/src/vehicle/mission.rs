@@ -113,8 +113,8 @@ impl MissionItem {
         MissionItem {
             frame: m.frame,
             command: m.command,
-            current: m.current,
-            autocontinue: m.autocontinue,
+            current: u8::from(m.current != 0),
+            autocontinue: u8::from(m.autocontinue != 0),
             params: [m.param1, m.param2, m.param3, m.param4],
             x: m.x,
             y: m.y,
@@ -132,8 +132,8 @@ impl MissionItem {
         MissionItem {
             frame: m.frame,
             command: m.command,
-            current: m.current,
-            autocontinue: m.autocontinue,
+            current: u8::from(m.current != 0),
+            autocontinue: u8::from(m.autocontinue != 0),
             params: [m.param1, m.param2, m.param3, m.param4],
             x: to_int(m.x),
             y: to_int(m.y),
@@ -258,7 +258,10 @@ impl Missions {
         };
         if let Some(path) = m.path.clone() {
             match std::fs::read_to_string(&path) {
-                Ok(text) => m.lists = parse_file(&path, &text)?,
+                Ok(text) => {
+                    m.lists = parse_file(&path, &text)?;
+                    m.current = current_of(&m.lists[MissionKind::Mission.index()]);
+                }
                 Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
                 Err(source) => return Err(MissionError::Read { path, source }),
             }
@@ -347,11 +350,7 @@ impl Missions {
 
     fn commit(&mut self, kind: MissionKind, items: Vec<MissionItem>, out: &mut Vec<Outgoing>) {
         if kind == MissionKind::Mission {
-            self.current = items
-                .iter()
-                .position(|i| i.current != 0)
-                .unwrap_or(0)
-                .min(usize::from(u16::MAX)) as u16;
+            self.current = current_of(&items);
         }
         self.lists[kind.index()] = items;
         if let Err(e) = self.save() {
@@ -721,6 +720,15 @@ fn ack(to: (u8, u8), mission_type: MavMissionType, result: MavMissionResult) -> 
     })
 }
 
+/// The current item of a mission as uploaded: the first one flagged current, else 0.
+fn current_of(items: &[MissionItem]) -> u16 {
+    items
+        .iter()
+        .position(|i| i.current != 0)
+        .unwrap_or(0)
+        .min(usize::from(u16::MAX)) as u16
+}
+
 fn parse_file(path: &Path, text: &str) -> Result<[Vec<MissionItem>; 3], MissionError> {
     let mut lists = [Vec::new(), Vec::new(), Vec::new()];
     for (n, raw) in text.lines().enumerate() {
@@ -756,10 +764,21 @@ fn parse_file(path: &Path, text: &str) -> Result<[Vec<MissionItem>; 3], MissionE
             .ok()
             .and_then(MavCmd::from_u32)
             .ok_or_else(|| err("COMMAND = a MAV_CMD number"))?;
-        let current = w[3].parse::<u8>().map_err(|_| err("CURRENT = 0 or 1"))?;
-        let autocontinue = w[4]
-            .parse::<u8>()
-            .map_err(|_| err("AUTOCONTINUE = 0 or 1"))?;
+        let flag = |s: &str, expected: &str| match s {
+            "0" => Ok(0),
+            "1" => Ok(1),
+            _ => Err(err(expected)),
+        };
+        let current = flag(w[3], "CURRENT = 0 or 1")?;
+        let autocontinue = flag(w[4], "AUTOCONTINUE = 0 or 1")?;
+        if !kind.accepts(command) {
+            // As an upload is refused: a fence list holds fence commands, a rally list rally
+            // points.
+            return Err(err(match kind {
+                MissionKind::Fence => "COMMAND = a fence command (5000-5004) in a fence line",
+                _ => "COMMAND = MAV_CMD_NAV_RALLY_POINT (5100) in a rally line",
+            }));
+        }
         let mut params = [0f32; 4];
         for (p, s) in params.iter_mut().zip(&w[5..9]) {
             *p = s.parse().map_err(|_| err("P1..P4 = numbers"))?;
