@@ -205,6 +205,36 @@ def test_arm_and_disarm_in_flight(stack):
     assert disarmed is False
 
 
+def test_is_armable_follows_the_pre_arm_checks(make_stack):
+    """MAVSDK's `health.is_armable` reads SYS_STATUS's pre-arm bit: false while the safety
+    pilot's receiver has no signal (and `arm` is refused), true again once it is back."""
+    g, server = make_stack(
+        head_toml='[head.sim]\n[head.sim.scenario]\n[[head.sim.scenario.event]]\nat_s = 0.0\nrc_signal = "lost"\n'
+        '[[head.sim.scenario.event]]\nat_s = 12.0\nrc_signal = "ok"\n',
+    )
+
+    async def body():
+        drone = await connect(server)
+        # (A SYS_STATUS has arrived: the sensors read healthy, only the pre-arm bit is clear.)
+        lost = await first(
+            drone.telemetry.health(), cond=lambda h: h.is_gyrometer_calibration_ok and not h.is_armable
+        )
+        refused = None
+        try:
+            await drone.action.arm()
+        except mavsdk.action.ActionError as e:
+            refused = e._result.result
+        back = await first(drone.telemetry.health(), timeout=20.0, cond=lambda h: h.is_armable)
+        await drone.action.arm()
+        armed = await first(drone.telemetry.armed(), cond=lambda a: a)
+        return lost, refused, back, armed
+
+    lost, refused, back, armed = run(body())
+    assert not lost.is_armable and lost.is_accelerometer_calibration_ok, lost
+    assert refused is not None, "arm without an RC signal was accepted"
+    assert back.is_armable and armed
+
+
 def test_flight_mode_px4_numbering(make_stack):
     """With `[vehicle] mode_numbering = "px4"` MAVSDK decodes the modes: MANUAL, and MISSION
     once MAVSDK asks for it (start_mission: DO_SET_MODE main 4 sub 4) while the selector's

@@ -571,6 +571,38 @@ def test_a_disarmed_vehicle_keeps_its_throttle_at_the_minimum(scenario_gateway):
     assert c.last["HEARTBEAT"].custom_mode == AUTO
 
 
+def test_a_failed_pre_arm_check_refuses_to_arm_until_it_passes_or_is_forced(scenario_gateway):
+    """The safety pilot's receiver loses its signal: SYS_STATUS's pre-arm bit (QGroundControl's
+    "Ready To Fly") clears, an arm is refused naming the check, ArduPilot's force code (param2
+    2989, MAVProxy's `arm throttle force`) arms anyway; with the signal back a plain arm works."""
+    g = scenario_gateway(
+        '[[event]]\nat_s = 3.0\nrc_signal = "lost"\n[[event]]\nat_s = 9.0\nrc_signal = "ok"\n'
+    )
+    c = client(g)
+    prearm = ML.MAV_SYS_STATUS_PREARM_CHECK
+    armed = ML.MAV_MODE_FLAG_SAFETY_ARMED
+    ready = c.pump(5.0, lambda m: m.get_type() == "SYS_STATUS" and m.onboard_control_sensors_health & prearm)
+    assert ready is not None and ready.onboard_control_sensors_present & prearm, c.last.get("SYS_STATUS")
+    c.wait_text("RC signal Lost", 5.0)
+    not_ready = c.pump(2.0, lambda m: m.get_type() == "SYS_STATUS" and not m.onboard_control_sensors_health & prearm)
+    assert not_ready is not None
+    assert not not_ready.onboard_control_sensors_health & ML.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
+    assert c.command_long(ML.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ML.MAV_RESULT_FAILED
+    c.wait_text("PreArm: no RC receiver signal", 1.0)
+    c.pump(1.0)
+    assert not c.last["HEARTBEAT"].base_mode & armed
+    assert c.command_long(ML.MAV_CMD_COMPONENT_ARM_DISARM, 1, 2989) == ML.MAV_RESULT_ACCEPTED
+    c.wait_text("Armed (pre-arm checks forced)", 1.0)
+    assert c.pump(2.0, lambda m: m.get_type() == "HEARTBEAT" and m.base_mode & armed)
+    assert c.command_long(ML.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196) == ML.MAV_RESULT_ACCEPTED
+    assert c.pump(2.0, lambda m: m.get_type() == "HEARTBEAT" and not m.base_mode & armed)
+    # The signal back: ready again, and a plain arm is obeyed.
+    c.wait_text("RC signal Ok", 8.0)
+    assert c.pump(2.0, lambda m: m.get_type() == "SYS_STATUS" and m.onboard_control_sensors_health & prearm)
+    assert c.command_long(ML.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ML.MAV_RESULT_ACCEPTED
+    assert c.pump(2.0, lambda m: m.get_type() == "HEARTBEAT" and m.base_mode & armed)
+
+
 def test_actuator_timeout_falls_back_to_manual(scenario_gateway):
     g = scenario_gateway('rc_switch = "auto"\n')
     c = client(g)

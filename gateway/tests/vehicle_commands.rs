@@ -326,6 +326,116 @@ fn a_disarm_in_flight_needs_the_force_code() {
 }
 
 #[test]
+fn a_failed_pre_arm_check_refuses_to_arm_and_names_itself() {
+    use gateway::state::GpsFixType;
+    use gateway::vehicle::StreamId;
+    use links::frame::SensorBits;
+    use mavlink::dialects::development::MavSysStatusSensor as S;
+    let arm = |force: f32| {
+        command_long(
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            [1.0, force, 0.0, 0.0, 0.0, 0.0, 0.0],
+        )
+    };
+    let prearm_bit = |v: &gateway::vehicle::Vehicle| match v.stream_message(StreamId::SysStatus, 0)
+    {
+        Some(MavMessage::SYS_STATUS(st)) => {
+            assert!(
+                st.onboard_control_sensors_present
+                    .contains(S::MAV_SYS_STATUS_PREARM_CHECK)
+            );
+            assert!(
+                st.onboard_control_sensors_enabled
+                    .contains(S::MAV_SYS_STATUS_PREARM_CHECK)
+            );
+            st.onboard_control_sensors_health
+                .contains(S::MAV_SYS_STATUS_PREARM_CHECK)
+        }
+        other => panic!("{other:?}"),
+    };
+    let mut v = vehicle();
+    assert!(!prearm_bit(&v), "no head data yet");
+    let without = |bit: u8| {
+        let mut s = flying_state(0);
+        s.sensors_ok = SensorBits(SensorBits::ALL.0 & !bit);
+        s
+    };
+    let mut cases = vec![
+        (without(SensorBits::GYRO), "PreArm: gyro unhealthy"),
+        (
+            without(SensorBits::ACCEL),
+            "PreArm: accelerometer unhealthy",
+        ),
+        (without(SensorBits::RC), "PreArm: no RC receiver signal"),
+        (without(SensorBits::MAG), "PreArm: magnetometer unhealthy"),
+        (without(SensorBits::BARO), "PreArm: barometer unhealthy"),
+        (
+            without(SensorBits::DIFF_PRESSURE),
+            "PreArm: airspeed sensor unhealthy",
+        ),
+        (
+            without(SensorBits::ADC),
+            "PreArm: battery monitor unhealthy",
+        ),
+    ];
+    let mut s = flying_state(0);
+    s.attitude.healthy = false;
+    cases.push((s, "PreArm: attitude not converged"));
+    let mut s = flying_state(0);
+    s.gps.fix = GpsFixType::Fix2d;
+    cases.push((s, "PreArm: GPS has no 3-D fix"));
+    let mut s = flying_state(0);
+    s.proc_battery.voltage_v = 9.8; // BATT_V_EMPTY is 9.9
+    cases.push((s, "PreArm: battery below BATT_V_EMPTY"));
+    let mut s = flying_state(0);
+    s.link.connected = false;
+    cases.push((s, "PreArm: sensor head link down"));
+    for (state, why) in &cases {
+        v.update_state(state);
+        assert!(!prearm_bit(&v), "{why}");
+        // Refused with the reason, to the asker; a param2 that is no force code changes
+        // nothing.
+        for force in [0.0, 1.0, 21195.0] {
+            let out = send(&mut v, A, arm(force), 0);
+            assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_FAILED, "{why}");
+            assert_eq!(texts(&out), vec![(Dest::Only(A), (*why).to_owned())]);
+            assert!(why.len() <= 50);
+            assert!(!v.armed(), "{why}");
+        }
+    }
+    // The force codes arm anyway (ArduPilot's 2989, MAVLink's 21196), and say so.
+    for force in [2989.0, 21196.0] {
+        v.update_state(&cases[2].0);
+        let out = send(&mut v, A, arm(force), 0);
+        assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
+        assert!(v.armed());
+        assert_eq!(
+            texts(&out),
+            vec![(Dest::All, "Armed (pre-arm checks forced)".to_owned())]
+        );
+        let mut parked = flying_state(0);
+        parked.air.airspeed_m_s = 0.0;
+        parked.gps.speed_over_ground_m_s = 0.0;
+        v.update_state(&parked);
+        let out = send(&mut v, A, p1(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 0.0), 0);
+        assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
+    }
+    // Every check passing: ready, and a plain arm is obeyed.
+    v.update_state(&flying_state(0));
+    assert!(prearm_bit(&v));
+    let out = send(&mut v, A, arm(0.0), 0);
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(texts(&out), vec![(Dest::All, "Armed".to_owned())]);
+    // Armed, a check that fails later disarms nothing (the bit says so) and arming again is
+    // a no-op.
+    v.update_state(&cases[2].0);
+    assert!(!prearm_bit(&v));
+    let out = send(&mut v, A, arm(0.0), 0);
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
+    assert!(v.armed());
+}
+
+#[test]
 fn heartbeat_fields() {
     let mut v = vehicle();
     let MavMessage::HEARTBEAT(hb) = v.heartbeat() else {

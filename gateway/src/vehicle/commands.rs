@@ -265,10 +265,21 @@ pub(super) fn handle(
             1 if v.state.is_none() => {
                 text = Some((
                     dialect::MavSeverity::MAV_SEVERITY_WARNING,
-                    "Arm refused: no data from the sensor head".into(),
+                    "PreArm: no data from the sensor head".into(),
                     reply,
                 ));
                 MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+            }
+            1 if !v.armed && !FORCE_ARM.contains(&p[1]) && v.prearm_failure().is_some() => {
+                // As ArduPilot: a failed pre-arm check refuses, naming the check; the
+                // force code arms anyway.
+                let why = v.prearm_failure().unwrap_or_default();
+                text = Some((
+                    dialect::MavSeverity::MAV_SEVERITY_WARNING,
+                    why.into(),
+                    reply,
+                ));
+                MavResult::MAV_RESULT_FAILED
             }
             0 if v.armed && p[1] != FORCE_DISARM && v.state.as_ref().is_some_and(in_air) => {
                 // As ArduPlane and PX4 do: a ground station's disarm in flight would cut an
@@ -295,7 +306,9 @@ pub(super) fn handle(
                     v.apply_arming();
                     text = Some((
                         dialect::MavSeverity::MAV_SEVERITY_INFO,
-                        if arm {
+                        if arm && v.prearm_failure().is_some() {
+                            "Armed (pre-arm checks forced)"
+                        } else if arm {
                             "Armed"
                         } else if v.state.as_ref().is_some_and(in_air) {
                             "Disarmed in flight (forced)"
@@ -495,6 +508,9 @@ pub const COMMAND_INT_ID: u32 = 75;
 /// COMPONENT_ARM_DISARM's param2 that disarms in flight too (MAVLink's `MAV_CMD_COMPONENT_ARM_DISARM`
 /// force value, as ArduPilot, PX4, MAVSDK's `kill` and MAVProxy's `disarm force` use it).
 pub const FORCE_DISARM: f32 = 21196.0;
+/// COMPONENT_ARM_DISARM's param2 values that arm although a pre-arm check fails: ArduPilot's
+/// 2989 (MAVProxy's `arm throttle force`) and MAVLink's 21196.
+pub const FORCE_ARM: [f32; 2] = [2989.0, FORCE_DISARM];
 /// The STATUSTEXT that answers a disarm refused in flight (one text: within 50 characters).
 pub const DISARM_REFUSED_IN_FLIGHT: &str = "Disarm refused: in flight (force: param2 21196)";
 /// COMMAND_LONG's message id.

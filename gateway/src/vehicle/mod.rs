@@ -427,6 +427,15 @@ impl Vehicle {
         &self.rates
     }
 
+    /// Why the vehicle may not arm now ([`telemetry::prearm_failure`]), `None` if it may.
+    pub fn prearm_failure(&self) -> Option<&'static str> {
+        telemetry::prearm_failure(
+            self.state.as_ref(),
+            self.head_link_up,
+            self.derived.batt_v_empty,
+        )
+    }
+
     /// Whether the vehicle is armed (COMPONENT_ARM_DISARM).
     pub fn armed(&self) -> bool {
         self.armed

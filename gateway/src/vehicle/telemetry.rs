@@ -157,14 +157,17 @@ pub fn drop_rate_comm(state: &VehicleState) -> u16 {
 }
 
 fn sys_status(ctx: &Context<'_>) -> MavMessage {
-    let present = head_sensors();
+    let present = head_sensors() | Sensor::MAV_SYS_STATUS_PREARM_CHECK;
     // Subsystems the vehicle does not have read healthy (MAVProxy prints "fence breach"
     // while the geofence health bit is clear); present ones only when they are.
     // With the head link down the last snapshot is stale: its sensors count as unhealthy.
-    let health = match ctx.state {
+    let mut health = match ctx.state {
         Some(s) if ctx.head_link_up => Sensor::all().difference(present) | healthy_sensors(s),
         _ => Sensor::all().difference(present),
     };
+    if prearm_failure(ctx.state, ctx.head_link_up, ctx.batt_v_empty).is_none() {
+        health |= Sensor::MAV_SYS_STATUS_PREARM_CHECK;
+    }
     let health = health.difference(Sensor::MAV_SYS_STATUS_EXTENSION_USED);
     let (voltage_battery, current_battery, battery_remaining, drop_rate_comm, errors_comm) =
         match ctx.state {
@@ -231,6 +234,69 @@ fn fix_type(fix: GpsFixType) -> dialect::GpsFixType {
         GpsFixType::Fix3d => dialect::GpsFixType::GPS_FIX_TYPE_3D_FIX,
         GpsFixType::Dgps => dialect::GpsFixType::GPS_FIX_TYPE_DGPS,
     }
+}
+
+/// Why the vehicle may not arm, as the STATUSTEXT says it (`None`: every pre-arm check
+/// passes). As ArduPilot's pre-arm checks: a fresh snapshot from a connected head, every
+/// sensor the head has healthy (the GPS with a 3-D fix, the attitude filter converged, the
+/// safety pilot's receiver with a signal) and the processing battery above `BATT_V_EMPTY`.
+/// SYS_STATUS reports the result in its `MAV_SYS_STATUS_PREARM_CHECK` bit (QGroundControl's
+/// "Ready To Fly", MAVSDK's `is_armable`).
+pub fn prearm_failure(
+    state: Option<&VehicleState>,
+    head_link_up: bool,
+    batt_v_empty: f32,
+) -> Option<&'static str> {
+    let Some(s) = state else {
+        return Some("PreArm: no data from the sensor head");
+    };
+    if !head_link_up {
+        return Some("PreArm: sensor head link down");
+    }
+    let missing = head_sensors().difference(healthy_sensors(s));
+    const CHECKS: [(Sensor, &str); 9] = [
+        (
+            Sensor::MAV_SYS_STATUS_SENSOR_3D_GYRO,
+            "PreArm: gyro unhealthy",
+        ),
+        (
+            Sensor::MAV_SYS_STATUS_SENSOR_3D_ACCEL,
+            "PreArm: accelerometer unhealthy",
+        ),
+        (
+            Sensor::MAV_SYS_STATUS_AHRS,
+            "PreArm: attitude not converged",
+        ),
+        (
+            Sensor::MAV_SYS_STATUS_SENSOR_RC_RECEIVER,
+            "PreArm: no RC receiver signal",
+        ),
+        (
+            Sensor::MAV_SYS_STATUS_SENSOR_GPS,
+            "PreArm: GPS has no 3-D fix",
+        ),
+        (
+            Sensor::MAV_SYS_STATUS_SENSOR_3D_MAG,
+            "PreArm: magnetometer unhealthy",
+        ),
+        (
+            Sensor::MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE,
+            "PreArm: barometer unhealthy",
+        ),
+        (
+            Sensor::MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE,
+            "PreArm: airspeed sensor unhealthy",
+        ),
+        (
+            Sensor::MAV_SYS_STATUS_SENSOR_BATTERY,
+            "PreArm: battery monitor unhealthy",
+        ),
+    ];
+    if let Some((_, why)) = CHECKS.iter().find(|(bit, _)| missing.contains(*bit)) {
+        return Some(why);
+    }
+    (s.proc_battery.voltage_v < f64::from(batt_v_empty))
+        .then_some("PreArm: battery below BATT_V_EMPTY")
 }
 
 /// Whether the aircraft is flying: moving faster than a fixed-wing can taxi.
