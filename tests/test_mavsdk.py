@@ -248,7 +248,17 @@ def test_flight_mode_px4_numbering(make_stack):
     async def body():
         drone = await connect(server)
         manual = await first(drone.telemetry.flight_mode())
-        await drone.mission.start_mission()
+        # MAVSDK heartbeats at 1 Hz from discovery on: until the gateway has seen its first
+        # one, the controller gate is closed and the request DENIED; ask again, as a ground
+        # station does.
+        deadline = time.time() + 5.0
+        while True:
+            try:
+                await drone.mission.start_mission()
+                break
+            except mavsdk.mission.MissionError:
+                assert time.time() < deadline, "start_mission denied for 5 s"
+                await asyncio.sleep(0.5)
         auto = await first(drone.telemetry.flight_mode(), cond=lambda m: m != FlightMode.MANUAL)
         return manual, auto
 
