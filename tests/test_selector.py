@@ -587,8 +587,13 @@ def test_a_failed_pre_arm_check_refuses_to_arm_until_it_passes_or_is_forced(scen
     not_ready = c.pump(2.0, lambda m: m.get_type() == "SYS_STATUS" and not m.onboard_control_sensors_health & prearm)
     assert not_ready is not None
     assert not not_ready.onboard_control_sensors_health & ML.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
+    # Told unasked (QGroundControl lists it under "Not Ready"), then again as the refusal.
+    why = "PreArm: no RC receiver signal"
+    c.wait_text(why, 2.0)
     assert c.command_long(ML.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ML.MAV_RESULT_FAILED
-    c.wait_text("PreArm: no RC receiver signal", 1.0)
+    assert c.pump(1.0, lambda m: m.get_type() == "STATUSTEXT" and m.text == why) or (
+        sum(t == why for _, t in c.texts) >= 2
+    ), c.texts
     c.pump(1.0)
     assert not c.last["HEARTBEAT"].base_mode & armed
     assert c.command_long(ML.MAV_CMD_COMPONENT_ARM_DISARM, 1, 2989) == ML.MAV_RESULT_ACCEPTED

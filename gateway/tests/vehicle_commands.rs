@@ -436,6 +436,67 @@ fn a_failed_pre_arm_check_refuses_to_arm_and_names_itself() {
 }
 
 #[test]
+fn a_failing_pre_arm_check_is_announced_when_it_changes_and_every_30_s_while_disarmed() {
+    use links::frame::SensorBits;
+    let mut v = vehicle();
+    let prearm_texts = |v: &mut gateway::vehicle::Vehicle, state: &gateway::state::VehicleState| {
+        v.update_state(state);
+        let mut out = Vec::new();
+        v.poll(state.t_us, &mut out);
+        texts(&out)
+            .into_iter()
+            .filter(|(_, t)| t.starts_with("PreArm"))
+            .map(|(dest, t)| {
+                assert_eq!(dest, Dest::All);
+                t
+            })
+            .collect::<Vec<_>>()
+    };
+    let at = |t_s: f64, rc: bool, attitude: bool| {
+        let mut s = flying_state((t_s * 1e6) as u64);
+        if !rc {
+            s.sensors_ok = SensorBits(SensorBits::ALL.0 & !SensorBits::RC);
+        }
+        s.attitude.healthy = attitude;
+        s
+    };
+    // Every check passing: nothing said.
+    for t in 0..50 {
+        assert!(prearm_texts(&mut v, &at(f64::from(t) * 0.02, true, true)).is_empty());
+    }
+    let rc = "PreArm: no RC receiver signal";
+    assert_eq!(prearm_texts(&mut v, &at(1.0, false, true)), [rc]);
+    for t in [1.02, 1.5, 10.0, 30.9] {
+        assert!(prearm_texts(&mut v, &at(t, false, true)).is_empty(), "{t}");
+    }
+    // Back and lost again within the 30 s: the same reason is not repeated.
+    assert!(prearm_texts(&mut v, &at(20.0, true, true)).is_empty());
+    assert!(prearm_texts(&mut v, &at(20.5, false, true)).is_empty());
+    // Still failing 30 s later: said again.
+    assert_eq!(prearm_texts(&mut v, &at(31.0, false, true)), [rc]);
+    // A new reason: said at once, but not twice within a second.
+    assert!(prearm_texts(&mut v, &at(31.5, false, false)).is_empty());
+    assert_eq!(
+        prearm_texts(&mut v, &at(32.0, true, false)),
+        ["PreArm: attitude not converged"]
+    );
+    // Armed (forced): no pre-arm texts, however long the check fails.
+    let out = send(
+        &mut v,
+        A,
+        command_long(
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            [1.0, 2989.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        ),
+        32_000_000,
+    );
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
+    for t in [33.0, 70.0, 100.0] {
+        assert!(prearm_texts(&mut v, &at(t, false, false)).is_empty(), "{t}");
+    }
+}
+
+#[test]
 fn heartbeat_fields() {
     let mut v = vehicle();
     let MavMessage::HEARTBEAT(hb) = v.heartbeat() else {

@@ -284,7 +284,13 @@ pub struct Vehicle {
     derived: Derived,
     /// Modes, actuators, the selector and the cycle statistics.
     control: control::Control,
+    /// The pre-arm failure last announced, and when (µs), while disarmed.
+    prearm_told: Option<(&'static str, u64)>,
 }
+
+/// While disarmed, a failing pre-arm check is announced when it changes, and again this often
+/// while it persists (as ArduPilot repeats its `PreArm:` texts), µs.
+pub const PREARM_REPEAT_US: u64 = 30_000_000;
 
 #[derive(Debug, Clone, Copy)]
 struct Derived {
@@ -391,6 +397,7 @@ impl Vehicle {
             next_poll_us: 0,
             fresh_state: false,
             last_state_us: None,
+            prearm_told: None,
         };
         vehicle.apply_arming();
         Ok(vehicle)
@@ -658,9 +665,34 @@ impl Vehicle {
         self.head_link_up = state.link.connected;
         self.state = Some(*state);
         self.last_state_us = Some(now_us);
+        self.announce_prearm(now_us);
         // Head-driven streams go out on the next poll (the app polls right after this).
         self.fresh_state = true;
         self.next_poll_us = 0;
+    }
+
+    /// While disarmed, tell every client a failing pre-arm check (QGroundControl lists them
+    /// under "Not Ready"): a new one at once (at most once a second), the same one again every
+    /// [`PREARM_REPEAT_US`].
+    fn announce_prearm(&mut self, now_us: u64) {
+        if self.armed {
+            return;
+        }
+        let Some(why) = self.prearm_failure() else {
+            return;
+        };
+        let due = match self.prearm_told {
+            None => true,
+            Some((told, at_us)) => {
+                let since = now_us.saturating_sub(at_us);
+                since >= PREARM_REPEAT_US || (told != why && since >= 1_000_000)
+            }
+        };
+        if due {
+            self.prearm_told = Some((why, now_us));
+            self.pending_text
+                .push((dialect::MavSeverity::MAV_SEVERITY_WARNING, why.to_owned()));
+        }
     }
 
     /// Announce a head-side event to every endpoint (STATUSTEXT).
