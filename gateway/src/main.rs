@@ -5,6 +5,8 @@
 //! gateway --config FILE       configs/*.toml
 //! gateway --scenario FILE     script the simulated head
 //! gateway --list-ports        serial ports present
+//! gateway [--config FILE] [--scenario FILE] check
+//!                             read everything start-up reads, open nothing, say what is wrong
 //! gateway replay FILE --to udp:HOST:PORT [--speed X] [--source-system N]
 //!                             play a tlog to an endpoint (X: 1 = as recorded, 0 = flat out)
 //! ```
@@ -38,6 +40,10 @@ struct Args {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Check the configuration (with --config / --scenario) as start-up does: the file, the
+    /// parameter and mission files, the signing key, the scenario; opens no port and exits
+    /// 0 if the gateway would start, 1 naming the first problem if not.
+    Check,
     /// Play a tlog (the gateway's or any other) to an endpoint, one UDP datagram per packet.
     Replay {
         /// The tlog file.
@@ -82,6 +88,63 @@ fn replay(
     Ok(())
 }
 
+/// `gateway check`: what start-up reads, read the same way; devices not present now are
+/// noted (the gateway waits for them), and what it would open is listed.
+fn check(config: &Config) -> anyhow::Result<()> {
+    use gateway::head::HeadConfig;
+    use links::transport::EndpointConfig;
+    gateway::vehicle::Vehicle::with_selector(config.vehicle.clone(), config.selector.clone())?;
+    let has_key = match config.mavlink.signing.files() {
+        Some(files) => gateway::router::Signer::load(files.clone())?.has_key(),
+        None => false,
+    };
+    match (&config.mavlink.signing.key_file, has_key) {
+        (Some(path), true) => println!("signing: key from {}", path.display()),
+        (Some(path), false) => println!(
+            "signing: no key yet ({} absent): nothing is signed or checked until one is installed",
+            path.display()
+        ),
+        (None, _) => println!("signing: no key: nothing is signed or checked"),
+    }
+    let mut devices = Vec::new();
+    match &config.head {
+        HeadConfig::Sim(sim) => {
+            sim.resolve()?;
+            println!("head: the embedded simulated head");
+        }
+        HeadConfig::Link(link) => {
+            println!("head: {link}");
+            if let EndpointConfig::Serial(c) = link {
+                devices.push(c.path.clone());
+            }
+            if let EndpointConfig::Spi(c) = link {
+                devices.push(c.path.clone());
+            }
+        }
+    }
+    println!(
+        "attitude: {} ({:?})",
+        config.attitude.filter, config.attitude.source
+    );
+    for ep in &config.mavlink.endpoints {
+        println!("endpoint: {ep} (signing {:?})", ep.policy().signing);
+        if let gateway::config::MavEndpointConfig::Serial(c) = ep {
+            devices.push(c.path.clone());
+        }
+    }
+    for w in config.mavlink.signing_warnings(has_key) {
+        println!("warning: {w}");
+    }
+    for path in devices.iter().filter(|p| !p.exists()) {
+        println!(
+            "note: {} is not present now; the gateway waits for it",
+            path.display()
+        );
+    }
+    println!("configuration OK");
+    Ok(())
+}
+
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
     if let Some(Command::Replay {
@@ -111,6 +174,9 @@ fn main() -> anyhow::Result<()> {
         config.head = gateway::config::head_with_scenario(&config.head, path)?;
     }
     init_tracing(&config.logging.level)?;
+    if let Some(Command::Check) = &args.command {
+        return check(&config);
+    }
 
     // One thread does it all: every task is small and never blocks (SPI transfers run on
     // the blocking pool), and a single thread saves the cross-thread wake-ups that cost
