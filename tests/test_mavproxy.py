@@ -129,7 +129,10 @@ def session(mp, g):
     mp.wait_for("DO_SET_MODE: ACCEPTED", timeout=10)
     mp.command("mode AUTO")
     mp.wait_for("DO_SET_MODE: DENIED", timeout=10)
-    # Arming; in flight MAVProxy's `disarm` is refused (the reason shown), `disarm force` obeyed.
+    # Pre-arm checks on request (MAV_CMD_RUN_PREARM_CHECKS); arming; in flight MAVProxy's
+    # `disarm` is refused (the reason shown), `disarm force` obeyed.
+    mp.command("arm prearms")
+    mp.wait_for_all(["RUN_PREARM_CHECKS: ACCEPTED", "Pre-arm checks pass"], timeout=10)
     mp.command("arm throttle")
     mp.wait_for_all(["COMPONENT_ARM_DISARM: ACCEPTED", "ARMED"], timeout=10)
     mp.command("disarm")

@@ -213,12 +213,19 @@ def test_is_armable_follows_the_pre_arm_checks(make_stack):
         '[[head.sim.scenario.event]]\nat_s = 12.0\nrc_signal = "ok"\n',
     )
 
+    def ask_why():
+        # MAV_CMD_RUN_PREARM_CHECKS from a pymavlink client: the failing check, to it.
+        m = g.udp_client()
+        m.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_RUN_PREARM_CHECKS, 0, 0, 0, 0, 0, 0, 0, 0)
+        return recv(m, "STATUSTEXT", timeout=3.0, cond=lambda t: "re-arm" in t.text or "reArm" in t.text)
+
     async def body():
         drone = await connect(server)
         # (A SYS_STATUS has arrived: the sensors read healthy, only the pre-arm bit is clear.)
         lost = await first(
             drone.telemetry.health(), cond=lambda h: h.is_gyrometer_calibration_ok and not h.is_armable
         )
+        why = await asyncio.to_thread(ask_why)
         refused = None
         try:
             await drone.action.arm()
@@ -227,10 +234,12 @@ def test_is_armable_follows_the_pre_arm_checks(make_stack):
         back = await first(drone.telemetry.health(), timeout=20.0, cond=lambda h: h.is_armable)
         await drone.action.arm()
         armed = await first(drone.telemetry.armed(), cond=lambda a: a)
-        return lost, refused, back, armed
+        return lost, why, refused, back, armed
 
-    lost, refused, back, armed = run(body())
+    lost, why, refused, back, armed = run(body())
     assert not lost.is_armable and lost.is_accelerometer_calibration_ok, lost
+    # What clears the bit then: the receiver.
+    assert why is not None and why.text == "PreArm: no RC receiver signal", why
     assert refused is not None, "arm without an RC signal was accepted"
     assert back.is_armable and armed
 

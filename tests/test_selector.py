@@ -590,10 +590,11 @@ def test_a_failed_pre_arm_check_refuses_to_arm_until_it_passes_or_is_forced(scen
     # Told unasked (QGroundControl lists it under "Not Ready"), then again as the refusal.
     why = "PreArm: no RC receiver signal"
     c.wait_text(why, 2.0)
+    # (The announcement repeats only after 30 s: a text after the command is its answer.)
+    t_asked = time.time()
     assert c.command_long(ML.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ML.MAV_RESULT_FAILED
-    assert c.pump(1.0, lambda m: m.get_type() == "STATUSTEXT" and m.text == why) or (
-        sum(t == why for _, t in c.texts) >= 2
-    ), c.texts
+    c.pump(0.5)
+    assert any(t >= t_asked and text == why for t, text in c.texts), c.texts
     c.pump(1.0)
     assert not c.last["HEARTBEAT"].base_mode & armed
     assert c.command_long(ML.MAV_CMD_COMPONENT_ARM_DISARM, 1, 2989) == ML.MAV_RESULT_ACCEPTED

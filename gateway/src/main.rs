@@ -106,10 +106,10 @@ fn check(config: &Config) -> anyhow::Result<()> {
         ),
         (None, _) => println!("signing: no key: nothing is signed or checked"),
     }
+    gateway::head::check(&config.head, &config.attitude)?;
     let mut devices = Vec::new();
     match &config.head {
-        HeadConfig::Sim(sim) => {
-            sim.resolve()?;
+        HeadConfig::Sim(_) => {
             println!("head: the embedded simulated head");
         }
         HeadConfig::Link(link) => {

@@ -231,8 +231,27 @@ fn arm_and_disarm_show_in_the_heartbeat() {
             .base_mode
             .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED)
     );
-    let out = send(&mut v, A, p1(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 3.0), 0);
-    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_DENIED);
+    // Only exactly 1 and 0 arm and disarm: NaN (MAVLink's unset), 0.7 or 1.9 are neither.
+    for p in [3.0, f32::NAN, 0.7, 1.9, -1.0] {
+        let out = send(&mut v, A, p1(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, p), 0);
+        assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_DENIED, "{p}");
+        assert!(!v.armed(), "{p}");
+    }
+    assert_eq!(
+        acks(&send(
+            &mut v,
+            A,
+            p1(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0),
+            0
+        ))[0]
+            .result,
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    for p in [f32::NAN, 0.7, 0.3, -0.5] {
+        let out = send(&mut v, A, p1(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, p), 0);
+        assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_DENIED, "{p}");
+        assert!(v.armed(), "{p}");
+    }
 }
 
 fn texts(out: &[gateway::vehicle::Outgoing]) -> Vec<(Dest, String)> {
@@ -281,6 +300,51 @@ fn a_disarm_in_flight_needs_the_force_code() {
         assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_FAILED);
         assert!(v.armed());
     }
+    // Not flying, so obeyed below: ground speed without a 3-D fix, airspeed from a failed
+    // sensor, and speeds at the thresholds themselves (8 m/s air, 6 m/s ground).
+    let mut no_fix = flying_state(0);
+    no_fix.gps.fix = gateway::state::GpsFixType::Fix2d;
+    no_fix.air.airspeed_m_s = 0.0;
+    let mut bad_pitot = flying_state(0);
+    bad_pitot.gps.speed_over_ground_m_s = 0.0;
+    bad_pitot.sensors_ok = links::frame::SensorBits(
+        links::frame::SensorBits::ALL.0 & !links::frame::SensorBits::DIFF_PRESSURE,
+    );
+    let mut at_thresholds = flying_state(0);
+    at_thresholds.air.airspeed_m_s = 8.0;
+    at_thresholds.gps.speed_over_ground_m_s = 6.0;
+    // Just above either threshold: flying.
+    let mut air_above = at_thresholds;
+    air_above.air.airspeed_m_s = 8.01;
+    let mut ground_above = at_thresholds;
+    ground_above.gps.speed_over_ground_m_s = 6.01;
+    for s in [&air_above, &ground_above] {
+        v.update_state(s);
+        let out = send(&mut v, A, disarm(0.0), 0);
+        assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_FAILED);
+    }
+    for s in [&no_fix, &bad_pitot, &at_thresholds] {
+        v.update_state(s);
+        let out = send(&mut v, A, disarm(0.0), 0);
+        assert_eq!(
+            acks(&out)[0].result,
+            MavResult::MAV_RESULT_ACCEPTED,
+            "{s:?}"
+        );
+        assert!(!v.armed());
+        let out = send(
+            &mut v,
+            A,
+            command_long(
+                MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                [1.0, 2989.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            ),
+            0,
+        );
+        assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
+        assert!(v.armed());
+    }
+    v.update_state(&flying_state(0));
     // Any other param2 is no force code.
     let out = send(&mut v, A, disarm(21195.0), 0);
     assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_FAILED);
@@ -384,15 +448,24 @@ fn a_failed_pre_arm_check_refuses_to_arm_and_names_itself() {
     let mut s = flying_state(0);
     s.gps.fix = GpsFixType::Fix2d;
     cases.push((s, "PreArm: GPS has no 3-D fix"));
-    let mut s = flying_state(0);
-    s.proc_battery.voltage_v = 9.8; // BATT_V_EMPTY is 9.9
-    cases.push((s, "PreArm: battery below BATT_V_EMPTY"));
+    for volts in [9.89, f64::NAN] {
+        let mut s = flying_state(0);
+        s.proc_battery.voltage_v = volts; // BATT_V_EMPTY is 9.9
+        cases.push((s, "PreArm: battery below BATT_V_EMPTY"));
+    }
     let mut s = flying_state(0);
     s.link.connected = false;
     cases.push((s, "PreArm: sensor head link down"));
+    let run_checks = |v: &mut gateway::vehicle::Vehicle| {
+        let out = send(v, A, p1(MavCmd::MAV_CMD_RUN_PREARM_CHECKS, 0.0), 0);
+        assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
+        texts(&out)
+    };
     for (state, why) in &cases {
         v.update_state(state);
         assert!(!prearm_bit(&v), "{why}");
+        // MAV_CMD_RUN_PREARM_CHECKS (MAVProxy's `arm prearms`) names it to the asker.
+        assert_eq!(run_checks(&mut v), vec![(Dest::Only(A), (*why).to_owned())]);
         // Refused with the reason, to the asker; a param2 that is no force code changes
         // nothing.
         for force in [0.0, 1.0, 21195.0] {
@@ -420,9 +493,16 @@ fn a_failed_pre_arm_check_refuses_to_arm_and_names_itself() {
         let out = send(&mut v, A, p1(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 0.0), 0);
         assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
     }
-    // Every check passing: ready, and a plain arm is obeyed.
-    v.update_state(&flying_state(0));
+    // Every check passing (the battery at BATT_V_EMPTY itself passes): ready, and a plain arm
+    // is obeyed.
+    let mut s = flying_state(0);
+    s.proc_battery.voltage_v = f64::from(9.9f32);
+    v.update_state(&s);
     assert!(prearm_bit(&v));
+    assert_eq!(
+        run_checks(&mut v),
+        vec![(Dest::Only(A), "Pre-arm checks pass".to_owned())]
+    );
     let out = send(&mut v, A, arm(0.0), 0);
     assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
     assert_eq!(texts(&out), vec![(Dest::All, "Armed".to_owned())]);
@@ -469,17 +549,35 @@ fn a_failing_pre_arm_check_is_announced_when_it_changes_and_every_30_s_while_dis
     for t in [1.02, 1.5, 10.0, 30.9] {
         assert!(prearm_texts(&mut v, &at(t, false, true)).is_empty(), "{t}");
     }
-    // Back and lost again within the 30 s: the same reason is not repeated.
-    assert!(prearm_texts(&mut v, &at(20.0, true, true)).is_empty());
-    assert!(prearm_texts(&mut v, &at(20.5, false, true)).is_empty());
     // Still failing 30 s later: said again.
     assert_eq!(prearm_texts(&mut v, &at(31.0, false, true)), [rc]);
-    // A new reason: said at once, but not twice within a second.
+    // A new reason: said at once, but not twice within a second (told when it is up).
     assert!(prearm_texts(&mut v, &at(31.5, false, false)).is_empty());
     assert_eq!(
-        prearm_texts(&mut v, &at(32.0, true, false)),
+        prearm_texts(&mut v, &at(32.0, false, false)),
         ["PreArm: attitude not converged"]
     );
+    // Passing, then failing again within the 30 s: news, told again.
+    assert!(prearm_texts(&mut v, &at(40.0, true, true)).is_empty());
+    assert_eq!(prearm_texts(&mut v, &at(41.0, false, true)), [rc]);
+    // With the head link down no frame comes, and the polls carry on: told, then repeated.
+    let mut down = at(42.0, true, true);
+    down.link.connected = false;
+    let link = "PreArm: sensor head link down";
+    assert_eq!(prearm_texts(&mut v, &down), [link]);
+    let mut polled = |t_s: f64| {
+        let mut out = Vec::new();
+        v.poll((t_s * 1e6) as u64, &mut out);
+        texts(&out)
+            .into_iter()
+            .filter(|(_, t)| t.starts_with("PreArm"))
+            .count()
+    };
+    assert_eq!(polled(50.0), 0);
+    assert_eq!(polled(71.9), 0);
+    assert_eq!(polled(72.0), 1);
+    // The link back with a failing check: a change, told.
+    assert_eq!(prearm_texts(&mut v, &at(73.0, false, true)), [rc]);
     // Armed (forced): no pre-arm texts, however long the check fails.
     let out = send(
         &mut v,
@@ -488,10 +586,10 @@ fn a_failing_pre_arm_check_is_announced_when_it_changes_and_every_30_s_while_dis
             MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
             [1.0, 2989.0, 0.0, 0.0, 0.0, 0.0, 0.0],
         ),
-        32_000_000,
+        73_000_000,
     );
     assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
-    for t in [33.0, 70.0, 100.0] {
+    for t in [74.0, 110.0, 150.0] {
         assert!(prearm_texts(&mut v, &at(t, false, false)).is_empty(), "{t}");
     }
 }

@@ -301,9 +301,18 @@ fn the_mission_file_holds_what_an_upload_would_accept_and_keeps_the_current_item
     let good = "mission 3 16 0 1 0 0 0 0 1 2 3\nfence 3 5001 0 1 0 0 0 0 1 2 3\nrally 3 5100 0 1 0 0 0 0 1 2 3\n";
     std::fs::write(&path, good).unwrap();
     assert!(Vehicle::new(config.clone()).is_ok());
+    // (A flag above 1, as an earlier version saved it, reads as 1.)
+    std::fs::write(&path, format!("{good}mission 3 16 7 9 0 0 0 0 1 2 3\n")).unwrap();
+    let mut v = Vehicle::new(config.clone()).unwrap();
+    assert_eq!(mission_current(&mut v), 1);
+    let flags: Vec<_> = download(&mut v, TYPES[0])
+        .iter()
+        .map(|i| (i.current, i.autocontinue))
+        .collect();
+    assert_eq!(flags, [(0, 1), (1, 1)]);
     for (bad, expected) in [
-        ("mission 3 16 2 1 0 0 0 0 1 2 3", "CURRENT = 0 or 1"),
-        ("mission 3 16 0 9 0 0 0 0 1 2 3", "AUTOCONTINUE = 0 or 1"),
+        ("mission 3 16 x 1 0 0 0 0 1 2 3", "CURRENT = 0 or 1"),
+        ("mission 3 16 0 -1 0 0 0 0 1 2 3", "AUTOCONTINUE = 0 or 1"),
         ("fence 3 16 0 1 0 0 0 0 1 2 3", "a fence command"),
         ("rally 3 5001 0 1 0 0 0 0 1 2 3", "MAV_CMD_NAV_RALLY_POINT"),
     ] {

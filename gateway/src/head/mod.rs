@@ -406,14 +406,21 @@ fn accel_calibration(
     calibration
 }
 
-/// [`open`] with every adapter setting; the simulated head's events go to `sim_events`.
-fn open_with(
+/// What [`open`] builds before it opens anything (`gateway check`): the simulated head and
+/// the adapter with its filter and calibration.
+///
+/// # Errors
+/// As [`open`], for everything but the transport.
+pub fn check(head: &HeadConfig, attitude: &AttitudeConfig) -> Result<(), HeadError> {
+    build(head, &adapter_for(attitude)).map(|_| ())
+}
+
+/// The simulated head (for [`HeadConfig::Sim`]) and the adapter, as `adapter` and the head
+/// configure them.
+fn build(
     head: &HeadConfig,
     adapter: &crate::adapter::AdapterConfig,
-    shutdown: CancellationToken,
-    sim_events: mpsc::Sender<HeadEvent>,
-) -> Result<HeadSide, HeadError> {
-    let gains = (adapter.proc_battery, adapter.act_battery);
+) -> Result<(Option<sim::SimHead>, crate::adapter::Adapter), HeadError> {
     let sim = match head {
         HeadConfig::Sim(cfg) => Some(sim::SimHead::new(&cfg.resolve()?)?),
         HeadConfig::Link(_) => None,
@@ -428,6 +435,18 @@ fn open_with(
     adapter.filter_settings.set_declination(declination_rad);
     adapter.attitude.accel_calibration = accel_calibration(&adapter.attitude, sim.as_ref());
     let adapter = crate::adapter::Adapter::new(&adapter)?;
+    Ok((sim, adapter))
+}
+
+/// [`open`] with every adapter setting; the simulated head's events go to `sim_events`.
+fn open_with(
+    head: &HeadConfig,
+    adapter: &crate::adapter::AdapterConfig,
+    shutdown: CancellationToken,
+    sim_events: mpsc::Sender<HeadEvent>,
+) -> Result<HeadSide, HeadError> {
+    let gains = (adapter.proc_battery, adapter.act_battery);
+    let (sim, adapter) = build(head, adapter)?;
     let mut sim_truth = None;
     let link = match head {
         HeadConfig::Sim(_) => {

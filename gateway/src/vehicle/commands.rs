@@ -165,6 +165,17 @@ pub fn ftp_nak(
     })
 }
 
+/// COMPONENT_ARM_DISARM's param1 as 1 (arm), 0 (disarm) or -1 (neither).
+fn arm_request(param1: f32) -> i8 {
+    if param1 == 1.0 {
+        1
+    } else if param1 == 0.0 {
+        0
+    } else {
+        -1
+    }
+}
+
 /// Handle one command: the ACK and any reply go to the sender.
 pub(super) fn handle(
     v: &mut Vehicle,
@@ -261,7 +272,9 @@ pub(super) fn handle(
             }
             None => MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
         },
-        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => match p[0] as i32 {
+        // param1 exactly 1 arms and exactly 0 disarms (as ArduPilot reads it): a NaN, 0.7 or
+        // 1.9 is no arming command at all.
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => match arm_request(p[0]) {
             1 if v.state.is_none() => {
                 text = Some((
                     dialect::MavSeverity::MAV_SEVERITY_WARNING,
@@ -300,7 +313,7 @@ pub(super) fn handle(
                 MavResult::MAV_RESULT_FAILED
             }
             1 | 0 => {
-                let arm = p[0] as i32 == 1;
+                let arm = p[0] == 1.0;
                 if v.armed != arm {
                     v.armed = arm;
                     v.apply_arming();
@@ -325,6 +338,22 @@ pub(super) fn handle(
             }
             _ => MavResult::MAV_RESULT_DENIED,
         },
+        MavCmd::MAV_CMD_RUN_PREARM_CHECKS => {
+            // MAVProxy's `arm prearms`: the result as a text to the asker (and in SYS_STATUS).
+            text = Some(match v.prearm_failure() {
+                Some(why) => (
+                    dialect::MavSeverity::MAV_SEVERITY_WARNING,
+                    why.into(),
+                    reply,
+                ),
+                None => (
+                    dialect::MavSeverity::MAV_SEVERITY_INFO,
+                    PREARM_PASS.into(),
+                    reply,
+                ),
+            });
+            MavResult::MAV_RESULT_ACCEPTED
+        }
         MavCmd::MAV_CMD_DO_SET_MODE => {
             let mode = super::modes::parse_do_set_mode(p[0], p[1], p[2], v.config.mode_numbering);
             let (result, why) = v.mode_request(mode, who, reply, now_us);
@@ -508,6 +537,8 @@ pub const COMMAND_INT_ID: u32 = 75;
 /// COMPONENT_ARM_DISARM's param2 that disarms in flight too (MAVLink's `MAV_CMD_COMPONENT_ARM_DISARM`
 /// force value, as ArduPilot, PX4, MAVSDK's `kill` and MAVProxy's `disarm force` use it).
 pub const FORCE_DISARM: f32 = 21196.0;
+/// The answer to MAV_CMD_RUN_PREARM_CHECKS when every check passes.
+pub const PREARM_PASS: &str = "Pre-arm checks pass";
 /// COMPONENT_ARM_DISARM's param2 values that arm although a pre-arm check fails: ArduPilot's
 /// 2989 (MAVProxy's `arm throttle force`) and MAVLink's 21196.
 pub const FORCE_ARM: [f32; 2] = [2989.0, FORCE_DISARM];

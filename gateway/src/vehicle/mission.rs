@@ -764,10 +764,12 @@ fn parse_file(path: &Path, text: &str) -> Result<[Vec<MissionItem>; 3], MissionE
             .ok()
             .and_then(MavCmd::from_u32)
             .ok_or_else(|| err("COMMAND = a MAV_CMD number"))?;
-        let flag = |s: &str, expected: &str| match s {
-            "0" => Ok(0),
-            "1" => Ok(1),
-            _ => Err(err(expected)),
+        // Any non-zero flag is 1, as an upload stores it (a file an earlier version saved
+        // with the raw value still reads).
+        let flag = |s: &str, expected: &str| {
+            s.parse::<u8>()
+                .map(|f| u8::from(f != 0))
+                .map_err(|_| err(expected))
         };
         let current = flag(w[3], "CURRENT = 0 or 1")?;
         let autocontinue = flag(w[4], "AUTOCONTINUE = 0 or 1")?;

@@ -672,13 +672,20 @@ impl Vehicle {
     }
 
     /// While disarmed, tell every client a failing pre-arm check (QGroundControl lists them
-    /// under "Not Ready"): a new one at once (at most once a second), the same one again every
-    /// [`PREARM_REPEAT_US`].
+    /// under "Not Ready"): a new one at once (at most once a second; one that follows sooner
+    /// is told when the second is up), the same one again every [`PREARM_REPEAT_US`], and one
+    /// that comes back after the checks passed as a new one. Called on every head frame and
+    /// every poll (the repeat goes on with the head link down); nothing before the first
+    /// head frame (SYS_STATUS shows every sensor unhealthy then).
     fn announce_prearm(&mut self, now_us: u64) {
-        if self.armed {
+        if self.armed || self.state.is_none() {
             return;
         }
         let Some(why) = self.prearm_failure() else {
+            // Passing: forget the reason (a failure that returns is news), keep the time.
+            if let Some((told, _)) = &mut self.prearm_told {
+                *told = "";
+            }
             return;
         };
         let due = match self.prearm_told {
@@ -718,6 +725,7 @@ impl Vehicle {
     /// Send what is due at `now_us`: heartbeats (1 Hz), every stream per endpoint, pending
     /// texts, and mission upload retries.
     pub fn poll(&mut self, now_us: u64, out: &mut Vec<Outgoing>) {
+        self.announce_prearm(now_us);
         let mut pending = std::mem::take(&mut self.pending_text);
         for (severity, text) in pending.drain(..) {
             out.extend(self.statustext_to(Dest::All, severity, &text));

@@ -295,15 +295,19 @@ pub fn prearm_failure(
     if let Some((_, why)) = CHECKS.iter().find(|(bit, _)| missing.contains(*bit)) {
         return Some(why);
     }
-    (s.proc_battery.voltage_v < f64::from(batt_v_empty))
+    let volts = s.proc_battery.voltage_v;
+    (volts.is_nan() || volts < f64::from(batt_v_empty))
         .then_some("PreArm: battery below BATT_V_EMPTY")
 }
 
-/// Whether the aircraft is flying: moving faster than a fixed-wing can taxi.
+/// Whether the aircraft is flying: moving faster than a fixed-wing can taxi, over the ground
+/// (with a 3-D fix) or through the air (with a working airspeed sensor).
 pub fn in_air(state: &VehicleState) -> bool {
     let gps_moving = matches!(state.gps.fix, GpsFixType::Fix3d | GpsFixType::Dgps)
         && state.gps.speed_over_ground_m_s > IN_AIR_GROUNDSPEED_M_S;
-    gps_moving || state.air.airspeed_m_s > IN_AIR_AIRSPEED_M_S
+    let air_moving = state.sensors_ok.has(SensorBits::DIFF_PRESSURE)
+        && state.air.airspeed_m_s > IN_AIR_AIRSPEED_M_S;
+    gps_moving || air_moving
 }
 
 /// Ground speed above which the aircraft counts as in the air, m/s.
