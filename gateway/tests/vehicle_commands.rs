@@ -14,6 +14,19 @@ fn p1(command: MavCmd, p1: f32) -> MavMessage {
     command_long(command, [p1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
 }
 
+/// COMPONENT_ARM_DISARM with param1 (1 arm, 0 disarm) and param2 (a force code or 0).
+fn arm_disarm(param1: f32, param2: f32) -> MavMessage {
+    command_long(
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [param1, param2, 0.0, 0.0, 0.0, 0.0, 0.0],
+    )
+}
+
+/// The result of one command from A.
+fn result(v: &mut gateway::vehicle::Vehicle, command: MavMessage) -> MavResult {
+    acks(&send(v, A, command, 0))[0].result
+}
+
 fn heartbeat_of(out: &[gateway::vehicle::Outgoing]) -> Option<dialect::HEARTBEAT_DATA> {
     out.iter().find_map(|o| match &o.msg {
         MavMessage::HEARTBEAT(h) => Some(h.clone()),
@@ -238,13 +251,7 @@ fn arm_and_disarm_show_in_the_heartbeat() {
         assert!(!v.armed(), "{p}");
     }
     assert_eq!(
-        acks(&send(
-            &mut v,
-            A,
-            p1(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0),
-            0
-        ))[0]
-            .result,
+        result(&mut v, arm_disarm(1.0, 0.0)),
         MavResult::MAV_RESULT_ACCEPTED
     );
     for p in [f32::NAN, 0.7, 0.3, -0.5] {
@@ -266,12 +273,7 @@ fn texts(out: &[gateway::vehicle::Outgoing]) -> Vec<(Dest, String)> {
 #[test]
 fn a_disarm_in_flight_needs_the_force_code() {
     use gateway::vehicle::commands::{DISARM_REFUSED_IN_FLIGHT, FORCE_DISARM};
-    let disarm = |force: f32| {
-        command_long(
-            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-            [0.0, force, 0.0, 0.0, 0.0, 0.0, 0.0],
-        )
-    };
+    let disarm = |force: f32| arm_disarm(0.0, force);
     let mut v = vehicle();
     v.update_state(&flying_state(0));
     let out = send(&mut v, A, p1(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0), 0);
@@ -332,15 +334,7 @@ fn a_disarm_in_flight_needs_the_force_code() {
             "{s:?}"
         );
         assert!(!v.armed());
-        let out = send(
-            &mut v,
-            A,
-            command_long(
-                MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-                [1.0, 2989.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-            ),
-            0,
-        );
+        let out = send(&mut v, A, arm_disarm(1.0, 2989.0), 0);
         assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
         assert!(v.armed());
     }
@@ -370,13 +364,7 @@ fn a_disarm_in_flight_needs_the_force_code() {
 
     // On the ground (the EXTENDED_SYS_STATE ON_GROUND case): a plain disarm is obeyed.
     assert_eq!(
-        acks(&send(
-            &mut v,
-            A,
-            p1(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0),
-            0
-        ))[0]
-            .result,
+        result(&mut v, arm_disarm(1.0, 0.0)),
         MavResult::MAV_RESULT_ACCEPTED
     );
     let mut parked = flying_state(0);
@@ -395,12 +383,7 @@ fn a_failed_pre_arm_check_refuses_to_arm_and_names_itself() {
     use gateway::vehicle::StreamId;
     use links::frame::SensorBits;
     use mavlink::dialects::development::MavSysStatusSensor as S;
-    let arm = |force: f32| {
-        command_long(
-            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-            [1.0, force, 0.0, 0.0, 0.0, 0.0, 0.0],
-        )
-    };
+    let arm = |force: f32| arm_disarm(1.0, force);
     let prearm_bit = |v: &gateway::vehicle::Vehicle| match v.stream_message(StreamId::SysStatus, 0)
     {
         Some(MavMessage::SYS_STATUS(st)) => {
@@ -579,15 +562,7 @@ fn a_failing_pre_arm_check_is_announced_when_it_changes_and_every_30_s_while_dis
     // The link back with a failing check: a change, told.
     assert_eq!(prearm_texts(&mut v, &at(73.0, false, true)), [rc]);
     // Armed (forced): no pre-arm texts, however long the check fails.
-    let out = send(
-        &mut v,
-        A,
-        command_long(
-            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-            [1.0, 2989.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-        ),
-        73_000_000,
-    );
+    let out = send(&mut v, A, arm_disarm(1.0, 2989.0), 73_000_000);
     assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
     for t in [74.0, 110.0, 150.0] {
         assert!(prearm_texts(&mut v, &at(t, false, false)).is_empty(), "{t}");
