@@ -133,6 +133,17 @@ def session(mp, g):
     # `disarm` is refused (the reason shown), `disarm force` obeyed.
     mp.command("arm prearms")
     mp.wait_for_all(["RUN_PREARM_CHECKS: ACCEPTED", "Pre-arm checks pass"], timeout=10)
+    # `arm uncheck` / `arm check` edit ARMING_CHECK as for ArduPilot (its bit numbering).
+    for command, value in (("arm uncheck airspeed", 33553918), ("arm check all", 1)):
+        mp.command(command)
+        deadline = time.time() + 10
+        while True:  # until MAVProxy's copy (from the vehicle's PARAM_VALUE) shows it
+            mp.command("param show ARMING_CHECK")
+            time.sleep(0.3)
+            lines = [l for _, l in mp.all if l.split()[-2:-1] == ["ARMING_CHECK"] and float(l.split()[-1]) == value]
+            if lines:
+                break
+            assert time.time() < deadline, (command, mp.output())
     mp.command("arm throttle")
     mp.wait_for_all(["COMPONENT_ARM_DISARM: ACCEPTED", "ARMED"], timeout=10)
     mp.command("disarm")
@@ -161,6 +172,11 @@ def check_tlog(msgs, count):
     assert (ML.MAV_CMD_DO_SET_MODE, ML.MAV_RESULT_DENIED) in acks
     texts = [s.text for s in by_type["STATUSTEXT"] if s.get_srcSystem() == 1]
     assert any(t.startswith("AUTO denied: ") for t in texts), texts  # the refusal, with its gate
+    # ARMING_CHECK: every check (1), then all but airspeed (bit 9 of MAVProxy's full 25-bit
+    # mask), then all again.
+    arming = [p.param_value for p in by_type["PARAM_VALUE"] if p.param_id == "ARMING_CHECK"]
+    assert arming[0] == 1 and (0b1111111111111111111111110 & ~(1 << 9)) in arming, arming
+    assert arming[-1] == 1, arming
     # Every parameter index arrived.
     indices = {p.param_index for p in by_type["PARAM_VALUE"]}
     assert indices >= set(range(count))

@@ -499,6 +499,74 @@ fn a_failed_pre_arm_check_refuses_to_arm_and_names_itself() {
 }
 
 #[test]
+fn arming_check_leaves_out_the_checks_it_clears_as_ardupilot_numbers_them() {
+    use links::frame::SensorBits as B;
+    let mut v = vehicle();
+    let set = |v: &mut gateway::vehicle::Vehicle, mask: f32| {
+        let _ = send(v, A, param_set("ARMING_CHECK", mask), 0);
+        assert_eq!(v.params().value("ARMING_CHECK"), Some(mask));
+    };
+    // MAVProxy's `arm uncheck NAME` from the default 1: every bit of 25 but the one.
+    let full = 33_554_430u32;
+    for (sensor, bit, why) in [
+        (B::RC, 1u32 << 6, "PreArm: no RC receiver signal"),
+        (
+            B::DIFF_PRESSURE,
+            1 << 9,
+            "PreArm: airspeed sensor unhealthy",
+        ),
+        (B::MAG, 1 << 2, "PreArm: magnetometer unhealthy"),
+        (B::BARO, 1 << 1, "PreArm: barometer unhealthy"),
+        (B::GYRO, 1 << 4, "PreArm: gyro unhealthy"),
+        (B::ADC, 1 << 8, "PreArm: battery monitor unhealthy"),
+    ] {
+        let mut s = flying_state(0);
+        s.sensors_ok = B(B::ALL.0 & !sensor);
+        v.update_state(&s);
+        set(&mut v, 1.0);
+        assert_eq!(v.prearm_failure(), Some(why));
+        set(&mut v, (full & !bit) as f32);
+        assert_eq!(v.prearm_failure(), None, "{why}");
+        // Only that check left: it runs.
+        set(&mut v, bit as f32);
+        assert_eq!(v.prearm_failure(), Some(why));
+        // 0: none.
+        set(&mut v, 0.0);
+        assert_eq!(v.prearm_failure(), None, "{why}");
+    }
+    // GPS and the battery voltage by their bits too; the head link whatever the mask.
+    let mut s = flying_state(0);
+    s.gps.fix = gateway::state::GpsFixType::NoFix;
+    s.proc_battery.voltage_v = 5.0;
+    v.update_state(&s);
+    set(&mut v, (full & !(1 << 3)) as f32);
+    assert_eq!(
+        v.prearm_failure(),
+        Some("PreArm: battery below BATT_V_EMPTY")
+    );
+    set(&mut v, (full & !(1 << 3) & !(1 << 8)) as f32);
+    assert_eq!(v.prearm_failure(), None);
+    s.link.connected = false;
+    v.update_state(&s);
+    set(&mut v, 0.0);
+    assert_eq!(v.prearm_failure(), Some("PreArm: sensor head link down"));
+    // And the arm follows: refused with every check, obeyed with the failing one left out.
+    let mut s = flying_state(0);
+    s.sensors_ok = B(B::ALL.0 & !B::RC);
+    v.update_state(&s);
+    set(&mut v, 1.0);
+    assert_eq!(
+        result(&mut v, arm_disarm(1.0, 0.0)),
+        MavResult::MAV_RESULT_FAILED
+    );
+    set(&mut v, (full & !(1 << 6)) as f32);
+    assert_eq!(
+        result(&mut v, arm_disarm(1.0, 0.0)),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+}
+
+#[test]
 fn a_failing_pre_arm_check_is_announced_when_it_changes_and_every_30_s_while_disarmed() {
     use links::frame::SensorBits;
     let mut v = vehicle();

@@ -295,6 +295,7 @@ pub const PREARM_REPEAT_US: u64 = 30_000_000;
 #[derive(Debug, Clone, Copy)]
 struct Derived {
     batt_v_empty: f32,
+    arming_check: u32,
     batt_v_full: f32,
     throttle_channel: usize,
     throttle_range_us: (f32, f32),
@@ -306,6 +307,7 @@ impl Derived {
         let (lo, hi) = params::actuator_range_names(throttle_channel);
         Derived {
             batt_v_empty: p.value(params::BATT_V_EMPTY).unwrap_or(0.0),
+            arming_check: p.value(params::ARMING_CHECK).unwrap_or(1.0) as u32,
             batt_v_full: p.value(params::BATT_V_FULL).unwrap_or(0.0),
             throttle_channel,
             throttle_range_us: (p.value(lo).unwrap_or(1000.0), p.value(hi).unwrap_or(2000.0)),
@@ -440,6 +442,7 @@ impl Vehicle {
             self.state.as_ref(),
             self.head_link_up,
             self.derived.batt_v_empty,
+            self.derived.arming_check,
         )
     }
 
@@ -891,6 +894,7 @@ impl Vehicle {
             head_link_up: self.head_link_up,
             now_us,
             batt_v_empty: self.derived.batt_v_empty,
+            arming_check: self.derived.arming_check,
             batt_v_full: self.derived.batt_v_full,
             throttle_channel: self.derived.throttle_channel,
             throttle_range_us: self.derived.throttle_range_us,

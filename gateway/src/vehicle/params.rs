@@ -122,6 +122,9 @@ pub const ATT_GPS_TMO_S: &str = "ATT_GPS_TMO_S";
 pub const ATT_GPS_VERT: &str = "ATT_GPS_VERT";
 /// Battery voltage counted as empty, V.
 pub const BATT_V_EMPTY: &str = "BATT_V_EMPTY";
+/// Which pre-arm checks run, ArduPilot's bitmask (MAVProxy's `arm check` / `arm uncheck`
+/// set it): 1 = all, 0 = none, else the bits of [`super::telemetry::arming_check`].
+pub const ARMING_CHECK: &str = "ARMING_CHECK";
 /// Battery voltage counted as full, V.
 pub const BATT_V_FULL: &str = "BATT_V_FULL";
 
@@ -195,6 +198,8 @@ pub fn table(rates: &StreamRates, selector: &crate::selector::SelectorConfig) ->
     // A 3-cell LiPo on the processing battery.
     t.push(p(BATT_V_EMPTY, 9.9, 0.0, 60.0));
     t.push(p(BATT_V_FULL, 12.6, 0.0, 60.0));
+    // 25 bits, the most a REAL32 carries exactly (as ArduPilot and MAVProxy use it).
+    t.push(p(ARMING_CHECK, 1.0, 0.0, 33_554_431.0));
     t
 }
 

@@ -50,6 +50,8 @@ pub struct Context<'a> {
     pub now_us: u64,
     /// Processing battery voltage counted as empty, V.
     pub batt_v_empty: f32,
+    /// `ARMING_CHECK`: which pre-arm checks run.
+    pub arming_check: u32,
     /// … and as full, V.
     pub batt_v_full: f32,
     /// Throttle output channel, 1-based.
@@ -165,7 +167,14 @@ fn sys_status(ctx: &Context<'_>) -> MavMessage {
         Some(s) if ctx.head_link_up => Sensor::all().difference(present) | healthy_sensors(s),
         _ => Sensor::all().difference(present),
     };
-    if prearm_failure(ctx.state, ctx.head_link_up, ctx.batt_v_empty).is_none() {
+    if prearm_failure(
+        ctx.state,
+        ctx.head_link_up,
+        ctx.batt_v_empty,
+        ctx.arming_check,
+    )
+    .is_none()
+    {
         health |= Sensor::MAV_SYS_STATUS_PREARM_CHECK;
     }
     let health = health.difference(Sensor::MAV_SYS_STATUS_EXTENSION_USED);
@@ -236,67 +245,104 @@ fn fix_type(fix: GpsFixType) -> dialect::GpsFixType {
     }
 }
 
+/// `ARMING_CHECK` bits, ArduPilot's numbering (what MAVProxy's `arm check NAME` sets). The
+/// head link is always checked.
+pub mod arming_check {
+    /// Every check (the default); with it set the other bits do not matter.
+    pub const ALL: u32 = 1;
+    /// The barometer.
+    pub const BARO: u32 = 1 << 1;
+    /// The magnetometer.
+    pub const COMPASS: u32 = 1 << 2;
+    /// A 3-D GPS fix.
+    pub const GPS: u32 = 1 << 3;
+    /// Gyro, accelerometer and the attitude filter converged.
+    pub const INS: u32 = 1 << 4;
+    /// The safety pilot's receiver has a signal.
+    pub const RC: u32 = 1 << 6;
+    /// The battery monitor works and reads at least `BATT_V_EMPTY`.
+    pub const BATTERY: u32 = 1 << 8;
+    /// The airspeed sensor.
+    pub const AIRSPEED: u32 = 1 << 9;
+}
+
 /// Why the vehicle may not arm, as the STATUSTEXT says it (`None`: every pre-arm check
 /// passes). As ArduPilot's pre-arm checks: a fresh snapshot from a connected head, every
 /// sensor the head has healthy (the GPS with a 3-D fix, the attitude filter converged, the
-/// safety pilot's receiver with a signal) and the processing battery above `BATT_V_EMPTY`.
+/// safety pilot's receiver with a signal) and the processing battery at or above
+/// `BATT_V_EMPTY`; `checks` (`ARMING_CHECK`, see [`arming_check`]) leaves some out.
 /// SYS_STATUS reports the result in its `MAV_SYS_STATUS_PREARM_CHECK` bit (QGroundControl's
 /// "Ready To Fly", MAVSDK's `is_armable`).
 pub fn prearm_failure(
     state: Option<&VehicleState>,
     head_link_up: bool,
     batt_v_empty: f32,
+    checks: u32,
 ) -> Option<&'static str> {
+    use arming_check as C;
     let Some(s) = state else {
         return Some("PreArm: no data from the sensor head");
     };
     if !head_link_up {
         return Some("PreArm: sensor head link down");
     }
+    let runs = |bit: u32| checks & C::ALL != 0 || checks & bit != 0;
     let missing = head_sensors().difference(healthy_sensors(s));
-    const CHECKS: [(Sensor, &str); 9] = [
+    const CHECKS: [(Sensor, u32, &str); 9] = [
         (
             Sensor::MAV_SYS_STATUS_SENSOR_3D_GYRO,
+            C::INS,
             "PreArm: gyro unhealthy",
         ),
         (
             Sensor::MAV_SYS_STATUS_SENSOR_3D_ACCEL,
+            C::INS,
             "PreArm: accelerometer unhealthy",
         ),
         (
             Sensor::MAV_SYS_STATUS_AHRS,
+            C::INS,
             "PreArm: attitude not converged",
         ),
         (
             Sensor::MAV_SYS_STATUS_SENSOR_RC_RECEIVER,
+            C::RC,
             "PreArm: no RC receiver signal",
         ),
         (
             Sensor::MAV_SYS_STATUS_SENSOR_GPS,
+            C::GPS,
             "PreArm: GPS has no 3-D fix",
         ),
         (
             Sensor::MAV_SYS_STATUS_SENSOR_3D_MAG,
+            C::COMPASS,
             "PreArm: magnetometer unhealthy",
         ),
         (
             Sensor::MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE,
+            C::BARO,
             "PreArm: barometer unhealthy",
         ),
         (
             Sensor::MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE,
+            C::AIRSPEED,
             "PreArm: airspeed sensor unhealthy",
         ),
         (
             Sensor::MAV_SYS_STATUS_SENSOR_BATTERY,
+            C::BATTERY,
             "PreArm: battery monitor unhealthy",
         ),
     ];
-    if let Some((_, why)) = CHECKS.iter().find(|(bit, _)| missing.contains(*bit)) {
+    if let Some((_, _, why)) = CHECKS
+        .iter()
+        .find(|(sensor, bit, _)| runs(*bit) && missing.contains(*sensor))
+    {
         return Some(why);
     }
     let volts = s.proc_battery.voltage_v;
-    (volts.is_nan() || volts < f64::from(batt_v_empty))
+    (runs(C::BATTERY) && (volts.is_nan() || volts < f64::from(batt_v_empty)))
         .then_some("PreArm: battery below BATT_V_EMPTY")
 }
 
