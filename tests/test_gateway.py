@@ -164,6 +164,30 @@ def test_ack_for_every_command_and_unsupported(gateway):
         assert v.capabilities & bit, bit
 
 
+def test_set_home_reaches_every_client(gateway):
+    """MAV_CMD_DO_SET_HOME (QGroundControl's "Set Home Here", MAVProxy's `sethome`) from one
+    client: the other one gets the new HOME_POSITION and the text, and its
+    GLOBAL_POSITION_INT relative altitude moves with it."""
+    g = gateway()
+    a, b = g.udp_client(), g.tcp_client(254, 191)
+    first = recv(b, "HOME_POSITION", timeout=10.0)
+    assert first is not None
+    before = recv(b, "GLOBAL_POSITION_INT", cond=lambda p: p.lat != 0)
+    alt_home_m = first.altitude / 1000 - 50.0  # 50 m below the first home
+    a.mav.command_long_send(1, 1, ML.MAV_CMD_DO_SET_HOME, 0, 0, 0, 0, 0, 38.75, -9.125, alt_home_m)
+    ack = recv(a, "COMMAND_ACK", cond=lambda x: x.command == ML.MAV_CMD_DO_SET_HOME)
+    assert ack is not None and ack.result == ML.MAV_RESULT_ACCEPTED
+    home = recv(b, "HOME_POSITION", cond=lambda h: h.latitude == 387_500_000)
+    assert home is not None and home.longitude == -91_250_000
+    assert abs(home.altitude / 1000 - alt_home_m) < 0.01
+    text = recv(b, "STATUSTEXT", cond=lambda t: t.text.startswith("Home set: 38.750000 -9.125000"))
+    assert text is not None
+    after = recv(b, "GLOBAL_POSITION_INT", cond=lambda p: p.lat != 0)
+    # The aircraft climbs or sinks a little between the two samples: well under 50 m.
+    rise = (after.relative_alt - before.relative_alt) / 1000 - (after.alt - before.alt) / 1000
+    assert abs(rise - 50.0) < 1.0, (before, after)
+
+
 def test_mission_upload_download_clear(gateway):
     g = gateway()
     m = g.udp_client()

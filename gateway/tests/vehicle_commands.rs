@@ -197,6 +197,117 @@ fn home_position_only_after_a_fix() {
 }
 
 #[test]
+fn do_set_home_moves_home_for_every_client() {
+    use gateway::vehicle::StreamId;
+    let home_of = |out: &[gateway::vehicle::Outgoing]| {
+        out.iter().find_map(|o| match &o.msg {
+            MavMessage::HOME_POSITION(h) => Some((o.dest, h.clone())),
+            _ => None,
+        })
+    };
+    let set_home = |p: [f32; 7]| command_long(MavCmd::MAV_CMD_DO_SET_HOME, p);
+    let mut v = vehicle();
+    // param1 = 1 (here) needs a 3-D fix.
+    let mut no_fix = flying_state(0);
+    no_fix.gps.fix = gateway::state::GpsFixType::Fix2d;
+    v.update_state(&no_fix);
+    let out = send(&mut v, A, set_home([1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]), 0);
+    assert_eq!(
+        acks(&out)[0].result,
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+    );
+    assert!(home_of(&out).is_none());
+    // A given position (COMMAND_LONG: degrees, m MSL): every client is told.
+    let out = send(
+        &mut v,
+        A,
+        set_home([0.0, 0.0, 0.0, 0.0, 38.75, -9.125, 95.5]),
+        0,
+    );
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
+    let (dest, h) = home_of(&out).expect("HOME_POSITION follows");
+    assert_eq!(dest, Dest::All);
+    assert_eq!(
+        (h.latitude, h.longitude, h.altitude),
+        (387_500_000, -91_250_000, 95_500)
+    );
+    assert_eq!(
+        texts(&out),
+        vec![(Dest::All, "Home set: 38.750000 -9.125000 95.5 m".to_owned())]
+    );
+    // The streams and GLOBAL_POSITION_INT's relative altitude use it (120 m MSL - 95.5 m).
+    v.update_state(&flying_state(20_000));
+    let Some(MavMessage::GLOBAL_POSITION_INT(g)) =
+        v.stream_message(StreamId::GlobalPositionInt, 20_000)
+    else {
+        panic!()
+    };
+    assert_eq!(g.relative_alt, 24_500);
+    // The current position, with a fix (a first fix does not move a home already set).
+    let mut here = flying_state(40_000);
+    here.gps.lat_deg = 38.7;
+    v.update_state(&here);
+    let out = send(&mut v, A, set_home([1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]), 0);
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(home_of(&out).unwrap().1.latitude, 387_000_000);
+    // COMMAND_INT: x/y in 1e7 degrees, full precision, in a global MSL frame only.
+    let int = |frame, x: i32, y: i32| {
+        MavMessage::COMMAND_INT(dialect::COMMAND_INT_DATA {
+            command: MavCmd::MAV_CMD_DO_SET_HOME,
+            frame,
+            x,
+            y,
+            z: 101.0,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        })
+    };
+    let out = send(
+        &mut v,
+        A,
+        int(
+            dialect::MavFrame::MAV_FRAME_GLOBAL,
+            387_369_123,
+            -91_427_987,
+        ),
+        0,
+    );
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
+    let h = home_of(&out).unwrap().1;
+    assert_eq!(
+        (h.latitude, h.longitude, h.altitude),
+        (387_369_123, -91_427_987, 101_000)
+    );
+    // Refused, home unchanged: a relative frame, positions off the globe or unset, (0, 0),
+    // a param1 that is neither 0 nor 1.
+    for msg in [
+        int(
+            dialect::MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT,
+            387_000_000,
+            -91_000_000,
+        ),
+        int(dialect::MavFrame::MAV_FRAME_GLOBAL, i32::MAX, -91_000_000),
+        set_home([0.0, 0.0, 0.0, 0.0, 91.0, 0.0, 10.0]),
+        set_home([0.0, 0.0, 0.0, 0.0, 10.0, 181.0, 10.0]),
+        set_home([0.0, 0.0, 0.0, 0.0, f32::NAN, 10.0, 10.0]),
+        set_home([0.0, 0.0, 0.0, 0.0, 10.0, 10.0, f32::INFINITY]),
+        set_home([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 10.0]),
+        set_home([0.5, 0.0, 0.0, 0.0, 10.0, 10.0, 10.0]),
+    ] {
+        let out = send(&mut v, A, msg.clone(), 0);
+        assert_eq!(
+            acks(&out)[0].result,
+            MavResult::MAV_RESULT_DENIED,
+            "{msg:?}"
+        );
+        assert!(home_of(&out).is_none());
+    }
+    let out = send(&mut v, A, p1(MavCmd::MAV_CMD_GET_HOME_POSITION, 0.0), 0);
+    assert_eq!(home_of(&out).unwrap().1.latitude, 387_369_123);
+}
+
+#[test]
 fn arm_and_disarm_show_in_the_heartbeat() {
     let mut v = vehicle();
     // No head data yet: arming is refused, with a reason.

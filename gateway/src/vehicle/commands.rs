@@ -12,6 +12,7 @@ use super::control::Sender;
 use super::streams::{RateOverride, StreamId};
 use super::telemetry::in_air;
 use super::{Dest, EndpointId, Origin, Outgoing, Vehicle};
+use crate::state::GpsFixType;
 
 /// A command, from either COMMAND_LONG or COMMAND_INT, with its parameters as floats
 /// (COMMAND_INT's x/y scaled back from 1e7 degrees only where a command needs them).
@@ -24,6 +25,10 @@ pub struct Command {
     pub params: [f32; 7],
     /// Came as COMMAND_INT.
     pub is_int: bool,
+    /// COMMAND_INT's x and y as latitude and longitude, 1e7 degrees, when its frame is a
+    /// global one with the altitude above mean sea level (`MAV_FRAME_GLOBAL`,
+    /// `MAV_FRAME_GLOBAL_INT`) and both are set.
+    pub position_e7: Option<(i32, i32)>,
 }
 
 impl Command {
@@ -35,6 +40,7 @@ impl Command {
                 c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
             ],
             is_int: false,
+            position_e7: None,
         }
     }
 
@@ -52,6 +58,12 @@ impl Command {
                 c.z,
             ],
             is_int: true,
+            position_e7: (matches!(
+                c.frame,
+                dialect::MavFrame::MAV_FRAME_GLOBAL | dialect::MavFrame::MAV_FRAME_GLOBAL_INT
+            ) && c.x != i32::MAX
+                && c.y != i32::MAX)
+                .then_some((c.x, c.y)),
         }
     }
 }
@@ -165,6 +177,41 @@ pub fn ftp_nak(
     })
 }
 
+/// The home MAV_CMD_DO_SET_HOME asks for: param1 = 1 the current GPS position (a 3-D fix
+/// needed: TEMPORARILY_REJECTED without), else latitude, longitude (param5/6, degrees; x/y in
+/// 1e7 degrees for COMMAND_INT, whose frame must then be a global MSL one) and altitude above
+/// mean sea level (param7, m). A position off the globe or not finite is DENIED.
+fn home_of(v: &Vehicle, cmd: &Command) -> Result<super::telemetry::Home, MavResult> {
+    let p = cmd.params;
+    if p[0] == 1.0 {
+        return match &v.state {
+            Some(s) if matches!(s.gps.fix, GpsFixType::Fix3d | GpsFixType::Dgps) => {
+                Ok(super::telemetry::Home::from_state(s))
+            }
+            _ => Err(MavResult::MAV_RESULT_TEMPORARILY_REJECTED),
+        };
+    }
+    if p[0] != 0.0 {
+        return Err(MavResult::MAV_RESULT_DENIED);
+    }
+    let (lat_deg, lon_deg) = match cmd.position_e7 {
+        Some((x, y)) => (f64::from(x) * 1e-7, f64::from(y) * 1e-7),
+        None if cmd.is_int => return Err(MavResult::MAV_RESULT_DENIED),
+        None => (f64::from(p[4]), f64::from(p[5])),
+    };
+    let alt_msl_m = f64::from(p[6]);
+    let on_globe = lat_deg.abs() <= 90.0 && lon_deg.abs() <= 180.0 && alt_msl_m.is_finite();
+    if !on_globe || (lat_deg == 0.0 && lon_deg == 0.0) {
+        return Err(MavResult::MAV_RESULT_DENIED);
+    }
+    Ok(super::telemetry::Home {
+        lat_deg,
+        lon_deg,
+        alt_msl_m,
+        unix_time_us: v.state.as_ref().and_then(|s| s.gps.unix_time_us),
+    })
+}
+
 /// COMPONENT_ARM_DISARM's param1 as 1 (arm), 0 (disarm) or -1 (neither).
 fn arm_request(param1: f32) -> i8 {
     if param1 == 1.0 {
@@ -189,6 +236,8 @@ pub(super) fn handle(
     let reply = Dest::Only(from);
     let who = Sender::of(header, origin.signed);
     let mut follow: [Option<MavMessage>; 2] = [None, None];
+    // Where `follow` goes: the asker, unless every client must learn it.
+    let mut follow_to = reply;
     let mut text: Option<(dialect::MavSeverity, String, Dest)> = None;
     let p = cmd.params;
     let result = match cmd.command {
@@ -404,6 +453,22 @@ pub(super) fn handle(
                 MavResult::MAV_RESULT_DENIED
             }
         }
+        MavCmd::MAV_CMD_DO_SET_HOME => match home_of(v, cmd) {
+            Ok(home) => {
+                // Every client learns the new home (HOME_POSITION and a text), as from the
+                // first fix.
+                text = Some((
+                    dialect::MavSeverity::MAV_SEVERITY_INFO,
+                    home.announcement(),
+                    Dest::All,
+                ));
+                v.home = Some(home);
+                follow[0] = v.home_position(now_us);
+                follow_to = Dest::All;
+                MavResult::MAV_RESULT_ACCEPTED
+            }
+            Err(result) => result,
+        },
         MavCmd::MAV_CMD_DO_SET_STANDARD_MODE => {
             let mode = super::modes::parse_standard_mode(p[0]);
             let (result, why) = v.mode_request(mode, who, reply, now_us);
@@ -417,7 +482,10 @@ pub(super) fn handle(
         msg: ack(cmd.command, result, header),
     });
     for msg in follow.into_iter().flatten() {
-        out.push(Outgoing { dest: reply, msg });
+        out.push(Outgoing {
+            dest: follow_to,
+            msg,
+        });
     }
     if let Some((severity, text, dest)) = text {
         out.extend(v.statustext_to(dest, severity, &text));

@@ -654,13 +654,8 @@ impl Vehicle {
             )
         {
             let home = telemetry::Home::from_state(state);
-            self.pending_text.push((
-                dialect::MavSeverity::MAV_SEVERITY_INFO,
-                format!(
-                    "Home set: {:.6} {:.6} {:.1} m",
-                    home.lat_deg, home.lon_deg, home.alt_msl_m
-                ),
-            ));
+            self.pending_text
+                .push((dialect::MavSeverity::MAV_SEVERITY_INFO, home.announcement()));
             self.home = Some(home);
             // Send the text on the very next poll.
             self.next_poll_us = 0;

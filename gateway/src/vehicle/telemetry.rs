@@ -24,6 +24,14 @@ pub struct Home {
 }
 
 impl Home {
+    /// The STATUSTEXT that tells a new home.
+    pub fn announcement(&self) -> String {
+        format!(
+            "Home set: {:.6} {:.6} {:.1} m",
+            self.lat_deg, self.lon_deg, self.alt_msl_m
+        )
+    }
+
     /// Home at the position of `state`'s GPS solution.
     pub fn from_state(state: &VehicleState) -> Self {
         Home {
