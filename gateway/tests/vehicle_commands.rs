@@ -279,11 +279,39 @@ fn do_set_home_moves_home_for_every_client() {
         (h.latitude, h.longitude, h.altitude),
         (387_369_123, -91_427_987, 101_000)
     );
-    // Refused, home unchanged: a relative frame, positions off the globe or unset, (0, 0),
-    // a param1 that is neither 0 nor 1.
+    // A relative-altitude frame: z above the present home (MAVProxy's map "Set Home" sends 0
+    // to keep its altitude).
+    let mut keep = int(
+        dialect::MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        387_000_001,
+        -91_000_001,
+    );
+    if let MavMessage::COMMAND_INT(c) = &mut keep {
+        c.z = -1.0;
+    }
+    let out = send(&mut v, A, keep, 0);
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
+    let h = home_of(&out).unwrap().1;
+    assert_eq!(
+        (h.latitude, h.longitude, h.altitude),
+        (387_000_001, -91_000_001, 100_000)
+    );
+    let out = send(
+        &mut v,
+        A,
+        int(
+            dialect::MavFrame::MAV_FRAME_GLOBAL,
+            387_369_123,
+            -91_427_987,
+        ),
+        0,
+    );
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
+    // Refused, home unchanged: a local frame, positions off the globe or unset, (0, 0), a
+    // param1 that is neither 0 nor 1.
     for msg in [
         int(
-            dialect::MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT,
+            dialect::MavFrame::MAV_FRAME_LOCAL_NED,
             387_000_000,
             -91_000_000,
         ),
@@ -305,6 +333,16 @@ fn do_set_home_moves_home_for_every_client() {
     }
     let out = send(&mut v, A, p1(MavCmd::MAV_CMD_GET_HOME_POSITION, 0.0), 0);
     assert_eq!(home_of(&out).unwrap().1.latitude, 387_369_123);
+    // Relative to a home that does not exist yet: refused.
+    let mut fresh = vehicle();
+    fresh.update_state(&no_fix);
+    let relative = int(
+        dialect::MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT,
+        387_000_000,
+        -91_000_000,
+    );
+    let out = send(&mut fresh, A, relative, 0);
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_DENIED);
 }
 
 #[test]

@@ -26,9 +26,10 @@ pub struct Command {
     /// Came as COMMAND_INT.
     pub is_int: bool,
     /// COMMAND_INT's x and y as latitude and longitude, 1e7 degrees, when its frame is a
-    /// global one with the altitude above mean sea level (`MAV_FRAME_GLOBAL`,
-    /// `MAV_FRAME_GLOBAL_INT`) and both are set.
-    pub position_e7: Option<(i32, i32)>,
+    /// global one and both are set, with whether its z is relative to home
+    /// (`MAV_FRAME_GLOBAL_RELATIVE_ALT`, `_INT`) or above mean sea level (`MAV_FRAME_GLOBAL`,
+    /// `_INT`).
+    pub position_e7: Option<(i32, i32, bool)>,
 }
 
 impl Command {
@@ -58,12 +59,19 @@ impl Command {
                 c.z,
             ],
             is_int: true,
-            position_e7: (matches!(
-                c.frame,
-                dialect::MavFrame::MAV_FRAME_GLOBAL | dialect::MavFrame::MAV_FRAME_GLOBAL_INT
-            ) && c.x != i32::MAX
-                && c.y != i32::MAX)
-                .then_some((c.x, c.y)),
+            position_e7: {
+                use dialect::MavFrame as F;
+                let relative = match c.frame {
+                    F::MAV_FRAME_GLOBAL | F::MAV_FRAME_GLOBAL_INT => Some(false),
+                    F::MAV_FRAME_GLOBAL_RELATIVE_ALT | F::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT => {
+                        Some(true)
+                    }
+                    _ => None,
+                };
+                relative
+                    .filter(|_| c.x != i32::MAX && c.y != i32::MAX)
+                    .map(|relative| (c.x, c.y, relative))
+            },
         }
     }
 }
@@ -179,8 +187,10 @@ pub fn ftp_nak(
 
 /// The home MAV_CMD_DO_SET_HOME asks for: param1 = 1 the current GPS position (a 3-D fix
 /// needed: TEMPORARILY_REJECTED without), else latitude, longitude (param5/6, degrees; x/y in
-/// 1e7 degrees for COMMAND_INT, whose frame must then be a global MSL one) and altitude above
-/// mean sea level (param7, m). A position off the globe or not finite is DENIED.
+/// 1e7 degrees for COMMAND_INT, whose frame must then be a global one) and altitude (param7,
+/// m: above mean sea level, or for COMMAND_INT in a relative-altitude frame above the present
+/// home, so that MAVProxy's map "Set Home" with 0 keeps the home's altitude). A position off
+/// the globe or not finite, or relative with no home yet, is DENIED.
 fn home_of(v: &Vehicle, cmd: &Command) -> Result<super::telemetry::Home, MavResult> {
     let p = cmd.params;
     if p[0] == 1.0 {
@@ -194,12 +204,19 @@ fn home_of(v: &Vehicle, cmd: &Command) -> Result<super::telemetry::Home, MavResu
     if p[0] != 0.0 {
         return Err(MavResult::MAV_RESULT_DENIED);
     }
-    let (lat_deg, lon_deg) = match cmd.position_e7 {
-        Some((x, y)) => (f64::from(x) * 1e-7, f64::from(y) * 1e-7),
+    let (lat_deg, lon_deg, alt_base_m) = match cmd.position_e7 {
+        Some((x, y, relative)) => {
+            let base = match (relative, &v.home) {
+                (false, _) => 0.0,
+                (true, Some(home)) => home.alt_msl_m,
+                (true, None) => return Err(MavResult::MAV_RESULT_DENIED),
+            };
+            (f64::from(x) * 1e-7, f64::from(y) * 1e-7, base)
+        }
         None if cmd.is_int => return Err(MavResult::MAV_RESULT_DENIED),
-        None => (f64::from(p[4]), f64::from(p[5])),
+        None => (f64::from(p[4]), f64::from(p[5]), 0.0),
     };
-    let alt_msl_m = f64::from(p[6]);
+    let alt_msl_m = alt_base_m + f64::from(p[6]);
     let on_globe = lat_deg.abs() <= 90.0 && lon_deg.abs() <= 180.0 && alt_msl_m.is_finite();
     if !on_globe || (lat_deg == 0.0 && lon_deg == 0.0) {
         return Err(MavResult::MAV_RESULT_DENIED);
