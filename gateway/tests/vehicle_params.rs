@@ -178,3 +178,58 @@ fn messages_for_other_systems_are_ignored() {
     });
     assert!(send(&mut v, A, other_comp, 0).is_empty());
 }
+
+#[test]
+fn the_readme_parameter_table_is_the_table() {
+    let readme =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../README.md")).unwrap();
+    let section = readme
+        .split("\n### Parameters\n")
+        .nth(1)
+        .expect("README has a Parameters section");
+    let section = section.split("\n#").next().unwrap();
+    let mut documented = std::collections::BTreeMap::new();
+    for row in section.lines().filter(|l| l.starts_with("| `")) {
+        let cells: Vec<&str> = row.split('|').map(str::trim).collect();
+        let name = cells[1].split('`').nth(1).unwrap();
+        let default: f32 = cells[2].parse().unwrap();
+        let (min, max) = cells[3].split_once('–').unwrap();
+        let (min, max): (f32, f32) = (min.parse().unwrap(), max.parse().unwrap());
+        let names: Vec<String> = if name.contains("ACTn_") {
+            (1..=8)
+                .map(|n| name.replace("ACTn", &format!("ACT{n}")))
+                .collect()
+        } else {
+            vec![name.to_owned()]
+        };
+        for n in names {
+            assert!(documented.insert(n, (default, min, max)).is_none(), "{row}");
+        }
+    }
+    let v = vehicle();
+    let p = v.params();
+    // (The table rounds 2.7777… to 2.78.)
+    let close = |a: f32, b: f32| (a - b).abs() <= 1e-3 * b.abs() + 1e-6;
+    for i in 0..p.count() {
+        let q = p.get(i).unwrap();
+        let Some(&(default, min, max)) = documented.get(q.name) else {
+            panic!("{} is not in the README's parameter table", q.name);
+        };
+        assert!(
+            close(default, q.default),
+            "{}: {default} vs {}",
+            q.name,
+            q.default
+        );
+        assert!(
+            close(min, q.min) && close(max, q.max),
+            "{}: {min}–{max}",
+            q.name
+        );
+    }
+    assert_eq!(
+        documented.len(),
+        p.count(),
+        "the README lists parameters the table lacks"
+    );
+}
