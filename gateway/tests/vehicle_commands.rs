@@ -76,7 +76,7 @@ fn unknown_commands_are_unsupported() {
     for command in [
         MavCmd::MAV_CMD_NAV_TAKEOFF,
         MavCmd::MAV_CMD_DO_REPOSITION,
-        MavCmd::MAV_CMD_PREFLIGHT_STORAGE,
+        MavCmd::MAV_CMD_DO_LAND_START,
         MavCmd::MAV_CMD_USER_1,
     ] {
         let a = acks(&send(&mut v, A, command_long(command, [0.0; 7]), 0));

@@ -180,6 +180,107 @@ fn messages_for_other_systems_are_ignored() {
 }
 
 #[test]
+fn preflight_storage_resets_every_parameter_to_its_default_only_disarmed() {
+    use mavlink::dialects::development::{MavCmd, MavResult};
+    let dir = temp_dir("params-reset");
+    let path = dir.join("params.txt");
+    let config = VehicleConfig {
+        params_path: Some(path.clone()),
+        ..VehicleConfig::default()
+    };
+    let mut v = Vehicle::new(config.clone()).unwrap();
+    v.endpoint_added(A, 0);
+    v.endpoint_added(B, 0);
+    v.update_state(&flying_state(0));
+    for (name, value) in [("ACT2_MIN", 1100.0), ("THR_CHAN", 5.0), ("SR_ATT_HZ", 20.0)] {
+        let _ = send(&mut v, A, param_set(name, value), 0);
+    }
+    let storage = |p1: f32| {
+        command_long(
+            MavCmd::MAV_CMD_PREFLIGHT_STORAGE,
+            [p1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        )
+    };
+    // Reading and writing the store: accepted, nothing changes.
+    for p1 in [0.0, 1.0] {
+        let out = send(&mut v, A, storage(p1), 0);
+        assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
+        assert!(param_values(&out).is_empty());
+    }
+    assert_eq!(
+        acks(&send(&mut v, A, storage(7.0), 0))[0].result,
+        MavResult::MAV_RESULT_UNSUPPORTED
+    );
+    // Armed: refused, with a reason.
+    let arm = command_long(
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(
+        acks(&send(&mut v, A, arm, 0))[0].result,
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    let out = send(&mut v, A, storage(2.0), 0);
+    assert_eq!(
+        acks(&out)[0].result,
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+    );
+    assert_eq!(v.params().value("ACT2_MIN"), Some(1100.0));
+    let force = command_long(
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [0.0, 21196.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(
+        acks(&send(&mut v, A, force, 0))[0].result,
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    // Disarmed: the three go back, every client is told each, the file holds nothing.
+    let out = send(&mut v, A, storage(2.0), 0);
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
+    assert!(matches!(out[0].msg, MavMessage::COMMAND_ACK(_)));
+    let told: Vec<(String, f32)> = out
+        .iter()
+        .filter_map(|o| match &o.msg {
+            MavMessage::PARAM_VALUE(p) => {
+                assert_eq!(o.dest, Dest::All);
+                Some((p.param_id.to_str().unwrap().to_owned(), p.param_value))
+            }
+            _ => None,
+        })
+        .collect();
+    assert_eq!(
+        told,
+        [
+            ("SR_ATT_HZ".to_owned(), 50.0),
+            ("ACT2_MIN".to_owned(), 1000.0),
+            ("THR_CHAN".to_owned(), 3.0)
+        ]
+    );
+    assert!(
+        out.iter()
+            .any(|o| matches!(&o.msg, MavMessage::STATUSTEXT(t)
+        if t.text.to_str().unwrap() == "Parameters reset to defaults (3 changed)"))
+    );
+    for i in 0..v.params().count() {
+        let p = v.params().get(i).unwrap();
+        assert_eq!(p.value.to_bits(), p.default.to_bits(), "{}", p.name);
+    }
+    let stored = std::fs::read_to_string(&path).unwrap();
+    assert!(
+        !stored
+            .lines()
+            .any(|l| !l.starts_with('#') && !l.trim().is_empty()),
+        "{stored}"
+    );
+    // A restart from the file agrees.
+    assert_eq!(
+        Vehicle::new(config).unwrap().params().value("THR_CHAN"),
+        Some(3.0)
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
 fn the_readme_parameter_table_is_the_table() {
     let readme =
         std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../README.md")).unwrap();

@@ -404,6 +404,35 @@ pub(super) fn handle(
             }
             _ => MavResult::MAV_RESULT_DENIED,
         },
+        // QGroundControl's "Reset all to firmware's defaults" (param1 = 2); reading and
+        // writing the store (0, 1) have nothing to do: every PARAM_SET is stored as it comes.
+        MavCmd::MAV_CMD_PREFLIGHT_STORAGE => match p[0] {
+            0.0 | 1.0 => MavResult::MAV_RESULT_ACCEPTED,
+            2.0 if v.armed => {
+                text = Some((
+                    dialect::MavSeverity::MAV_SEVERITY_WARNING,
+                    "Parameters not reset: disarm first".into(),
+                    reply,
+                ));
+                MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+            }
+            2.0 => {
+                let mut changes = Vec::new();
+                let n = v.reset_params(now_us, &mut changes);
+                out.push(Outgoing {
+                    dest: reply,
+                    msg: ack(cmd.command, MavResult::MAV_RESULT_ACCEPTED, header),
+                });
+                out.extend(changes);
+                out.extend(v.statustext_to(
+                    Dest::All,
+                    dialect::MavSeverity::MAV_SEVERITY_NOTICE,
+                    &format!("Parameters reset to defaults ({n} changed)"),
+                ));
+                return;
+            }
+            _ => MavResult::MAV_RESULT_UNSUPPORTED,
+        },
         MavCmd::MAV_CMD_RUN_PREARM_CHECKS => {
             // MAVProxy's `arm prearms`: the result as a text to the asker (and in SYS_STATUS).
             text = Some(match v.prearm_failure() {

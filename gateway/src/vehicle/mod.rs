@@ -924,6 +924,30 @@ impl Vehicle {
         })
     }
 
+    /// Every parameter back to its default, as PARAM_SETs would put it there (each change
+    /// applied, stored and told to every client); the number changed.
+    fn reset_params(&mut self, now_us: u64, out: &mut Vec<Outgoing>) -> usize {
+        let mut changed = 0;
+        for i in 0..self.params.count() {
+            let Some(p) = self.params.get(i).cloned() else {
+                continue;
+            };
+            if p.value.to_bits() == p.default.to_bits() {
+                continue;
+            }
+            let set = dialect::PARAM_SET_DATA {
+                param_value: p.default,
+                target_system: self.config.system_id,
+                target_component: self.config.component_id,
+                param_id: p.name.into(),
+                param_type: dialect::MavParamType::MAV_PARAM_TYPE_REAL32,
+            };
+            self.handle_param_set(&set, now_us, out);
+            changed += 1;
+        }
+        changed
+    }
+
     fn handle_param_set(
         &mut self,
         s: &dialect::PARAM_SET_DATA,
