@@ -165,7 +165,7 @@ def test_ack_for_every_command_and_unsupported(gateway):
 
 
 def test_set_home_reaches_every_client(gateway):
-    """MAV_CMD_DO_SET_HOME (QGroundControl's "Set Home Here", MAVProxy's `sethome`) from one
+    """MAV_CMD_DO_SET_HOME (QGroundControl's "Set Home Here", MAVProxy's map "Set Home") from one
     client: the other one gets the new HOME_POSITION and the text, and its
     GLOBAL_POSITION_INT relative altitude moves with it."""
     g = gateway()

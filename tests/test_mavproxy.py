@@ -135,12 +135,16 @@ def session(mp, g):
     mp.wait_for_all(["RUN_PREARM_CHECKS: ACCEPTED", "Pre-arm checks pass"], timeout=10)
     # `arm uncheck` / `arm check` edit ARMING_CHECK as for ArduPilot (its bit numbering).
     for command, value in (("arm uncheck airspeed", 33553918), ("arm check all", 1)):
+        seen = len(mp.all)  # only what MAVProxy prints from now on counts
         mp.command(command)
         deadline = time.time() + 10
         while True:  # until MAVProxy's copy (from the vehicle's PARAM_VALUE) shows it
             mp.command("param show ARMING_CHECK")
             time.sleep(0.3)
-            lines = [l for _, l in mp.all if l.split()[-2:-1] == ["ARMING_CHECK"] and float(l.split()[-1]) == value]
+            lines = [
+                l for _, l in mp.all[seen:]
+                if l.split()[-2:-1] == ["ARMING_CHECK"] and float(l.split()[-1]) == value
+            ]
             if lines:
                 break
             assert time.time() < deadline, (command, mp.output())

@@ -667,6 +667,7 @@ fn arming_check_leaves_out_the_checks_it_clears_as_ardupilot_numbers_them() {
         (B::MAG, 1 << 2, "PreArm: magnetometer unhealthy"),
         (B::BARO, 1 << 1, "PreArm: barometer unhealthy"),
         (B::GYRO, 1 << 4, "PreArm: gyro unhealthy"),
+        (B::ACCEL, 1 << 4, "PreArm: accelerometer unhealthy"),
         (B::ADC, 1 << 8, "PreArm: battery monitor unhealthy"),
     ] {
         let mut s = flying_state(0);
@@ -683,6 +684,32 @@ fn arming_check_leaves_out_the_checks_it_clears_as_ardupilot_numbers_them() {
         set(&mut v, 0.0);
         assert_eq!(v.prearm_failure(), None, "{why}");
     }
+    // The attitude filter under INS too; bit 0 with others is still every check.
+    let mut s = flying_state(0);
+    s.attitude.healthy = false;
+    v.update_state(&s);
+    set(&mut v, (full & !(1 << 4)) as f32);
+    assert_eq!(v.prearm_failure(), None);
+    set(&mut v, (1 << 4) as f32);
+    assert_eq!(v.prearm_failure(), Some("PreArm: attitude not converged"));
+    set(&mut v, 3.0);
+    assert_eq!(v.prearm_failure(), Some("PreArm: attitude not converged"));
+    // SYS_STATUS's pre-arm bit (QGroundControl's "Ready To Fly") follows the mask as the arm
+    // does.
+    let ready = |v: &gateway::vehicle::Vehicle| match v
+        .stream_message(gateway::vehicle::StreamId::SysStatus, 0)
+    {
+        Some(MavMessage::SYS_STATUS(st)) => st.onboard_control_sensors_health.contains(
+            mavlink::dialects::development::MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK,
+        ),
+        other => panic!("{other:?}"),
+    };
+    assert!(!ready(&v));
+    set(&mut v, (full & !(1 << 4)) as f32);
+    assert!(ready(&v));
+    // A fraction rounds, as ArduPilot reads an integer parameter: 0.9 is 1, every check.
+    set(&mut v, 0.9);
+    assert_eq!(v.prearm_failure(), Some("PreArm: attitude not converged"));
     // GPS and the battery voltage by their bits too; the head link whatever the mask.
     let mut s = flying_state(0);
     s.gps.fix = gateway::state::GpsFixType::NoFix;

@@ -1,4 +1,5 @@
 //! The parameter protocol: the list, reads, sets, persistence.
+#![allow(deprecated)]
 
 mod vehicle_support;
 
@@ -191,10 +192,30 @@ fn preflight_storage_resets_every_parameter_to_its_default_only_disarmed() {
     let mut v = Vehicle::new(config.clone()).unwrap();
     v.endpoint_added(A, 0);
     v.endpoint_added(B, 0);
-    v.update_state(&flying_state(0));
-    for (name, value) in [("ACT2_MIN", 1100.0), ("THR_CHAN", 5.0), ("SR_ATT_HZ", 20.0)] {
+    let mut parked = flying_state(0);
+    parked.air.airspeed_m_s = 0.0;
+    parked.gps.speed_over_ground_m_s = 0.0;
+    v.update_state(&parked);
+    for (name, value) in [
+        ("ACT2_MIN", 1100.0),
+        ("THR_CHAN", 5.0),
+        ("SR_ATT_HZ", 20.0),
+        ("SEL_GCS_TMO_S", 7.0),
+    ] {
         let _ = send(&mut v, A, param_set(name, value), 0);
     }
+    assert_eq!(v.selector_config().controller_timeout_ms, 7000);
+    // Output 5 is the throttle now: commanded (open to every client in Manual), held at its
+    // minimum while disarmed.
+    let servo5 = command_long(
+        MavCmd::MAV_CMD_DO_SET_SERVO,
+        [5.0, 1800.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(
+        acks(&send(&mut v, A, servo5, 0))[0].result,
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    assert_eq!(v.head_request().actuator_us[4], Some(1000));
     let storage = |p1: f32| {
         command_long(
             MavCmd::MAV_CMD_PREFLIGHT_STORAGE,
@@ -226,15 +247,25 @@ fn preflight_storage_resets_every_parameter_to_its_default_only_disarmed() {
         MavResult::MAV_RESULT_TEMPORARILY_REJECTED
     );
     assert_eq!(v.params().value("ACT2_MIN"), Some(1100.0));
-    let force = command_long(
+    let disarm = command_long(
         MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-        [0.0, 21196.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
     );
     assert_eq!(
-        acks(&send(&mut v, A, force, 0))[0].result,
+        acks(&send(&mut v, A, disarm, 0))[0].result,
         MavResult::MAV_RESULT_ACCEPTED
     );
-    // Disarmed: the three go back, every client is told each, the file holds nothing.
+    // Flying (disarmed, say forced): refused too.
+    v.update_state(&flying_state(20_000));
+    let out = send(&mut v, A, storage(2.0), 0);
+    assert_eq!(
+        acks(&out)[0].result,
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+    );
+    assert_eq!(v.params().value("THR_CHAN"), Some(5.0));
+    v.update_state(&parked);
+    // Disarmed on the ground in Manual: the four go back, every client is told each, the
+    // file holds nothing.
     let out = send(&mut v, A, storage(2.0), 0);
     assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
     assert!(matches!(out[0].msg, MavMessage::COMMAND_ACK(_)));
@@ -252,6 +283,7 @@ fn preflight_storage_resets_every_parameter_to_its_default_only_disarmed() {
         told,
         [
             ("SR_ATT_HZ".to_owned(), 50.0),
+            ("SEL_GCS_TMO_S".to_owned(), 3.0),
             ("ACT2_MIN".to_owned(), 1000.0),
             ("THR_CHAN".to_owned(), 3.0)
         ]
@@ -259,8 +291,24 @@ fn preflight_storage_resets_every_parameter_to_its_default_only_disarmed() {
     assert!(
         out.iter()
             .any(|o| matches!(&o.msg, MavMessage::STATUSTEXT(t)
-        if t.text.to_str().unwrap() == "Parameters reset to defaults (3 changed)"))
+        if t.text.to_str().unwrap() == "Parameters reset to defaults (4 changed)"))
     );
+    // Each applied as a PARAM_SET is: the selector's bound, the stream rate, and the hold
+    // moved back to output 3, output 5 released (its old command does not start it).
+    assert_eq!(v.selector_config().controller_timeout_ms, 3000);
+    let interval = command_long(
+        MavCmd::MAV_CMD_GET_MESSAGE_INTERVAL,
+        [30.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    let out = send(&mut v, A, interval, 0);
+    assert!(
+        out.iter()
+            .any(|o| matches!(&o.msg, MavMessage::MESSAGE_INTERVAL(m)
+            if m.message_id == 30 && m.interval_us == 20_000)),
+        "{out:?}"
+    );
+    v.update_state(&parked);
+    assert_eq!(v.head_request().actuator_us[4], None);
     for i in 0..v.params().count() {
         let p = v.params().get(i).unwrap();
         assert_eq!(p.value.to_bits(), p.default.to_bits(), "{}", p.name);
@@ -309,8 +357,8 @@ fn the_readme_parameter_table_is_the_table() {
     }
     let v = vehicle();
     let p = v.params();
-    // (The table rounds 2.7777… to 2.78.)
-    let close = |a: f32, b: f32| (a - b).abs() <= 1e-3 * b.abs() + 1e-6;
+    // Exact, but for the one value the table rounds (2.7777… m/s, 10 km/h, as 2.78).
+    let close = |a: f32, b: f32| a == b || (a == 2.78 && (b - 2.777_778).abs() < 1e-6);
     for i in 0..p.count() {
         let q = p.get(i).unwrap();
         let Some(&(default, min, max)) = documented.get(q.name) else {

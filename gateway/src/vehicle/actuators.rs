@@ -236,12 +236,21 @@ impl Actuators {
 
     /// Holds output `output` (1-based) at its minimum from now on, whatever is commanded
     /// (the throttle while disarmed), or none (`None`, or a number outside 1–8). The held
-    /// output drops to its minimum at once; one no longer held slews from there to its
-    /// target.
+    /// output drops to its minimum at once. When the hold ends by arming (`None`), the output
+    /// slews from there to its target; when it moves to another output (`THR_CHAN` changed
+    /// while disarmed), the one it leaves is released: a target kept while it was the
+    /// throttle must not start it by itself.
     pub fn hold_at_min(&mut self, output: Option<u8>) {
-        self.held = output
+        let held = output
             .and_then(|o| usize::from(o).checked_sub(1))
             .filter(|&i| i < OUTPUTS);
+        if let (Some(old), Some(new)) = (self.held, held) {
+            if old != new {
+                self.target_us[old] = None;
+                self.output_us[old] = None;
+            }
+        }
+        self.held = held;
         if let Some(i) = self.held {
             if self.output_us[i].is_some() {
                 self.output_us[i] = Some(self.limits[i].min_us);

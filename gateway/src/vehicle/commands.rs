@@ -408,10 +408,16 @@ pub(super) fn handle(
         // writing the store (0, 1) have nothing to do: every PARAM_SET is stored as it comes.
         MavCmd::MAV_CMD_PREFLIGHT_STORAGE => match p[0] {
             0.0 | 1.0 => MavResult::MAV_RESULT_ACCEPTED,
-            2.0 if v.armed => {
+            // Limits, trims, the slew and the selector's bounds change at once: only
+            // disarmed, on the ground and in Manual (no output of the gateway's in use).
+            2.0 if v.armed
+                || v.state.as_ref().is_some_and(in_air)
+                || v.reported_mode() == super::modes::FlightMode::Auto
+                || v.head_request().mode == links::frame::RequestedMode::Auto =>
+            {
                 text = Some((
                     dialect::MavSeverity::MAV_SEVERITY_WARNING,
-                    "Parameters not reset: disarm first".into(),
+                    "Parameters not reset: disarm, land, Manual first".into(),
                     reply,
                 ));
                 MavResult::MAV_RESULT_TEMPORARILY_REJECTED

@@ -303,11 +303,12 @@ struct Derived {
 
 impl Derived {
     fn from_params(p: &params::Params) -> Self {
-        let throttle_channel = p.value(params::THR_CHAN).unwrap_or(3.0) as usize;
+        let throttle_channel = p.value(params::THR_CHAN).unwrap_or(3.0).round() as usize;
         let (lo, hi) = params::actuator_range_names(throttle_channel);
         Derived {
             batt_v_empty: p.value(params::BATT_V_EMPTY).unwrap_or(0.0),
-            arming_check: p.value(params::ARMING_CHECK).unwrap_or(1.0) as u32,
+            // Rounded, as ArduPilot reads an integer parameter (0.9 is 1, all checks).
+            arming_check: p.value(params::ARMING_CHECK).unwrap_or(1.0).round() as u32,
             batt_v_full: p.value(params::BATT_V_FULL).unwrap_or(0.0),
             throttle_channel,
             throttle_range_us: (p.value(lo).unwrap_or(1000.0), p.value(hi).unwrap_or(2000.0)),

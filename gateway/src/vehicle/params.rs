@@ -198,8 +198,9 @@ pub fn table(rates: &StreamRates, selector: &crate::selector::SelectorConfig) ->
     // A 3-cell LiPo on the processing battery.
     t.push(p(BATT_V_EMPTY, 9.9, 0.0, 60.0));
     t.push(p(BATT_V_FULL, 12.6, 0.0, 60.0));
-    // 25 bits, the most a REAL32 carries exactly (as ArduPilot and MAVProxy use it).
-    t.push(p(ARMING_CHECK, 1.0, 0.0, 33_554_431.0));
+    // Up to MAVProxy's full mask, 25 bits with bit 0 clear (a REAL32 holds every integer to
+    // 2^24 and the even ones to 2^25).
+    t.push(p(ARMING_CHECK, 1.0, 0.0, 33_554_430.0));
     t
 }
 
