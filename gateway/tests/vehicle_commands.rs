@@ -14,19 +14,6 @@ fn p1(command: MavCmd, p1: f32) -> MavMessage {
     command_long(command, [p1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
 }
 
-/// COMPONENT_ARM_DISARM with param1 (1 arm, 0 disarm) and param2 (a force code or 0).
-fn arm_disarm(param1: f32, param2: f32) -> MavMessage {
-    command_long(
-        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-        [param1, param2, 0.0, 0.0, 0.0, 0.0, 0.0],
-    )
-}
-
-/// The result of one command from A.
-fn result(v: &mut gateway::vehicle::Vehicle, command: MavMessage) -> MavResult {
-    acks(&send(v, A, command, 0))[0].result
-}
-
 fn heartbeat_of(out: &[gateway::vehicle::Outgoing]) -> Option<dialect::HEARTBEAT_DATA> {
     out.iter().find_map(|o| match &o.msg {
         MavMessage::HEARTBEAT(h) => Some(h.clone()),
@@ -263,16 +250,14 @@ fn do_set_home_moves_home_for_every_client() {
             ..Default::default()
         })
     };
-    let out = send(
-        &mut v,
-        A,
+    let global = || {
         int(
             dialect::MavFrame::MAV_FRAME_GLOBAL,
             387_369_123,
             -91_427_987,
-        ),
-        0,
-    );
+        )
+    };
+    let out = send(&mut v, A, global(), 0);
     assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
     let h = home_of(&out).unwrap().1;
     assert_eq!(
@@ -296,17 +281,7 @@ fn do_set_home_moves_home_for_every_client() {
         (h.latitude, h.longitude, h.altitude),
         (387_000_001, -91_000_001, 100_000)
     );
-    let out = send(
-        &mut v,
-        A,
-        int(
-            dialect::MavFrame::MAV_FRAME_GLOBAL,
-            387_369_123,
-            -91_427_987,
-        ),
-        0,
-    );
-    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(result(&mut v, global()), MavResult::MAV_RESULT_ACCEPTED);
     // Refused, home unchanged: a local frame, positions off the globe or unset, (0, 0), a
     // param1 that is neither 0 nor 1.
     for msg in [

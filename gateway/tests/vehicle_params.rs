@@ -233,12 +233,8 @@ fn preflight_storage_resets_every_parameter_to_its_default_only_disarmed() {
         MavResult::MAV_RESULT_UNSUPPORTED
     );
     // Armed: refused, with a reason.
-    let arm = command_long(
-        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-    );
     assert_eq!(
-        acks(&send(&mut v, A, arm, 0))[0].result,
+        result(&mut v, arm_disarm(1.0, 0.0)),
         MavResult::MAV_RESULT_ACCEPTED
     );
     let out = send(&mut v, A, storage(2.0), 0);
@@ -247,12 +243,8 @@ fn preflight_storage_resets_every_parameter_to_its_default_only_disarmed() {
         MavResult::MAV_RESULT_TEMPORARILY_REJECTED
     );
     assert_eq!(v.params().value("ACT2_MIN"), Some(1100.0));
-    let disarm = command_long(
-        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-    );
     assert_eq!(
-        acks(&send(&mut v, A, disarm, 0))[0].result,
+        result(&mut v, arm_disarm(0.0, 0.0)),
         MavResult::MAV_RESULT_ACCEPTED
     );
     // Flying (disarmed, say forced): refused too.

@@ -664,7 +664,6 @@ impl Vehicle {
         self.head_link_up = state.link.connected;
         self.state = Some(*state);
         self.last_state_us = Some(now_us);
-        self.announce_prearm(now_us);
         // Head-driven streams go out on the next poll (the app polls right after this).
         self.fresh_state = true;
         self.next_poll_us = 0;
@@ -673,9 +672,9 @@ impl Vehicle {
     /// While disarmed, tell every client a failing pre-arm check (QGroundControl lists them
     /// under "Not Ready"): a new one at once (at most once a second; one that follows sooner
     /// is told when the second is up), the same one again every [`PREARM_REPEAT_US`], and one
-    /// that comes back after the checks passed as a new one. Called on every head frame and
-    /// every poll (the repeat goes on with the head link down); nothing before the first
-    /// head frame (SYS_STATUS shows every sensor unhealthy then).
+    /// that comes back after the checks passed as a new one. Called from every poll (one
+    /// follows each head frame, and they go on with the head link down); nothing before the
+    /// first head frame (SYS_STATUS shows every sensor unhealthy then).
     fn announce_prearm(&mut self, now_us: u64) {
         if self.armed || self.state.is_none() {
             return;

@@ -180,3 +180,16 @@ pub(crate) fn acks(out: &[Outgoing]) -> Vec<dialect::COMMAND_ACK_DATA> {
         })
         .collect()
 }
+
+/// COMPONENT_ARM_DISARM with param1 (1 arm, 0 disarm) and param2 (a force code or 0).
+pub(crate) fn arm_disarm(param1: f32, param2: f32) -> MavMessage {
+    command_long(
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [param1, param2, 0.0, 0.0, 0.0, 0.0, 0.0],
+    )
+}
+
+/// The result of one command from [`A`].
+pub(crate) fn result(v: &mut Vehicle, command: MavMessage) -> dialect::MavResult {
+    acks(&send(v, A, command, 0))[0].result
+}
