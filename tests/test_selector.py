@@ -353,7 +353,9 @@ def test_a_switch_read_from_an_rc_input_keeps_its_reading_inside_the_hysteresis_
 
 
 def test_losing_the_controllers_heartbeat_in_auto_falls_to_manual(scenario_gateway):
-    g = scenario_gateway('rc_switch = "auto"\n')
+    # Gate (c) alone is under test: gate (a) gets 500 ms instead of 100 ms, so a stall of a
+    # loaded CI machine cannot fall to Manual first (it did once: "head heartbeat lost").
+    g = scenario_gateway('rc_switch = "auto"\n', extra_toml="[selector]\nhead_heartbeat_cycles = 25\n")
     c = client(g)
     engage_auto(c)
     c.pump(1.2)
