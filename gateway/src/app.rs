@@ -82,6 +82,8 @@ pub async fn run(
     let now_us = move || clock.elapsed().as_micros() as u64;
 
     let mut vehicle = Vehicle::with_selector(config.vehicle.clone(), config.selector.clone())?;
+    // Log download serves the tlogs this gateway writes (and earlier sessions wrote).
+    vehicle.set_log_directory(config.tlog.enabled.then(|| config.tlog.directory.clone()));
     // Read before anything starts, so a bad key file stops start-up cleanly.
     let signer = match config.mavlink.signing.files() {
         Some(files) => {
@@ -188,6 +190,9 @@ pub async fn run(
                         tracing::debug!(client = %name, ?id, "client added");
                         router.add_with(id, name, tx, stats, policy);
                         vehicle.endpoint_added(id, now_us());
+                        if policy.shaped {
+                            vehicle.endpoint_is_radio(id);
+                        }
                     }
                     RouterEvent::Removed { id } => {
                         vehicle.endpoint_removed(id);

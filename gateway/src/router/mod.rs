@@ -60,6 +60,8 @@ pub use parser::{
 
 /// COMMAND_ACK's message id.
 const MSG_ID_COMMAND_ACK: u32 = 77;
+/// LOG_DATA, which is not recorded in the tlog (see [`Router::send`]).
+const MSG_ID_LOG_DATA: u32 = 120;
 
 /// A client's system whose HEARTBEAT has not been seen for this long is forgotten, µs (the
 /// vehicle forgets silent ground stations after the same minute).
@@ -905,7 +907,11 @@ impl Router {
         self.scratch.serialize_message(header, msg);
         let raw = self.scratch.raw_bytes();
         let extra_crc = MavMessage::extra_crc(msg.message_id());
-        self.tlog_record_own(raw, extra_crc); // tlog hook (issue 6 §5)
+        // A log download is a copy of the tlog itself: recording it would only double the
+        // file being downloaded.
+        if msg.message_id() != MSG_ID_LOG_DATA {
+            self.tlog_record_own(raw, extra_crc); // tlog hook (issue 6 §5)
+        }
         let mut signer = signing::lock(&self.signer);
         let now = if signer.as_ref().is_some_and(Signer::has_key) {
             signing::timestamp_of(std::time::SystemTime::now())

@@ -4,13 +4,14 @@
 //! gateway started, monotonic), messages come in through [`Vehicle::handle_message`] and go
 //! out as [`Outgoing`] values that the router sends (from this vehicle's system and
 //! component id, MAVLink 2). The only IO is the parameter and mission files, written
-//! atomically when they change.
+//! atomically when they change, and the reading of tlog files for a log download.
 //!
 //! # Layout
 //! - [`streams`]: the streamed messages, their default rates and the per-endpoint schedule.
 //! - [`telemetry`]: [`state::VehicleState`](crate::state::VehicleState) → MAVLink messages.
 //! - [`params`]: the REAL32 parameter table and its file.
 //! - [`commands`]: COMMAND_LONG / COMMAND_INT → COMMAND_ACK (+ replies).
+//! - [`logs`]: log download (LOG_REQUEST_LIST / LOG_REQUEST_DATA) of the gateway's tlogs.
 //! - [`mission`]: the mission protocol for mission, fence and rally items, and their file.
 //! - [`modes`]: MANUAL / AUTO and the two numberings clients use (ArduPlane, PX4).
 //! - [`control`]: mode and actuator commands through the selector ([`crate::selector`]).
@@ -44,6 +45,7 @@
 pub mod actuators;
 pub mod commands;
 pub mod control;
+pub mod logs;
 pub mod mission;
 pub mod modes;
 pub mod params;
@@ -293,6 +295,8 @@ pub struct Vehicle {
     /// is sent whatever it reads (a battery gone flat or unplugged in flight must show).
     act_battery_seen: bool,
     missions: mission::Missions,
+    /// Log download of the tlogs.
+    logs: logs::Logs,
     /// Texts raised outside `poll` (e.g. by `update_state`), sent on the next poll.
     pending_text: Vec<(dialect::MavSeverity, String)>,
     /// The id of the last chunked STATUSTEXT (`statustext_to`).
@@ -418,6 +422,7 @@ impl Vehicle {
             head_link_up: false,
             act_battery_seen: false,
             missions,
+            logs: logs::Logs::default(),
             pending_text: Vec::with_capacity(8),
             text_id: std::cell::Cell::new(0),
             next_poll_us: 0,
@@ -498,6 +503,18 @@ impl Vehicle {
     pub fn endpoint_removed(&mut self, id: EndpointId) {
         self.endpoints.remove(&id);
         self.missions.endpoint_removed(id);
+        self.logs.endpoint_removed(id);
+    }
+
+    /// `id` is a radio modem (a shaped serial endpoint): log downloads to it are paced at
+    /// [`logs::RADIO_PACKETS_S`].
+    pub fn endpoint_is_radio(&mut self, id: EndpointId) {
+        self.logs.set_radio(id);
+    }
+
+    /// Serves the `*.tlog` files of `dir` to log downloads (`None`, the default: no logs).
+    pub fn set_log_directory(&mut self, dir: Option<PathBuf>) {
+        self.logs = logs::Logs::new(dir);
     }
 
     /// The endpoints the vehicle streams to.
@@ -674,13 +691,17 @@ impl Vehicle {
                     });
                 }
             }
+            other if self.logs.handle(from, other, self.armed, now_us, out) => {}
             other if self.handle_control_message(origin, header, other, now_us, out) => {}
             other => {
                 self.missions
                     .handle(from, header, other, now_us, out, &self.config);
             }
         }
-        self.next_poll_us = self.next_poll_us.min(self.missions.next_deadline_us());
+        self.next_poll_us = self
+            .next_poll_us
+            .min(self.missions.next_deadline_us())
+            .min(self.logs.next_deadline_us());
     }
 
     /// Take in the latest snapshot of the aircraft (once per head frame). The head-driven
@@ -793,6 +814,7 @@ impl Vehicle {
         // Keep the buffer (and its capacity) for the next texts.
         self.pending_text = pending;
         self.missions.poll(now_us, out);
+        self.logs.poll(now_us, self.armed, out);
         self.control_poll(now_us, out);
 
         let all_count = self.endpoints.len();
@@ -866,6 +888,7 @@ impl Vehicle {
         self.next_poll_us = clock_driven
             .saturating_add(slack)
             .min(self.missions.next_deadline_us())
+            .min(self.logs.next_deadline_us())
             .min(control.selector_us)
             // Never further than a second ahead (no endpoints: nothing scheduled), so the
             // caller's timer stays in range.

@@ -1,0 +1,149 @@
+//! Log download through the vehicle: the tlogs listed and served at the pace the vehicle's
+//! poll deadline sets, and never while armed.
+
+mod vehicle_support;
+
+use gateway::vehicle::logs::{LOGS_ARMED, LOGS_STOPPED_ARMED, RADIO_PACKETS_S};
+use gateway::vehicle::{Dest, Outgoing};
+use mavlink::dialects::development::{self as dialect, MavMessage, MavResult};
+use vehicle_support::*;
+
+fn request_data(id: u16, ofs: u32, count: u32) -> MavMessage {
+    MavMessage::LOG_REQUEST_DATA(dialect::LOG_REQUEST_DATA_DATA {
+        ofs,
+        count,
+        id,
+        target_system: 1,
+        target_component: 1,
+    })
+}
+
+fn log_data(sent: &[(u64, Outgoing)]) -> Vec<(u64, dialect::LOG_DATA_DATA)> {
+    sent.iter()
+        .filter_map(|(t, o)| match &o.msg {
+            MavMessage::LOG_DATA(d) => Some((*t, d.clone())),
+            _ => None,
+        })
+        .collect()
+}
+
+fn texts(out: &[Outgoing]) -> Vec<String> {
+    out.iter()
+        .filter_map(|o| match &o.msg {
+            MavMessage::STATUSTEXT(t) => Some(t.text.to_str().unwrap_or("?").to_owned()),
+            _ => None,
+        })
+        .collect()
+}
+
+/// A log directory with one tlog of `len` bytes.
+fn one_log(name: &str, len: usize) -> (std::path::PathBuf, Vec<u8>) {
+    let dir = temp_dir(name);
+    let bytes: Vec<u8> = (0..len).map(|k| (k % 251) as u8).collect();
+    std::fs::write(dir.join("gateway-20261214T000000Z-0000.tlog"), &bytes).unwrap();
+    (dir, bytes)
+}
+
+#[test]
+fn a_log_is_listed_and_downloaded_at_the_vehicles_own_pace() {
+    let (dir, bytes) = one_log("logs-whole", 90 * 300 + 17);
+    let mut v = vehicle();
+    v.set_log_directory(Some(dir.clone()));
+    v.endpoint_added(A, 0);
+    v.endpoint_added(B, 0);
+    let list = MavMessage::LOG_REQUEST_LIST(dialect::LOG_REQUEST_LIST_DATA {
+        start: 0,
+        end: 0xffff,
+        target_system: 1,
+        target_component: 1,
+    });
+    let out = send(&mut v, A, list, 0);
+    let entries: Vec<_> = out
+        .iter()
+        .filter_map(|o| match &o.msg {
+            MavMessage::LOG_ENTRY(e) => Some((o.dest, e.id, e.num_logs, e.size)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(entries, [(Dest::Only(A), 0, 1, bytes.len() as u32)]);
+
+    // The request sets the vehicle's next poll to now, and the poll deadlines carry the
+    // download on between heartbeats: 301 packets at 2000/s take about 0.15 s.
+    assert!(send(&mut v, A, request_data(0, 0, u32::MAX), 10_000).is_empty());
+    assert_eq!(v.next_poll_us(), 0);
+    let sent = run(&mut v, 10_000, 1_000_000);
+    let data = log_data(&sent);
+    let mut got = Vec::new();
+    for (_, d) in &data {
+        assert_eq!(d.ofs as usize, got.len());
+        got.extend_from_slice(&d.data[..usize::from(d.count)]);
+    }
+    assert_eq!(got, bytes);
+    let last_t = data.last().unwrap().0;
+    assert!(last_t < 200_000, "finished at {last_t} µs");
+    // Only the asker gets them.
+    assert!(
+        sent.iter()
+            .all(|(_, o)| !matches!(o.msg, MavMessage::LOG_DATA(_)) || o.dest == Dest::Only(A))
+    );
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn a_radio_gets_its_download_slowly() {
+    let (dir, _) = one_log("logs-radio", 90 * 300);
+    let mut v = vehicle();
+    v.set_log_directory(Some(dir.clone()));
+    v.endpoint_added(A, 0);
+    v.endpoint_is_radio(A);
+    send(&mut v, A, request_data(0, 0, u32::MAX), 0);
+    let sent = run(&mut v, 0, 2_000_000);
+    let n = log_data(&sent).len() as u32;
+    // 2 at once, then 25 per second.
+    assert!(
+        (2 * RADIO_PACKETS_S..=2 * RADIO_PACKETS_S + 2).contains(&n),
+        "{n}"
+    );
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn no_log_download_while_armed() {
+    let (dir, _) = one_log("logs-armed", 90 * 300);
+    let mut v = vehicle();
+    v.set_log_directory(Some(dir.clone()));
+    v.endpoint_added(A, 0);
+    let mut parked = flying_state(0);
+    parked.gps.speed_over_ground_m_s = 0.0;
+    parked.air.airspeed_m_s = 0.0;
+    v.update_state(&parked);
+    assert_eq!(
+        result(&mut v, arm_disarm(1.0, 0.0)),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    let out = send(&mut v, A, request_data(0, 0, u32::MAX), 0);
+    assert_eq!(texts(&out), [LOGS_ARMED]);
+    assert!(log_data(&run(&mut v, 0, 500_000)).is_empty());
+
+    // Disarmed, it starts; armed again, it stops at once.
+    assert_eq!(
+        result(&mut v, arm_disarm(0.0, 0.0)),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    send(&mut v, A, request_data(0, 0, u32::MAX), 600_000);
+    let first = log_data(&run(&mut v, 600_000, 600_000));
+    assert!(!first.is_empty());
+    assert_eq!(
+        result(&mut v, arm_disarm(1.0, 0.0)),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    let sent = run(&mut v, 600_001, 2_000_000);
+    assert!(log_data(&sent).is_empty());
+    let told: Vec<Outgoing> = sent.into_iter().map(|(_, o)| o).collect();
+    assert!(
+        texts(&told).iter().any(|t| t == LOGS_STOPPED_ARMED),
+        "{:?}",
+        texts(&told)
+    );
+    std::fs::remove_dir_all(dir).unwrap();
+}
