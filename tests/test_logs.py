@@ -164,8 +164,9 @@ def test_mavproxy_log_download_over_the_serial_radio(binaries, tmp_path):
             mp.wait_for(f"Finished downloading {out}", timeout=40)
             t1 = time.time()
             assert out.read_bytes() == contents[1]
-            # Paced: not faster than 25 packets a second (101 packets).
-            assert t1 - t0 > 3.0
+            # Paced at 25 packets a second: 2 at once and 99 more take 3.96 s. (The radio's
+            # own budget alone would pass the 11 kB in about 2 s.)
+            assert t1 - t0 > 3.5, t1 - t0
         finally:
             mp.stop()
             g.stop()
