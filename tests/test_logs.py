@@ -49,8 +49,9 @@ def entries_of(m, timeout=5.0):
     raise AssertionError(f"only {len(entries)} entries in {timeout} s")
 
 
-def download(m, log_id, timeout=20.0):
-    """The whole log, as MAVProxy asks for it (one request to the end)."""
+def download(m, log_id, size, timeout=20.0):
+    """The whole log, as MAVProxy asks for it: one request to the end, then (with every byte
+    of a file that ends on a 90-byte boundary) one from the end, answered with count 0."""
     m.mav.log_request_data_send(1, 1, log_id, 0, 0xFFFFFFFF)
     data = bytearray()
     deadline = time.time() + timeout
@@ -61,6 +62,8 @@ def download(m, log_id, timeout=20.0):
         data += bytes(d.data[: d.count])
         if d.count < 90:
             return bytes(data)
+        if len(data) == size:
+            m.mav.log_request_data_send(1, 1, log_id, size, 0xFFFFFFFF)
 
 
 def test_pymavlink_lists_and_downloads_and_nothing_while_armed(binaries, tmp_path):
@@ -78,12 +81,13 @@ def test_pymavlink_lists_and_downloads_and_nothing_while_armed(binaries, tmp_pat
         assert entries[2].size > 0 and abs(entries[2].time_utc - time.time()) < 120
         assert entries[0].time_utc < entries[1].time_utc < entries[2].time_utc
 
-        assert download(m, 0) == contents[0]
-        assert download(m, 1) == contents[1]  # ends with the count-0 packet
+        assert download(m, 0, entries[0].size) == contents[0]
+        assert download(m, 1, entries[1].size) == contents[1]  # ends with the count-0 packet
         # This session's own file, as far as the listing saw it.
         current = sorted(g.tlog_dir.glob("*.tlog"))[-1]
-        assert len(download(m, 2)) == entries[2].size
-        assert current.read_bytes()[: entries[2].size] == download(m, 2)
+        own = download(m, 2, entries[2].size)
+        assert len(own) == entries[2].size
+        assert current.read_bytes()[: entries[2].size] == own
 
         # A log that does not exist is told.
         m.mav.log_request_data_send(1, 1, 9, 0, 0xFFFFFFFF)
@@ -140,8 +144,8 @@ def test_mavproxy_log_list_and_download(binaries, tmp_path):
 
 @pytest.mark.skipif(shutil.which("socat") is None, reason="socat not installed")
 def test_mavproxy_log_download_over_the_serial_radio(binaries, tmp_path):
-    """At 25 packets a second the 9000-byte log takes 4 s, the 100 kB one 45 s: only the
-    first is fetched here, with the telemetry still flowing beside it."""
+    """At 18 packets a second (40 % of 5760 B/s) the 9000-byte log takes 6 s, the 100 kB one
+    a minute: only the first is fetched here, with the telemetry still flowing beside it."""
     from test_gateway_serial import pty_pair
     from test_mavproxy import MavProxy
 
@@ -164,9 +168,9 @@ def test_mavproxy_log_download_over_the_serial_radio(binaries, tmp_path):
             mp.wait_for(f"Finished downloading {out}", timeout=40)
             t1 = time.time()
             assert out.read_bytes() == contents[1]
-            # Paced at 25 packets a second: 2 at once and 99 more take 3.96 s. (The radio's
+            # Paced at 18 packets a second: 2 at once and 98 more take 5.4 s. (The radio's
             # own budget alone would pass the 11 kB in about 2 s.)
-            assert t1 - t0 > 3.5, t1 - t0
+            assert t1 - t0 > 5.0, t1 - t0
         finally:
             mp.stop()
             g.stop()

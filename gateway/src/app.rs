@@ -190,8 +190,8 @@ pub async fn run(
                         tracing::debug!(client = %name, ?id, "client added");
                         router.add_with(id, name, tx, stats, policy);
                         vehicle.endpoint_added(id, now_us());
-                        if policy.shaped {
-                            vehicle.endpoint_is_radio(id);
+                        if let Some(bytes_s) = policy.link_bytes_s {
+                            vehicle.set_endpoint_link_rate(id, bytes_s);
                         }
                     }
                     RouterEvent::Removed { id } => {

@@ -478,14 +478,18 @@ impl MavEndpointConfig {
     /// unless told otherwise, the others sign nothing unless told otherwise.
     pub fn policy(&self) -> ClientPolicy {
         let (mode, secure) = self.signing_setting();
-        let (default, shaped) = match self {
-            Self::Serial(c) => (SigningMode::Require, c.radio),
-            _ => (SigningMode::Off, false),
+        let (default, shaped, link_bytes_s) = match self {
+            Self::Serial(c) => {
+                let bytes_s = c.radio_settings().map_or(c.baud / 10, |r| r.budget_bytes_s);
+                (SigningMode::Require, c.radio, Some(bytes_s))
+            }
+            _ => (SigningMode::Off, false, None),
         };
         ClientPolicy {
             signing: mode.unwrap_or(default),
             secure,
             shaped,
+            link_bytes_s,
         }
     }
 }
@@ -946,9 +950,11 @@ mod tests {
                 signing: SigningMode::Sign,
                 secure: true,
                 shaped: false,
+                link_bytes_s: None,
             }
         );
         assert!(p[0].shaped, "a radio finalises its own frames");
+        assert_eq!(p[0].link_bytes_s, Some(5760), "57600 baud: 5760 B/s");
         assert!(!p[0].secure && !p[1].secure);
         let files = c.mavlink.signing.files().unwrap();
         assert_eq!(

@@ -3,7 +3,7 @@
 
 mod vehicle_support;
 
-use gateway::vehicle::logs::{LOGS_ARMED, LOGS_STOPPED_ARMED, RADIO_PACKETS_S};
+use gateway::vehicle::logs::{LOGS_ARMED, LOGS_STOPPED_ARMED, Pace};
 use gateway::vehicle::{Dest, Outgoing};
 use mavlink::dialects::development::{self as dialect, MavMessage, MavResult};
 use vehicle_support::*;
@@ -95,15 +95,45 @@ fn a_radio_gets_its_download_slowly() {
     let mut v = vehicle();
     v.set_log_directory(Some(dir.clone()));
     v.endpoint_added(A, 0);
-    v.endpoint_is_radio(A);
+    v.set_endpoint_link_rate(A, 5760);
     send(&mut v, A, request_data(0, 0, u32::MAX), 0);
     let sent = run(&mut v, 0, 2_000_000);
     let n = log_data(&sent).len() as u32;
-    // 2 at once, then 25 per second.
-    assert!(
-        (2 * RADIO_PACKETS_S..=2 * RADIO_PACKETS_S + 2).contains(&n),
-        "{n}"
-    );
+    // A burst of 2, then 18 a second.
+    let pace = Pace::for_link(Some(5760));
+    assert_eq!(pace.packets_s, 18);
+    assert!((2 * 18..=2 * 18 + 2).contains(&n), "{n}");
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn a_download_wakes_the_vehicle_for_batches_not_for_every_packet() {
+    let (dir, _) = one_log("logs-wakes", 90 * 1000);
+    let mut v = vehicle();
+    v.set_log_directory(Some(dir.clone()));
+    v.endpoint_added(A, 0);
+    send(&mut v, A, request_data(0, 0, u32::MAX), 0);
+    // The app's timer: a poll whenever the vehicle asks, nothing else (no head frames).
+    let (mut t, mut polls, mut packets) = (0, 0, 0);
+    let mut out = Vec::new();
+    while packets < 1000 && t < 5_000_000 {
+        t = t.max(v.next_poll_us());
+        v.poll(t, &mut out);
+        polls += 1;
+        packets += out
+            .iter()
+            .filter(|o| matches!(o.msg, MavMessage::LOG_DATA(_)))
+            .count();
+        out.clear();
+        assert!(
+            v.next_poll_us() > t,
+            "busy: the next poll is not later than {t}"
+        );
+    }
+    assert_eq!(packets, 1000);
+    // 1000 packets at 2000/s in batches of 20: about 50 polls, and a few for heartbeats.
+    assert!(polls <= 60, "{polls} polls");
+    assert!((450_000..=550_000).contains(&t), "done at {t} µs");
     std::fs::remove_dir_all(dir).unwrap();
 }
 

@@ -51,8 +51,8 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use bytes::{Bytes, BytesMut};
-use mavlink::dialects::development::MavMessage;
-use mavlink::{MavHeader, Message as _};
+use mavlink::dialects::development::{LOG_DATA_DATA, MavMessage};
+use mavlink::{MavHeader, Message as _, MessageData as _};
 
 pub use parser::{
     MavParser, Parsed, ParserCounters, RawFrame, UndecodedFrame, command_ack_v2, encode_v2,
@@ -60,8 +60,6 @@ pub use parser::{
 
 /// COMMAND_ACK's message id.
 const MSG_ID_COMMAND_ACK: u32 = 77;
-/// LOG_DATA, which is not recorded in the tlog (see [`Router::send`]).
-const MSG_ID_LOG_DATA: u32 = 120;
 
 /// A client's system whose HEARTBEAT has not been seen for this long is forgotten, µs (the
 /// vehicle forgets silent ground stations after the same minute).
@@ -82,6 +80,10 @@ pub struct ClientPolicy {
     /// The endpoint task sets the sequence numbers and signatures of the vehicle's frames
     /// itself, as they leave (a radio that thins frames); the router queues them raw.
     pub shaped: bool,
+    /// The bytes per second of a slow link (a serial port: its radio budget, or baud / 10 for
+    /// a plain line); `None` for a network client. Bulk senders pace themselves by it (the
+    /// vehicle's log download).
+    pub link_bytes_s: Option<u32>,
 }
 
 /// What the endpoint tasks tell the router.
@@ -909,7 +911,7 @@ impl Router {
         let extra_crc = MavMessage::extra_crc(msg.message_id());
         // A log download is a copy of the tlog itself: recording it would only double the
         // file being downloaded.
-        if msg.message_id() != MSG_ID_LOG_DATA {
+        if msg.message_id() != LOG_DATA_DATA::ID {
             self.tlog_record_own(raw, extra_crc); // tlog hook (issue 6 §5)
         }
         let mut signer = signing::lock(&self.signer);
@@ -1394,6 +1396,7 @@ mod tests {
                     signing: mode,
                     secure: i == 2,
                     shaped: false,
+                    link_bytes_s: None,
                 };
                 f.router
                     .add_with(EndpointId(i as u32), format!("c{i}"), t, s.clone(), policy);
@@ -1522,6 +1525,7 @@ mod tests {
                 signing: SigningMode::Require,
                 secure: false,
                 shaped: true,
+                link_bytes_s: Some(5760),
             };
             f.router.add_with(
                 EndpointId(0),
@@ -1555,6 +1559,7 @@ mod tests {
                     signing: SigningMode::Require,
                     secure,
                     shaped: false,
+                    link_bytes_s: None,
                 };
                 f.router
                     .add_with(EndpointId(i), format!("c{i}"), t, s.clone(), policy);

@@ -3,32 +3,37 @@
 //! LogFiles plugin fetch an autopilot's logs.
 //!
 //! - **LOG_REQUEST_LIST** (start, end): the `*.tlog` files of the tlog directory are listed
-//!   again, oldest first, and one LOG_ENTRY per id in the range goes to the asker. Ids count
-//!   from 0 (as PX4's, and as MAVSDK and QGroundControl expect of a non-ArduPilot vehicle:
-//!   MAVSDK takes an id ≥ `num_logs` for "no logs"). With no logs, one LOG_ENTRY with
+//!   again for the asker, oldest first, and one LOG_ENTRY per id in the range goes to it. Ids
+//!   count from 0 (as PX4's, and as MAVSDK and QGroundControl expect of a non-ArduPilot
+//!   vehicle: MAVSDK takes an id ≥ `num_logs` for "no logs"). With no logs, one LOG_ENTRY with
 //!   `num_logs` 0 says so. The size is the file's size as listed: the file being written
-//!   grows, and a download of it ends where the listing saw it end.
+//!   grows, and a download of it ends where the listing saw it end. Each client has its own
+//!   listing, so one client's refresh never renumbers another's download.
 //! - **LOG_REQUEST_DATA** (id, ofs, count): LOG_DATA packets of 90 bytes from `ofs` up to
 //!   `ofs + count` or the end of the file (`count` 0xFFFFFFFF: to the end). A range that
-//!   reaches the end of the file ends with a short packet; one that ends on a 90-byte
-//!   boundary gets a packet of `count` 0 there, and so does a request at or past the end
-//!   (MAVProxy's sign that the file is complete). Requests for the same log queue up (MAVProxy
-//!   asks for up to 20 missing ranges at once, [`MAX_RANGES`] are kept); one for another log,
-//!   or from another client, replaces the transfer.
-//! - **Pacing.** LOG_DATA leaves at [`FAST_PACKETS_S`] (about 180 kB/s) to a network client and
-//!   at [`RADIO_PACKETS_S`] (about 2.7 kB/s of a 57600-baud modem's 5.7) to a radio, so the
-//!   client's queue and the radio's bulk queue are not flooded and telemetry keeps flowing.
+//!   reaches the end of the file ends with a short packet, unless the file ends on a 90-byte
+//!   boundary; a request at or past the end gets one packet of `count` 0 (MAVProxy asks that
+//!   once it has every byte, and stops at it). Requests for the log under way queue up
+//!   (MAVProxy asks for up to 20 missing ranges at once; [`MAX_RANGES`] are kept); one that
+//!   lies within a range already waiting is dropped (MAVSDK and QGroundControl ask again for
+//!   the same gap with every packet that arrives after it). A request for another log replaces
+//!   the asker's transfer. Every client may have one transfer.
+//! - **Pacing.** LOG_DATA leave at [`FAST_PACKETS_S`] (about 180 kB/s) to a network client.
+//!   To a serial link (a radio or a plain line) they take [`LINK_SHARE_PERCENT`] of its bytes
+//!   per second ([`Pace::for_link`]: 18 packets/s, 2.2 kB/s of a 57600-baud radio's
+//!   5.76), so the radio's bulk queue is not flooded and telemetry keeps flowing.
 //! - **Not while armed.** A download is refused ([`LOGS_ARMED`], to the asker, at most every
 //!   [`TEXT_REPEAT_US`]) and one in progress stops when the vehicle arms
 //!   ([`LOGS_STOPPED_ARMED`]): the link is the pilot's then.
-//! - **LOG_REQUEST_END** stops the transfer. **LOG_ERASE** is refused ([`LOGS_NOT_ERASED`]): the
-//!   tlog writer deletes old files itself (`[tlog] files_kept`).
+//! - **LOG_REQUEST_END** stops the asker's transfer. **LOG_ERASE** is refused
+//!   ([`LOGS_NOT_ERASED`]): the tlog writer deletes old files itself (`[tlog] files_kept`).
 //!
-//! A file that has gone (deleted by the tlog's rotation since the listing) or cannot be read
-//! ends the transfer with a text naming the log and the reason. Reading is plain file IO of
-//! at most [`FAST_BURST`] × 90 bytes per poll, from the page cache in practice.
+//! A transfer with nothing left to send ends (its file is closed). A file that has gone
+//! (deleted by the tlog's rotation since the listing) or cannot be read ends the transfer
+//! with a text naming the log and the reason. Reading is plain file IO of at most
+//! [`FAST_BURST`] × 90 bytes per client and poll, from the page cache in practice.
 
-use std::collections::{BTreeSet, VecDeque};
+use std::collections::{BTreeMap, VecDeque};
 use std::fs::File;
 use std::io::{Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
@@ -40,6 +45,8 @@ use super::{Dest, EndpointId, Outgoing};
 
 /// Bytes of log data in one LOG_DATA.
 pub const LOG_DATA_LEN: usize = 90;
+/// The longest LOG_DATA frame, bytes: MAVLink 2 header 10, payload 97, CRC 2, signature 13.
+pub const LOG_DATA_FRAME_LEN: u32 = 122;
 /// Ranges of one log waiting to be sent; further requests are dropped until some are done
 /// (the client asks again for what it lacks).
 pub const MAX_RANGES: usize = 32;
@@ -47,14 +54,12 @@ pub const MAX_RANGES: usize = 32;
 pub const FAST_PACKETS_S: u32 = 2000;
 /// LOG_DATA at most in one poll to a network client.
 pub const FAST_BURST: u32 = 40;
-/// LOG_DATA per second to a radio ([`crate::router::ClientPolicy::shaped`]).
-pub const RADIO_PACKETS_S: u32 = 25;
-/// LOG_DATA at most in one poll to a radio.
-pub const RADIO_BURST: u32 = 2;
+/// The share of a serial link's bytes per second that a download takes, %.
+pub const LINK_SHARE_PERCENT: u32 = 40;
 /// A refusal is told to the same client again at most this often, µs (MAVSDK asks again
 /// every half second).
 pub const TEXT_REPEAT_US: u64 = 5_000_000;
-/// Told when a download is asked for, or is going on, while armed (≤ 50 bytes).
+/// Told when a download is asked for while armed (≤ 50 bytes).
 pub const LOGS_ARMED: &str = "Log download refused: armed (disarm first)";
 /// Told when the vehicle arms during a download, which then stops.
 pub const LOGS_STOPPED_ARMED: &str = "Log download stopped: armed";
@@ -82,6 +87,7 @@ pub fn list_dir(dir: &Path) -> Vec<LogFile> {
         .filter_map(Result::ok)
         .filter(|e| e.path().extension().is_some_and(|x| x == "tlog"))
         .filter_map(|e| {
+            // Not followed: a symbolic link is not listed.
             let meta = e.metadata().ok().filter(std::fs::Metadata::is_file)?;
             let time_utc = meta
                 .modified()
@@ -100,17 +106,56 @@ pub fn list_dir(dir: &Path) -> Vec<LogFile> {
     files
 }
 
-/// A download in progress.
+/// How fast one client's download goes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Pace {
+    /// LOG_DATA per second.
+    pub packets_s: u32,
+    /// LOG_DATA at most at once.
+    pub burst: u32,
+}
+
+impl Pace {
+    /// The pace for a link of `bytes_s` (`None`: a network client, [`FAST_PACKETS_S`]).
+    pub fn for_link(bytes_s: Option<u32>) -> Self {
+        match bytes_s {
+            None => Pace {
+                packets_s: FAST_PACKETS_S,
+                burst: FAST_BURST,
+            },
+            Some(b) => {
+                let packets_s = (u64::from(b) * u64::from(LINK_SHARE_PERCENT)
+                    / 100
+                    / u64::from(LOG_DATA_FRAME_LEN))
+                .clamp(1, u64::from(FAST_PACKETS_S)) as u32;
+                Pace {
+                    packets_s,
+                    // About 40 ms worth, at least 2.
+                    burst: (packets_s / 25).clamp(2, FAST_BURST),
+                }
+            }
+        }
+    }
+
+    /// When a transfer out of packets, last filled at `filled_us`, has half a burst (at least
+    /// one packet) again, µs: the poll then sends several at once rather than waking for
+    /// every packet.
+    fn next_us(&self, filled_us: u64) -> u64 {
+        let packets = u64::from((self.burst / 2).max(1));
+        filled_us + (packets * 1_000_000).div_ceil(u64::from(self.packets_s))
+    }
+}
+
+/// One client's download.
 #[derive(Debug)]
 struct Transfer {
-    to: EndpointId,
     id: u16,
     file: File,
     size: u32,
-    /// Byte ranges `[ofs, end)` still to send, the first one under way.
-    ranges: VecDeque<(u32, u32)>,
-    /// A count-0 LOG_DATA at the end of the file is owed (the range ended on a boundary).
-    eof_owed: Option<u32>,
+    /// Byte ranges still to send, the first one under way: (where it started, the next
+    /// byte to send, its end).
+    ranges: VecDeque<(u32, u32, u32)>,
+    pace: Pace,
     /// Packets that may leave now (token bucket), and when it was last filled, µs.
     tokens: u32,
     filled_us: u64,
@@ -120,10 +165,12 @@ struct Transfer {
 #[derive(Debug, Default)]
 pub struct Logs {
     dir: Option<PathBuf>,
-    listed: Option<Vec<LogFile>>,
-    transfer: Option<Transfer>,
-    radios: BTreeSet<EndpointId>,
-    /// When each client was last told a refusal, µs.
+    /// Each client's last listing (its ids).
+    listed: BTreeMap<EndpointId, Vec<LogFile>>,
+    transfers: BTreeMap<EndpointId, Transfer>,
+    /// The bytes per second of the clients on slow links.
+    links: BTreeMap<EndpointId, u32>,
+    /// When each client was last told each refusal, µs.
     told: Vec<(EndpointId, &'static str, u64)>,
 }
 
@@ -136,23 +183,23 @@ impl Logs {
         }
     }
 
-    /// `id` is a radio: its downloads go at [`RADIO_PACKETS_S`].
-    pub fn set_radio(&mut self, id: EndpointId) {
-        self.radios.insert(id);
+    /// `id` is on a link of `bytes_s` (a serial port): its downloads take
+    /// [`LINK_SHARE_PERCENT`] of it.
+    pub fn set_link_rate(&mut self, id: EndpointId, bytes_s: u32) {
+        self.links.insert(id, bytes_s);
     }
 
-    /// A client went away: its transfer ends.
+    /// A client went away: its listing and transfer go.
     pub fn endpoint_removed(&mut self, id: EndpointId) {
-        self.radios.remove(&id);
+        self.links.remove(&id);
+        self.listed.remove(&id);
+        self.transfers.remove(&id);
         self.told.retain(|t| t.0 != id);
-        if self.transfer.as_ref().is_some_and(|t| t.to == id) {
-            self.transfer = None;
-        }
     }
 
-    /// Whether a download is going on.
-    pub fn transferring(&self) -> bool {
-        self.transfer.is_some()
+    /// Whether a download to `id` is going on.
+    pub fn transferring(&self, id: EndpointId) -> bool {
+        self.transfers.contains_key(&id)
     }
 
     /// Handles a log message from `from` (false: not a log message).
@@ -167,7 +214,7 @@ impl Logs {
         let reply = Dest::Only(from);
         match msg {
             MavMessage::LOG_REQUEST_LIST(r) => {
-                let files = self.relist();
+                let files = self.relist(from);
                 let count = u16::try_from(files.len()).unwrap_or(u16::MAX);
                 if count == 0 {
                     out.push(Outgoing {
@@ -198,9 +245,7 @@ impl Logs {
                 }
             }
             MavMessage::LOG_REQUEST_END(_) => {
-                if self.transfer.as_ref().is_some_and(|t| t.to == from) {
-                    self.transfer = None;
-                }
+                self.transfers.remove(&from);
             }
             MavMessage::LOG_ERASE(_) => self.tell(from, LOGS_NOT_ERASED, now_us, out),
             _ => return false,
@@ -208,11 +253,13 @@ impl Logs {
         true
     }
 
-    /// Lists the directory again; the ids may now name other files, so a transfer ends.
-    fn relist(&mut self) -> &[LogFile] {
-        self.transfer = None;
+    /// Lists the directory again for `id`; its ids may now name other files, so its
+    /// transfer ends.
+    fn relist(&mut self, id: EndpointId) -> &[LogFile] {
+        self.transfers.remove(&id);
         let files = self.dir.as_deref().map(list_dir).unwrap_or_default();
-        self.listed.insert(files)
+        self.listed.insert(id, files);
+        self.listed.get(&id).map(Vec::as_slice).unwrap_or_default()
     }
 
     fn request(
@@ -225,88 +272,82 @@ impl Logs {
         out: &mut Vec<Outgoing>,
     ) {
         let end_of = |size: u32| ofs.saturating_add(count).min(size);
-        if let Some(t) = self
-            .transfer
-            .as_mut()
-            .filter(|t| t.to == from && t.id == id)
-        {
-            if t.ranges.len() < MAX_RANGES {
-                t.ranges.push_back((ofs, end_of(t.size)));
-            }
+        if let Some(t) = self.transfers.get_mut(&from).filter(|t| t.id == id) {
+            t.queue(ofs, end_of(t.size));
             return;
         }
-        if self.listed.is_none() {
-            self.relist();
+        if !self.listed.contains_key(&from) {
+            self.relist(from);
         }
-        let listed = self.listed.as_deref().unwrap_or_default();
+        self.transfers.remove(&from);
+        let listed = self
+            .listed
+            .get(&from)
+            .map(Vec::as_slice)
+            .unwrap_or_default();
         let Some(entry) = listed.get(usize::from(id)) else {
             let text = format!("Log {id} does not exist: {} logs", listed.len());
-            self.transfer = None;
-            push_text(out, from, dialect::MavSeverity::MAV_SEVERITY_WARNING, &text);
+            push_text(out, from, &text);
             return;
         };
         let (path, size) = (entry.path.clone(), entry.size);
         match File::open(&path) {
             Ok(file) => {
-                let radio = self.radios.contains(&from);
-                self.transfer = Some(Transfer {
-                    to: from,
+                let pace = Pace::for_link(self.links.get(&from).copied());
+                let mut t = Transfer {
                     id,
                     file,
                     size,
-                    ranges: VecDeque::from([(ofs, end_of(size))]),
-                    eof_owed: None,
-                    tokens: burst(radio),
+                    ranges: VecDeque::new(),
+                    pace,
+                    tokens: pace.burst,
                     filled_us: now_us,
-                });
+                };
+                t.queue(ofs, end_of(size));
+                self.transfers.insert(from, t);
             }
             Err(e) => {
                 tracing::warn!(log = %path.display(), "log download: cannot open: {e}");
-                self.transfer = None;
-                let text = format!("Log {id} unreadable: {}", e.kind());
-                push_text(out, from, dialect::MavSeverity::MAV_SEVERITY_WARNING, &text);
+                push_text(out, from, &format!("Log {id} unreadable: {}", e.kind()));
             }
         }
     }
 
-    /// Sends the LOG_DATA that are due (and stops a transfer when the vehicle has armed).
+    /// Sends the LOG_DATA that are due (and stops every transfer when the vehicle has armed).
     pub fn poll(&mut self, now_us: u64, armed: bool, out: &mut Vec<Outgoing>) {
-        let Some(t) = self.transfer.as_mut() else {
-            return;
-        };
         if armed {
-            let to = t.to;
-            self.transfer = None;
-            push_text(
-                out,
-                to,
-                dialect::MavSeverity::MAV_SEVERITY_WARNING,
-                LOGS_STOPPED_ARMED,
-            );
+            for (to, _) in std::mem::take(&mut self.transfers) {
+                push_text(out, to, LOGS_STOPPED_ARMED);
+            }
             return;
         }
-        t.refill(now_us, self.radios.contains(&t.to));
-        if let Err(e) = t.send(out) {
-            let (to, id) = (t.to, t.id);
-            tracing::warn!(log = id, "log download: read failed: {e}");
-            self.transfer = None;
-            let text = format!("Log {id} unreadable: {}", e.kind());
-            push_text(out, to, dialect::MavSeverity::MAV_SEVERITY_WARNING, &text);
-        }
+        self.transfers.retain(|&to, t| {
+            t.refill(now_us);
+            match t.send(to, out) {
+                // Nothing left: the transfer ends and its file is closed.
+                Ok(()) => !t.ranges.is_empty(),
+                Err(e) => {
+                    tracing::warn!(log = t.id, "log download: read failed: {e}");
+                    push_text(out, to, &format!("Log {} unreadable: {}", t.id, e.kind()));
+                    false
+                }
+            }
+        });
     }
 
     /// When [`Logs::poll`] next has something to send, µs (`u64::MAX`: nothing).
     pub fn next_deadline_us(&self) -> u64 {
-        match &self.transfer {
-            Some(t) if !t.ranges.is_empty() || t.eof_owed.is_some() => {
+        self.transfers
+            .values()
+            .map(|t| {
                 if t.tokens > 0 {
                     0
                 } else {
-                    t.filled_us + 1_000_000 / u64::from(rate(self.radios.contains(&t.to)))
+                    t.pace.next_us(t.filled_us)
                 }
-            }
-            _ => u64::MAX,
-        }
+            })
+            .min()
+            .unwrap_or(u64::MAX)
     }
 
     fn tell(&mut self, to: EndpointId, text: &'static str, now_us: u64, out: &mut Vec<Outgoing>) {
@@ -316,40 +357,59 @@ impl Logs {
             Some(t) => t.2 = now_us,
             None => self.told.push((to, text, now_us)),
         }
-        push_text(out, to, dialect::MavSeverity::MAV_SEVERITY_WARNING, text);
+        push_text(out, to, text);
     }
 }
 
-fn burst(radio: bool) -> u32 {
-    if radio { RADIO_BURST } else { FAST_BURST }
-}
-
-fn rate(radio: bool) -> u32 {
-    if radio {
-        RADIO_PACKETS_S
-    } else {
-        FAST_PACKETS_S
-    }
-}
-
-fn push_text(out: &mut Vec<Outgoing>, to: EndpointId, severity: dialect::MavSeverity, text: &str) {
+fn push_text(out: &mut Vec<Outgoing>, to: EndpointId, text: &str) {
     out.push(Outgoing {
         dest: Dest::Only(to),
-        msg: super::telemetry::statustext(severity, text),
+        msg: super::telemetry::statustext(dialect::MavSeverity::MAV_SEVERITY_WARNING, text),
     });
 }
 
 impl Transfer {
+    /// Queues `[ofs, end)`, unless a waiting range holds it already: a request that starts
+    /// inside one keeps only its part beyond it. A request at or past the end of the file
+    /// is answered with one count-0 packet.
+    fn queue(&mut self, mut ofs: u32, end: u32) {
+        if self.ranges.len() >= MAX_RANGES {
+            return;
+        }
+        if ofs >= self.size {
+            if !self.ranges.iter().any(|r| r.0 >= self.size) {
+                self.ranges.push_back((ofs, ofs, ofs));
+            }
+            return;
+        }
+        // A range under way holds what it has sent too: those packets may still be on their
+        // way, and a client that lost one asks again after its timeout.
+        loop {
+            let before = ofs;
+            for &(start, _, stop) in &self.ranges {
+                if start <= ofs && ofs < stop {
+                    ofs = stop;
+                }
+            }
+            if ofs == before {
+                break;
+            }
+        }
+        if ofs < end {
+            self.ranges.push_back((ofs, ofs, end));
+        }
+    }
+
     /// Adds the packets earned since the last fill, at most a burst.
-    fn refill(&mut self, now_us: u64, radio: bool) {
-        let rate = u64::from(rate(radio));
+    fn refill(&mut self, now_us: u64) {
+        let rate = u64::from(self.pace.packets_s);
         let earned = now_us.saturating_sub(self.filled_us) * rate / 1_000_000;
         if earned == 0 {
             return;
         }
         let tokens = u64::from(self.tokens) + earned;
-        if tokens >= u64::from(burst(radio)) {
-            self.tokens = burst(radio);
+        if tokens >= u64::from(self.pace.burst) {
+            self.tokens = self.pace.burst;
             self.filled_us = now_us;
         } else {
             self.tokens = tokens as u32;
@@ -359,20 +419,16 @@ impl Transfer {
     }
 
     /// Sends up to `tokens` LOG_DATA of the ranges under way.
-    fn send(&mut self, out: &mut Vec<Outgoing>) -> std::io::Result<()> {
+    fn send(&mut self, to: EndpointId, out: &mut Vec<Outgoing>) -> std::io::Result<()> {
         while self.tokens > 0 {
-            if let Some(at) = self.eof_owed.take() {
-                self.push(at, &[], out);
-                continue;
-            }
-            let Some(&(ofs, end)) = self.ranges.front() else {
+            let Some(&(_, ofs, end)) = self.ranges.front() else {
                 break;
             };
             if ofs >= end {
                 // At or past the end of the file: say so; an empty range inside it: nothing.
                 self.ranges.pop_front();
                 if ofs >= self.size {
-                    self.push(ofs, &[], out);
+                    self.push(to, ofs, &[], out);
                 }
                 continue;
             }
@@ -383,28 +439,25 @@ impl Transfer {
             if got == 0 {
                 // The file is shorter than listed (truncated since): its end is here.
                 self.ranges.pop_front();
-                self.push(ofs, &[], out);
+                self.push(to, ofs, &[], out);
                 continue;
             }
-            self.push(ofs, &data[..got], out);
+            self.push(to, ofs, &data[..got], out);
             let next = ofs + got as u32;
             if next >= end {
                 self.ranges.pop_front();
-                if next >= self.size && got == LOG_DATA_LEN {
-                    self.eof_owed = Some(next);
-                }
             } else if let Some(r) = self.ranges.front_mut() {
-                r.0 = next;
+                r.1 = next;
             }
         }
         Ok(())
     }
 
-    fn push(&mut self, ofs: u32, bytes: &[u8], out: &mut Vec<Outgoing>) {
+    fn push(&mut self, to: EndpointId, ofs: u32, bytes: &[u8], out: &mut Vec<Outgoing>) {
         let mut data = [0u8; LOG_DATA_LEN];
         data[..bytes.len()].copy_from_slice(bytes);
         out.push(Outgoing {
-            dest: Dest::Only(self.to),
+            dest: Dest::Only(to),
             msg: MavMessage::LOG_DATA(dialect::LOG_DATA_DATA {
                 ofs,
                 id: self.id,
@@ -522,23 +575,46 @@ mod tests {
     fn the_tlogs_are_listed_from_id_0_and_other_files_are_not() {
         let d = dir(
             "list",
-            &[("b.tlog", 300), ("a.tlog", 100), ("notes.txt", 5)],
+            &[
+                ("c.tlog", 300),
+                ("b.tlog", 200),
+                ("a.tlog", 100),
+                ("notes.txt", 5),
+            ],
         );
         std::fs::create_dir_all(d.join("sub.tlog")).unwrap();
+        // c is the oldest; a and b were written in the same second.
+        let at = |name: &str, s: u64| {
+            let f = File::options().append(true).open(d.join(name)).unwrap();
+            f.set_modified(UNIX_EPOCH + std::time::Duration::from_secs(s))
+                .unwrap();
+        };
+        at("c.tlog", 1_800_000_000);
+        at("b.tlog", 1_800_000_100);
+        at("a.tlog", 1_800_000_100);
         let mut logs = Logs::new(Some(d.clone()));
         let mut out = Vec::new();
         assert!(logs.handle(GCS, &list(0, 0xffff), false, 0, &mut out));
         let e = entries(&out);
-        assert_eq!(e.len(), 2);
-        // Same second: by name. Sizes, ids 0.., the count and the last id.
-        assert_eq!((e[0].id, e[0].size, e[1].id, e[1].size), (0, 100, 1, 300));
-        assert!(e.iter().all(|e| e.num_logs == 2 && e.last_log_num == 1));
-        assert!(e[0].time_utc > 1_700_000_000, "{}", e[0].time_utc);
+        // Oldest first, then by name. Sizes, ids 0.., the count and the last id.
+        let got: Vec<_> = e.iter().map(|e| (e.id, e.size, e.time_utc)).collect();
+        assert_eq!(
+            got,
+            [
+                (0, 300, 1_800_000_000),
+                (1, 100, 1_800_000_100),
+                (2, 200, 1_800_000_100)
+            ]
+        );
+        assert!(e.iter().all(|e| e.num_logs == 3 && e.last_log_num == 2));
         assert!(out.iter().all(|o| o.dest == Dest::Only(GCS)));
         // A sub-range.
         out.clear();
-        logs.handle(GCS, &list(1, 1), false, 0, &mut out);
-        assert_eq!(entries(&out).iter().map(|e| e.id).collect::<Vec<_>>(), [1]);
+        logs.handle(GCS, &list(1, 2), false, 0, &mut out);
+        assert_eq!(
+            entries(&out).iter().map(|e| e.id).collect::<Vec<_>>(),
+            [1, 2]
+        );
         std::fs::remove_dir_all(d).unwrap();
     }
 
@@ -575,27 +651,71 @@ mod tests {
     }
 
     #[test]
-    fn a_file_ending_on_a_packet_boundary_ends_with_a_count_0_packet() {
+    fn a_file_ending_on_a_packet_boundary_is_complete_when_asked_past_its_end() {
         let d = dir("boundary", &[("a.tlog", 270)]);
         let mut logs = Logs::new(Some(d.clone()));
         let mut out = Vec::new();
         logs.handle(GCS, &data(0, 0, u32::MAX), false, 0, &mut out);
         let (out, _) = drain(&mut logs, 0, 10_000, 10);
         let p = packets(&out);
+        // No count-0 packet of its own accord: MAVProxy would take it for the end even
+        // with packets lost before it.
         assert_eq!(
             p.iter().map(|p| (p.ofs, p.count)).collect::<Vec<_>>(),
-            [(0, 90), (90, 90), (180, 90), (270, 0)]
+            [(0, 90), (90, 90), (180, 90)]
         );
-        // A range that stops before the end owes nothing; a request at or past it gets a
-        // count-0 packet at its own offset.
+        assert!(!logs.transferring(GCS), "done: the file is closed");
+        // MAVProxy, with every byte, asks from the end: one count-0 packet there. A range
+        // inside the file is sent as asked.
         let mut out = Vec::new();
         logs.handle(GCS, &data(0, 90, 90), false, 0, &mut out);
+        logs.handle(GCS, &data(0, 270, u32::MAX), false, 0, &mut out);
         logs.handle(GCS, &data(0, 400, 90), false, 0, &mut out);
         let (out, _) = drain(&mut logs, 1_000_000, 10_000, 10);
         let p = packets(&out);
         assert_eq!(
             p.iter().map(|p| (p.ofs, p.count)).collect::<Vec<_>>(),
-            [(90, 90), (400, 0)]
+            [(90, 90), (270, 0)]
+        );
+        std::fs::remove_dir_all(d).unwrap();
+    }
+
+    #[test]
+    fn a_gap_asked_for_again_while_it_is_being_sent_is_sent_once() {
+        let d = dir("again", &[("a.tlog", 90 * 100)]);
+        let mut logs = Logs::new(Some(d.clone()));
+        logs.set_link_rate(GCS, 5760);
+        let mut out = Vec::new();
+        // MAVSDK and QGroundControl ask for the first missing range again with every packet
+        // that arrives after it.
+        logs.handle(GCS, &data(0, 900, 900), false, 0, &mut out);
+        let mut t = 0;
+        let mut sent = Vec::new();
+        for _ in 0..20 {
+            let mut out = Vec::new();
+            logs.poll(t, false, &mut out);
+            for p in packets(&out) {
+                sent.push(p.ofs);
+                logs.handle(
+                    GCS,
+                    &data(0, p.ofs + 90, 1800 - p.ofs - 90),
+                    false,
+                    t,
+                    &mut out,
+                );
+            }
+            t += 100_000;
+        }
+        assert_eq!(sent, (10..20).map(|k| k * 90).collect::<Vec<_>>());
+        // A part already sent is sent again (the client lost it), the rest not twice.
+        let mut out = Vec::new();
+        logs.handle(GCS, &data(0, 900, 90), false, t, &mut out);
+        logs.handle(GCS, &data(0, 900, 270), false, t, &mut out);
+        let (out, _) = drain(&mut logs, t, 100_000, 20);
+        let p = packets(&out);
+        assert_eq!(
+            p.iter().map(|p| p.ofs).collect::<Vec<_>>(),
+            [900, 990, 1080]
         );
         std::fs::remove_dir_all(d).unwrap();
     }
@@ -613,24 +733,53 @@ mod tests {
         assert_eq!(p.iter().map(|p| p.ofs).collect::<Vec<_>>(), [180, 270, 540]);
         let a = std::fs::read(d.join("a.tlog")).unwrap();
         assert_eq!(&p[2].data[..], &a[540..630]);
-        // Another log, even from another client, is a new transfer.
+        // Another log is a new transfer; another client has its own.
         let mut out = Vec::new();
         logs.handle(GCS, &data(0, 0, 900), false, 0, &mut out);
-        logs.handle(OTHER, &data(1, 0, 90), false, 0, &mut out);
+        logs.handle(GCS, &data(1, 0, 180), false, 0, &mut out);
+        logs.handle(OTHER, &data(0, 0, 90), false, 0, &mut out);
         let (out, _) = drain(&mut logs, 1_000_000, 10_000, 10);
-        let p = packets(&out);
-        assert_eq!(p.len(), 1);
-        assert_eq!((p[0].id, out[0].dest), (1, Dest::Only(OTHER)));
+        let to = |ep| {
+            out.iter()
+                .filter(|o| o.dest == Dest::Only(ep))
+                .filter_map(|o| match &o.msg {
+                    MavMessage::LOG_DATA(d) => Some((d.id, d.ofs)),
+                    _ => None,
+                })
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(to(GCS), [(1, 0), (1, 90)]);
+        assert_eq!(to(OTHER), [(0, 0)]);
         std::fs::remove_dir_all(d).unwrap();
     }
 
     #[test]
-    fn downloads_are_paced_more_slowly_to_a_radio() {
-        let d = dir("pace", &[("a.tlog", 90 * 400)]);
-        for radio in [false, true] {
+    fn downloads_take_a_share_of_a_serial_links_bytes() {
+        assert_eq!(
+            Pace::for_link(None),
+            Pace {
+                packets_s: FAST_PACKETS_S,
+                burst: FAST_BURST
+            }
+        );
+        // 57600 baud: 5760 B/s, 40 % of it in frames of 122 B.
+        assert_eq!(
+            Pace::for_link(Some(5760)),
+            Pace {
+                packets_s: 18,
+                burst: 2
+            }
+        );
+        assert_eq!(Pace::for_link(Some(11_520)).packets_s, 37);
+        assert_eq!(Pace::for_link(Some(100)).packets_s, 1);
+        assert_eq!(Pace::for_link(Some(u32::MAX)).packets_s, FAST_PACKETS_S);
+
+        let d = dir("pace", &[("a.tlog", 90 * 400 + 1)]);
+        for link in [None, Some(5760)] {
+            let pace = Pace::for_link(link);
             let mut logs = Logs::new(Some(d.clone()));
-            if radio {
-                logs.set_radio(GCS);
+            if let Some(b) = link {
+                logs.set_link_rate(GCS, b);
             }
             let mut out = Vec::new();
             logs.handle(GCS, &data(0, 0, u32::MAX), false, 0, &mut out);
@@ -644,40 +793,47 @@ mod tests {
                 t += 20_000;
             }
             let total: usize = sent.iter().sum();
-            let first = sent[0];
-            if radio {
-                assert_eq!(first, RADIO_BURST as usize);
-                // 25/s for 2 s after the first burst.
-                assert!((50..=52).contains(&total), "{total}");
-                assert!(sent.iter().all(|&n| n <= RADIO_BURST as usize));
+            assert_eq!(sent[0], pace.burst as usize);
+            assert!(sent.iter().all(|&n| n <= pace.burst as usize));
+            if link.is_some() {
+                // The burst, then 18 per second.
+                assert!((38..=39).contains(&total), "{total}");
             } else {
-                assert_eq!(first, FAST_BURST as usize);
-                // Every packet of the file (and the count-0 one) within 2 s, never more
-                // than a burst per poll.
+                // Every packet of the file within 2 s.
                 assert_eq!(total, 401);
-                assert!(sent.iter().all(|&n| n <= FAST_BURST as usize));
             }
         }
         std::fs::remove_dir_all(d).unwrap();
     }
 
     #[test]
-    fn the_deadline_says_when_the_next_packet_is_due() {
-        let d = dir("deadline", &[("a.tlog", 90 * 100)]);
-        let mut logs = Logs::new(Some(d.clone()));
-        logs.set_radio(GCS);
-        let mut out = Vec::new();
-        assert_eq!(logs.next_deadline_us(), u64::MAX);
-        logs.handle(GCS, &data(0, 0, u32::MAX), false, 1_000, &mut out);
-        assert_eq!(logs.next_deadline_us(), 0);
-        logs.poll(1_000, false, &mut out);
-        assert_eq!(logs.next_deadline_us(), 1_000 + 40_000);
-        // Polled early, nothing; at the deadline, one.
-        let mut out = Vec::new();
-        logs.poll(30_000, false, &mut out);
-        assert!(packets(&out).is_empty());
-        logs.poll(41_000, false, &mut out);
-        assert_eq!(packets(&out).len(), 1);
+    fn the_deadline_wakes_the_poll_for_half_a_burst() {
+        let d = dir("deadline", &[("a.tlog", 90 * 1000)]);
+        for (link, wait_us) in [(Some(5760), 55_556), (None, 20 * 1_000_000 / 2000)] {
+            let mut logs = Logs::new(Some(d.clone()));
+            if let Some(b) = link {
+                logs.set_link_rate(GCS, b);
+            }
+            let mut out = Vec::new();
+            assert_eq!(logs.next_deadline_us(), u64::MAX);
+            logs.handle(GCS, &data(0, 0, u32::MAX), false, 1_000, &mut out);
+            assert_eq!(logs.next_deadline_us(), 0);
+            logs.poll(1_000, false, &mut out);
+            assert_eq!(logs.next_deadline_us(), 1_000 + wait_us, "{link:?}");
+            // Polled earlier (a head frame), what has been earned; by the deadline, half a
+            // burst (at least one) in all.
+            let pace = Pace::for_link(link);
+            let mut out = Vec::new();
+            logs.poll(1_000 + wait_us / 2, false, &mut out);
+            let early = packets(&out).len();
+            assert_eq!(
+                early as u64,
+                wait_us / 2 * u64::from(pace.packets_s) / 1_000_000
+            );
+            logs.poll(1_000 + wait_us, false, &mut out);
+            let half = (pace.burst / 2).max(1) as usize;
+            assert_eq!(packets(&out).len(), half, "{link:?}");
+        }
         std::fs::remove_dir_all(d).unwrap();
     }
 
@@ -688,7 +844,7 @@ mod tests {
         let mut out = Vec::new();
         logs.handle(GCS, &data(0, 0, u32::MAX), true, 0, &mut out);
         assert_eq!(texts(&out), [LOGS_ARMED]);
-        assert!(!logs.transferring());
+        assert!(!logs.transferring(GCS));
         // MAVSDK asks again every half second: told once per TEXT_REPEAT_US.
         let mut out = Vec::new();
         logs.handle(GCS, &data(0, 0, u32::MAX), true, 500_000, &mut out);
@@ -705,25 +861,40 @@ mod tests {
         logs.poll(t + 20_000, true, &mut out);
         assert!(packets(&out).is_empty());
         assert_eq!(texts(&out), [LOGS_STOPPED_ARMED]);
-        assert!(!logs.transferring());
+        assert!(!logs.transferring(GCS));
         assert_eq!(logs.next_deadline_us(), u64::MAX);
+        // A download that has finished is not "stopped" by arming.
+        let t = t + 1_000_000;
+        let mut out = Vec::new();
+        logs.handle(GCS, &data(0, 0, 180), false, t, &mut out);
+        logs.poll(t, false, &mut out);
+        assert_eq!(packets(&out).len(), 2);
+        let mut out = Vec::new();
+        logs.poll(t + 20_000, true, &mut out);
+        assert!(out.is_empty(), "{:?}", texts(&out));
         std::fs::remove_dir_all(d).unwrap();
     }
 
     #[test]
-    fn bad_requests_are_told_and_end_nothing_else() {
-        let d = dir("bad", &[("a.tlog", 500), ("b.tlog", 500)]);
+    fn bad_requests_are_told_and_end_only_the_askers_transfer() {
+        let d = dir("bad", &[("a.tlog", 500), ("b.tlog", 90 * 100)]);
         let mut logs = Logs::new(Some(d.clone()));
         let mut out = Vec::new();
+        logs.handle(OTHER, &data(1, 0, u32::MAX), false, 0, &mut out);
+        logs.handle(GCS, &data(1, 0, u32::MAX), false, 0, &mut out);
         logs.handle(GCS, &data(7, 0, u32::MAX), false, 0, &mut out);
         assert_eq!(texts(&out), ["Log 7 does not exist: 2 logs"]);
         assert!(packets(&out).is_empty());
+        assert!(!logs.transferring(GCS));
         // A file deleted since the listing (the tlog's rotation).
         std::fs::remove_file(d.join("a.tlog")).unwrap();
         let mut out = Vec::new();
         logs.handle(GCS, &data(0, 0, u32::MAX), false, 0, &mut out);
         assert_eq!(texts(&out), ["Log 0 unreadable: entity not found"]);
-        assert!(!logs.transferring());
+        assert!(!logs.transferring(GCS));
+        // Nor does a client's new listing end another's download.
+        logs.handle(GCS, &list(0, 0xffff), false, 0, &mut out);
+        assert!(logs.transferring(OTHER));
         // LOG_ERASE is refused and deletes nothing.
         let mut out = Vec::new();
         let erase = MavMessage::LOG_ERASE(dialect::LOG_ERASE_DATA {
@@ -755,12 +926,12 @@ mod tests {
             let mut logs = Logs::new(Some(d.clone()));
             let mut out = Vec::new();
             logs.handle(GCS, &data(0, 0, u32::MAX), false, 0, &mut out);
-            assert!(logs.transferring());
+            assert!(logs.transferring(GCS));
             match stop {
                 0 => {
                     // Another client's LOG_REQUEST_END is not this one's.
                     logs.handle(OTHER, &end, false, 0, &mut out);
-                    assert!(logs.transferring());
+                    assert!(logs.transferring(GCS));
                     logs.handle(GCS, &end, false, 0, &mut out);
                 }
                 1 => {
@@ -768,7 +939,7 @@ mod tests {
                 }
                 _ => logs.endpoint_removed(GCS),
             }
-            assert!(!logs.transferring(), "case {stop}");
+            assert!(!logs.transferring(GCS), "case {stop}");
             let mut out = Vec::new();
             logs.poll(20_000, false, &mut out);
             assert!(packets(&out).is_empty());

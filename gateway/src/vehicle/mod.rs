@@ -506,10 +506,10 @@ impl Vehicle {
         self.logs.endpoint_removed(id);
     }
 
-    /// `id` is a radio modem (a shaped serial endpoint): log downloads to it are paced at
-    /// [`logs::RADIO_PACKETS_S`].
-    pub fn endpoint_is_radio(&mut self, id: EndpointId) {
-        self.logs.set_radio(id);
+    /// `id` is on a slow link of `bytes_s` (a serial port, [`crate::router::ClientPolicy`]):
+    /// log downloads to it take [`logs::LINK_SHARE_PERCENT`] of it.
+    pub fn set_endpoint_link_rate(&mut self, id: EndpointId, bytes_s: u32) {
+        self.logs.set_link_rate(id, bytes_s);
     }
 
     /// Serves the `*.tlog` files of `dir` to log downloads (`None`, the default: no logs).
