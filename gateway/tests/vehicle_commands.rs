@@ -356,10 +356,7 @@ fn arm_and_disarm_show_in_the_heartbeat() {
     assert_eq!(hb.system_status, dialect::MavState::MAV_STATE_ACTIVE);
 
     // (On the ground: in flight a disarm takes the force code, see below.)
-    let mut parked = flying_state(0);
-    parked.gps.speed_over_ground_m_s = 0.0;
-    parked.air.airspeed_m_s = 0.0;
-    v.update_state(&parked);
+    v.update_state(&parked_state(0));
     let out = send(&mut v, A, p1(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 0.0), 0);
     assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
     assert!(
@@ -593,10 +590,7 @@ fn a_failed_pre_arm_check_refuses_to_arm_and_names_itself() {
             texts(&out),
             vec![(Dest::All, "Armed (pre-arm checks forced)".to_owned())]
         );
-        let mut parked = flying_state(0);
-        parked.air.airspeed_m_s = 0.0;
-        parked.gps.speed_over_ground_m_s = 0.0;
-        v.update_state(&parked);
+        v.update_state(&parked_state(0));
         let out = send(&mut v, A, p1(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 0.0), 0);
         assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
     }

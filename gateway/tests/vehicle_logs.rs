@@ -143,10 +143,7 @@ fn no_log_download_while_armed() {
     let mut v = vehicle();
     v.set_log_directory(Some(dir.clone()));
     v.endpoint_added(A, 0);
-    let mut parked = flying_state(0);
-    parked.gps.speed_over_ground_m_s = 0.0;
-    parked.air.airspeed_m_s = 0.0;
-    v.update_state(&parked);
+    v.update_state(&parked_state(0));
     assert_eq!(
         result(&mut v, arm_disarm(1.0, 0.0)),
         MavResult::MAV_RESULT_ACCEPTED

@@ -283,10 +283,7 @@ fn preflight_storage_resets_every_parameter_to_its_default_only_disarmed() {
     let mut v = Vehicle::new(config.clone()).unwrap();
     v.endpoint_added(A, 0);
     v.endpoint_added(B, 0);
-    let mut parked = flying_state(0);
-    parked.air.airspeed_m_s = 0.0;
-    parked.gps.speed_over_ground_m_s = 0.0;
-    v.update_state(&parked);
+    v.update_state(&parked_state(0));
     for (name, value) in [
         ("ACT2_MIN", 1100.0),
         ("THR_CHAN", 4.0),
@@ -335,7 +332,7 @@ fn preflight_storage_resets_every_parameter_to_its_default_only_disarmed() {
         MavResult::MAV_RESULT_TEMPORARILY_REJECTED
     );
     assert_eq!(v.params().value("THR_CHAN"), Some(4.0));
-    v.update_state(&parked);
+    v.update_state(&parked_state(0));
     // Disarmed on the ground in Manual: the four go back, every client is told each, the
     // file holds nothing.
     let out = send(&mut v, A, storage(2.0), 0);
@@ -456,10 +453,7 @@ fn the_readme_parameter_table_is_the_table() {
 #[test]
 fn thr_chan_does_not_move_while_armed() {
     let mut v = vehicle();
-    let mut parked = flying_state(0);
-    parked.air.airspeed_m_s = 0.0;
-    parked.gps.speed_over_ground_m_s = 0.0;
-    v.update_state(&parked);
+    v.update_state(&parked_state(0));
     assert_eq!(
         result(&mut v, arm_disarm(1.0, 0.0)),
         MavResult::MAV_RESULT_ACCEPTED

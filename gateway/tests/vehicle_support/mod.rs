@@ -30,6 +30,15 @@ pub(crate) fn temp_dir(name: &str) -> std::path::PathBuf {
     dir
 }
 
+/// [`flying_state`] standing still on the ground (no airspeed, no ground speed): where a
+/// disarm needs no force code.
+pub(crate) fn parked_state(t_us: u64) -> VehicleState {
+    let mut s = flying_state(t_us);
+    s.air.airspeed_m_s = 0.0;
+    s.gps.speed_over_ground_m_s = 0.0;
+    s
+}
+
 /// A flying aircraft over Lisbon with every sensor healthy and a 3-D fix.
 pub(crate) fn flying_state(t_us: u64) -> VehicleState {
     let mut s = VehicleState {
