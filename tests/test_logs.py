@@ -17,8 +17,9 @@ from test_mavsdk import make_stack  # noqa: F401 (the fixture)
 
 ML = mavutil.mavlink
 # Two earlier sessions' tlogs (random bytes serve as well): one whose size is not a multiple
-# of 90 bytes (the download ends with a short packet), and one that is (it ends with a
-# packet of count 0). They are older than the file the gateway is writing.
+# of 90 bytes (the download ends with a short packet), and one that is (the client, with
+# every byte, asks from the end and gets a packet of count 0). They are older than the file
+# the gateway is writing.
 OLD = [("gateway-20250101T000000Z-0000.tlog", 100_017), ("gateway-20250102T000000Z-0000.tlog", 9_000)]
 
 

@@ -155,8 +155,14 @@ struct Transfer {
     /// Byte ranges still to send, the first one under way: (where it started, the next
     /// byte to send, its end).
     ranges: VecDeque<(u32, u32, u32)>,
+}
+
+/// One client's token bucket, kept from one transfer to the next (a client that asks for
+/// range after range, or log after log, gets no fresh burst for each).
+#[derive(Debug, Clone, Copy)]
+struct Bucket {
     pace: Pace,
-    /// Packets that may leave now (token bucket), and when it was last filled, µs.
+    /// Packets that may leave now, and when the bucket was last filled, µs.
     tokens: u32,
     filled_us: u64,
 }
@@ -168,11 +174,15 @@ pub struct Logs {
     /// Each client's last listing (its ids).
     listed: BTreeMap<EndpointId, Vec<LogFile>>,
     transfers: BTreeMap<EndpointId, Transfer>,
+    buckets: BTreeMap<EndpointId, Bucket>,
     /// The bytes per second of the clients on slow links.
     links: BTreeMap<EndpointId, u32>,
-    /// When each client was last told each refusal, µs.
-    told: Vec<(EndpointId, &'static str, u64)>,
+    /// When each client was last told each text, µs (at most [`MAX_TOLD`]).
+    told: Vec<(EndpointId, String, u64)>,
 }
+
+/// Texts remembered for [`TEXT_REPEAT_US`]; beyond that the oldest is forgotten.
+const MAX_TOLD: usize = 64;
 
 impl Logs {
     /// Serves the tlogs of `dir` (`None`: no logs, every list is empty).
@@ -183,10 +193,16 @@ impl Logs {
         }
     }
 
+    /// Serves the tlogs of `dir` from now on (listings made before are kept).
+    pub fn set_dir(&mut self, dir: Option<PathBuf>) {
+        self.dir = dir;
+    }
+
     /// `id` is on a link of `bytes_s` (a serial port): its downloads take
     /// [`LINK_SHARE_PERCENT`] of it.
     pub fn set_link_rate(&mut self, id: EndpointId, bytes_s: u32) {
         self.links.insert(id, bytes_s);
+        self.buckets.remove(&id);
     }
 
     /// A client went away: its listing and transfer go.
@@ -194,6 +210,7 @@ impl Logs {
         self.links.remove(&id);
         self.listed.remove(&id);
         self.transfers.remove(&id);
+        self.buckets.remove(&id);
         self.told.retain(|t| t.0 != id);
     }
 
@@ -287,28 +304,31 @@ impl Logs {
             .unwrap_or_default();
         let Some(entry) = listed.get(usize::from(id)) else {
             let text = format!("Log {id} does not exist: {} logs", listed.len());
-            push_text(out, from, &text);
+            self.tell(from, &text, now_us, out);
             return;
         };
         let (path, size) = (entry.path.clone(), entry.size);
         match File::open(&path) {
             Ok(file) => {
                 let pace = Pace::for_link(self.links.get(&from).copied());
+                self.buckets.entry(from).or_insert(Bucket {
+                    pace,
+                    tokens: pace.burst,
+                    filled_us: now_us,
+                });
                 let mut t = Transfer {
                     id,
                     file,
                     size,
                     ranges: VecDeque::new(),
-                    pace,
-                    tokens: pace.burst,
-                    filled_us: now_us,
                 };
                 t.queue(ofs, end_of(size));
                 self.transfers.insert(from, t);
             }
             Err(e) => {
                 tracing::warn!(log = %path.display(), "log download: cannot open: {e}");
-                push_text(out, from, &format!("Log {id} unreadable: {}", e.kind()));
+                let text = format!("Log {id} unreadable: {}", e.kind());
+                self.tell(from, &text, now_us, out);
             }
         }
     }
@@ -316,14 +336,20 @@ impl Logs {
     /// Sends the LOG_DATA that are due (and stops every transfer when the vehicle has armed).
     pub fn poll(&mut self, now_us: u64, armed: bool, out: &mut Vec<Outgoing>) {
         if armed {
-            for (to, _) in std::mem::take(&mut self.transfers) {
-                push_text(out, to, LOGS_STOPPED_ARMED);
+            for (to, t) in std::mem::take(&mut self.transfers) {
+                if !t.ranges.is_empty() {
+                    push_text(out, to, LOGS_STOPPED_ARMED);
+                }
             }
             return;
         }
+        let buckets = &mut self.buckets;
         self.transfers.retain(|&to, t| {
-            t.refill(now_us);
-            match t.send(to, out) {
+            let Some(bucket) = buckets.get_mut(&to) else {
+                return false;
+            };
+            bucket.refill(now_us);
+            match t.send(to, &mut bucket.tokens, out) {
                 // Nothing left: the transfer ends and its file is closed.
                 Ok(()) => !t.ranges.is_empty(),
                 Err(e) => {
@@ -338,24 +364,32 @@ impl Logs {
     /// When [`Logs::poll`] next has something to send, µs (`u64::MAX`: nothing).
     pub fn next_deadline_us(&self) -> u64 {
         self.transfers
-            .values()
-            .map(|t| {
-                if t.tokens > 0 {
+            .keys()
+            .filter_map(|id| self.buckets.get(id))
+            .map(|b| {
+                if b.tokens > 0 {
                     0
                 } else {
-                    t.pace.next_us(t.filled_us)
+                    b.pace.next_us(b.filled_us)
                 }
             })
             .min()
             .unwrap_or(u64::MAX)
     }
 
-    fn tell(&mut self, to: EndpointId, text: &'static str, now_us: u64, out: &mut Vec<Outgoing>) {
+    /// Tells `to` a refusal or an error, unless it was told the same within
+    /// [`TEXT_REPEAT_US`] (MAVSDK asks again every half second, without end).
+    fn tell(&mut self, to: EndpointId, text: &str, now_us: u64, out: &mut Vec<Outgoing>) {
         let recent = self.told.iter_mut().find(|t| t.0 == to && t.1 == text);
         match recent {
             Some(t) if now_us < t.2.saturating_add(TEXT_REPEAT_US) => return,
             Some(t) => t.2 = now_us,
-            None => self.told.push((to, text, now_us)),
+            None => {
+                if self.told.len() >= MAX_TOLD {
+                    self.told.remove(0);
+                }
+                self.told.push((to, text.to_owned(), now_us));
+            }
         }
         push_text(out, to, text);
     }
@@ -366,6 +400,26 @@ fn push_text(out: &mut Vec<Outgoing>, to: EndpointId, text: &str) {
         dest: Dest::Only(to),
         msg: super::telemetry::statustext(dialect::MavSeverity::MAV_SEVERITY_WARNING, text),
     });
+}
+
+impl Bucket {
+    /// Adds the packets earned since the last fill, at most a burst.
+    fn refill(&mut self, now_us: u64) {
+        let rate = u64::from(self.pace.packets_s);
+        let earned = now_us.saturating_sub(self.filled_us).saturating_mul(rate) / 1_000_000;
+        if earned == 0 {
+            return;
+        }
+        let tokens = u64::from(self.tokens) + earned;
+        if tokens >= u64::from(self.pace.burst) {
+            self.tokens = self.pace.burst;
+            self.filled_us = now_us;
+        } else {
+            self.tokens = tokens as u32;
+            // Keep the fraction of a packet earned beyond the last whole one.
+            self.filled_us += earned * 1_000_000 / rate;
+        }
+    }
 }
 
 impl Transfer {
@@ -383,44 +437,33 @@ impl Transfer {
             return;
         }
         // A range under way holds what it has sent too: those packets may still be on their
-        // way, and a client that lost one asks again after its timeout.
-        loop {
-            let before = ofs;
-            for &(start, _, stop) in &self.ranges {
-                if start <= ofs && ofs < stop {
-                    ofs = stop;
-                }
+        // way, and a client that lost one asks again after its timeout. What is not held
+        // yet is queued in the pieces between the ranges waiting.
+        while ofs < end && self.ranges.len() < MAX_RANGES {
+            if let Some(&(_, _, stop)) = self.ranges.iter().find(|r| r.0 <= ofs && ofs < r.2) {
+                ofs = stop;
+                continue;
             }
-            if ofs == before {
-                break;
-            }
-        }
-        if ofs < end {
-            self.ranges.push_back((ofs, ofs, end));
+            let cut = self
+                .ranges
+                .iter()
+                .map(|r| r.0)
+                .filter(|&start| ofs < start && start < end)
+                .min()
+                .unwrap_or(end);
+            self.ranges.push_back((ofs, ofs, cut));
+            ofs = cut;
         }
     }
 
-    /// Adds the packets earned since the last fill, at most a burst.
-    fn refill(&mut self, now_us: u64) {
-        let rate = u64::from(self.pace.packets_s);
-        let earned = now_us.saturating_sub(self.filled_us) * rate / 1_000_000;
-        if earned == 0 {
-            return;
-        }
-        let tokens = u64::from(self.tokens) + earned;
-        if tokens >= u64::from(self.pace.burst) {
-            self.tokens = self.pace.burst;
-            self.filled_us = now_us;
-        } else {
-            self.tokens = tokens as u32;
-            // Keep the fraction of a packet earned beyond the last whole one.
-            self.filled_us += earned * 1_000_000 / rate;
-        }
-    }
-
-    /// Sends up to `tokens` LOG_DATA of the ranges under way.
-    fn send(&mut self, to: EndpointId, out: &mut Vec<Outgoing>) -> std::io::Result<()> {
-        while self.tokens > 0 {
+    /// Sends up to `tokens` LOG_DATA of the ranges under way (and takes them).
+    fn send(
+        &mut self,
+        to: EndpointId,
+        tokens: &mut u32,
+        out: &mut Vec<Outgoing>,
+    ) -> std::io::Result<()> {
+        while *tokens > 0 {
             let Some(&(_, ofs, end)) = self.ranges.front() else {
                 break;
             };
@@ -428,7 +471,7 @@ impl Transfer {
                 // At or past the end of the file: say so; an empty range inside it: nothing.
                 self.ranges.pop_front();
                 if ofs >= self.size {
-                    self.push(to, ofs, &[], out);
+                    self.push(to, ofs, &[], tokens, out);
                 }
                 continue;
             }
@@ -439,10 +482,10 @@ impl Transfer {
             if got == 0 {
                 // The file is shorter than listed (truncated since): its end is here.
                 self.ranges.pop_front();
-                self.push(to, ofs, &[], out);
+                self.push(to, ofs, &[], tokens, out);
                 continue;
             }
-            self.push(to, ofs, &data[..got], out);
+            self.push(to, ofs, &data[..got], tokens, out);
             let next = ofs + got as u32;
             if next >= end {
                 self.ranges.pop_front();
@@ -453,7 +496,14 @@ impl Transfer {
         Ok(())
     }
 
-    fn push(&mut self, to: EndpointId, ofs: u32, bytes: &[u8], out: &mut Vec<Outgoing>) {
+    fn push(
+        &self,
+        to: EndpointId,
+        ofs: u32,
+        bytes: &[u8],
+        tokens: &mut u32,
+        out: &mut Vec<Outgoing>,
+    ) {
         let mut data = [0u8; LOG_DATA_LEN];
         data[..bytes.len()].copy_from_slice(bytes);
         out.push(Outgoing {
@@ -465,7 +515,7 @@ impl Transfer {
                 data,
             }),
         });
-        self.tokens -= 1;
+        *tokens -= 1;
     }
 }
 
@@ -750,6 +800,106 @@ mod tests {
         };
         assert_eq!(to(GCS), [(1, 0), (1, 90)]);
         assert_eq!(to(OTHER), [(0, 0)]);
+        std::fs::remove_dir_all(d).unwrap();
+    }
+
+    #[test]
+    fn requests_overlapping_waiting_ranges_queue_only_what_is_not_held() {
+        let d = dir("overlap", &[("a.tlog", 90 * 100)]);
+        let mut logs = Logs::new(Some(d.clone()));
+        logs.set_link_rate(GCS, 5760);
+        let mut out = Vec::new();
+        logs.handle(GCS, &data(0, 900, 900), false, 0, &mut out);
+        logs.handle(GCS, &data(0, 2700, 180), false, 0, &mut out);
+        // Starts before the first, spans both: only the pieces around them.
+        logs.handle(GCS, &data(0, 810, 2250), false, 0, &mut out);
+        let (out, t) = drain(&mut logs, 0, 100_000, 100);
+        let mut ofs: Vec<u32> = packets(&out).iter().map(|p| p.ofs).collect();
+        ofs.sort_unstable();
+        let want: Vec<u32> = (9..34).map(|k| k * 90).collect();
+        assert_eq!(ofs, want, "each packet once");
+        // Once a range is done, a request for its bytes is a new one (the client lost them).
+        let mut out = Vec::new();
+        logs.handle(GCS, &data(0, 900, 90), false, t, &mut out);
+        let (out, _) = drain(&mut logs, t, 100_000, 10);
+        assert_eq!(
+            packets(&out).iter().map(|p| p.ofs).collect::<Vec<_>>(),
+            [900]
+        );
+        std::fs::remove_dir_all(d).unwrap();
+    }
+
+    #[test]
+    fn at_most_max_ranges_wait() {
+        let d = dir("max", &[("a.tlog", 90 * 100)]);
+        let mut logs = Logs::new(Some(d.clone()));
+        let mut out = Vec::new();
+        for k in 0..50 {
+            logs.handle(GCS, &data(0, k * 180, 90), false, 0, &mut out);
+        }
+        let (out, _) = drain(&mut logs, 0, 10_000, 100);
+        assert_eq!(packets(&out).len(), MAX_RANGES);
+        std::fs::remove_dir_all(d).unwrap();
+    }
+
+    #[test]
+    fn hostile_requests_neither_panic_nor_send_what_was_not_asked() {
+        let d = dir("hostile", &[("a.tlog", 500)]);
+        let mut logs = Logs::new(Some(d.clone()));
+        let mut out = Vec::new();
+        // Past the end, near u32::MAX: one count-0 packet at its offset.
+        logs.handle(GCS, &data(0, u32::MAX - 3, u32::MAX), false, 0, &mut out);
+        // Nothing at all: count 0 inside the file; a list whose start is past its end or
+        // past the last log.
+        logs.handle(OTHER, &data(0, 90, 0), false, 0, &mut out);
+        logs.handle(OTHER, &list(5, 2), false, 0, &mut out);
+        logs.handle(OTHER, &list(3, 0xffff), false, 0, &mut out);
+        // The largest id does not exist.
+        logs.handle(OTHER, &data(u16::MAX, 0, 90), false, 0, &mut out);
+        let (more, _) = drain(&mut logs, 0, 10_000, 10);
+        out.extend(more);
+        let p = packets(&out);
+        assert_eq!(
+            p.iter().map(|p| (p.ofs, p.count)).collect::<Vec<_>>(),
+            [(u32::MAX - 3, 0)]
+        );
+        assert!(entries(&out).is_empty());
+        assert_eq!(texts(&out), ["Log 65535 does not exist: 1 logs"]);
+        std::fs::remove_dir_all(d).unwrap();
+    }
+
+    #[test]
+    fn a_client_gets_no_fresh_burst_per_request_and_errors_are_told_once_a_while() {
+        let d = dir("burst", &[("a.tlog", 90 * 100), ("b.tlog", 90 * 100)]);
+        let mut logs = Logs::new(Some(d.clone()));
+        let mut out = Vec::new();
+        // Alternating logs, one packet each, in the same instant: one burst in all.
+        for k in 0..100 {
+            logs.handle(GCS, &data(k % 2, 0, 90), false, 0, &mut out);
+            logs.poll(0, false, &mut out);
+        }
+        assert_eq!(packets(&out).len(), FAST_BURST as usize);
+        // A log that has gone, asked for again and again: told once per TEXT_REPEAT_US.
+        std::fs::remove_file(d.join("b.tlog")).unwrap();
+        let end = MavMessage::LOG_REQUEST_END(dialect::LOG_REQUEST_END_DATA {
+            target_system: 1,
+            target_component: 1,
+        });
+        let mut out = Vec::new();
+        logs.handle(GCS, &end, false, 0, &mut out);
+        for k in 0..20 {
+            logs.handle(GCS, &data(1, 0, 90), false, k * 500_000, &mut out);
+            logs.handle(GCS, &data(7, 0, 90), false, k * 500_000, &mut out);
+        }
+        assert_eq!(
+            texts(&out),
+            [
+                "Log 1 unreadable: entity not found",
+                "Log 7 does not exist: 2 logs",
+                "Log 1 unreadable: entity not found",
+                "Log 7 does not exist: 2 logs",
+            ]
+        );
         std::fs::remove_dir_all(d).unwrap();
     }
 

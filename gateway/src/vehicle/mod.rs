@@ -514,7 +514,7 @@ impl Vehicle {
 
     /// Serves the `*.tlog` files of `dir` to log downloads (`None`, the default: no logs).
     pub fn set_log_directory(&mut self, dir: Option<PathBuf>) {
-        self.logs = logs::Logs::new(dir);
+        self.logs.set_dir(dir);
     }
 
     /// The endpoints the vehicle streams to.
