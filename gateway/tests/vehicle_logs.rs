@@ -57,10 +57,10 @@ fn a_log_is_listed_and_downloaded_at_the_vehicles_own_pace() {
         target_system: 1,
         target_component: 1,
     });
-    let out = send(&mut v, A, list, 0);
-    let entries: Vec<_> = out
-        .iter()
-        .filter_map(|o| match &o.msg {
+    assert!(send(&mut v, A, list, 0).is_empty());
+    let entries: Vec<_> = run(&mut v, 0, 0)
+        .into_iter()
+        .filter_map(|(_, o)| match &o.msg {
             MavMessage::LOG_ENTRY(e) => Some((o.dest, e.id, e.num_logs, e.size)),
             _ => None,
         })

@@ -3,7 +3,8 @@
 //! LogFiles plugin fetch an autopilot's logs.
 //!
 //! - **LOG_REQUEST_LIST** (start, end): the `*.tlog` files of the tlog directory are listed
-//!   again for the asker, oldest first, and one LOG_ENTRY per id in the range goes to it. Ids
+//!   again for the asker, oldest first, and one LOG_ENTRY per id in the range goes to it, at
+//!   the pace of a download (below; a list is sent while armed too). Ids
 //!   count from 0 (as PX4's, and as MAVSDK and QGroundControl expect of a non-ArduPilot
 //!   vehicle: MAVSDK takes an id ≥ `num_logs` for "no logs"). With no logs, one LOG_ENTRY with
 //!   `num_logs` 0 says so. The size is the file's size as listed: the file being written
@@ -174,6 +175,8 @@ pub struct Logs {
     /// Each client's last listing (its ids).
     listed: BTreeMap<EndpointId, Vec<LogFile>>,
     transfers: BTreeMap<EndpointId, Transfer>,
+    /// LOG_ENTRY still to send to each client: the next id and the last.
+    entries: BTreeMap<EndpointId, (u16, u16)>,
     buckets: BTreeMap<EndpointId, Bucket>,
     /// The bytes per second of the clients on slow links.
     links: BTreeMap<EndpointId, u32>,
@@ -210,6 +213,7 @@ impl Logs {
         self.links.remove(&id);
         self.listed.remove(&id);
         self.transfers.remove(&id);
+        self.entries.remove(&id);
         self.buckets.remove(&id);
         self.told.retain(|t| t.0 != id);
     }
@@ -231,27 +235,19 @@ impl Logs {
         let reply = Dest::Only(from);
         match msg {
             MavMessage::LOG_REQUEST_LIST(r) => {
-                let files = self.relist(from);
-                let count = u16::try_from(files.len()).unwrap_or(u16::MAX);
+                let count = self.relist(from).len();
                 if count == 0 {
                     out.push(Outgoing {
                         dest: reply,
                         msg: MavMessage::LOG_ENTRY(dialect::LOG_ENTRY_DATA::default()),
                     });
-                }
-                let last = count.saturating_sub(1);
-                for id in (r.start..=r.end.min(last)).take_while(|_| count > 0) {
-                    let f = &files[usize::from(id)];
-                    out.push(Outgoing {
-                        dest: reply,
-                        msg: MavMessage::LOG_ENTRY(dialect::LOG_ENTRY_DATA {
-                            time_utc: f.time_utc,
-                            size: f.size,
-                            id,
-                            num_logs: count,
-                            last_log_num: last,
-                        }),
-                    });
+                } else {
+                    // Sent at the download's pace (a long list would flood a radio).
+                    let last = u16::try_from(count - 1).unwrap_or(u16::MAX);
+                    if r.start <= r.end.min(last) {
+                        self.entries.insert(from, (r.start, r.end.min(last)));
+                        self.bucket(from, now_us);
+                    }
                 }
             }
             MavMessage::LOG_REQUEST_DATA(r) => {
@@ -263,6 +259,7 @@ impl Logs {
             }
             MavMessage::LOG_REQUEST_END(_) => {
                 self.transfers.remove(&from);
+                self.entries.remove(&from);
             }
             MavMessage::LOG_ERASE(_) => self.tell(from, LOGS_NOT_ERASED, now_us, out),
             _ => return false,
@@ -274,6 +271,7 @@ impl Logs {
     /// transfer ends.
     fn relist(&mut self, id: EndpointId) -> &[LogFile] {
         self.transfers.remove(&id);
+        self.entries.remove(&id);
         let files = self.dir.as_deref().map(list_dir).unwrap_or_default();
         self.listed.insert(id, files);
         self.listed.get(&id).map(Vec::as_slice).unwrap_or_default()
@@ -310,12 +308,7 @@ impl Logs {
         let (path, size) = (entry.path.clone(), entry.size);
         match File::open(&path) {
             Ok(file) => {
-                let pace = Pace::for_link(self.links.get(&from).copied());
-                self.buckets.entry(from).or_insert(Bucket {
-                    pace,
-                    tokens: pace.burst,
-                    filled_us: now_us,
-                });
+                self.bucket(from, now_us);
                 let mut t = Transfer {
                     id,
                     file,
@@ -333,8 +326,48 @@ impl Logs {
         }
     }
 
-    /// Sends the LOG_DATA that are due (and stops every transfer when the vehicle has armed).
+    /// `id`'s token bucket, a full one if it has none yet.
+    fn bucket(&mut self, id: EndpointId, now_us: u64) {
+        let pace = Pace::for_link(self.links.get(&id).copied());
+        self.buckets.entry(id).or_insert(Bucket {
+            pace,
+            tokens: pace.burst,
+            filled_us: now_us,
+        });
+    }
+
+    /// Sends the LOG_ENTRY and LOG_DATA that are due (and stops every transfer when the
+    /// vehicle has armed; listings go on).
     pub fn poll(&mut self, now_us: u64, armed: bool, out: &mut Vec<Outgoing>) {
+        let (buckets, listed) = (&mut self.buckets, &self.listed);
+        self.entries.retain(|&to, (next, last)| {
+            let (Some(bucket), Some(files)) = (buckets.get_mut(&to), listed.get(&to)) else {
+                return false;
+            };
+            bucket.refill(now_us);
+            let count = u16::try_from(files.len()).unwrap_or(u16::MAX);
+            while bucket.tokens > 0 {
+                let Some(f) = files.get(usize::from(*next)) else {
+                    return false;
+                };
+                out.push(Outgoing {
+                    dest: Dest::Only(to),
+                    msg: MavMessage::LOG_ENTRY(dialect::LOG_ENTRY_DATA {
+                        time_utc: f.time_utc,
+                        size: f.size,
+                        id: *next,
+                        num_logs: count,
+                        last_log_num: count - 1,
+                    }),
+                });
+                bucket.tokens -= 1;
+                if *next >= *last {
+                    return false;
+                }
+                *next += 1;
+            }
+            true
+        });
         if armed {
             for (to, t) in std::mem::take(&mut self.transfers) {
                 if !t.ranges.is_empty() {
@@ -365,6 +398,7 @@ impl Logs {
     pub fn next_deadline_us(&self) -> u64 {
         self.transfers
             .keys()
+            .chain(self.entries.keys())
             .filter_map(|id| self.buckets.get(id))
             .map(|b| {
                 if b.tokens > 0 {
@@ -645,6 +679,8 @@ mod tests {
         let mut logs = Logs::new(Some(d.clone()));
         let mut out = Vec::new();
         assert!(logs.handle(GCS, &list(0, 0xffff), false, 0, &mut out));
+        assert!(out.is_empty(), "sent by the poll");
+        logs.poll(0, false, &mut out);
         let e = entries(&out);
         // Oldest first, then by name. Sizes, ids 0.., the count and the last id.
         let got: Vec<_> = e.iter().map(|e| (e.id, e.size, e.time_utc)).collect();
@@ -661,10 +697,44 @@ mod tests {
         // A sub-range.
         out.clear();
         logs.handle(GCS, &list(1, 2), false, 0, &mut out);
+        logs.poll(0, false, &mut out);
         assert_eq!(
             entries(&out).iter().map(|e| e.id).collect::<Vec<_>>(),
             [1, 2]
         );
+        std::fs::remove_dir_all(d).unwrap();
+    }
+
+    #[test]
+    fn a_long_list_goes_at_the_links_pace_and_on_while_armed() {
+        let names: Vec<String> = (0..100).map(|k| format!("{k:03}.tlog")).collect();
+        let files: Vec<(&str, usize)> = names.iter().map(|n| (n.as_str(), 10)).collect();
+        let d = dir("longlist", &files);
+        let mut logs = Logs::new(Some(d.clone()));
+        logs.set_link_rate(GCS, 5760);
+        let mut out = Vec::new();
+        logs.handle(GCS, &list(0, 0xffff), false, 0, &mut out);
+        let mut per_poll = Vec::new();
+        let mut t = 0;
+        while t <= 2_000_000 {
+            let mut out = Vec::new();
+            logs.poll(t, true, &mut out);
+            per_poll.push(entries(&out).len());
+            t += 20_000;
+        }
+        // 2 at once, then 18 a second.
+        assert_eq!(per_poll[0], 2);
+        assert!(per_poll.iter().all(|&n| n <= 2));
+        let total: usize = per_poll.iter().sum();
+        assert!((38..=39).contains(&total), "{total}");
+        assert!(logs.next_deadline_us() < u64::MAX);
+        // A new request for a short range replaces the rest of the list.
+        let mut out = Vec::new();
+        logs.handle(GCS, &list(99, 99), false, t, &mut out);
+        let (out, _) = drain(&mut logs, t + 1_000_000, 100_000, 10);
+        let ids: Vec<u16> = entries(&out).iter().map(|e| e.id).collect();
+        assert_eq!(ids, [99]);
+        assert_eq!(logs.next_deadline_us(), u64::MAX);
         std::fs::remove_dir_all(d).unwrap();
     }
 
