@@ -176,6 +176,15 @@ def test_setup_signing_only_over_secure_and_timestamps_persist(binaries, tmp_pat
     assert "signing key installed" in log
     assert "SETUP_SIGNING over an endpoint not marked secure" in log
     assert KEY.hex() not in log
+    # Nor in the tlog, which any client can download over MAVLink (tests/test_logs.py): the
+    # SETUP_SIGNING frames, even the refused one, were not recorded.
+    tlogs = list(g.tlog_dir.glob("*.tlog"))
+    assert tlogs
+    for path in tlogs:
+        assert KEY not in path.read_bytes(), path
+        mlog = mavutil.mavlink_connection(str(path), dialect="development")
+        while (msg := mlog.recv_match()) is not None:
+            assert msg.get_type() != "SETUP_SIGNING", path
     stored = int(ts_file.read_text().strip())
     assert stored >= last
     # A day ahead of the clock (a clock that went back while the gateway was off): the stored
