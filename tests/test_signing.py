@@ -313,3 +313,27 @@ def test_a_key_in_force_is_replaced_only_by_a_setup_signing_signed_with_it(binar
     finally:
         log = g.stop()
     assert new_key.hex() not in log and KEY.hex() not in log
+
+
+def test_a_log_download_needs_a_signature_where_commands_do(binaries, tmp_path):
+    """On a `signing = "require"` endpoint the log list is a read (unsigned is answered), but
+    a download takes 40 % of a radio for minutes: an unsigned LOG_REQUEST_DATA is refused,
+    a signed one served."""
+    udp_port = free_port()
+    g = start(binaries, tmp_path, tmp_path / "k.key", udp_port, free_port(socket.SOCK_STREAM))
+    try:
+        time.sleep(1.5)  # this session's tlog has its first bytes on disk
+        m = udp(udp_port, 255)
+        m.mav.log_request_list_send(1, 1, 0, 0xFFFF)
+        entry = recv(m, "LOG_ENTRY")
+        assert entry is not None and entry.num_logs == 1 and entry.size > 0
+        m.mav.log_request_data_send(1, 1, 0, 0, 0xFFFFFFFF)
+        assert recv(m, "LOG_DATA", timeout=1.5) is None
+        s = udp(udp_port, 254, KEY)
+        s.mav.log_request_data_send(1, 1, 0, 0, 0xFFFFFFFF)
+        d = recv(s, "LOG_DATA")
+        assert d is not None and d.ofs == 0 and d.get_signed()
+    finally:
+        log = g.stop()
+    assert "refused" in log, log
+

@@ -23,8 +23,9 @@
 //!
 //! Which messages need a signature is [`needs_signature`]: everything that commands
 //! (commands, modes, parameter writes, mission writes, actuators and manual control,
-//! FTP, home and origin, stream rates). RADIO_STATUS, which a radio injects unsigned, and
-//! read-only traffic (heartbeats, parameter and mission reads) pass unsigned.
+//! FTP, home and origin, stream rates, log downloads and erasure). RADIO_STATUS, which a radio
+//! injects unsigned, and read-only traffic (heartbeats, parameter and mission reads, the log
+//! list) pass unsigned.
 
 use std::collections::HashMap;
 use std::fmt;
@@ -73,6 +74,8 @@ const COMMANDING_IDS: &[u32] = &[
     84,  // SET_POSITION_TARGET_LOCAL_NED
     86,  // SET_POSITION_TARGET_GLOBAL_INT
     110, // FILE_TRANSFER_PROTOCOL
+    119, // LOG_REQUEST_DATA (a download takes 40 % of a radio for minutes)
+    121, // LOG_ERASE
     139, // SET_ACTUATOR_CONTROL_TARGET
     243, // SET_HOME_POSITION
     256, // SETUP_SIGNING
@@ -891,10 +894,10 @@ mod tests {
 
     #[test]
     fn which_messages_need_a_signature() {
-        for id in [76, 75, 23, 11, 73, 44, 45, 139, 70] {
+        for id in [76, 75, 23, 11, 73, 44, 45, 139, 70, 119, 121] {
             assert!(needs_signature(id), "{id}");
         }
-        for id in [0, 109, 20, 21, 43, 51, 30] {
+        for id in [0, 109, 20, 21, 43, 51, 30, 117, 122] {
             assert!(!needs_signature(id), "{id}");
         }
         assert_eq!(timestamp_of(UNIX_EPOCH), 0);
