@@ -1,7 +1,8 @@
 //! `gateway-bench`: figures for the README (issue 4 §5). Prints, does not assert.
 //!
 //! ```text
-//! gateway-bench latency   [--seconds 20]   frame sent to the gateway → its ATTITUDE datagram: p50/p99
+//! gateway-bench latency   [--seconds 20]   frame sent to the gateway → its ATTITUDE datagram: p50/p99,
+//!                                          alone and with a client downloading a 20 MB log
 //! gateway-bench resources [--seconds 30]   CPU per second and RSS of the release binary, 50 Hz sim head, 3 clients
 //!                         [--baseline BIN [--rounds 4] [--head external|embedded]]   … alternated with another gateway binary
 //! gateway-bench routing   [--seconds 5]    UDP client → UDP client through the gateway and through MAVProxy
@@ -117,12 +118,27 @@ fn start_gateway(config: &str) -> anyhow::Result<Running> {
 }
 
 fn start_gateway_bin(bin: &std::path::Path, config: &str) -> anyhow::Result<Running> {
+    start_gateway_with_log(bin, config, 0)
+}
+
+/// Starts the gateway with an earlier session's tlog of `seed_log_bytes` (if not 0) in its
+/// tlog directory: log 0 of a log download.
+fn start_gateway_with_log(
+    bin: &std::path::Path,
+    config: &str,
+    seed_log_bytes: usize,
+) -> anyhow::Result<Running> {
     let dir = std::env::temp_dir().join(format!("gateway-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let port = free_udp_port()?;
     let path = dir.join(format!("{port}.toml"));
     // The default config records a tlog (as measured); keep it out of the working directory.
     let tlog = dir.join(format!("tlogs-{port}"));
+    if seed_log_bytes > 0 {
+        std::fs::create_dir_all(&tlog)?;
+        let bytes: Vec<u8> = (0..seed_log_bytes).map(|i| (i * 31 % 251) as u8).collect();
+        std::fs::write(tlog.join("gateway-20000101T000000Z-0000.tlog"), bytes)?;
+    }
     std::fs::write(
         &path,
         format!(
@@ -151,14 +167,65 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
 }
 
 fn latency(seconds: u64) -> anyhow::Result<()> {
+    let alone = latency_run(seconds, false)?;
+    let loaded = latency_run(seconds, true)?;
+    for (what, r) in [("alone", &alone), ("with a log download", &loaded)] {
+        println!(
+            "latency frame sent -> ATTITUDE received (loopback UDP both ways), {what}, {} frames: \
+             p50 {:.0} us, p99 {:.0} us, max {:.0} us{}",
+            r.samples.len(),
+            percentile(&r.samples, 0.5),
+            percentile(&r.samples, 0.99),
+            r.samples.last().copied().unwrap_or(f64::NAN),
+            if r.download_bytes > 0 {
+                format!(
+                    "; download {:.0} kB/s",
+                    r.download_bytes as f64 / 1e3 / r.download_s
+                )
+            } else {
+                String::new()
+            }
+        );
+    }
+    println!(
+        "with / alone: p50 {:.2}, p99 {:.2}",
+        percentile(&loaded.samples, 0.5) / percentile(&alone.samples, 0.5),
+        percentile(&loaded.samples, 0.99) / percentile(&alone.samples, 0.99)
+    );
+    Ok(())
+}
+
+struct LatencyRun {
+    /// Frame → ATTITUDE, µs, sorted.
+    samples: Vec<f64>,
+    /// Log bytes the downloading client received, and in how long, s.
+    download_bytes: u64,
+    download_s: f64,
+}
+
+/// Size of the log downloaded beside the latency measurement.
+const BENCH_LOG_BYTES: usize = 20_000_000;
+
+fn latency_run(seconds: u64, download: bool) -> anyhow::Result<LatencyRun> {
     let head_port = free_udp_port()?;
     let gcs = UdpSocket::bind("127.0.0.1:0")?;
     let gcs_port = gcs.local_addr()?.port();
-    let _gw = start_gateway(&format!(
-        "[head]\nlink = \"udp-listen:127.0.0.1:{head_port}\"\n\n\
-         [vehicle.streams]\nattitude_quaternion = 0.0\n\n\
-         [[mavlink.endpoints]]\nkind = \"udp-client\"\naddress = \"127.0.0.1:{gcs_port}\"\n"
-    ))?;
+    let dl_port = free_udp_port()?;
+    let _gw = start_gateway_with_log(
+        &release_bin("gateway")?,
+        &format!(
+            "[head]\nlink = \"udp-listen:127.0.0.1:{head_port}\"\n\n\
+             [vehicle.streams]\nattitude_quaternion = 0.0\n\n\
+             [[mavlink.endpoints]]\nkind = \"udp-client\"\naddress = \"127.0.0.1:{gcs_port}\"\n\n\
+             [[mavlink.endpoints]]\nkind = \"udp-server\"\nbind = \"127.0.0.1:{dl_port}\"\n"
+        ),
+        BENCH_LOG_BYTES,
+    )?;
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let downloader = download.then(|| {
+        let stop = stop.clone();
+        std::thread::spawn(move || download_log(dl_port, &stop))
+    });
     let head = UdpSocket::bind("127.0.0.1:0")?;
     head.connect(("127.0.0.1", head_port))?;
     gcs.set_read_timeout(Some(Duration::from_millis(2)))?;
@@ -200,15 +267,66 @@ fn latency(seconds: u64) -> anyhow::Result<()> {
             std::thread::sleep(wait);
         }
     }
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let (download_bytes, download_s) = match downloader {
+        Some(t) => t
+            .join()
+            .map_err(|_| anyhow::anyhow!("the downloader panicked"))??,
+        None => (0, 0.0),
+    };
     samples.sort_by(f64::total_cmp);
-    println!(
-        "latency frame sent -> ATTITUDE received (loopback UDP both ways), {} frames: p50 {:.0} us, p99 {:.0} us, max {:.0} us",
-        samples.len(),
-        percentile(&samples, 0.5),
-        percentile(&samples, 0.99),
-        samples.last().copied().unwrap_or(f64::NAN)
-    );
-    Ok(())
+    Ok(LatencyRun {
+        samples,
+        download_bytes,
+        download_s,
+    })
+}
+
+/// A client of the gateway's UDP server downloading log 0 over and over until `stop`;
+/// returns the log bytes received and the seconds it ran.
+fn download_log(port: u16, stop: &std::sync::atomic::AtomicBool) -> anyhow::Result<(u64, f64)> {
+    let t0 = Instant::now();
+    use mavlink::dialects::development::LOG_REQUEST_DATA_DATA;
+    let sock = UdpSocket::bind("127.0.0.1:0")?;
+    sock.connect(("127.0.0.1", port))?;
+    sock.set_read_timeout(Some(Duration::from_millis(200)))?;
+    let header = MavHeader {
+        system_id: 250,
+        component_id: 190,
+        sequence: 0,
+    };
+    let ask = |ofs: u32| {
+        let msg = MavMessage::LOG_REQUEST_DATA(LOG_REQUEST_DATA_DATA {
+            ofs,
+            count: u32::MAX,
+            id: 0,
+            target_system: 1,
+            target_component: 1,
+        });
+        sock.send(&encode_v2(header, &msg))
+    };
+    ask(0)?;
+    let mut bytes = 0u64;
+    let mut rx = [0u8; 65_536];
+    let mut parser = MavParser::new();
+    while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+        let Ok(len) = sock.recv(&mut rx) else {
+            // Nothing for 200 ms (the end lost): start again.
+            ask(0)?;
+            continue;
+        };
+        parser.push(&rx[..len]);
+        while let Some(f) = parser.next_frame() {
+            if let MavMessage::LOG_DATA(d) = f.msg {
+                bytes += u64::from(d.count);
+                if usize::from(d.count) < gateway::vehicle::logs::LOG_DATA_LEN {
+                    ask(0)?;
+                }
+            }
+        }
+        parser.reset();
+    }
+    Ok((bytes, t0.elapsed().as_secs_f64()))
 }
 
 /// CPU time of every thread of `pid`, s, from `/proc/PID/task/*/schedstat` (nanoseconds on

@@ -509,17 +509,22 @@ impl Transfer {
                 }
                 continue;
             }
-            let len = ((end - ofs) as usize).min(LOG_DATA_LEN);
-            let mut data = [0u8; LOG_DATA_LEN];
+            // One read for every packet this poll may send from the range.
+            let mut block = [0u8; FAST_BURST as usize * LOG_DATA_LEN];
+            let want = ((end - ofs) as usize)
+                .min(*tokens as usize * LOG_DATA_LEN)
+                .min(block.len());
             self.file.seek(SeekFrom::Start(u64::from(ofs)))?;
-            let got = read_up_to(&mut self.file, &mut data[..len])?;
+            let got = read_up_to(&mut self.file, &mut block[..want])?;
             if got == 0 {
                 // The file is shorter than listed (truncated since): its end is here.
                 self.ranges.pop_front();
                 self.push(to, ofs, &[], tokens, out);
                 continue;
             }
-            self.push(to, ofs, &data[..got], tokens, out);
+            for (k, piece) in block[..got].chunks(LOG_DATA_LEN).enumerate() {
+                self.push(to, ofs + (k * LOG_DATA_LEN) as u32, piece, tokens, out);
+            }
             let next = ofs + got as u32;
             if next >= end {
                 self.ranges.pop_front();
