@@ -508,7 +508,13 @@ def servo2_values(c, seconds):
 
 
 def test_actuators_refused_in_manual_accepted_in_auto_and_the_aircraft_responds(scenario_gateway):
-    g = scenario_gateway('rc_switch = "auto"\n')
+    # The actuator timeout is not what this test is about (test_actuator_timeout_falls_back_to_manual
+    # is): 2 s rides out a test client stalled on a loaded machine. CI once saw Auto gone at the
+    # clamp check below, cause not recorded (the assertion now shows the last texts); a stall
+    # past the 500 ms default is the likely one.
+    g = scenario_gateway(
+        'rc_switch = "auto"\n', extra_toml="[selector]\nactuator_timeout_ms = 2000\n"
+    )
     c = client(g)
     c.wait_healthy()
     # Manual: outputs 1-4 refused (ACK DENIED) and absent from what the head drives.
@@ -545,7 +551,8 @@ def test_actuators_refused_in_manual_accepted_in_auto_and_the_aircraft_responds(
     assert up - down_min > 6.0, f"pitch {up:.1f} -> {down_min:.1f} deg with the elevator down"
     # Clamped and said so.
     c.command = None
-    assert c.command_long(ML.MAV_CMD_DO_SET_SERVO, 2, 2500) == ML.MAV_RESULT_ACCEPTED
+    r = c.command_long(ML.MAV_CMD_DO_SET_SERVO, 2, 2500)
+    assert r == ML.MAV_RESULT_ACCEPTED, (r, [t for _, t in c.texts][-6:])
     c.wait_text("Output 2: 2500 us clamped to 2000", 2.0)
     # Back to Manual: the pilot's outputs again, commands refused.
     assert c.set_mode(MANUAL) == ML.MAV_RESULT_ACCEPTED
