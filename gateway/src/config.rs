@@ -480,7 +480,11 @@ impl MavEndpointConfig {
         let (mode, secure) = self.signing_setting();
         let (default, shaped, link_bytes_s) = match self {
             Self::Serial(c) => {
-                let bytes_s = c.radio_settings().map_or(c.baud / 10, |r| r.budget_bytes_s);
+                // A plain line carries its baud rate as a radio's default budget does.
+                let bytes_s = c
+                    .radio_settings()
+                    .unwrap_or_else(|| crate::router::radio::RadioSettings::from_baud(c.baud))
+                    .budget_bytes_s;
                 (SigningMode::Require, c.radio, Some(bytes_s))
             }
             _ => (SigningMode::Off, false, None),

@@ -4,7 +4,7 @@
 mod vehicle_support;
 
 use gateway::vehicle::logs::{LOGS_ARMED, LOGS_STOPPED_ARMED, Pace};
-use gateway::vehicle::{Dest, Outgoing};
+use gateway::vehicle::{Dest, Outgoing, Vehicle};
 use mavlink::dialects::development::{self as dialect, MavMessage, MavResult};
 use vehicle_support::*;
 
@@ -36,20 +36,20 @@ fn texts(out: &[Outgoing]) -> Vec<String> {
         .collect()
 }
 
-/// A log directory with one tlog of `len` bytes.
-fn one_log(name: &str, len: usize) -> (std::path::PathBuf, Vec<u8>) {
+/// A vehicle serving a log directory with one tlog of `len` bytes, and client [`A`].
+fn one_log(name: &str, len: usize) -> (Vehicle, std::path::PathBuf, Vec<u8>) {
     let dir = temp_dir(name);
     let bytes: Vec<u8> = (0..len).map(|k| (k % 251) as u8).collect();
     std::fs::write(dir.join("gateway-20261214T000000Z-0000.tlog"), &bytes).unwrap();
-    (dir, bytes)
+    let mut v = vehicle();
+    v.set_log_directory(Some(dir.clone()));
+    v.endpoint_added(A, 0);
+    (v, dir, bytes)
 }
 
 #[test]
 fn a_log_is_listed_and_downloaded_at_the_vehicles_own_pace() {
-    let (dir, bytes) = one_log("logs-whole", 90 * 300 + 17);
-    let mut v = vehicle();
-    v.set_log_directory(Some(dir.clone()));
-    v.endpoint_added(A, 0);
+    let (mut v, dir, bytes) = one_log("logs-whole", 90 * 300 + 17);
     v.endpoint_added(B, 0);
     let list = MavMessage::LOG_REQUEST_LIST(dialect::LOG_REQUEST_LIST_DATA {
         start: 0,
@@ -91,10 +91,7 @@ fn a_log_is_listed_and_downloaded_at_the_vehicles_own_pace() {
 
 #[test]
 fn a_radio_gets_its_download_slowly() {
-    let (dir, _) = one_log("logs-radio", 90 * 300);
-    let mut v = vehicle();
-    v.set_log_directory(Some(dir.clone()));
-    v.endpoint_added(A, 0);
+    let (mut v, dir, _) = one_log("logs-radio", 90 * 300);
     v.set_endpoint_link_rate(A, 5760);
     send(&mut v, A, request_data(0, 0, u32::MAX), 0);
     let sent = run(&mut v, 0, 2_000_000);
@@ -108,10 +105,7 @@ fn a_radio_gets_its_download_slowly() {
 
 #[test]
 fn a_download_wakes_the_vehicle_for_batches_not_for_every_packet() {
-    let (dir, _) = one_log("logs-wakes", 90 * 1000);
-    let mut v = vehicle();
-    v.set_log_directory(Some(dir.clone()));
-    v.endpoint_added(A, 0);
+    let (mut v, dir, _) = one_log("logs-wakes", 90 * 1000);
     send(&mut v, A, request_data(0, 0, u32::MAX), 0);
     // The app's timer: a poll whenever the vehicle asks, nothing else (no head frames).
     let (mut t, mut polls, mut packets) = (0, 0, 0);
@@ -139,10 +133,7 @@ fn a_download_wakes_the_vehicle_for_batches_not_for_every_packet() {
 
 #[test]
 fn no_log_download_while_armed() {
-    let (dir, _) = one_log("logs-armed", 90 * 300);
-    let mut v = vehicle();
-    v.set_log_directory(Some(dir.clone()));
-    v.endpoint_added(A, 0);
+    let (mut v, dir, _) = one_log("logs-armed", 90 * 300);
     v.update_state(&parked_state(0));
     assert_eq!(
         result(&mut v, arm_disarm(1.0, 0.0)),
