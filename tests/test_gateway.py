@@ -454,23 +454,29 @@ def test_vibration_shows_the_engine_starting_and_the_clipping(gateway):
 def test_a_magnet_gets_the_compass_rejected_told_and_accepted_again(gateway):
     """A magnet beside the head from 8 s to 14 s: the attitude filter refuses the field, and the
     pilot hears of it (a WARNING, the magnetometer unhealthy in SYS_STATUS), and hears again
-    once the field has been clean for 3 s. Times are the gateway's own (the
-    latest ATTITUDE's `time_boot_ms`), not the test's clock."""
+    once the field has been clean for 3 s. ESTIMATOR_STATUS's `mag_ratio` (QGroundControl's
+    Estimator Status values) is above 1 while the field is disturbed and below it otherwise.
+    Times are the gateway's own (the latest ATTITUDE's `time_boot_ms`), not the test's
+    clock."""
     g = gateway(
         head_toml="[head.sim]\n[head.sim.scenario]\n[head.sim.scenario.magnet]\n"
         "hard_iron_ut = [15.0, -10.0, 5.0]\nwindow = { start_s = 8.0, end_s = 14.0 }\n"
     )
     m = g.udp_client()
     assert recv(m, "HEARTBEAT") is not None
-    texts, mag_health = [], []
+    texts, mag_health, estimator = [], [], []
     now = 0.0
     deadline = time.time() + 30.0
     while time.time() < deadline and now < 22.0:
-        x = m.recv_match(type=["STATUSTEXT", "SYS_STATUS", "ATTITUDE"], blocking=True, timeout=0.5)
+        x = m.recv_match(
+            type=["STATUSTEXT", "SYS_STATUS", "ATTITUDE", "ESTIMATOR_STATUS"], blocking=True, timeout=0.5
+        )
         if x is None:
             continue
         if x.get_type() == "ATTITUDE":
             now = x.time_boot_ms / 1000
+        elif x.get_type() == "ESTIMATOR_STATUS":
+            estimator.append((x.time_usec / 1e6, x))
         elif x.get_type() == "STATUSTEXT":
             texts.append((now, x.severity, x.text))
         else:
@@ -493,6 +499,20 @@ def test_a_magnet_gets_the_compass_rejected_told_and_accepted_again(gateway):
     assert all(ok for t, ok in mag_health if t < rejected[0] - 0.1), mag_health
     assert not any(ok for t, ok in mag_health if rejected[0] + 1.1 < t < accepted[0] - 0.1), mag_health
     assert all(ok for t, ok in mag_health if t > accepted[0] + 1.1), mag_health
+    # ESTIMATOR_STATUS (1 Hz): a good attitude and the GPS's velocity and position all along;
+    # the magnetometer's test ratio (the largest of the last 0.5-1 s) above 1 only while the
+    # magnet is there. The GPS velocity agrees with the filter throughout.
+    good = ML.ESTIMATOR_ATTITUDE | ML.ESTIMATOR_VELOCITY_HORIZ | ML.ESTIMATOR_POS_HORIZ_ABS
+    ratios = [(round(t, 1), round(e.mag_ratio, 2)) for t, e in estimator]
+    assert len(estimator) >= 18, ratios
+    assert all(e.flags & good == good for t, e in estimator if t > 3.0), ratios
+    assert all(0.0 < e.vel_ratio < 1.0 for t, e in estimator if t > 3.0), [e.vel_ratio for _, e in estimator]
+    before = [r for t, r in ratios if 3.0 < t < 7.8]
+    during = [r for t, r in ratios if 9.0 < t < 13.8]
+    after = [r for t, r in ratios if t > 15.2]
+    assert before and during and after, ratios
+    assert all(0.0 < r < 1.0 for r in before + after), ratios
+    assert all(r > 1.0 for r in during), ratios
 
 
 def test_bad_input_on_every_endpoint_is_counted_and_survived(gateway):

@@ -63,6 +63,21 @@ pub struct FilterStatus {
     pub gps_compensation: bool,
 }
 
+/// Innovation test ratios, as MAVLink's ESTIMATOR_STATUS reports them: the size of a
+/// measurement's disagreement with the estimate divided by the threshold beyond which the
+/// filter refuses it, so that a value above 1 means refused. Each is of the measurements
+/// tested since the start of the last [`AttitudeFilter::update_imu`] (the largest, if several
+/// were), and `None` for a kind the filter did not test then or never tests.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TestRatios {
+    /// The magnetometer: the largest of the field's disagreement with the learnt (or model)
+    /// field and of the heading's and the dip's innovations against their gates. A model
+    /// dip that the site's field contradicts keeps it above 1 (the dip is refused).
+    pub mag: Option<f64>,
+    /// The GPS velocity.
+    pub gps_velocity: Option<f64>,
+}
+
 /// An attitude filter. `update_imu` is the step; it must not allocate.
 pub trait AttitudeFilter: Send {
     /// The filter's name as `estimator list` prints it and configs spell it.
@@ -81,6 +96,10 @@ pub trait AttitudeFilter: Send {
     }
     /// The filter's own view of its health.
     fn status(&self) -> FilterStatus;
+    /// The innovation test ratios of the last step (none for filters that test nothing).
+    fn test_ratios(&self) -> TestRatios {
+        TestRatios::default()
+    }
     /// Forgets everything; the next samples initialise it again.
     fn reset(&mut self);
 }

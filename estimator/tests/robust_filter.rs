@@ -711,3 +711,99 @@ fn field_error_state_sees_a_heading_jump_at_once() {
     let nis = f.nis().heading.mean().expect("heading updates");
     assert!(nis < 0.3, "heading NIS {nis}");
 }
+
+/// The magnetometer's test ratio (ESTIMATOR_STATUS `mag_ratio`) stays below 1 on a clean
+/// field and exceeds it while a magnet on the body disturbs it, and a sample above 1 is
+/// never used.
+#[test]
+fn magnetometer_test_ratio_exceeds_one_while_the_field_is_disturbed() {
+    let mut sim = Sim::new(UnitQuaternion::identity(), 4);
+    let mut f = RobustFilter::with_defaults();
+    let mut clean_max = 0.0f64;
+    for k in 0..(30.0 / DT_S) as usize {
+        f.update_imu(&sim.step(wobble(k as f64 * DT_S), Vector3::zeros()));
+        // (Not while aligning: the first samples are not tested.)
+        if k as f64 * DT_S > 5.0 {
+            let r = f
+                .test_ratios()
+                .mag
+                .expect("a magnetometer sample is tested");
+            clean_max = clean_max.max(r);
+        }
+        assert_eq!(f.test_ratios().gps_velocity, None, "no GPS was given");
+    }
+    assert!(clean_max < 1.0, "clean field: largest ratio {clean_max}");
+    let magnet = Vector3::new(30.0, -25.0, 10.0);
+    let (mut above, mut n) = (0usize, 0usize);
+    for k in 0..(20.0 / DT_S) as usize {
+        f.update_imu(&sim.step(wobble(30.0 + k as f64 * DT_S), magnet));
+        let r = f.test_ratios().mag.expect("tested");
+        n += 1;
+        if r > 1.0 {
+            above += 1;
+            assert!(!f.status().mag_used, "a sample at ratio {r} was used");
+            assert!(
+                f.status().mag_refused,
+                "a sample at ratio {r} was not refused"
+            );
+        }
+    }
+    eprintln!("clean: largest ratio {clean_max:.2}; magnet: {above} of {n} above 1");
+    assert!(
+        above * 10 > n * 9,
+        "magnet: only {above} of {n} samples above 1"
+    );
+    // Without a magnetometer sample there is nothing to rate.
+    let mut s = sim.step(Vector3::zeros(), Vector3::zeros());
+    s.mag_ut = None;
+    f.update_imu(&s);
+    assert_eq!(f.test_ratios().mag, None);
+}
+
+/// The GPS velocity's test ratio (ESTIMATOR_STATUS `vel_ratio`) is small on a consistent
+/// flight and above 1 for a velocity the filter re-seats instead of reading it as tilt.
+#[test]
+fn gps_velocity_test_ratio_flags_a_jump() {
+    use estimator::flights::{self, Flight};
+    use estimator::sensors::SensorProfile;
+    let data = flights::generate(Flight::Three, 1, &SensorProfile::thesis()).expect("flight");
+    let mut f = RobustFilter::new(RobustConfig::thesis_head()).expect("config");
+    let mut gps = data.gps.iter().peekable();
+    let (mut sum, mut count, mut worst) = (0.0, 0u32, 0.0f64);
+    let mut last = None;
+    for imu in &data.imu {
+        f.update_imu(imu);
+        while let Some(g) = gps.next_if(|g| g.t_us <= imu.t_us) {
+            f.update_gps(g);
+            if last.is_none() {
+                assert_eq!(
+                    f.test_ratios().gps_velocity,
+                    None,
+                    "the first fix is tested"
+                );
+            }
+            last = Some(*g);
+        }
+        if let Some(r) = f.test_ratios().gps_velocity {
+            if imu.t_us > 10_000_000 {
+                sum += r;
+                count += 1;
+                worst = worst.max(r);
+            }
+        }
+    }
+    assert!(count > 100, "{count} GPS ratios");
+    let mean = sum / f64::from(count);
+    eprintln!("GPS velocity ratio: mean {mean:.2}, worst {worst:.2} over {count}");
+    assert!(mean < 0.4 && worst < 1.0, "mean {mean}, worst {worst}");
+    let mut jump = last.expect("a GPS sample");
+    jump.t_us = data.imu.last().expect("imu").t_us + 1;
+    jump.speed_over_ground_m_s += 15.0;
+    f.update_gps(&jump);
+    let r = f.test_ratios().gps_velocity.expect("tested");
+    assert!(r > 1.0, "a 15 m/s jump rated {r}");
+    // After an outage of 3 s the next fix is acquired, however far off.
+    jump.t_us += 3_000_000;
+    f.update_gps(&jump);
+    assert_eq!(f.test_ratios().gps_velocity, None);
+}

@@ -330,6 +330,44 @@ impl CompassWatch {
     }
 }
 
+/// Length of one of [`RecentMax`]'s two windows, µs of frames.
+pub const RECENT_MAX_WINDOW_US: u64 = 500_000;
+
+/// The largest of a value's recent samples: of the current window of
+/// [`RECENT_MAX_WINDOW_US`] and the one before it, so of the last 0.5–1 s. A test ratio
+/// above 1 for one frame is then still in an ESTIMATOR_STATUS sent at 1 Hz.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct RecentMax {
+    window_start_us: Option<u64>,
+    current: Option<f64>,
+    previous: Option<f64>,
+}
+
+impl RecentMax {
+    /// Adds a sample (`None`: nothing measured this frame) at frame time `t_us` and returns
+    /// the largest of the last 0.5–1 s, `None` if there was none.
+    pub fn update(&mut self, t_us: u64, sample: Option<f64>) -> Option<f64> {
+        let start = *self.window_start_us.get_or_insert(t_us);
+        // A head reboot restarts the frame clock: start afresh.
+        if t_us < start || t_us - start >= 2 * RECENT_MAX_WINDOW_US {
+            *self = RecentMax {
+                window_start_us: Some(t_us),
+                ..RecentMax::default()
+            };
+        } else if t_us - start >= RECENT_MAX_WINDOW_US {
+            self.previous = self.current.take();
+            self.window_start_us = Some(start + RECENT_MAX_WINDOW_US);
+        }
+        if let Some(v) = sample.filter(|v| v.is_finite()) {
+            self.current = Some(self.current.map_or(v, |c| c.max(v)));
+        }
+        match (self.current, self.previous) {
+            (Some(a), Some(b)) => Some(a.max(b)),
+            (a, b) => a.or(b),
+        }
+    }
+}
+
 /// Frames → [`VehicleState`].
 pub struct Adapter {
     config: AdapterConfig,
@@ -341,6 +379,8 @@ pub struct Adapter {
     vel_down_m_s: f64,
     vibration: VibrationMonitor,
     compass: CompassWatch,
+    mag_ratio: RecentMax,
+    gps_ratio: RecentMax,
     state: VehicleState,
 }
 
@@ -389,6 +429,8 @@ impl Adapter {
             vel_down_m_s: 0.0,
             vibration: VibrationMonitor::default(),
             compass: CompassWatch::default(),
+            mag_ratio: RecentMax::default(),
+            gps_ratio: RecentMax::default(),
             state: VehicleState::default(),
         })
     }
@@ -407,6 +449,8 @@ impl Adapter {
     pub fn reset_filter(&mut self) {
         self.filter.reset();
         self.compass = CompassWatch::default();
+        self.mag_ratio = RecentMax::default();
+        self.gps_ratio = RecentMax::default();
     }
 
     /// Processes one uplink frame received at gateway time `t_us` and returns the new state
@@ -540,6 +584,8 @@ impl Adapter {
             filter_name: "head",
             mag_refused: false,
             compass_rejected: false,
+            mag_test_ratio: None,
+            gps_velocity_test_ratio: None,
         };
 
         // The gateway's filter.
@@ -571,6 +617,7 @@ impl Adapter {
             });
         }
         let status = self.filter.status();
+        let ratios = self.filter.test_ratios();
         let fq = self.filter.attitude();
         let fbias = self.filter.gyro_bias_rad_s();
         let gateway = Attitude {
@@ -583,6 +630,8 @@ impl Adapter {
             filter_name: self.filter_name,
             mag_refused: status.mag_refused,
             compass_rejected: false,
+            mag_test_ratio: self.mag_ratio.update(head_t_us, ratios.mag),
+            gps_velocity_test_ratio: self.gps_ratio.update(head_t_us, ratios.gps_velocity),
         };
         s.attitude = match self.config.attitude.source {
             AttitudeSource::Gateway => gateway,
@@ -816,6 +865,62 @@ mod tests {
         assert!(watch(&mut w, &mut t, 1500, true, false).iter().all(|r| !r));
         assert_eq!(until_change(&mut w, &mut t, true), 50);
         assert_eq!(until_change(&mut w, &mut t, false), 150);
+    }
+
+    #[test]
+    fn recent_max_keeps_a_spike_for_half_a_second_to_a_second() {
+        let mut m = RecentMax::default();
+        // Frames every 20 ms; one spike of 2 at 0.1 s among ratios of 0.3.
+        let mut seen = Vec::new();
+        for k in 0..100u64 {
+            let t = k * CYCLE_US;
+            let r = if k == 5 { 2.0 } else { 0.3 };
+            seen.push(m.update(t, Some(r)));
+        }
+        let last_with_spike = seen.iter().rposition(|r| *r == Some(2.0)).unwrap();
+        // The spike's window ends at 0.5 s and is kept through the next: until 1 s.
+        assert_eq!(last_with_spike as u64 * CYCLE_US, 980_000);
+        assert!(seen[last_with_spike + 1..].iter().all(|r| *r == Some(0.3)));
+        // Nothing measured for a second: nothing to report; NaN is no sample.
+        let t = 100 * CYCLE_US;
+        assert_eq!(m.update(t, None), Some(0.3));
+        assert_eq!(m.update(t + 1_000_000, Some(f64::NAN)), None);
+        assert_eq!(m.update(t + 1_020_000, Some(0.7)), Some(0.7));
+        // A head reboot (the frame clock back at 0) starts afresh.
+        assert_eq!(m.update(0, None), None);
+    }
+
+    #[test]
+    fn the_filters_test_ratios_reach_the_state_and_the_heads_estimate_has_none() {
+        let run = |source| {
+            let mut cfg = AdapterConfig {
+                attitude: AttitudeConfig {
+                    source,
+                    ..Default::default()
+                },
+                ..Default::default()
+            };
+            // A real head's: no model dip (a field against the model's dip is rated above 1
+            // for as long as it lasts, since the filter refuses the dip measurement).
+            cfg.filter_settings.set_dip(None);
+            let mut a = Adapter::new(&cfg).unwrap();
+            let mut f = Uplink::default();
+            f.health.sensor_ok = SensorBits::ALL;
+            f.imu.accel_counts = [0, 0, -256];
+            f.imu.mag_counts = [200, 0, 400];
+            let mut last = None;
+            for k in 0..500u32 {
+                f.timing.cycle = k;
+                last = a
+                    .process(&f, u64::from(k) * CYCLE_US)
+                    .attitude
+                    .mag_test_ratio;
+            }
+            last
+        };
+        let r = run(AttitudeSource::Gateway).expect("the robust filter tests the field");
+        assert!((0.0..1.0).contains(&r), "a steady field rated {r}");
+        assert_eq!(run(AttitudeSource::Head), None);
     }
 
     #[test]

@@ -42,6 +42,11 @@ pub struct Attitude {
     /// The filter has refused the magnetometer's samples for a while and not yet gone as long
     /// without refusing them ([`crate::adapter::CompassWatch`]).
     pub compass_rejected: bool,
+    /// The filter's magnetometer test ratio (above 1: refused), the largest of the last
+    /// 0.5–1 s of frames; `None` if it tested none then (and for the head's estimate).
+    pub mag_test_ratio: Option<f64>,
+    /// The same for the GPS velocity.
+    pub gps_velocity_test_ratio: Option<f64>,
 }
 
 impl Default for Attitude {
@@ -56,6 +61,8 @@ impl Default for Attitude {
             filter_name: "",
             mag_refused: false,
             compass_rejected: false,
+            mag_test_ratio: None,
+            gps_velocity_test_ratio: None,
         }
     }
 }

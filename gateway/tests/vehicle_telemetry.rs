@@ -626,3 +626,76 @@ fn a_rejected_compass_is_told_unhealthy_and_blocks_arming() {
     );
     assert_eq!(v.prearm_failure(), Some("PreArm: magnetometer unhealthy"));
 }
+
+fn estimator_status(v: &gateway::vehicle::Vehicle) -> dialect::ESTIMATOR_STATUS_DATA {
+    match v.stream_message(StreamId::EstimatorStatus, 0) {
+        Some(MavMessage::ESTIMATOR_STATUS(e)) => e,
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn estimator_status_flags_follow_the_attitude_the_fix_and_the_sensors() {
+    use dialect::EstimatorStatusFlags as F;
+    let mut v = vehicle();
+    v.endpoint_added(A, 0);
+    let mut s = flying_state(0);
+    s.attitude.mag_test_ratio = Some(0.25);
+    s.attitude.gps_velocity_test_ratio = Some(0.5);
+    // Streamed at 1 Hz by default.
+    let sent = fly(&mut v, &mut s, 0..150);
+    let est = picked(&sent, |m| match m {
+        MavMessage::ESTIMATOR_STATUS(e) => Some(e.clone()),
+        _ => None,
+    });
+    assert_eq!(est.len(), 3, "{est:?}");
+    let good = F::ESTIMATOR_ATTITUDE
+        | F::ESTIMATOR_VELOCITY_HORIZ
+        | F::ESTIMATOR_VELOCITY_VERT
+        | F::ESTIMATOR_POS_HORIZ_REL
+        | F::ESTIMATOR_POS_HORIZ_ABS
+        | F::ESTIMATOR_POS_VERT_ABS
+        | F::ESTIMATOR_PRED_POS_HORIZ_REL
+        | F::ESTIMATOR_PRED_POS_HORIZ_ABS;
+    for (t, e) in &est {
+        assert_eq!(e.time_usec, *t);
+        assert_eq!(e.flags, good);
+        assert_eq!((e.mag_ratio, e.vel_ratio), (0.25, 0.5));
+        assert_eq!(
+            (e.pos_horiz_ratio, e.tas_ratio, e.pos_horiz_accuracy),
+            (0.0, 0.0, 0.0)
+        );
+    }
+
+    // The filter re-seated on the GPS velocity; the field refused.
+    s.attitude.gps_velocity_test_ratio = Some(3.0);
+    s.attitude.mag_test_ratio = Some(2.5);
+    v.update_state(&s);
+    let e = estimator_status(&v);
+    assert_eq!(e.flags, good | F::ESTIMATOR_GPS_GLITCH);
+    assert_eq!((e.mag_ratio, e.vel_ratio), (2.5, 3.0));
+
+    // Fix lost, barometer and accelerometer stale, attitude unusable, nothing tested.
+    s.gps.fix = GpsFixType::NoFix;
+    s.sensors_stale = SensorBits(SensorBits::BARO | SensorBits::ACCEL);
+    s.attitude.healthy = false;
+    s.attitude.mag_test_ratio = None;
+    s.attitude.gps_velocity_test_ratio = None;
+    v.update_state(&s);
+    let e = estimator_status(&v);
+    assert_eq!(
+        e.flags,
+        F::ESTIMATOR_CONST_POS_MODE | F::ESTIMATOR_ACCEL_ERROR
+    );
+    assert_eq!((e.mag_ratio, e.vel_ratio), (0.0, 0.0));
+    // The fix alone gives the altitude too.
+    s.gps.fix = GpsFixType::Fix3d;
+    v.update_state(&s);
+    assert!(
+        estimator_status(&v)
+            .flags
+            .contains(F::ESTIMATOR_POS_VERT_ABS)
+    );
+    // No message before the first head frame.
+    assert_eq!(vehicle().stream_message(StreamId::EstimatorStatus, 0), None);
+}

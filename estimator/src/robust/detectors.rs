@@ -137,6 +137,18 @@ impl MagDetector {
             .then_some((self.ref_norm_ut, self.ref_dip_rad))
     }
 
+    /// How far a field `(norm µT, dip rad)` is from the reference, in units of the tolerance
+    /// (the larger of norm and dip): above 1 the detector calls it disturbed. 0 before there
+    /// is a reference (the field then becomes it).
+    pub(crate) fn ratio(&self, s: &MagDetectorSettings, norm_ut: f64, dip_rad: f64) -> f64 {
+        if !self.has_reference {
+            return 0.0;
+        }
+        let norm = (norm_ut - self.ref_norm_ut).abs() / (s.norm_tolerance * self.ref_norm_ut);
+        let dip = (dip_rad - self.ref_dip_rad).abs() / s.dip_tolerance_rad;
+        norm.max(dip)
+    }
+
     fn close(s: &MagDetectorSettings, norm_a: f64, dip_a: f64, norm_b: f64, dip_b: f64) -> bool {
         (norm_a - norm_b).abs() <= s.norm_tolerance * norm_b
             && (dip_a - dip_b).abs() <= s.dip_tolerance_rad

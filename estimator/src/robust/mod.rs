@@ -54,7 +54,7 @@ mod detectors;
 
 pub use config::{RobustConfig, RobustConfigError};
 
-use crate::filter::{AirSample, AttitudeFilter, FilterStatus, GpsSample, ImuSample};
+use crate::filter::{AirSample, AttitudeFilter, FilterStatus, GpsSample, ImuSample, TestRatios};
 use crate::math::skew;
 use detectors::{MagDetector, MagDetectorSettings, RestDetector};
 use nalgebra::{SMatrix, SVector, UnitQuaternion, Vector2, Vector3};
@@ -142,6 +142,7 @@ pub struct RobustFilter {
     mag: MagDetector,
     at_rest: bool,
     status: FilterStatus,
+    ratios: TestRatios,
     nis: NisStats,
     gps: Option<GpsSample>,
     air: Option<AirSample>,
@@ -250,6 +251,7 @@ impl RobustFilter {
             mag: MagDetector::new(),
             at_rest: false,
             status: FilterStatus::default(),
+            ratios: TestRatios::default(),
             nis: NisStats::default(),
             gps: None,
             air: None,
@@ -666,6 +668,9 @@ impl RobustFilter {
         if !(s.is_finite() && s > 0.0) {
             return;
         }
+        if c.mag_gate_sigmas > 0.0 {
+            self.note_mag_ratio(y.abs() / (c.mag_gate_sigmas * s.sqrt()));
+        }
         if c.mag_gate_sigmas > 0.0 && y.abs() > c.mag_gate_sigmas * s.sqrt() {
             // (Not `mag_refused`: the gate doubts the heading as much as the field.)
             // A field the detector calls undisturbed that the gate keeps rejecting: after
@@ -693,6 +698,10 @@ impl RobustFilter {
         let s_max = (0..2)
             .map(|i| y[i] * y[i] / (self.p[(VE + i, VE + i)] + r))
             .fold(0.0, f64::max);
+        if gps {
+            // Beyond 5σ the velocity is re-seated rather than read as a tilt error.
+            keep_max(&mut self.ratios.gps_velocity, s_max.sqrt() / 5.0);
+        }
         if s_max > 25.0 {
             self.vel_m_s = *v_ne_m_s;
             for i in 0..2 {
@@ -915,6 +924,7 @@ impl RobustFilter {
                     .max(self.p[(TH + 1, TH + 1)])
                     .max(0.0)
                     .sqrt();
+                self.note_mag_ratio(self.mag.ratio(&self.mag_settings, norm, dip));
                 if self
                     .mag
                     .update(&self.mag_settings, dt_s, norm, dip, tilt_sigma_rad)
@@ -931,7 +941,9 @@ impl RobustFilter {
                             + c.mag_dip_sigma_rad.powi(2))
                         .sqrt();
                         let dtheta = Vector3::new(dx[TH], dx[TH + 1], dx[TH + 2]);
-                        if (y - h.dot(&dtheta)).abs() <= c.mag_dip_gate_sigmas * expected {
+                        let miss = (y - h.dot(&dtheta)).abs();
+                        self.note_mag_ratio(miss / (c.mag_dip_gate_sigmas * expected));
+                        if miss <= c.mag_dip_gate_sigmas * expected {
                             let r = c.mag_dip_sigma_rad.powi(2) * c.mag_heading_corr_s / dt_s;
                             let nis = self.update_attitude_row(&mut dx, &h, y, r);
                             self.nis.dip.add(nis);
@@ -946,6 +958,11 @@ impl RobustFilter {
                         // error's own rate, so a real heading drift is re-acquired later.
                         let expected =
                             (self.p[(TH + 2, TH + 2)] + c.mag_heading_sigma_rad.powi(2)).sqrt();
+                        if c.mag_gate_sigmas > 0.0 {
+                            self.note_mag_ratio(
+                                (y - dx[TH + 2]).abs() / (c.mag_gate_sigmas * expected),
+                            );
+                        }
                         if c.mag_gate_sigmas == 0.0
                             || (y - dx[TH + 2]).abs() <= c.mag_gate_sigmas * expected
                         {
@@ -995,6 +1012,7 @@ impl AttitudeFilter for RobustFilter {
         // Judged afresh by this step, if it steps (not while aligning or after a gap).
         self.status.mag_used = false;
         self.status.mag_refused = false;
+        self.ratios = TestRatios::default();
         if !finite {
             return;
         }
@@ -1047,6 +1065,11 @@ impl AttitudeFilter for RobustFilter {
         if sample.alt_msl_m.is_finite() {
             self.last_gps_alt = Some((sample.t_us, sample.alt_msl_m));
         }
+        // The first fix, or the first after an outage, is acquired rather than tested: its
+        // jump from the velocity kept without GPS is no glitch.
+        let acquiring = self
+            .gps
+            .is_none_or(|g| sample.t_us.saturating_sub(g.t_us) > GPS_ACQUIRE_GAP_US);
         self.gps = Some(*sample);
         if !self.initialised {
             return;
@@ -1055,6 +1078,9 @@ impl AttitudeFilter for RobustFilter {
         let v = Vector2::new(c, s) * sample.speed_over_ground_m_s;
         let r = self.config.gps_velocity_sigma_m_s.powi(2);
         self.velocity_reference(&v, r, true);
+        if acquiring {
+            self.ratios.gps_velocity = None;
+        }
         self.status.gps_compensation = true;
         self.course_heading(sample);
     }
@@ -1084,6 +1110,10 @@ impl AttitudeFilter for RobustFilter {
         self.status
     }
 
+    fn test_ratios(&self) -> TestRatios {
+        self.ratios
+    }
+
     fn reset(&mut self) {
         if let Ok(fresh) = Self::new(self.config) {
             *self = fresh;
@@ -1092,11 +1122,27 @@ impl AttitudeFilter for RobustFilter {
 }
 
 impl RobustFilter {
+    /// Keeps the largest magnetometer test ratio of this step.
+    fn note_mag_ratio(&mut self, ratio: f64) {
+        keep_max(&mut self.ratios.mag, ratio);
+    }
+
     fn update_status(&mut self) {
         let finite =
             self.q.coords.iter().all(|v| v.is_finite()) && self.p.iter().all(|v| v.is_finite());
         let bounded = (0..N).all(|i| self.p[(i, i)] >= 0.0 && self.p[(i, i)] < 1e6);
         self.status.initialised = self.initialised;
         self.status.healthy = self.initialised && finite && bounded;
+    }
+}
+
+/// A GPS solution this long after the last one is acquired, not tested
+/// ([`TestRatios::gps_velocity`]), µs.
+const GPS_ACQUIRE_GAP_US: u64 = 2_000_000;
+
+/// `slot` becomes the larger of itself and `ratio` (a ratio that is not finite is ignored).
+fn keep_max(slot: &mut Option<f64>, ratio: f64) {
+    if ratio.is_finite() {
+        *slot = Some(slot.map_or(ratio, |r| r.max(ratio)));
     }
 }

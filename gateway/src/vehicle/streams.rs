@@ -39,6 +39,9 @@ pub enum StreamId {
     ScaledPressure,
     /// VIBRATION (241): the accelerometer's vibration levels and clip count.
     Vibration,
+    /// ESTIMATOR_STATUS (230): what the estimates are good for, and the attitude filter's
+    /// innovation test ratios.
+    EstimatorStatus,
     /// VFR_HUD (74).
     VfrHud,
     /// SYS_STATUS (1).
@@ -60,7 +63,7 @@ pub enum StreamId {
 
 impl StreamId {
     /// Every stream, in the order of [`StreamId::index`].
-    pub const ALL: [StreamId; 19] = [
+    pub const ALL: [StreamId; 20] = [
         StreamId::Attitude,
         StreamId::AttitudeQuaternion,
         StreamId::GpsRawInt,
@@ -72,6 +75,7 @@ impl StreamId {
         StreamId::RawImu,
         StreamId::ScaledPressure,
         StreamId::Vibration,
+        StreamId::EstimatorStatus,
         StreamId::VfrHud,
         StreamId::SysStatus,
         StreamId::BatteryStatus,
@@ -118,6 +122,7 @@ impl StreamId {
             StreamId::RawImu => 27,
             StreamId::ScaledPressure => 29,
             StreamId::Vibration => 241,
+            StreamId::EstimatorStatus => 230,
             StreamId::VfrHud => 74,
             StreamId::SysStatus => 1,
             StreamId::BatteryStatus => 147,
@@ -148,6 +153,7 @@ impl StreamId {
             StreamId::RawImu => "raw_imu",
             StreamId::ScaledPressure => "scaled_pressure",
             StreamId::Vibration => "vibration",
+            StreamId::EstimatorStatus => "estimator_status",
             StreamId::VfrHud => "vfr_hud",
             StreamId::SysStatus => "sys_status",
             StreamId::BatteryStatus => "battery_status",
@@ -173,6 +179,7 @@ impl StreamId {
             StreamId::RawImu => "SR_RAW_IMU_HZ",
             StreamId::ScaledPressure => "SR_PRESSURE_HZ",
             StreamId::Vibration => "SR_VIBE_HZ",
+            StreamId::EstimatorStatus => "SR_EST_STAT_HZ",
             StreamId::VfrHud => "SR_VFR_HUD_HZ",
             StreamId::SysStatus => "SR_SYS_STATUS_HZ",
             StreamId::BatteryStatus => "SR_BATTERY_HZ",
@@ -192,7 +199,7 @@ impl StreamId {
     /// RC_CHANNELS: SERVO_OUTPUT_RAW, RC_CHANNELS; POSITION: GLOBAL_POSITION_INT; EXTRA1:
     /// ATTITUDE; EXTRA2: VFR_HUD; EXTRA3: SYSTEM_TIME, BATTERY_STATUS, VIBRATION); the
     /// messages ArduPilot does not stream join their nearest group (SCALED_IMU with RAW_IMU,
-    /// EXTENDED_SYS_STATE with SYS_STATUS, ACTUATOR_OUTPUT_STATUS with SERVO_OUTPUT_RAW,
+    /// EXTENDED_SYS_STATE and ESTIMATOR_STATUS with SYS_STATUS, ACTUATOR_OUTPUT_STATUS with SERVO_OUTPUT_RAW,
     /// ATTITUDE_QUATERNION with ATTITUDE, HOME_POSITION in EXTRA3); SIM_STATE is in EXTRA1 as
     /// ArduPlane's SITL has it.
     pub fn group(stream_id: u8) -> &'static [StreamId] {
@@ -210,6 +217,7 @@ impl StreamId {
                 StreamId::MissionCurrent,
                 StreamId::GpsRawInt,
                 StreamId::ExtendedSysState,
+                StreamId::EstimatorStatus,
             ],
             // RC_CHANNELS
             3 => &[
@@ -266,6 +274,8 @@ pub struct StreamRates {
     pub scaled_pressure: f32,
     /// VIBRATION.
     pub vibration: f32,
+    /// ESTIMATOR_STATUS.
+    pub estimator_status: f32,
     /// VFR_HUD.
     pub vfr_hud: f32,
     /// SYS_STATUS.
@@ -298,6 +308,7 @@ impl Default for StreamRates {
             raw_imu: 10.0,
             scaled_pressure: 5.0,
             vibration: 2.0,
+            estimator_status: 1.0,
             vfr_hud: 10.0,
             sys_status: 1.0,
             battery_status: 1.0,
@@ -325,6 +336,7 @@ impl StreamRates {
             StreamId::RawImu => self.raw_imu,
             StreamId::ScaledPressure => self.scaled_pressure,
             StreamId::Vibration => self.vibration,
+            StreamId::EstimatorStatus => self.estimator_status,
             StreamId::VfrHud => self.vfr_hud,
             StreamId::SysStatus => self.sys_status,
             StreamId::BatteryStatus => self.battery_status,
@@ -350,6 +362,7 @@ impl StreamRates {
             StreamId::RawImu => &mut self.raw_imu,
             StreamId::ScaledPressure => &mut self.scaled_pressure,
             StreamId::Vibration => &mut self.vibration,
+            StreamId::EstimatorStatus => &mut self.estimator_status,
             StreamId::VfrHud => &mut self.vfr_hud,
             StreamId::SysStatus => &mut self.sys_status,
             StreamId::BatteryStatus => &mut self.battery_status,

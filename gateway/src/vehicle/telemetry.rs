@@ -494,6 +494,59 @@ pub const IN_AIR_GROUNDSPEED_M_S: f64 = 6.0;
 /// Airspeed above which the aircraft counts as in the air, m/s.
 pub const IN_AIR_AIRSPEED_M_S: f64 = 8.0;
 
+/// ESTIMATOR_STATUS for `s`: what the estimates are good for, and the attitude filter's
+/// recent test ratios (0 for a measurement it did not test, or with the head's estimate).
+///
+/// The attitude is the filter's; position and velocity are the GPS receiver's own (the
+/// gateway does not estimate them), so their flags follow the fix, and the altitude's the
+/// barometer or the fix. Without a fix the filter runs on its bounded-speed reference:
+/// `ESTIMATOR_CONST_POS_MODE`. `ESTIMATOR_GPS_GLITCH` is a GPS velocity the filter re-seated
+/// on instead of reading it as tilt (`vel_ratio` above 1), `ESTIMATOR_ACCEL_ERROR` an
+/// accelerometer the head reports unhealthy or stale. The accuracies are 0: the receiver
+/// does not report them (GPS_RAW_INT's `h_acc` is 0 too).
+pub fn estimator_status(s: &VehicleState, now_us: u64) -> MavMessage {
+    use dialect::EstimatorStatusFlags as F;
+    let att = &s.attitude;
+    let mut flags = F::empty();
+    if att.healthy {
+        flags |= F::ESTIMATOR_ATTITUDE;
+    }
+    let fix = s.sensors_ok.has(SensorBits::GPS)
+        && matches!(s.gps.fix, GpsFixType::Fix3d | GpsFixType::Dgps);
+    if fix {
+        flags |= F::ESTIMATOR_VELOCITY_HORIZ
+            | F::ESTIMATOR_VELOCITY_VERT
+            | F::ESTIMATOR_POS_HORIZ_REL
+            | F::ESTIMATOR_POS_HORIZ_ABS
+            | F::ESTIMATOR_PRED_POS_HORIZ_REL
+            | F::ESTIMATOR_PRED_POS_HORIZ_ABS;
+    } else {
+        flags |= F::ESTIMATOR_CONST_POS_MODE;
+    }
+    if fix || fresh(s, SensorBits::BARO) {
+        flags |= F::ESTIMATOR_POS_VERT_ABS;
+    }
+    let vel_ratio = att.gps_velocity_test_ratio.unwrap_or(0.0);
+    if vel_ratio > 1.0 {
+        flags |= F::ESTIMATOR_GPS_GLITCH;
+    }
+    if !fresh(s, SensorBits::ACCEL) {
+        flags |= F::ESTIMATOR_ACCEL_ERROR;
+    }
+    MavMessage::ESTIMATOR_STATUS(dialect::ESTIMATOR_STATUS_DATA {
+        time_usec: now_us,
+        vel_ratio: vel_ratio as f32,
+        pos_horiz_ratio: 0.0,
+        pos_vert_ratio: 0.0,
+        mag_ratio: att.mag_test_ratio.unwrap_or(0.0) as f32,
+        hagl_ratio: 0.0,
+        tas_ratio: 0.0,
+        pos_horiz_accuracy: 0.0,
+        pos_vert_accuracy: 0.0,
+        flags,
+    })
+}
+
 /// The message of stream `id` (`None` if there is nothing to report yet).
 pub fn build(id: StreamId, ctx: &Context<'_>) -> Option<MavMessage> {
     let time_boot_ms = ctx.time_boot_ms();
@@ -764,6 +817,7 @@ pub fn build(id: StreamId, ctx: &Context<'_>) -> Option<MavMessage> {
                 clipping_2: 0,
             })
         }
+        StreamId::EstimatorStatus => estimator_status(s, ctx.now_us),
         StreamId::VfrHud => {
             let thr = ctx
                 .throttle_channel
