@@ -186,6 +186,62 @@ def test_mavproxy_log_download_over_the_serial_radio(binaries, tmp_path):
         socat.wait(timeout=5)
 
 
+@pytest.mark.skipif(shutil.which("socat") is None, reason="socat not installed")
+def test_mavproxy_signs_its_log_download_over_a_signing_radio(binaries, tmp_path):
+    """With a key configured the radio requires signing (the default there). MAVProxy without
+    the key lists the logs (a read) but its download is refused; with the key (its own
+    `signing key PASSPHRASE`, the key being SHA-256 of the passphrase) the download is served,
+    signed, byte for byte."""
+    import hashlib
+
+    from test_gateway_serial import pty_pair
+    from test_mavproxy import MavProxy, read_tlog
+
+    passphrase = "radio-field-day"
+    key_file = tmp_path / "signing.key"
+    key_file.write_text(hashlib.sha256(passphrase.encode()).hexdigest() + "\n")
+    socat, gw_dev, gcs_dev = pty_pair(tmp_path, "radio")
+    try:
+        g = Gateway(
+            binaries["gateway"], tmp_path,
+            extra_toml=f'[mavlink.signing]\nkey_file = "{key_file}"\n',
+            endpoints=f'[[mavlink.endpoints]]\nkind = "serial"\npath = "{gw_dev}"\nbaud = 57600\n',
+        )
+        contents = seed_logs(g)
+        g.start()
+        mp = MavProxy(str(gcs_dev), tmp_path / "mavproxy-signed", baud=57600)
+        try:
+            mp.wait_for("online system 1", timeout=20)
+            mp.command("log list")
+            mp.wait_for("Log 2  numLogs 3 lastLog 2", timeout=20)
+            unsigned = tmp_path / "unsigned.bin"
+            mp.command(f"log download 1 {unsigned}")
+            # Served, it would finish in about 5.5 s (as the signed one below).
+            time.sleep(7.0)
+            assert "Finished downloading" not in mp.output(), mp.output()
+            assert not unsigned.exists() or unsigned.stat().st_size == 0
+            mp.command(f"signing key {passphrase}")
+            mp.wait_for("Setup signing key", timeout=10)
+            signed = tmp_path / "signed.bin"
+            t0 = time.time()
+            mp.command(f"log download 1 {signed}")
+            mp.wait_for(f"Finished downloading {signed}", timeout=40)
+            assert signed.read_bytes() == contents[1]
+            assert time.time() - t0 > 5.0, "not paced for the radio"
+        finally:
+            mp.stop()
+            log = g.stop()
+        # MAVProxy's tlog (it keeps its own requests, not the LOG_DATA): the refused request
+        # went unsigned, the served one signed (incompat flag 0x01).
+        asked = [(m._timestamp >= t0, bool(bytes(m.get_msgbuf())[2] & 0x01))
+                 for m in read_tlog(mp.tlog) if m.get_type() == "LOG_REQUEST_DATA"]
+        assert asked[0] == (False, False) and (True, True) in asked, asked
+    finally:
+        socat.terminate()
+        socat.wait(timeout=5)
+    assert "refused: unsigned command" in log, log
+
+
 def test_mavsdk_log_files_lists_and_downloads(make_stack, tmp_path):
     from test_mavsdk import connect
 
