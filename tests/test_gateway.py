@@ -71,6 +71,7 @@ def test_every_stream_at_its_rate_and_set_message_interval(gateway):
         "RAW_IMU": 10.0,
         "SCALED_PRESSURE": 5.0,
         "VIBRATION": 2.0,
+        "ESTIMATOR_STATUS": 1.0,
         "VFR_HUD": 10.0,
         "SYS_STATUS": 1.0,
         "BATTERY_STATUS0": 1.0,
@@ -509,7 +510,7 @@ def test_a_magnet_gets_the_compass_rejected_told_and_accepted_again(gateway):
     assert all(0.0 < e.vel_ratio < 1.0 for t, e in estimator if t > 3.0), [e.vel_ratio for _, e in estimator]
     before = [r for t, r in ratios if 3.0 < t < 7.8]
     during = [r for t, r in ratios if 9.0 < t < 13.8]
-    after = [r for t, r in ratios if t > 15.2]
+    after = [r for t, r in ratios if t > 16.0]
     assert before and during and after, ratios
     assert all(0.0 < r < 1.0 for r in before + after), ratios
     assert all(r > 1.0 for r in during), ratios

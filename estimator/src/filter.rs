@@ -70,11 +70,14 @@ pub struct FilterStatus {
 /// were), and `None` for a kind the filter did not test then or never tests.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct TestRatios {
-    /// The magnetometer: the largest of the field's disagreement with the learnt (or model)
-    /// field and of the heading's and the dip's innovations against their gates. A model
-    /// dip that the site's field contradicts keeps it above 1 (the dip is refused).
+    /// The magnetometer's heading: the larger of the field's disagreement with the learnt (or
+    /// model) field and of the heading innovation against its gate. Above 1 the heading is
+    /// not corrected. (After a disturbance the field must also stay clean for a while before
+    /// it is used again: refused, with a ratio below 1. The robust filter's separate dip
+    /// measurement is not rated: a refused dip leaves the heading in use.)
     pub mag: Option<f64>,
-    /// The GPS velocity.
+    /// The GPS velocity; not for a solution the filter acquires (the first, the first after
+    /// an outage or a restart of the filter), which re-seats its velocity.
     pub gps_velocity: Option<f64>,
 }
 

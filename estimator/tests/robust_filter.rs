@@ -714,7 +714,9 @@ fn field_error_state_sees_a_heading_jump_at_once() {
 
 /// The magnetometer's test ratio (ESTIMATOR_STATUS `mag_ratio`) stays below 1 on a clean
 /// field and exceeds it while a magnet on the body disturbs it, and a sample above 1 is
-/// never used.
+/// never used for the heading: with the BROAD defaults (the detector alone) on a turning
+/// body, and with the thesis head's known field (the heading's innovation gate too, as the
+/// gateway runs it) on thesis flight 1 with the magnet scenario.
 #[test]
 fn magnetometer_test_ratio_exceeds_one_while_the_field_is_disturbed() {
     let mut sim = Sim::new(UnitQuaternion::identity(), 4);
@@ -742,10 +744,6 @@ fn magnetometer_test_ratio_exceeds_one_while_the_field_is_disturbed() {
         if r > 1.0 {
             above += 1;
             assert!(!f.status().mag_used, "a sample at ratio {r} was used");
-            assert!(
-                f.status().mag_refused,
-                "a sample at ratio {r} was not refused"
-            );
         }
     }
     eprintln!("clean: largest ratio {clean_max:.2}; magnet: {above} of {n} above 1");
@@ -758,6 +756,53 @@ fn magnetometer_test_ratio_exceeds_one_while_the_field_is_disturbed() {
     s.mag_ut = None;
     f.update_imu(&s);
     assert_eq!(f.test_ratios().mag, None);
+
+    // The thesis head, magnet from 20 s to 40 s of flight 1.
+    use estimator::flights::{self, Flight, FlightOptions};
+    use estimator::sensors::SensorProfile;
+    let options = FlightOptions {
+        disturbances: flights::scenario("magnet").expect("scenario"),
+        ..FlightOptions::default()
+    };
+    let data =
+        flights::generate_with(Flight::One, 1, &SensorProfile::thesis(), &options).expect("flight");
+    let mut f = RobustFilter::new(RobustConfig::thesis_head()).expect("config");
+    let mut gps = data.gps.iter().peekable();
+    let (mut clean, mut clean_above, mut magnet, mut magnet_above) = (0, 0, 0, 0);
+    for imu in &data.imu {
+        f.update_imu(imu);
+        while let Some(g) = gps.next_if(|g| g.t_us <= imu.t_us) {
+            f.update_gps(g);
+        }
+        let t_s = imu.t_us as f64 * 1e-6;
+        let Some(r) = f.test_ratios().mag.filter(|_| t_s > 10.0) else {
+            continue;
+        };
+        if r > 1.0 {
+            assert!(
+                !f.status().mag_used,
+                "{t_s:.2} s: a sample at ratio {r} was used"
+            );
+        }
+        if (20.5..40.0).contains(&t_s) {
+            magnet += 1;
+            magnet_above += usize::from(r > 1.0);
+        } else if !(20.0..41.0).contains(&t_s) {
+            clean += 1;
+            clean_above += usize::from(r > 1.0);
+        }
+    }
+    eprintln!(
+        "thesis head: clean {clean_above} of {clean} above 1, magnet {magnet_above} of {magnet}"
+    );
+    assert!(
+        clean_above * 100 < clean,
+        "clean: {clean_above} of {clean} above 1"
+    );
+    assert!(
+        magnet_above * 10 > magnet * 9,
+        "magnet: {magnet_above} of {magnet} above 1"
+    );
 }
 
 /// The GPS velocity's test ratio (ESTIMATOR_STATUS `vel_ratio`) is small on a consistent
@@ -802,8 +847,39 @@ fn gps_velocity_test_ratio_flags_a_jump() {
     f.update_gps(&jump);
     let r = f.test_ratios().gps_velocity.expect("tested");
     assert!(r > 1.0, "a 15 m/s jump rated {r}");
-    // After an outage of 3 s the next fix is acquired, however far off.
-    jump.t_us += 3_000_000;
+    // After an outage of 2 s the next fix is acquired, however far off.
+    let steps = |f: &mut RobustFilter, t_us: &mut u64, n: usize| {
+        for _ in 0..n {
+            *t_us += 20_000;
+            let last = data.imu.last().expect("imu");
+            f.update_imu(&ImuSample {
+                t_us: *t_us,
+                ..*last
+            });
+        }
+    };
+    let mut t_us = jump.t_us;
+    steps(&mut f, &mut t_us, 100);
+    jump.t_us += 2_000_000;
+    jump.speed_over_ground_m_s += 15.0;
     f.update_gps(&jump);
     assert_eq!(f.test_ratios().gps_velocity, None);
+    // So is the first after the filter starts again (its velocity from zero, after a gap in
+    // the IMU samples longer than `max_gap_s`), however soon.
+    t_us += 1_000_000;
+    steps(&mut f, &mut t_us, 20);
+    assert!(t_us - jump.t_us < 2_000_000, "no GPS outage");
+    jump.t_us = t_us;
+    f.update_gps(&jump);
+    assert_eq!(
+        f.test_ratios().gps_velocity,
+        None,
+        "a restarted filter tested the GPS"
+    );
+    jump.t_us += 200_000;
+    f.update_gps(&jump);
+    assert!(
+        f.test_ratios().gps_velocity.is_some(),
+        "the next one is tested"
+    );
 }

@@ -348,7 +348,8 @@ impl RecentMax {
     /// the largest of the last 0.5–1 s, `None` if there was none.
     pub fn update(&mut self, t_us: u64, sample: Option<f64>) -> Option<f64> {
         let start = *self.window_start_us.get_or_insert(t_us);
-        // A head reboot restarts the frame clock: start afresh.
+        // A gap of a window or more (the adapter's frame clock jumps ahead over a head
+        // reboot), or a clock that went back: start afresh.
         if t_us < start || t_us - start >= 2 * RECENT_MAX_WINDOW_US {
             *self = RecentMax {
                 window_start_us: Some(t_us),
@@ -617,7 +618,12 @@ impl Adapter {
             });
         }
         let status = self.filter.status();
-        let ratios = self.filter.test_ratios();
+        // Only a step rates anything: without a gyro sample the last ones would be stale.
+        let ratios = if gyro.is_some() {
+            self.filter.test_ratios()
+        } else {
+            estimator::filter::TestRatios::default()
+        };
         let fq = self.filter.attitude();
         let fbias = self.filter.gyro_bias_rad_s();
         let gateway = Attitude {
@@ -886,7 +892,7 @@ mod tests {
         assert_eq!(m.update(t, None), Some(0.3));
         assert_eq!(m.update(t + 1_000_000, Some(f64::NAN)), None);
         assert_eq!(m.update(t + 1_020_000, Some(0.7)), Some(0.7));
-        // A head reboot (the frame clock back at 0) starts afresh.
+        // A clock that goes back starts afresh.
         assert_eq!(m.update(0, None), None);
     }
 
@@ -908,19 +914,27 @@ mod tests {
             f.health.sensor_ok = SensorBits::ALL;
             f.imu.accel_counts = [0, 0, -256];
             f.imu.mag_counts = [200, 0, 400];
-            let mut last = None;
-            for k in 0..500u32 {
+            let mut ratios = Vec::new();
+            for k in 0..600u32 {
+                if k == 500 {
+                    // The gyro's range unreadable: no gyro sample, no filter step.
+                    f.imu.ranges.gyro_fs_sel = 0;
+                }
                 f.timing.cycle = k;
-                last = a
-                    .process(&f, u64::from(k) * CYCLE_US)
-                    .attitude
-                    .mag_test_ratio;
+                ratios.push(
+                    a.process(&f, u64::from(k) * CYCLE_US)
+                        .attitude
+                        .mag_test_ratio,
+                );
             }
-            last
+            ratios
         };
-        let r = run(AttitudeSource::Gateway).expect("the robust filter tests the field");
+        let ratios = run(AttitudeSource::Gateway);
+        let r = ratios[499].expect("the robust filter tests the field");
         assert!((0.0..1.0).contains(&r), "a steady field rated {r}");
-        assert_eq!(run(AttitudeSource::Head), None);
+        // Without steps the last rating goes within a second, instead of staying.
+        assert_eq!(ratios[550..], [None; 50]);
+        assert!(run(AttitudeSource::Head).iter().all(Option::is_none));
     }
 
     #[test]

@@ -82,6 +82,7 @@ fn every_outgoing_message_round_trips() {
         "RAW_IMU",
         "SCALED_PRESSURE",
         "VIBRATION",
+        "ESTIMATOR_STATUS",
         "VFR_HUD",
         "SYS_STATUS",
         "BATTERY_STATUS",

@@ -143,6 +143,8 @@ pub struct RobustFilter {
     at_rest: bool,
     status: FilterStatus,
     ratios: TestRatios,
+    /// The next GPS solution is acquired, not tested: none since the filter (re)started.
+    gps_acquire: bool,
     nis: NisStats,
     gps: Option<GpsSample>,
     air: Option<AirSample>,
@@ -252,6 +254,7 @@ impl RobustFilter {
             at_rest: false,
             status: FilterStatus::default(),
             ratios: TestRatios::default(),
+            gps_acquire: true,
             nis: NisStats::default(),
             gps: None,
             air: None,
@@ -338,6 +341,7 @@ impl RobustFilter {
     ) {
         self.q = attitude;
         self.initialised = true;
+        self.gps_acquire = true;
         self.last_t_us = Some(t_us);
         for i in 0..N {
             for j in 0..N {
@@ -402,6 +406,8 @@ impl RobustFilter {
         }
         self.p = p;
         self.initialised = true;
+        // Its velocity starts again from zero: the next GPS velocity is no test of it.
+        self.gps_acquire = true;
     }
 
     /// Covariance and state prediction over `dt_s` with the raw rate, the corrected rate and
@@ -941,9 +947,7 @@ impl RobustFilter {
                             + c.mag_dip_sigma_rad.powi(2))
                         .sqrt();
                         let dtheta = Vector3::new(dx[TH], dx[TH + 1], dx[TH + 2]);
-                        let miss = (y - h.dot(&dtheta)).abs();
-                        self.note_mag_ratio(miss / (c.mag_dip_gate_sigmas * expected));
-                        if miss <= c.mag_dip_gate_sigmas * expected {
+                        if (y - h.dot(&dtheta)).abs() <= c.mag_dip_gate_sigmas * expected {
                             let r = c.mag_dip_sigma_rad.powi(2) * c.mag_heading_corr_s / dt_s;
                             let nis = self.update_attitude_row(&mut dx, &h, y, r);
                             self.nis.dip.add(nis);
@@ -1065,21 +1069,24 @@ impl AttitudeFilter for RobustFilter {
         if sample.alt_msl_m.is_finite() {
             self.last_gps_alt = Some((sample.t_us, sample.alt_msl_m));
         }
-        // The first fix, or the first after an outage, is acquired rather than tested: its
+        // The first fix, the first after an outage (when the velocity is no longer the GPS's)
+        // and the first since the filter (re)started are acquired rather than tested: their
         // jump from the velocity kept without GPS is no glitch.
-        let acquiring = self
+        let after_outage = self
             .gps
-            .is_none_or(|g| sample.t_us.saturating_sub(g.t_us) > GPS_ACQUIRE_GAP_US);
+            .is_none_or(|g| sample.t_us.saturating_sub(g.t_us) >= GPS_FRESH_US);
         self.gps = Some(*sample);
         if !self.initialised {
             return;
         }
+        let acquiring = std::mem::take(&mut self.gps_acquire) || after_outage;
         let (s, c) = sample.course_rad.sin_cos();
         let v = Vector2::new(c, s) * sample.speed_over_ground_m_s;
         let r = self.config.gps_velocity_sigma_m_s.powi(2);
+        let tested = self.ratios.gps_velocity;
         self.velocity_reference(&v, r, true);
         if acquiring {
-            self.ratios.gps_velocity = None;
+            self.ratios.gps_velocity = tested;
         }
         self.status.gps_compensation = true;
         self.course_heading(sample);
@@ -1135,10 +1142,6 @@ impl RobustFilter {
         self.status.healthy = self.initialised && finite && bounded;
     }
 }
-
-/// A GPS solution this long after the last one is acquired, not tested
-/// ([`TestRatios::gps_velocity`]), µs.
-const GPS_ACQUIRE_GAP_US: u64 = 2_000_000;
 
 /// `slot` becomes the larger of itself and `ratio` (a ratio that is not finite is ignored).
 fn keep_max(slot: &mut Option<f64>, ratio: f64) {

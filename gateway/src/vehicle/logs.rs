@@ -261,7 +261,9 @@ impl Logs {
                 self.transfers.remove(&from);
                 self.entries.remove(&from);
             }
-            MavMessage::LOG_ERASE(_) => self.tell(from, LOGS_NOT_ERASED, now_us, out),
+            MavMessage::LOG_ERASE(_) => {
+                self.tell(from, LOGS_NOT_ERASED, now_us, out);
+            }
             _ => return false,
         }
         true
@@ -377,6 +379,7 @@ impl Logs {
             return;
         }
         let buckets = &mut self.buckets;
+        let mut failed = Vec::new();
         self.transfers.retain(|&to, t| {
             let Some(bucket) = buckets.get_mut(&to) else {
                 return false;
@@ -386,12 +389,19 @@ impl Logs {
                 // Nothing left: the transfer ends and its file is closed.
                 Ok(()) => !t.ranges.is_empty(),
                 Err(e) => {
-                    tracing::warn!(log = t.id, "log download: read failed: {e}");
-                    push_text(out, to, &format!("Log {} unreadable: {}", t.id, e.kind()));
+                    failed.push((to, t.id, e));
                     false
                 }
             }
         });
+        // Told as a refusal is (a client that asks again and again hears it every
+        // TEXT_REPEAT_US, not once a request).
+        for (to, id, e) in failed {
+            let text = format!("Log {id} unreadable: {}", e.kind());
+            if self.tell(to, &text, now_us, out) {
+                tracing::warn!(log = id, "log download: read failed: {e}");
+            }
+        }
     }
 
     /// When [`Logs::poll`] next has something to send, µs (`u64::MAX`: nothing).
@@ -413,10 +423,11 @@ impl Logs {
 
     /// Tells `to` a refusal or an error, unless it was told the same within
     /// [`TEXT_REPEAT_US`] (MAVSDK asks again every half second, without end).
-    fn tell(&mut self, to: EndpointId, text: &str, now_us: u64, out: &mut Vec<Outgoing>) {
+    /// Returns whether it was told.
+    fn tell(&mut self, to: EndpointId, text: &str, now_us: u64, out: &mut Vec<Outgoing>) -> bool {
         let recent = self.told.iter_mut().find(|t| t.0 == to && t.1 == text);
         match recent {
-            Some(t) if now_us < t.2.saturating_add(TEXT_REPEAT_US) => return,
+            Some(t) if now_us < t.2.saturating_add(TEXT_REPEAT_US) => return false,
             Some(t) => t.2 = now_us,
             None => {
                 if self.told.len() >= MAX_TOLD {
@@ -426,6 +437,7 @@ impl Logs {
             }
         }
         push_text(out, to, text);
+        true
     }
 }
 

@@ -499,8 +499,9 @@ pub const IN_AIR_AIRSPEED_M_S: f64 = 8.0;
 ///
 /// The attitude is the filter's; position and velocity are the GPS receiver's own (the
 /// gateway does not estimate them), so their flags follow the fix, and the altitude's the
-/// barometer or the fix. Without a fix the filter runs on its bounded-speed reference:
-/// `ESTIMATOR_CONST_POS_MODE`. `ESTIMATOR_GPS_GLITCH` is a GPS velocity the filter re-seated
+/// barometer or the fix; like SYS_STATUS's GPS health, "with a fix" holds between the
+/// receiver's 5 Hz solutions. Without a fix the filter runs on its bounded-speed (or
+/// airspeed) reference: `ESTIMATOR_CONST_POS_MODE`. `ESTIMATOR_GPS_GLITCH` is a GPS velocity the filter re-seated
 /// on instead of reading it as tilt (`vel_ratio` above 1), `ESTIMATOR_ACCEL_ERROR` an
 /// accelerometer the head reports unhealthy or stale. The accuracies are 0: the receiver
 /// does not report them (GPS_RAW_INT's `h_acc` is 0 too).
