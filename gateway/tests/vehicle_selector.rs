@@ -1449,8 +1449,21 @@ fn a_disarmed_vehicle_holds_its_throttle_at_the_minimum() {
     // out of THR_CHAN's range.
     let _ = send(&mut v, A, param_set("THR_CHAN", 5.0), w.t_us);
     assert_eq!(v.params().value("THR_CHAN"), Some(3.0));
-    // THR_CHAN moves the hold: output 3 is free, output 4 held.
+    // In Auto THR_CHAN does not move (output 3, the motor, would be freed at once to the
+    // last command, 1900 µs): refused, the motor stays at its minimum.
     let _ = send(&mut v, A, param_set("THR_CHAN", 4.0), w.t_us);
+    assert_eq!(v.params().value("THR_CHAN"), Some(3.0));
+    w.run(&mut v, 100);
+    assert_eq!(v.head_request().actuator_us[2], Some(1000));
+    // Set in Manual, it moves the hold for the next Auto: output 3 is free, output 4 held.
+    let mut auto_with_throttle_on = |w: &mut World, v: &mut Vehicle, chan: f32| {
+        assert_eq!(w.set_manual(v), MavResult::MAV_RESULT_ACCEPTED);
+        w.run(v, 20);
+        let _ = send(v, A, param_set("THR_CHAN", chan), w.t_us);
+        assert_eq!(v.params().value("THR_CHAN"), Some(chan));
+        assert_eq!(w.set_auto(v), MavResult::MAV_RESULT_ACCEPTED);
+    };
+    auto_with_throttle_on(&mut w, &mut v, 4.0);
     for (output, us) in [(3.0, 1900.0), (4.0, 1800.0)] {
         let _ = w.command(&mut v, MavCmd::MAV_CMD_DO_SET_SERVO, servo(output, us));
     }
@@ -1460,12 +1473,11 @@ fn a_disarmed_vehicle_holds_its_throttle_at_the_minimum() {
     assert_eq!(a[3], Some(1000), "{a:?}");
     // Back to 3: output 4 is released (the command it kept while it was the throttle does
     // not start it), output 3 held again.
-    let _ = send(&mut v, A, param_set("THR_CHAN", 3.0), w.t_us);
+    auto_with_throttle_on(&mut w, &mut v, 3.0);
     w.run(&mut v, 200);
     let a = v.head_request().actuator_us;
     assert_eq!((a[2], a[3]), (Some(1000), None), "{a:?}");
-    let _ = send(&mut v, A, param_set("THR_CHAN", 4.0), w.t_us);
-    let _ = w.command(&mut v, MavCmd::MAV_CMD_DO_SET_SERVO, servo(3.0, 1900.0));
+    let _ = w.command(&mut v, MavCmd::MAV_CMD_DO_SET_SERVO, servo(4.0, 1900.0));
     assert_eq!(w.set_manual(&mut v), MavResult::MAV_RESULT_ACCEPTED);
     w.run(&mut v, 100);
     let a = v.head_request().actuator_us;
@@ -1627,6 +1639,60 @@ fn the_selectors_bounds_do_not_move_in_auto() {
     assert_eq!(v.params().value("SEL_GCS_TMO_S"), Some(10.0));
     let _ = send(&mut v, w.origin(), param_set("SEL_HB_CYCLES", 10.0), w.t_us);
     assert_eq!(v.params().value("SEL_HB_CYCLES"), Some(10.0));
+}
+
+#[test]
+fn the_throttles_minimum_and_channel_do_not_move_in_auto() {
+    use gateway::vehicle::{THR_CHAN_AUTO, THR_MIN_AUTO};
+    let (mut v, mut w) = in_auto();
+    // Disarmed in Auto: the motor (output 3) sits at ACT3_MIN.
+    assert_eq!(v.head_request().actuator_us[2], Some(1000));
+    let texts = |out: &[Outgoing]| -> Vec<String> {
+        out.iter()
+            .filter_map(|o| match &o.msg {
+                MavMessage::STATUSTEXT(t) => Some(t.text.to_str().unwrap().to_owned()),
+                _ => None,
+            })
+            .collect()
+    };
+    // Another client raises the minimum, or moves the throttle to output 1: refused, and the
+    // motor and output 1 stay where they are.
+    for (name, value, why) in [
+        ("ACT3_MIN", 1900.0, THR_MIN_AUTO[2]),
+        ("THR_CHAN", 1.0, THR_CHAN_AUTO),
+    ] {
+        let before = v.params().value(name);
+        let out = send(&mut v, B, param_set(name, value), w.t_us);
+        assert_eq!(v.params().value(name), before, "{name}");
+        assert_eq!(texts(&out), [why]);
+        assert!(out.iter().any(|o| matches!(
+            &o.msg,
+            MavMessage::PARAM_ERROR(e)
+                if e.error == dialect::MavParamError::MAV_PARAM_ERROR_PERMISSION_DENIED
+        )));
+        w.run(&mut v, 50);
+        let a = v.head_request().actuator_us;
+        assert_eq!((a[0], a[2]), (None, Some(1000)), "{name}: {a:?}");
+    }
+    // Armed, the same.
+    arm(&mut w, &mut v, true);
+    let out = send(&mut v, B, param_set("ACT3_MIN", 1900.0), w.t_us);
+    assert_eq!(texts(&out), [THR_MIN_AUTO[2]]);
+    assert_eq!(v.params().value("ACT3_MIN"), Some(1000.0));
+    // The other outputs' limits still change in flight (at the slew rate, see above), and so
+    // does the throttle's maximum.
+    let _ = send(&mut v, B, param_set("ACT1_MIN", 1100.0), w.t_us);
+    assert_eq!(v.params().value("ACT1_MIN"), Some(1100.0));
+    let _ = send(&mut v, B, param_set("ACT3_MAX", 1800.0), w.t_us);
+    assert_eq!(v.params().value("ACT3_MAX"), Some(1800.0));
+    // In Manual (the pilot's switch) the minimum changes, for the next Auto.
+    arm(&mut w, &mut v, false);
+    w.switch_auto = false;
+    w.run(&mut v, 100);
+    assert_eq!(v.head_request().mode, RequestedMode::Manual);
+    let out = send(&mut v, B, param_set("ACT3_MIN", 1050.0), w.t_us);
+    assert!(texts(&out).is_empty(), "{:?}", texts(&out));
+    assert_eq!(v.params().value("ACT3_MIN"), Some(1050.0));
 }
 
 #[test]

@@ -121,6 +121,16 @@ pub const THR_CHAN_ARMED: &str = "THR_CHAN not changed: armed (disarm first)";
 pub const SEL_HB_CYCLES_AUTO: &str = "SEL_HB_CYCLES not changed in Auto: set in Manual";
 /// The refusal of a `SEL_GCS_TMO_S` change while the gateway asks for Auto.
 pub const SEL_GCS_TMO_S_AUTO: &str = "SEL_GCS_TMO_S not changed in Auto: set in Manual";
+/// The refusal of a `THR_CHAN` change while the gateway asks for Auto.
+pub const THR_CHAN_AUTO: &str = "THR_CHAN not changed in Auto: set in Manual";
+/// The refusal of a change to the throttle's minimum (`ACTn_MIN` of `THR_CHAN` n = 1–4) while
+/// the gateway asks for Auto.
+pub const THR_MIN_AUTO: [&str; 4] = [
+    "ACT1_MIN not changed in Auto: set in Manual",
+    "ACT2_MIN not changed in Auto: set in Manual",
+    "ACT3_MIN not changed in Auto: set in Manual",
+    "ACT4_MIN not changed in Auto: set in Manual",
+];
 
 /// The vehicle's settings (`[vehicle]` in the gateway config).
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -1084,10 +1094,20 @@ impl Vehicle {
             }
         };
         let auto = self.control.selector.request().is_auto();
+        let throttle = self.derived.throttle_channel;
+        let throttle_min = THR_MIN_AUTO
+            .get(throttle.wrapping_sub(1))
+            .filter(|_| name == params::actuator_range_names(throttle).0);
         let locked = match name {
             // Armed, the throttle stays where it is: moving it would leave the motor's output
             // unheld at the next disarm and hand a surface the throttle's treatment.
             params::THR_CHAN if self.armed => Some(THR_CHAN_ARMED),
+            // In Auto the gateway drives the throttle, at its minimum while disarmed: a new
+            // channel or minimum would move a motor at once, at any client's word (disarmed,
+            // not even slewed). From Manual, where the pilot's receiver drives it, they take
+            // effect at the next Auto.
+            params::THR_CHAN if auto => Some(THR_CHAN_AUTO),
+            _ if auto && throttle_min.is_some() => throttle_min.copied(),
             // In Auto the selector's bounds are what hands the aircraft back to the pilot
             // when a link dies: no client may move them then (a 60 s client timeout set in
             // flight would keep a dead script in control for a minute). They take effect
