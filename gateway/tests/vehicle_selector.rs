@@ -1445,20 +1445,25 @@ fn a_disarmed_vehicle_holds_its_throttle_at_the_minimum() {
     let a = v.head_request().actuator_us;
     assert_eq!((a[1], a[2]), (Some(1600), Some(1000)), "{a:?}");
     assert!(w.texts().iter().any(|t| t == "Disarmed in flight (forced)"));
-    // The throttle must be on an output the safety pilot's switch hands back (1-4): 5 is
-    // out of THR_CHAN's range.
-    let _ = send(&mut v, A, param_set("THR_CHAN", 5.0), w.t_us);
-    assert_eq!(v.params().value("THR_CHAN"), Some(3.0));
-    // In Auto THR_CHAN does not move (output 3, the motor, would be freed at once to the
-    // last command, 1900 µs): refused, the motor stays at its minimum.
+    // In Auto THR_CHAN does not move (output 3, the motor, would be released from its
+    // minimum to the head's own source, and output 4 held at its minimum): refused, the
+    // motor stays at its minimum.
     let _ = send(&mut v, A, param_set("THR_CHAN", 4.0), w.t_us);
     assert_eq!(v.params().value("THR_CHAN"), Some(3.0));
     w.run(&mut v, 100);
     assert_eq!(v.head_request().actuator_us[2], Some(1000));
     // Set in Manual, it moves the hold for the next Auto: output 3 is free, output 4 held.
-    let mut auto_with_throttle_on = |w: &mut World, v: &mut Vehicle, chan: f32| {
+    // (The throttle must be on an output the safety pilot's switch hands back, 1-4: 5 is
+    // out of THR_CHAN's range.)
+    let auto_with_throttle_on = |w: &mut World, v: &mut Vehicle, chan: f32| {
         assert_eq!(w.set_manual(v), MavResult::MAV_RESULT_ACCEPTED);
         w.run(v, 20);
+        let out = send(v, A, param_set("THR_CHAN", 5.0), w.t_us);
+        assert!(out.iter().any(|o| matches!(
+            &o.msg,
+            MavMessage::PARAM_ERROR(e)
+                if e.error == dialect::MavParamError::MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE
+        )));
         let _ = send(v, A, param_set("THR_CHAN", chan), w.t_us);
         assert_eq!(v.params().value("THR_CHAN"), Some(chan));
         assert_eq!(w.set_auto(v), MavResult::MAV_RESULT_ACCEPTED);
@@ -1471,17 +1476,12 @@ fn a_disarmed_vehicle_holds_its_throttle_at_the_minimum() {
     let a = v.head_request().actuator_us;
     assert!(a[2].is_some_and(|us| us > 1300), "{a:?}");
     assert_eq!(a[3], Some(1000), "{a:?}");
-    // Back to 3: output 4 is released (the command it kept while it was the throttle does
-    // not start it), output 3 held again.
+    // Back to 3 (through Manual, which releases outputs 1-4): output 3 held again, output 4
+    // uncommanded.
     auto_with_throttle_on(&mut w, &mut v, 3.0);
     w.run(&mut v, 200);
     let a = v.head_request().actuator_us;
     assert_eq!((a[2], a[3]), (Some(1000), None), "{a:?}");
-    let _ = w.command(&mut v, MavCmd::MAV_CMD_DO_SET_SERVO, servo(4.0, 1900.0));
-    assert_eq!(w.set_manual(&mut v), MavResult::MAV_RESULT_ACCEPTED);
-    w.run(&mut v, 100);
-    let a = v.head_request().actuator_us;
-    assert_eq!((a[2], a[3]), (None, None), "{a:?}");
 }
 
 /// Stores `n` waypoints from the GCS (the items sent as the vehicle asks for them, in order).
@@ -1643,7 +1643,7 @@ fn the_selectors_bounds_do_not_move_in_auto() {
 
 #[test]
 fn the_throttles_minimum_and_channel_do_not_move_in_auto() {
-    use gateway::vehicle::{THR_CHAN_AUTO, THR_MIN_AUTO};
+    use gateway::vehicle::{THR_CHAN_AUTO, THR_MAX_AUTO, THR_MIN_AUTO};
     let (mut v, mut w) = in_auto();
     // Disarmed in Auto: the motor (output 3) sits at ACT3_MIN.
     assert_eq!(v.head_request().actuator_us[2], Some(1000));
@@ -1655,10 +1655,12 @@ fn the_throttles_minimum_and_channel_do_not_move_in_auto() {
             })
             .collect()
     };
-    // Another client raises the minimum, or moves the throttle to output 1: refused, and the
-    // motor and output 1 stay where they are.
+    // Another client raises the minimum, puts the maximum under it (the lower of the two is
+    // the minimum in force), or moves the throttle to output 1: refused, and the motor and
+    // output 1 stay where they are.
     for (name, value, why) in [
         ("ACT3_MIN", 1900.0, THR_MIN_AUTO[2]),
+        ("ACT3_MAX", 850.0, THR_MAX_AUTO[2]),
         ("THR_CHAN", 1.0, THR_CHAN_AUTO),
     ] {
         let before = v.params().value(name);
@@ -1679,12 +1681,11 @@ fn the_throttles_minimum_and_channel_do_not_move_in_auto() {
     let out = send(&mut v, B, param_set("ACT3_MIN", 1900.0), w.t_us);
     assert_eq!(texts(&out), [THR_MIN_AUTO[2]]);
     assert_eq!(v.params().value("ACT3_MIN"), Some(1000.0));
-    // The other outputs' limits still change in flight (at the slew rate, see above), and so
-    // does the throttle's maximum.
+    let out = send(&mut v, B, param_set("ACT3_MAX", 1800.0), w.t_us);
+    assert_eq!(texts(&out), [THR_MAX_AUTO[2]]);
+    // The other outputs' limits still change in flight (at the slew rate, see above).
     let _ = send(&mut v, B, param_set("ACT1_MIN", 1100.0), w.t_us);
     assert_eq!(v.params().value("ACT1_MIN"), Some(1100.0));
-    let _ = send(&mut v, B, param_set("ACT3_MAX", 1800.0), w.t_us);
-    assert_eq!(v.params().value("ACT3_MAX"), Some(1800.0));
     // In Manual (the pilot's switch) the minimum changes, for the next Auto.
     arm(&mut w, &mut v, false);
     w.switch_auto = false;

@@ -131,6 +131,13 @@ pub const THR_MIN_AUTO: [&str; 4] = [
     "ACT3_MIN not changed in Auto: set in Manual",
     "ACT4_MIN not changed in Auto: set in Manual",
 ];
+/// The same for its maximum (the lower of the two is the minimum in force).
+pub const THR_MAX_AUTO: [&str; 4] = [
+    "ACT1_MAX not changed in Auto: set in Manual",
+    "ACT2_MAX not changed in Auto: set in Manual",
+    "ACT3_MAX not changed in Auto: set in Manual",
+    "ACT4_MAX not changed in Auto: set in Manual",
+];
 
 /// The vehicle's settings (`[vehicle]` in the gateway config).
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -1094,20 +1101,27 @@ impl Vehicle {
             }
         };
         let auto = self.control.selector.request().is_auto();
+        // The throttle's limits: a pair set with the maximum under the minimum is swapped
+        // ([`actuators::Limits`]), so either may be the minimum in force.
         let throttle = self.derived.throttle_channel;
-        let throttle_min = THR_MIN_AUTO
-            .get(throttle.wrapping_sub(1))
-            .filter(|_| name == params::actuator_range_names(throttle).0);
+        let (min_name, max_name) = params::actuator_range_names(throttle);
+        let throttle_limit = if name == min_name {
+            THR_MIN_AUTO.get(throttle.wrapping_sub(1))
+        } else if name == max_name {
+            THR_MAX_AUTO.get(throttle.wrapping_sub(1))
+        } else {
+            None
+        };
         let locked = match name {
             // Armed, the throttle stays where it is: moving it would leave the motor's output
             // unheld at the next disarm and hand a surface the throttle's treatment.
             params::THR_CHAN if self.armed => Some(THR_CHAN_ARMED),
             // In Auto the gateway drives the throttle, at its minimum while disarmed: a new
-            // channel or minimum would move a motor at once, at any client's word (disarmed,
+            // channel or limit would move a motor at once, at any client's word (disarmed,
             // not even slewed). From Manual, where the pilot's receiver drives it, they take
             // effect at the next Auto.
             params::THR_CHAN if auto => Some(THR_CHAN_AUTO),
-            _ if auto && throttle_min.is_some() => throttle_min.copied(),
+            _ if auto && throttle_limit.is_some() => throttle_limit.copied(),
             // In Auto the selector's bounds are what hands the aircraft back to the pilot
             // when a link dies: no client may move them then (a 60 s client timeout set in
             // flight would keep a dead script in control for a minute). They take effect
