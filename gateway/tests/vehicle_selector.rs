@@ -1642,8 +1642,8 @@ fn the_selectors_bounds_do_not_move_in_auto() {
 }
 
 #[test]
-fn the_throttles_minimum_and_channel_do_not_move_in_auto() {
-    use gateway::vehicle::{THR_CHAN_AUTO, THR_MAX_AUTO, THR_MIN_AUTO};
+fn the_throttles_output_and_limits_and_the_slew_limit_do_not_move_in_auto() {
+    use gateway::vehicle::{ACT_SLEW_AUTO, THR_CHAN_AUTO, THR_MAX_AUTO, THR_MIN_AUTO};
     let (mut v, mut w) = in_auto();
     // Disarmed in Auto: the motor (output 3) sits at ACT3_MIN.
     assert_eq!(v.head_request().actuator_us[2], Some(1000));
@@ -1683,6 +1683,10 @@ fn the_throttles_minimum_and_channel_do_not_move_in_auto() {
     assert_eq!(v.params().value("ACT3_MIN"), Some(1000.0));
     let out = send(&mut v, B, param_set("ACT3_MAX", 1800.0), w.t_us);
     assert_eq!(texts(&out), [THR_MAX_AUTO[2]]);
+    // Nor is the slew limit lifted: a limit changed in flight still slews.
+    let out = send(&mut v, B, param_set("ACT_SLEW", 0.0), w.t_us);
+    assert_eq!(texts(&out), [ACT_SLEW_AUTO]);
+    assert_eq!(v.params().value("ACT_SLEW"), Some(4000.0));
     // The other outputs' limits still change in flight (at the slew rate, see above).
     let _ = send(&mut v, B, param_set("ACT1_MIN", 1100.0), w.t_us);
     assert_eq!(v.params().value("ACT1_MIN"), Some(1100.0));
@@ -1691,9 +1695,15 @@ fn the_throttles_minimum_and_channel_do_not_move_in_auto() {
     w.switch_auto = false;
     w.run(&mut v, 100);
     assert_eq!(v.head_request().mode, RequestedMode::Manual);
-    let out = send(&mut v, B, param_set("ACT3_MIN", 1050.0), w.t_us);
-    assert!(texts(&out).is_empty(), "{:?}", texts(&out));
-    assert_eq!(v.params().value("ACT3_MIN"), Some(1050.0));
+    for (name, value) in [
+        ("ACT3_MIN", 1050.0),
+        ("ACT3_MAX", 1950.0),
+        ("ACT_SLEW", 8000.0),
+    ] {
+        let out = send(&mut v, B, param_set(name, value), w.t_us);
+        assert!(texts(&out).is_empty(), "{:?}", texts(&out));
+        assert_eq!(v.params().value(name), Some(value));
+    }
 }
 
 #[test]

@@ -121,6 +121,8 @@ pub const THR_CHAN_ARMED: &str = "THR_CHAN not changed: armed (disarm first)";
 pub const SEL_HB_CYCLES_AUTO: &str = "SEL_HB_CYCLES not changed in Auto: set in Manual";
 /// The refusal of a `SEL_GCS_TMO_S` change while the gateway asks for Auto.
 pub const SEL_GCS_TMO_S_AUTO: &str = "SEL_GCS_TMO_S not changed in Auto: set in Manual";
+/// The refusal of an `ACT_SLEW` change while the gateway asks for Auto.
+pub const ACT_SLEW_AUTO: &str = "ACT_SLEW not changed in Auto: set in Manual";
 /// The refusal of a `THR_CHAN` change while the gateway asks for Auto.
 pub const THR_CHAN_AUTO: &str = "THR_CHAN not changed in Auto: set in Manual";
 /// The refusal of a change to the throttle's minimum (`ACTn_MIN` of `THR_CHAN` n = 1–4) while
@@ -1121,6 +1123,10 @@ impl Vehicle {
             // not even slewed). From Manual, where the pilot's receiver drives it, they take
             // effect at the next Auto.
             params::THR_CHAN if auto => Some(THR_CHAN_AUTO),
+            // The slew limit is what keeps a limit changed in flight, or a jump in a
+            // controller's commands, from moving a surface at once: like the selector's
+            // bounds, no client may lift it while Auto runs.
+            control::ACT_SLEW if auto => Some(ACT_SLEW_AUTO),
             _ if auto && throttle_limit.is_some() => throttle_limit.copied(),
             // In Auto the selector's bounds are what hands the aircraft back to the pilot
             // when a link dies: no client may move them then (a 60 s client timeout set in
