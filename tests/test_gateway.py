@@ -69,6 +69,7 @@ def test_every_stream_at_its_rate_and_set_message_interval(gateway):
         "ACTUATOR_OUTPUT_STATUS": 5.0,
         "SCALED_IMU": 10.0,
         "RAW_IMU": 10.0,
+        "HIGHRES_IMU": 5.0,
         "SCALED_PRESSURE": 5.0,
         "VIBRATION": 2.0,
         "ESTIMATOR_STATUS": 1.0,

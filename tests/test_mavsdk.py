@@ -155,6 +155,17 @@ def test_discovery_and_telemetry(stack):
         assert abs(bats[0].voltage_v - sys_status.voltage_battery / 1000) < 0.2, (bats, sys_status)
         assert 0 <= bats[0].remaining_percent <= 100, bats
         assert 5.0 < bats[1].voltage_v < 30.0, bats
+        # HIGHRES_IMU: the sensors in SI units, as the head read them.
+        imu = await first(drone.telemetry.imu())
+        a, w, f = imu.acceleration_frd, imu.angular_velocity_frd, imu.magnetic_field_frd
+        accel = math.sqrt(a.forward_m_s2**2 + a.right_m_s2**2 + a.down_m_s2**2)
+        assert 5.0 < accel < 15.0, a  # a flying aircraft: about g
+        assert all(abs(x) < 5.0 for x in (w.forward_rad_s, w.right_rad_s, w.down_rad_s)), w
+        field = math.sqrt(f.forward_gauss**2 + f.right_gauss**2 + f.down_gauss**2)
+        assert 0.1 < field < 1.0, f  # the earth's field, 0.25-0.65 G
+        assert -40.0 < imu.temperature_degc < 60.0, imu.temperature_degc
+        hr = recv(m, "HIGHRES_IMU")
+        assert hr is not None and abs(hr.temperature - imu.temperature_degc) < 1.0, hr
         health = await first(drone.telemetry.health(), cond=lambda h: h.is_home_position_ok)
         assert health.is_gyrometer_calibration_ok, health
         assert health.is_accelerometer_calibration_ok, health

@@ -699,3 +699,44 @@ fn estimator_status_flags_follow_the_attitude_the_fix_and_the_sensors() {
     // No message before the first head frame.
     assert_eq!(vehicle().stream_message(StreamId::EstimatorStatus, 0), None);
 }
+
+#[test]
+fn highres_imu_reports_the_sensors_in_si_units_and_which_are_fresh() {
+    use dialect::HighresImuUpdatedFlags as U;
+    let mut v = vehicle();
+    let mut s = flying_state(0);
+    s.imu.accel_m_s2 = nalgebra::Vector3::new(0.5, -0.25, -9.75);
+    s.imu.gyro_rad_s = nalgebra::Vector3::new(0.125, -0.0625, 0.5);
+    s.attitude.gyro_bias_rad_s = nalgebra::Vector3::new(0.01, 0.01, 0.01);
+    s.imu.mag_ut = Some(nalgebra::Vector3::new(20.0, -5.0, 40.0));
+    v.update_state(&s);
+    let Some(MavMessage::HIGHRES_IMU(h)) = v.stream_message(StreamId::HighresImu, 0) else {
+        panic!()
+    };
+    assert_eq!((h.xacc, h.yacc, h.zacc), (0.5, -0.25, -9.75));
+    // The gyro as read, not corrected with the filter's bias.
+    assert_eq!((h.xgyro, h.ygyro, h.zgyro), (0.125, -0.0625, 0.5));
+    // µT → gauss.
+    assert_eq!((h.xmag, h.ymag, h.zmag), (0.2, -0.05, 0.4));
+    assert_eq!((h.abs_pressure, h.diff_pressure), (999.0, 1.77));
+    assert_eq!((h.pressure_alt, h.temperature), (118.0, 21.5));
+    assert_eq!(h.fields_updated, U::all());
+    assert_eq!(h.id, 0);
+    // A stale barometer, an unhealthy airspeed sensor and an overflowed magnetometer sample:
+    // their bits clear, the magnetometer's fields 0.
+    s.sensors_stale = SensorBits(SensorBits::BARO);
+    s.sensors_ok = SensorBits(SensorBits::ALL.0 & !SensorBits::DIFF_PRESSURE);
+    s.imu.mag_ut = None;
+    v.update_state(&s);
+    let Some(MavMessage::HIGHRES_IMU(h)) = v.stream_message(StreamId::HighresImu, 0) else {
+        panic!()
+    };
+    let imu = U::HIGHRES_IMU_UPDATED_XACC
+        | U::HIGHRES_IMU_UPDATED_YACC
+        | U::HIGHRES_IMU_UPDATED_ZACC
+        | U::HIGHRES_IMU_UPDATED_XGYRO
+        | U::HIGHRES_IMU_UPDATED_YGYRO
+        | U::HIGHRES_IMU_UPDATED_ZGYRO;
+    assert_eq!(h.fields_updated, imu);
+    assert_eq!((h.xmag, h.ymag, h.zmag), (0.0, 0.0, 0.0));
+}

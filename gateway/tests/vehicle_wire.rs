@@ -80,6 +80,7 @@ fn every_outgoing_message_round_trips() {
         "ACTUATOR_OUTPUT_STATUS",
         "SCALED_IMU",
         "RAW_IMU",
+        "HIGHRES_IMU",
         "SCALED_PRESSURE",
         "VIBRATION",
         "ESTIMATOR_STATUS",

@@ -689,7 +689,7 @@ fn routing(seconds: u64) -> anyhow::Result<()> {
     let server: SocketAddr = format!("127.0.0.1:{port}").parse()?;
     {
         let _gw = start_gateway(&format!(
-            "[head.sim]\n\n[vehicle.streams]\nattitude = 0.0\nattitude_quaternion = 0.0\ngps_raw_int = 0.0\nglobal_position_int = 0.0\nrc_channels = 0.0\nservo_output_raw = 0.0\nactuator_output_status = 0.0\nscaled_imu = 0.0\nraw_imu = 0.0\nscaled_pressure = 0.0\nvibration = 0.0\nestimator_status = 0.0\nvfr_hud = 0.0\nsys_status = 0.0\nbattery_status = 0.0\nsystem_time = 0.0\nhome_position = 0.0\nextended_sys_state = 0.0\nmission_current = 0.0\n\n\
+            "[head.sim]\n\n[vehicle.streams]\nattitude = 0.0\nattitude_quaternion = 0.0\ngps_raw_int = 0.0\nglobal_position_int = 0.0\nrc_channels = 0.0\nservo_output_raw = 0.0\nactuator_output_status = 0.0\nscaled_imu = 0.0\nraw_imu = 0.0\nhighres_imu = 0.0\nscaled_pressure = 0.0\nvibration = 0.0\nestimator_status = 0.0\nvfr_hud = 0.0\nsys_status = 0.0\nbattery_status = 0.0\nsystem_time = 0.0\nhome_position = 0.0\nextended_sys_state = 0.0\nmission_current = 0.0\n\n\
              [mavlink]\nqueue_len = 1024\n\n[[mavlink.endpoints]]\nkind = \"udp-server\"\nbind = \"{server}\"\n"
         ))?;
         for rate in [1000, 0] {

@@ -114,6 +114,7 @@ const TELEMETRY_IDS: &[u32] = &[
     62,  // NAV_CONTROLLER_OUTPUT
     65,  // RC_CHANNELS
     74,  // VFR_HUD
+    105, // HIGHRES_IMU
     116, // SCALED_IMU2
     125, // POWER_STATUS
     129, // SCALED_IMU3

@@ -35,6 +35,9 @@ pub enum StreamId {
     ScaledImu,
     /// RAW_IMU (27).
     RawImu,
+    /// HIGHRES_IMU (105): the IMU, barometer and airspeed sensor in SI units (MAVSDK's
+    /// `telemetry.imu()`).
+    HighresImu,
     /// SCALED_PRESSURE (29): barometer and differential pressure.
     ScaledPressure,
     /// VIBRATION (241): the accelerometer's vibration levels and clip count.
@@ -63,7 +66,7 @@ pub enum StreamId {
 
 impl StreamId {
     /// Every stream, in the order of [`StreamId::index`].
-    pub const ALL: [StreamId; 20] = [
+    pub const ALL: [StreamId; 21] = [
         StreamId::Attitude,
         StreamId::AttitudeQuaternion,
         StreamId::GpsRawInt,
@@ -73,6 +76,7 @@ impl StreamId {
         StreamId::ActuatorOutputStatus,
         StreamId::ScaledImu,
         StreamId::RawImu,
+        StreamId::HighresImu,
         StreamId::ScaledPressure,
         StreamId::Vibration,
         StreamId::EstimatorStatus,
@@ -120,6 +124,7 @@ impl StreamId {
             StreamId::ActuatorOutputStatus => 375,
             StreamId::ScaledImu => 26,
             StreamId::RawImu => 27,
+            StreamId::HighresImu => 105,
             StreamId::ScaledPressure => 29,
             StreamId::Vibration => 241,
             StreamId::EstimatorStatus => 230,
@@ -151,6 +156,7 @@ impl StreamId {
             StreamId::ActuatorOutputStatus => "actuator_output_status",
             StreamId::ScaledImu => "scaled_imu",
             StreamId::RawImu => "raw_imu",
+            StreamId::HighresImu => "highres_imu",
             StreamId::ScaledPressure => "scaled_pressure",
             StreamId::Vibration => "vibration",
             StreamId::EstimatorStatus => "estimator_status",
@@ -177,6 +183,7 @@ impl StreamId {
             StreamId::ActuatorOutputStatus => "SR_ACT_OUT_HZ",
             StreamId::ScaledImu => "SR_SCALED_IMU_HZ",
             StreamId::RawImu => "SR_RAW_IMU_HZ",
+            StreamId::HighresImu => "SR_HR_IMU_HZ",
             StreamId::ScaledPressure => "SR_PRESSURE_HZ",
             StreamId::Vibration => "SR_VIBE_HZ",
             StreamId::EstimatorStatus => "SR_EST_STAT_HZ",
@@ -198,7 +205,7 @@ impl StreamId {
     /// SCALED_PRESSURE; EXTENDED_STATUS: SYS_STATUS, MISSION_CURRENT, GPS_RAW_INT;
     /// RC_CHANNELS: SERVO_OUTPUT_RAW, RC_CHANNELS; POSITION: GLOBAL_POSITION_INT; EXTRA1:
     /// ATTITUDE; EXTRA2: VFR_HUD; EXTRA3: SYSTEM_TIME, BATTERY_STATUS, VIBRATION); the
-    /// messages ArduPilot does not stream join their nearest group (SCALED_IMU with RAW_IMU,
+    /// messages ArduPilot does not stream join their nearest group (SCALED_IMU and HIGHRES_IMU with RAW_IMU,
     /// EXTENDED_SYS_STATE and ESTIMATOR_STATUS with SYS_STATUS, ACTUATOR_OUTPUT_STATUS with SERVO_OUTPUT_RAW,
     /// ATTITUDE_QUATERNION with ATTITUDE, HOME_POSITION in EXTRA3); SIM_STATE is in EXTRA1 as
     /// ArduPlane's SITL has it.
@@ -209,6 +216,7 @@ impl StreamId {
             1 => &[
                 StreamId::RawImu,
                 StreamId::ScaledImu,
+                StreamId::HighresImu,
                 StreamId::ScaledPressure,
             ],
             // EXTENDED_STATUS
@@ -270,6 +278,8 @@ pub struct StreamRates {
     pub scaled_imu: f32,
     /// RAW_IMU.
     pub raw_imu: f32,
+    /// HIGHRES_IMU.
+    pub highres_imu: f32,
     /// SCALED_PRESSURE.
     pub scaled_pressure: f32,
     /// VIBRATION.
@@ -306,6 +316,7 @@ impl Default for StreamRates {
             actuator_output_status: 5.0,
             scaled_imu: 10.0,
             raw_imu: 10.0,
+            highres_imu: 5.0,
             scaled_pressure: 5.0,
             vibration: 2.0,
             estimator_status: 1.0,
@@ -334,6 +345,7 @@ impl StreamRates {
             StreamId::ActuatorOutputStatus => self.actuator_output_status,
             StreamId::ScaledImu => self.scaled_imu,
             StreamId::RawImu => self.raw_imu,
+            StreamId::HighresImu => self.highres_imu,
             StreamId::ScaledPressure => self.scaled_pressure,
             StreamId::Vibration => self.vibration,
             StreamId::EstimatorStatus => self.estimator_status,
@@ -360,6 +372,7 @@ impl StreamRates {
             StreamId::ActuatorOutputStatus => &mut self.actuator_output_status,
             StreamId::ScaledImu => &mut self.scaled_imu,
             StreamId::RawImu => &mut self.raw_imu,
+            StreamId::HighresImu => &mut self.highres_imu,
             StreamId::ScaledPressure => &mut self.scaled_pressure,
             StreamId::Vibration => &mut self.vibration,
             StreamId::EstimatorStatus => &mut self.estimator_status,

@@ -494,6 +494,61 @@ pub const IN_AIR_GROUNDSPEED_M_S: f64 = 6.0;
 /// Airspeed above which the aircraft counts as in the air, m/s.
 pub const IN_AIR_AIRSPEED_M_S: f64 = 8.0;
 
+/// HIGHRES_IMU for `s`: the sensors as the head read them (the gyro without the filter's
+/// bias estimate), in SI units; the magnetometer in gauss (1 µT = 0.01 G), pressures in hPa,
+/// the barometric altitude in m. `fields_updated` has the bits of the sensors the head reports
+/// healthy and fresh this cycle (a magnetometer sample that overflowed, none); fields without a
+/// reading are 0.
+pub fn highres_imu(s: &VehicleState, now_us: u64) -> MavMessage {
+    use dialect::HighresImuUpdatedFlags as U;
+    let i = &s.imu;
+    let mut fields = U::empty();
+    if fresh(s, SensorBits::ACCEL) {
+        fields |=
+            U::HIGHRES_IMU_UPDATED_XACC | U::HIGHRES_IMU_UPDATED_YACC | U::HIGHRES_IMU_UPDATED_ZACC;
+    }
+    if fresh(s, SensorBits::GYRO) {
+        fields |= U::HIGHRES_IMU_UPDATED_XGYRO
+            | U::HIGHRES_IMU_UPDATED_YGYRO
+            | U::HIGHRES_IMU_UPDATED_ZGYRO;
+    }
+    if fresh(s, SensorBits::MAG) && i.mag_ut.is_some() {
+        fields |=
+            U::HIGHRES_IMU_UPDATED_XMAG | U::HIGHRES_IMU_UPDATED_YMAG | U::HIGHRES_IMU_UPDATED_ZMAG;
+    }
+    if fresh(s, SensorBits::BARO) {
+        fields |= U::HIGHRES_IMU_UPDATED_ABS_PRESSURE
+            | U::HIGHRES_IMU_UPDATED_PRESSURE_ALT
+            | U::HIGHRES_IMU_UPDATED_TEMPERATURE;
+    }
+    if fresh(s, SensorBits::DIFF_PRESSURE) {
+        fields |= U::HIGHRES_IMU_UPDATED_DIFF_PRESSURE;
+    }
+    let a = i.accel_m_s2.map(|x| x as f32);
+    let w = i.gyro_rad_s.map(|x| x as f32);
+    let m = i
+        .mag_ut
+        .map_or(nalgebra::Vector3::zeros(), |m| (m * 0.01).map(|x| x as f32));
+    MavMessage::HIGHRES_IMU(dialect::HIGHRES_IMU_DATA {
+        time_usec: now_us,
+        xacc: a.x,
+        yacc: a.y,
+        zacc: a.z,
+        xgyro: w.x,
+        ygyro: w.y,
+        zgyro: w.z,
+        xmag: m.x,
+        ymag: m.y,
+        zmag: m.z,
+        abs_pressure: (s.air.static_pressure_pa / 100.0) as f32,
+        diff_pressure: (s.air.diff_pressure_pa / 100.0) as f32,
+        pressure_alt: s.air.baro_altitude_m as f32,
+        temperature: s.air.temperature_c as f32,
+        fields_updated: fields,
+        id: 0,
+    })
+}
+
 /// ESTIMATOR_STATUS for `s`: what the estimates are good for, and the attitude filter's
 /// recent test ratios (0 for a measurement it did not test, or with the head's estimate).
 ///
@@ -797,6 +852,7 @@ pub fn build(id: StreamId, ctx: &Context<'_>) -> Option<MavMessage> {
                 temperature: 0,
             })
         }
+        StreamId::HighresImu => highres_imu(s, ctx.now_us),
         StreamId::ScaledPressure => MavMessage::SCALED_PRESSURE(dialect::SCALED_PRESSURE_DATA {
             time_boot_ms,
             press_abs: (s.air.static_pressure_pa / 100.0) as f32,
