@@ -4,6 +4,7 @@ download one byte for byte; no download while armed; the downloads are not recor
 tlog being written."""
 
 import asyncio
+import contextlib
 import os
 import random
 import shutil
@@ -143,47 +144,62 @@ def test_mavproxy_log_list_and_download(binaries, tmp_path):
         g.stop()
 
 
-@pytest.mark.skipif(shutil.which("socat") is None, reason="socat not installed")
-def test_mavproxy_log_download_over_the_serial_radio(binaries, tmp_path):
-    """At 18 packets a second (40 % of 5760 B/s) the 9000-byte log takes 6 s, the 100 kB one
-    a minute: only the first is fetched here, with the telemetry still flowing beside it."""
+class RadioSession:
+    """A gateway serving the seeded logs on a 57600-baud serial radio (a socat pty pair), and
+    MAVProxy on the far end, online and with the log list read. `log` is the gateway's log
+    once the session has ended."""
+
+    def __init__(self, g, contents, mp):
+        self.g, self.contents, self.mp, self.log = g, contents, mp, None
+
+
+@contextlib.contextmanager
+def mavproxy_on_the_radio(binaries, tmp_path, name, extra_toml=""):
     from test_gateway_serial import pty_pair
     from test_mavproxy import MavProxy
 
     socat, gw_dev, gcs_dev = pty_pair(tmp_path, "radio")
     try:
         g = Gateway(
-            binaries["gateway"], tmp_path,
+            binaries["gateway"], tmp_path, extra_toml=extra_toml,
             endpoints=f'[[mavlink.endpoints]]\nkind = "serial"\npath = "{gw_dev}"\nbaud = 57600\n',
         )
         contents = seed_logs(g)
         g.start()
-        mp = MavProxy(str(gcs_dev), tmp_path / "mavproxy-radio", baud=57600)
+        session = RadioSession(g, contents, MavProxy(str(gcs_dev), tmp_path / name, baud=57600))
         try:
-            mp.wait_for("online system 1", timeout=20)
-            mp.command("log list")
-            mp.wait_for("Log 2  numLogs 3 lastLog 2", timeout=20)
-            out = tmp_path / "radio1.bin"
-            t0 = time.time()
-            mp.command(f"log download 1 {out}")
-            mp.wait_for(f"Finished downloading {out}", timeout=40)
-            t1 = time.time()
-            assert out.read_bytes() == contents[1]
-            # Paced at 18 packets a second: 2 at once and 98 more take 5.4 s. (The radio's
-            # own budget alone would pass the 11 kB in about 2 s.)
-            assert t1 - t0 > 5.0, t1 - t0
+            session.mp.wait_for("online system 1", timeout=20)
+            session.mp.command("log list")
+            session.mp.wait_for("Log 2  numLogs 3 lastLog 2", timeout=20)
+            yield session
         finally:
-            mp.stop()
-            g.stop()
-        # Telemetry kept coming meanwhile: MAVProxy's own tlog has ATTITUDE every second.
-        from test_mavproxy import read_tlog
-
-        seen = sorted(int(m._timestamp - t0) for m in read_tlog(mp.tlog)
-                      if m.get_type() == "ATTITUDE" and t0 <= m._timestamp <= t1)
-        assert set(range(int(t1 - t0))) <= set(seen), seen
+            session.mp.stop()
+            session.log = g.stop()
     finally:
         socat.terminate()
         socat.wait(timeout=5)
+
+
+@pytest.mark.skipif(shutil.which("socat") is None, reason="socat not installed")
+def test_mavproxy_log_download_over_the_serial_radio(binaries, tmp_path):
+    """At 18 packets a second (40 % of 5760 B/s) the 9000-byte log takes 6 s, the 100 kB one
+    a minute: only the first is fetched here, with the telemetry still flowing beside it."""
+    from test_mavproxy import read_tlog
+
+    with mavproxy_on_the_radio(binaries, tmp_path, "mavproxy-radio") as r:
+        out = tmp_path / "radio1.bin"
+        t0 = time.time()
+        r.mp.command(f"log download 1 {out}")
+        r.mp.wait_for(f"Finished downloading {out}", timeout=40)
+        t1 = time.time()
+        assert out.read_bytes() == r.contents[1]
+        # Paced at 18 packets a second: 2 at once and 98 more take 5.4 s. (The radio's
+        # own budget alone would pass the 11 kB in about 2 s.)
+        assert t1 - t0 > 5.0, t1 - t0
+    # Telemetry kept coming meanwhile: MAVProxy's own tlog has ATTITUDE every second.
+    seen = sorted(int(m._timestamp - t0) for m in read_tlog(r.mp.tlog)
+                  if m.get_type() == "ATTITUDE" and t0 <= m._timestamp <= t1)
+    assert set(range(int(t1 - t0))) <= set(seen), seen
 
 
 @pytest.mark.skipif(shutil.which("socat") is None, reason="socat not installed")
@@ -194,52 +210,33 @@ def test_mavproxy_signs_its_log_download_over_a_signing_radio(binaries, tmp_path
     signed, byte for byte."""
     import hashlib
 
-    from test_gateway_serial import pty_pair
-    from test_mavproxy import MavProxy, read_tlog
+    from test_mavproxy import read_tlog
 
     passphrase = "radio-field-day"
     key_file = tmp_path / "signing.key"
     key_file.write_text(hashlib.sha256(passphrase.encode()).hexdigest() + "\n")
-    socat, gw_dev, gcs_dev = pty_pair(tmp_path, "radio")
-    try:
-        g = Gateway(
-            binaries["gateway"], tmp_path,
-            extra_toml=f'[mavlink.signing]\nkey_file = "{key_file}"\n',
-            endpoints=f'[[mavlink.endpoints]]\nkind = "serial"\npath = "{gw_dev}"\nbaud = 57600\n',
-        )
-        contents = seed_logs(g)
-        g.start()
-        mp = MavProxy(str(gcs_dev), tmp_path / "mavproxy-signed", baud=57600)
-        try:
-            mp.wait_for("online system 1", timeout=20)
-            mp.command("log list")
-            mp.wait_for("Log 2  numLogs 3 lastLog 2", timeout=20)
-            unsigned = tmp_path / "unsigned.bin"
-            mp.command(f"log download 1 {unsigned}")
-            # Served, it would finish in about 5.5 s (as the signed one below).
-            time.sleep(7.0)
-            assert "Finished downloading" not in mp.output(), mp.output()
-            assert not unsigned.exists() or unsigned.stat().st_size == 0
-            mp.command(f"signing key {passphrase}")
-            mp.wait_for("Setup signing key", timeout=10)
-            signed = tmp_path / "signed.bin"
-            t0 = time.time()
-            mp.command(f"log download 1 {signed}")
-            mp.wait_for(f"Finished downloading {signed}", timeout=40)
-            assert signed.read_bytes() == contents[1]
-            assert time.time() - t0 > 5.0, "not paced for the radio"
-        finally:
-            mp.stop()
-            log = g.stop()
-        # MAVProxy's tlog (it keeps its own requests, not the LOG_DATA): the refused request
-        # went unsigned, the served one signed (incompat flag 0x01).
-        asked = [(m._timestamp >= t0, bool(bytes(m.get_msgbuf())[2] & 0x01))
-                 for m in read_tlog(mp.tlog) if m.get_type() == "LOG_REQUEST_DATA"]
-        assert asked[0] == (False, False) and (True, True) in asked, asked
-    finally:
-        socat.terminate()
-        socat.wait(timeout=5)
-    assert "refused: unsigned command" in log, log
+    signing = f'[mavlink.signing]\nkey_file = "{key_file}"\n'
+    with mavproxy_on_the_radio(binaries, tmp_path, "mavproxy-signed", signing) as r:
+        unsigned = tmp_path / "unsigned.bin"
+        r.mp.command(f"log download 1 {unsigned}")
+        # Served, it would finish in about 5.5 s (as the signed one below).
+        time.sleep(7.0)
+        assert "Finished downloading" not in r.mp.output(), r.mp.output()
+        assert not unsigned.exists() or unsigned.stat().st_size == 0
+        r.mp.command(f"signing key {passphrase}")
+        r.mp.wait_for("Setup signing key", timeout=10)
+        signed = tmp_path / "signed.bin"
+        t0 = time.time()
+        r.mp.command(f"log download 1 {signed}")
+        r.mp.wait_for(f"Finished downloading {signed}", timeout=40)
+        assert signed.read_bytes() == r.contents[1]
+        assert time.time() - t0 > 5.0, "not paced for the radio"
+    # MAVProxy's tlog (it keeps its own requests, not the LOG_DATA): the refused request
+    # went unsigned, the served one signed (incompat flag 0x01).
+    asked = [(m._timestamp >= t0, bool(bytes(m.get_msgbuf())[2] & 0x01))
+             for m in read_tlog(r.mp.tlog) if m.get_type() == "LOG_REQUEST_DATA"]
+    assert asked[0] == (False, False) and (True, True) in asked, asked
+    assert "refused: unsigned command" in r.log, r.log
 
 
 def test_mavsdk_log_files_lists_and_downloads(make_stack, tmp_path):
