@@ -480,6 +480,7 @@ impl Adapter {
         s.imu = Imu {
             accel_m_s2: accel,
             gyro_rad_s: gyro.unwrap_or_else(Vector3::zeros),
+            gyro_read: gyro.is_some(),
             mag_ut: mag,
             accel_counts: frame.imu.accel_counts,
             gyro_counts: frame.imu.gyro_counts,
@@ -921,11 +922,9 @@ mod tests {
                     f.imu.ranges.gyro_fs_sel = 0;
                 }
                 f.timing.cycle = k;
-                ratios.push(
-                    a.process(&f, u64::from(k) * CYCLE_US)
-                        .attitude
-                        .mag_test_ratio,
-                );
+                let s = a.process(&f, u64::from(k) * CYCLE_US);
+                assert_eq!(s.imu.gyro_read, k < 500, "frame {k}");
+                ratios.push(s.attitude.mag_test_ratio);
             }
             ratios
         };

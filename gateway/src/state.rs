@@ -72,8 +72,10 @@ impl Default for Attitude {
 pub struct Imu {
     /// Specific force, m/s² (level at rest: `[0, 0, −g]`).
     pub accel_m_s2: Vector3<f64>,
-    /// Angular rate as measured (bias included), rad/s.
+    /// Angular rate as measured (bias included), rad/s; zero without a reading.
     pub gyro_rad_s: Vector3<f64>,
+    /// The gyro gave a reading this frame (its range readable).
+    pub gyro_read: bool,
     /// Magnetic field, µT (`None` if the magnetometer overflowed or is unhealthy).
     pub mag_ut: Option<Vector3<f64>>,
     /// Raw counts as the frame carried them (for RAW_IMU).

@@ -739,4 +739,15 @@ fn highres_imu_reports_the_sensors_in_si_units_and_which_are_fresh() {
         | U::HIGHRES_IMU_UPDATED_ZGYRO;
     assert_eq!(h.fields_updated, imu);
     assert_eq!((h.xmag, h.ymag, h.zmag), (0.0, 0.0, 0.0));
+    // A gyro without a reading (its range unreadable, though the head calls it healthy).
+    s.imu.gyro_read = false;
+    s.imu.gyro_rad_s = nalgebra::Vector3::zeros();
+    v.update_state(&s);
+    let Some(MavMessage::HIGHRES_IMU(h)) = v.stream_message(StreamId::HighresImu, 0) else {
+        panic!()
+    };
+    assert_eq!(
+        h.fields_updated,
+        U::HIGHRES_IMU_UPDATED_XACC | U::HIGHRES_IMU_UPDATED_YACC | U::HIGHRES_IMU_UPDATED_ZACC
+    );
 }

@@ -497,8 +497,8 @@ pub const IN_AIR_AIRSPEED_M_S: f64 = 8.0;
 /// HIGHRES_IMU for `s`: the sensors as the head read them (the gyro without the filter's
 /// bias estimate), in SI units; the magnetometer in gauss (1 µT = 0.01 G), pressures in hPa,
 /// the barometric altitude in m. `fields_updated` has the bits of the sensors the head reports
-/// healthy and fresh this cycle (a magnetometer sample that overflowed, none); fields without a
-/// reading are 0.
+/// healthy and fresh this cycle (a magnetometer sample that overflowed, or a gyro whose range
+/// the frame does not give, none); fields without a reading are 0.
 pub fn highres_imu(s: &VehicleState, now_us: u64) -> MavMessage {
     use dialect::HighresImuUpdatedFlags as U;
     let i = &s.imu;
@@ -507,7 +507,7 @@ pub fn highres_imu(s: &VehicleState, now_us: u64) -> MavMessage {
         fields |=
             U::HIGHRES_IMU_UPDATED_XACC | U::HIGHRES_IMU_UPDATED_YACC | U::HIGHRES_IMU_UPDATED_ZACC;
     }
-    if fresh(s, SensorBits::GYRO) {
+    if fresh(s, SensorBits::GYRO) && i.gyro_read {
         fields |= U::HIGHRES_IMU_UPDATED_XGYRO
             | U::HIGHRES_IMU_UPDATED_YGYRO
             | U::HIGHRES_IMU_UPDATED_ZGYRO;

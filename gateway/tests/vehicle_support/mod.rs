@@ -65,6 +65,7 @@ pub(crate) fn flying_state(t_us: u64) -> VehicleState {
     s.rc_in_us = [Some(1500), Some(1500), Some(1600), Some(1500)];
     s.servo_out_us = [1500, 1500, 1600, 1500, 1000, 1000, 1000, 1000];
     s.sensors_ok = SensorBits::ALL;
+    s.imu.gyro_read = true;
     s.proc_battery.voltage_v = 12.0;
     s.proc_battery.current_a = 0.8;
     s.act_battery.voltage_v = 7.4;
