@@ -222,7 +222,7 @@ def test_radio_link_keeps_to_its_budget_while_missions_and_params_flow(binaries,
         with radio.lock:
             rate = (radio.bytes_read - bytes_start) / elapsed
         during = radio.counts - counts_start
-        # Telemetry kept flowing, thinned (from 50 Hz, to about 23 Hz under this load): attitude,
+        # Telemetry kept flowing, thinned (from 50 Hz, to about 20 Hz under this load): attitude,
         # position, status, heartbeats.
         assert 12.0 <= during["ATTITUDE"] / elapsed <= 35.0, during
         assert during["GLOBAL_POSITION_INT"] > 0 and during["SYS_STATUS"] > 0, during
