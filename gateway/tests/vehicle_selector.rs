@@ -1597,8 +1597,16 @@ fn mission_start_is_an_auto_request_through_the_same_gates() {
 fn the_selectors_bounds_do_not_move_in_auto() {
     let (mut v, mut w) = in_auto();
     for (name, value, why) in [
-        ("SEL_GCS_TMO_S", 60.0, gateway::vehicle::SEL_GCS_TMO_S_AUTO),
-        ("SEL_HB_CYCLES", 250.0, gateway::vehicle::SEL_HB_CYCLES_AUTO),
+        (
+            "SEL_GCS_TMO_S",
+            60.0,
+            "SEL_GCS_TMO_S not changed in Auto: set in Manual",
+        ),
+        (
+            "SEL_HB_CYCLES",
+            250.0,
+            "SEL_HB_CYCLES not changed in Auto: set in Manual",
+        ),
     ] {
         let before = v.params().value(name);
         let out = send(&mut v, w.origin(), param_set(name, value), w.t_us);
@@ -1643,7 +1651,7 @@ fn the_selectors_bounds_do_not_move_in_auto() {
 
 #[test]
 fn the_throttles_output_and_limits_and_the_slew_limit_do_not_move_in_auto() {
-    use gateway::vehicle::{ACT_SLEW_AUTO, THR_CHAN_AUTO, THR_MAX_AUTO, THR_MIN_AUTO};
+    use gateway::vehicle::not_changed_in_auto as why;
     let (mut v, mut w) = in_auto();
     // Disarmed in Auto: the motor (output 3) sits at ACT3_MIN.
     assert_eq!(v.head_request().actuator_us[2], Some(1000));
@@ -1659,9 +1667,9 @@ fn the_throttles_output_and_limits_and_the_slew_limit_do_not_move_in_auto() {
     // the minimum in force), or moves the throttle to output 1: refused, and the motor and
     // output 1 stay where they are.
     for (name, value, why) in [
-        ("ACT3_MIN", 1900.0, THR_MIN_AUTO[2]),
-        ("ACT3_MAX", 850.0, THR_MAX_AUTO[2]),
-        ("THR_CHAN", 1.0, THR_CHAN_AUTO),
+        ("ACT3_MIN", 1900.0, why("ACT3_MIN")),
+        ("ACT3_MAX", 850.0, why("ACT3_MAX")),
+        ("THR_CHAN", 1.0, why("THR_CHAN")),
     ] {
         let before = v.params().value(name);
         let out = send(&mut v, B, param_set(name, value), w.t_us);
@@ -1679,13 +1687,13 @@ fn the_throttles_output_and_limits_and_the_slew_limit_do_not_move_in_auto() {
     // Armed, the same.
     arm(&mut w, &mut v, true);
     let out = send(&mut v, B, param_set("ACT3_MIN", 1900.0), w.t_us);
-    assert_eq!(texts(&out), [THR_MIN_AUTO[2]]);
+    assert_eq!(texts(&out), [why("ACT3_MIN")]);
     assert_eq!(v.params().value("ACT3_MIN"), Some(1000.0));
     let out = send(&mut v, B, param_set("ACT3_MAX", 1800.0), w.t_us);
-    assert_eq!(texts(&out), [THR_MAX_AUTO[2]]);
+    assert_eq!(texts(&out), [why("ACT3_MAX")]);
     // Nor is the slew limit lifted: a limit changed in flight still slews.
     let out = send(&mut v, B, param_set("ACT_SLEW", 0.0), w.t_us);
-    assert_eq!(texts(&out), [ACT_SLEW_AUTO]);
+    assert_eq!(texts(&out), [why("ACT_SLEW")]);
     assert_eq!(v.params().value("ACT_SLEW"), Some(4000.0));
     // The other outputs' limits still change in flight (at the slew rate, see above).
     let _ = send(&mut v, B, param_set("ACT1_MIN", 1100.0), w.t_us);

@@ -116,30 +116,12 @@ pub const AUTO_DISARMED_IN_FLIGHT: &str = "AUTO disarmed in flight: throttle at 
 
 /// The refusal of a `THR_CHAN` change while armed.
 pub const THR_CHAN_ARMED: &str = "THR_CHAN not changed: armed (disarm first)";
-/// The refusal of a `SEL_HB_CYCLES` change while the gateway asks for Auto (≤ 50 bytes:
-/// one STATUSTEXT).
-pub const SEL_HB_CYCLES_AUTO: &str = "SEL_HB_CYCLES not changed in Auto: set in Manual";
-/// The refusal of a `SEL_GCS_TMO_S` change while the gateway asks for Auto.
-pub const SEL_GCS_TMO_S_AUTO: &str = "SEL_GCS_TMO_S not changed in Auto: set in Manual";
-/// The refusal of an `ACT_SLEW` change while the gateway asks for Auto.
-pub const ACT_SLEW_AUTO: &str = "ACT_SLEW not changed in Auto: set in Manual";
-/// The refusal of a `THR_CHAN` change while the gateway asks for Auto.
-pub const THR_CHAN_AUTO: &str = "THR_CHAN not changed in Auto: set in Manual";
-/// The refusal of a change to the throttle's minimum (`ACTn_MIN` of `THR_CHAN` n = 1–4) while
-/// the gateway asks for Auto.
-pub const THR_MIN_AUTO: [&str; 4] = [
-    "ACT1_MIN not changed in Auto: set in Manual",
-    "ACT2_MIN not changed in Auto: set in Manual",
-    "ACT3_MIN not changed in Auto: set in Manual",
-    "ACT4_MIN not changed in Auto: set in Manual",
-];
-/// The same for its maximum (the lower of the two is the minimum in force).
-pub const THR_MAX_AUTO: [&str; 4] = [
-    "ACT1_MAX not changed in Auto: set in Manual",
-    "ACT2_MAX not changed in Auto: set in Manual",
-    "ACT3_MAX not changed in Auto: set in Manual",
-    "ACT4_MAX not changed in Auto: set in Manual",
-];
+/// The refusal of a change to `name` while the gateway asks for Auto: the selector's
+/// bounds, `ACT_SLEW`, `THR_CHAN` and the throttle output's limits (≤ 50 bytes for these
+/// names: one STATUSTEXT).
+pub fn not_changed_in_auto(name: &str) -> String {
+    format!("{name} not changed in Auto: set in Manual")
+}
 
 /// The vehicle's settings (`[vehicle]` in the gateway config).
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -1103,42 +1085,40 @@ impl Vehicle {
             }
         };
         let auto = self.control.selector.request().is_auto();
-        // The throttle's limits: a pair set with the maximum under the minimum is swapped
-        // ([`actuators::Limits`]), so either may be the minimum in force.
-        let throttle = self.derived.throttle_channel;
-        let (min_name, max_name) = params::actuator_range_names(throttle);
-        let throttle_limit = if name == min_name {
-            THR_MIN_AUTO.get(throttle.wrapping_sub(1))
-        } else if name == max_name {
-            THR_MAX_AUTO.get(throttle.wrapping_sub(1))
+        // Locked in Auto:
+        // - THR_CHAN and the throttle's limits: the gateway drives the throttle, at its
+        //   minimum while disarmed, so a new channel or limit would move a motor at once, at
+        //   any client's word (disarmed, not even slewed). A pair set with the maximum under
+        //   the minimum is swapped ([`actuators::Limits`]): either may be the minimum in force.
+        // - ACT_SLEW: the slew limit is what keeps a limit changed in flight, or a jump in a
+        //   controller's commands, from moving a surface at once.
+        // - The selector's bounds: they hand the aircraft back to the pilot when a link dies
+        //   (a 60 s client timeout set in flight would keep a dead script in control for a
+        //   minute).
+        // All take effect from Manual (where the pilot's receiver drives outputs 1-4), for the
+        // next Auto.
+        let (thr_min, thr_max) = params::actuator_range_names(self.derived.throttle_channel);
+        let locked_in_auto = [
+            params::THR_CHAN,
+            thr_min,
+            thr_max,
+            control::ACT_SLEW,
+            params::SEL_HB_CYCLES,
+            params::SEL_GCS_TMO_S,
+        ]
+        .contains(&name);
+        let locked = if name == params::THR_CHAN && self.armed {
+            // Armed, the throttle stays where it is: moving it would leave the motor's output
+            // unheld at the next disarm and hand a surface the throttle's treatment.
+            Some(THR_CHAN_ARMED.to_owned())
+        } else if locked_in_auto && auto {
+            Some(not_changed_in_auto(name))
         } else {
             None
         };
-        let locked = match name {
-            // Armed, the throttle stays where it is: moving it would leave the motor's output
-            // unheld at the next disarm and hand a surface the throttle's treatment.
-            params::THR_CHAN if self.armed => Some(THR_CHAN_ARMED),
-            // In Auto the gateway drives the throttle, at its minimum while disarmed: a new
-            // channel or limit would move a motor at once, at any client's word (disarmed,
-            // not even slewed). From Manual, where the pilot's receiver drives it, they take
-            // effect at the next Auto.
-            params::THR_CHAN if auto => Some(THR_CHAN_AUTO),
-            // The slew limit is what keeps a limit changed in flight, or a jump in a
-            // controller's commands, from moving a surface at once: like the selector's
-            // bounds, no client may lift it while Auto runs.
-            control::ACT_SLEW if auto => Some(ACT_SLEW_AUTO),
-            _ if auto && throttle_limit.is_some() => throttle_limit.copied(),
-            // In Auto the selector's bounds are what hands the aircraft back to the pilot
-            // when a link dies: no client may move them then (a 60 s client timeout set in
-            // flight would keep a dead script in control for a minute). They take effect
-            // from Manual, for the next Auto.
-            params::SEL_HB_CYCLES if auto => Some(SEL_HB_CYCLES_AUTO),
-            params::SEL_GCS_TMO_S if auto => Some(SEL_GCS_TMO_S_AUTO),
-            _ => None,
-        };
         if let Some(why) = locked.filter(|_| self.params.value(name) != Some(s.param_value)) {
             tracing::info!("{why}");
-            out.extend(self.statustext_to(reply, dialect::MavSeverity::MAV_SEVERITY_WARNING, why));
+            out.extend(self.statustext_to(reply, dialect::MavSeverity::MAV_SEVERITY_WARNING, &why));
             if let Some(index) = self.params.index_of(name) {
                 out.push(Outgoing {
                     dest: Dest::All,

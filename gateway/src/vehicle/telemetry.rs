@@ -118,9 +118,15 @@ fn fresh(state: &VehicleState, bit: u8) -> bool {
     state.sensors_ok.has(bit) && !state.sensors_stale.has(bit)
 }
 
+/// The GPS is healthy with a 3-D fix. (It is stale between its 5 Hz solutions: healthy is
+/// "working with a fix".)
+fn gps_working_with_a_fix(state: &VehicleState) -> bool {
+    state.sensors_ok.has(SensorBits::GPS)
+        && matches!(state.gps.fix, GpsFixType::Fix3d | GpsFixType::Dgps)
+}
+
 /// The healthy subset of [`head_sensors`] for `state`.
 pub fn healthy_sensors(state: &VehicleState) -> Sensor {
-    let ok = state.sensors_ok;
     let mut h = Sensor::empty();
     let pairs = [
         (SensorBits::GYRO, Sensor::MAV_SYS_STATUS_SENSOR_3D_GYRO),
@@ -142,8 +148,7 @@ pub fn healthy_sensors(state: &VehicleState) -> Sensor {
             h |= flag;
         }
     }
-    // The GPS is stale between its 5 Hz solutions: healthy is "working with a fix".
-    if ok.has(SensorBits::GPS) && matches!(state.gps.fix, GpsFixType::Fix3d | GpsFixType::Dgps) {
+    if gps_working_with_a_fix(state) {
         h |= Sensor::MAV_SYS_STATUS_SENSOR_GPS;
     }
     if state.attitude.healthy {
@@ -567,8 +572,7 @@ pub fn estimator_status(s: &VehicleState, now_us: u64) -> MavMessage {
     if att.healthy {
         flags |= F::ESTIMATOR_ATTITUDE;
     }
-    let fix = s.sensors_ok.has(SensorBits::GPS)
-        && matches!(s.gps.fix, GpsFixType::Fix3d | GpsFixType::Dgps);
+    let fix = gps_working_with_a_fix(s);
     if fix {
         flags |= F::ESTIMATOR_VELOCITY_HORIZ
             | F::ESTIMATOR_VELOCITY_VERT
