@@ -198,6 +198,16 @@ impl Config {
             ));
         }
         for (i, e) in self.mavlink.endpoints.iter().enumerate() {
+            if e.mavlink_version() == WireVersion::V1
+                && e.signing_setting().0 == Some(SigningMode::Sign)
+            {
+                return Err((
+                    format!("mavlink.endpoints[{i}].signing"),
+                    "\"sign\" with mavlink_version = 1: MAVLink 1 frames cannot be signed \
+                     (\"require\" still refuses unsigned commands here; or \"off\")"
+                        .into(),
+                ));
+            }
             if let MavEndpointConfig::Serial(c) = e {
                 if c.path.as_os_str().is_empty() {
                     return Err((
@@ -273,8 +283,11 @@ pub fn head_with_scenario(head: &HeadConfig, path: &Path) -> Result<HeadConfig, 
     }))
 }
 
-/// The key named by serde's "unknown field `x`" message.
+/// The key named by serde's "unknown field `x`" message, or by a wrong `mavlink_version`'s.
 fn unknown_field(message: &str) -> Option<&str> {
+    if message.starts_with(WIRE_VERSION_ERROR) {
+        return Some("mavlink_version");
+    }
     let rest = message.strip_prefix("unknown field `")?;
     rest.split('`').next()
 }
@@ -389,11 +402,13 @@ impl Default for MavlinkConfig {
                     address: SocketAddr::from(([127, 0, 0, 1], 14550)),
                     signing: None,
                     secure: false,
+                    mavlink_version: WireVersion::V2,
                 }),
                 MavEndpointConfig::TcpServer(TcpServerConfig {
                     bind: SocketAddr::from(([127, 0, 0, 1], 5760)),
                     signing: None,
                     secure: false,
+                    mavlink_version: WireVersion::V2,
                 }),
             ],
             queue_len: 256,
@@ -474,6 +489,17 @@ impl MavEndpointConfig {
         }
     }
 
+    /// The MAVLink version of the vehicle's frames on this endpoint.
+    pub fn mavlink_version(&self) -> WireVersion {
+        match self {
+            Self::UdpClient(c) => c.mavlink_version,
+            Self::UdpServer(c) => c.mavlink_version,
+            Self::TcpServer(c) => c.mavlink_version,
+            Self::TcpClient(c) => c.mavlink_version,
+            Self::Serial(c) => c.mavlink_version,
+        }
+    }
+
     /// The router's policy for this endpoint's clients; a serial endpoint requires signing
     /// unless told otherwise, the others sign nothing unless told otherwise.
     pub fn policy(&self) -> ClientPolicy {
@@ -494,6 +520,7 @@ impl MavEndpointConfig {
             secure,
             shaped,
             link_bytes_s,
+            mavlink1: self.mavlink_version() == WireVersion::V1,
         }
     }
 }
@@ -510,6 +537,35 @@ impl fmt::Display for MavEndpointConfig {
     }
 }
 
+/// The MAVLink version an endpoint sends the vehicle's frames in (`mavlink_version = 1` or
+/// `2`). Both are accepted from every endpoint.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(try_from = "i64")]
+pub enum WireVersion {
+    /// MAVLink 1: for a device that reads nothing else. Messages with an id above 255
+    /// (PROTOCOL_VERSION, CURRENT_MODE, AVAILABLE_MODES, ACTUATOR_OUTPUT_STATUS) and the
+    /// extension fields of the others do not exist in MAVLink 1, and v1 frames cannot be
+    /// signed.
+    V1,
+    /// MAVLink 2 (the default).
+    #[default]
+    V2,
+}
+
+/// How a wrong `mavlink_version` is told (and found again to point at its line).
+const WIRE_VERSION_ERROR: &str = "expected MAVLink version 1 or 2";
+
+impl TryFrom<i64> for WireVersion {
+    type Error = String;
+    fn try_from(v: i64) -> Result<Self, String> {
+        match v {
+            1 => Ok(Self::V1),
+            2 => Ok(Self::V2),
+            _ => Err(format!("{WIRE_VERSION_ERROR}, got {v}")),
+        }
+    }
+}
+
 /// A UDP client endpoint.
 #[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -522,6 +578,10 @@ pub struct UdpClientConfig {
     /// SETUP_SIGNING (installing a signing key) is accepted here: a trusted link.
     #[serde(default)]
     pub secure: bool,
+    /// The MAVLink version of the vehicle's frames here: 2 (the default) or 1 for a device
+    /// that reads only MAVLink 1 (an old OSD or antenna tracker).
+    #[serde(default)]
+    pub mavlink_version: WireVersion,
 }
 
 /// A UDP server endpoint.
@@ -536,6 +596,10 @@ pub struct UdpServerConfig {
     /// SETUP_SIGNING (installing a signing key) is accepted here: a trusted link.
     #[serde(default)]
     pub secure: bool,
+    /// The MAVLink version of the vehicle's frames here: 2 (the default) or 1 for a device
+    /// that reads only MAVLink 1 (an old OSD or antenna tracker).
+    #[serde(default)]
+    pub mavlink_version: WireVersion,
 }
 
 /// A TCP server endpoint.
@@ -550,6 +614,10 @@ pub struct TcpServerConfig {
     /// SETUP_SIGNING (installing a signing key) is accepted here: a trusted link.
     #[serde(default)]
     pub secure: bool,
+    /// The MAVLink version of the vehicle's frames here: 2 (the default) or 1 for a device
+    /// that reads only MAVLink 1 (an old OSD or antenna tracker).
+    #[serde(default)]
+    pub mavlink_version: WireVersion,
 }
 
 /// A TCP client endpoint.
@@ -564,6 +632,10 @@ pub struct TcpClientConfig {
     /// SETUP_SIGNING (installing a signing key) is accepted here: a trusted link.
     #[serde(default)]
     pub secure: bool,
+    /// The MAVLink version of the vehicle's frames here: 2 (the default) or 1 for a device
+    /// that reads only MAVLink 1 (an old OSD or antenna tracker).
+    #[serde(default)]
+    pub mavlink_version: WireVersion,
 }
 
 /// A serial endpoint.
@@ -597,6 +669,10 @@ pub struct SerialEndpointConfig {
     /// SETUP_SIGNING (installing a signing key) is accepted here: a trusted link.
     #[serde(default)]
     pub secure: bool,
+    /// The MAVLink version of the vehicle's frames here: 2 (the default) or 1 for a device
+    /// that reads only MAVLink 1 (an old OSD or antenna tracker).
+    #[serde(default)]
+    pub mavlink_version: WireVersion,
 }
 
 impl SerialEndpointConfig {
@@ -937,6 +1013,50 @@ mod tests {
     }
 
     #[test]
+    fn mavlink_version_per_endpoint_is_checked() {
+        let c = parse(
+            "[[mavlink.endpoints]]\nkind = \"serial\"\npath = \"/dev/ttyUSB1\"\nmavlink_version = 1\n\n\
+             [[mavlink.endpoints]]\nkind = \"udp-server\"\nbind = \"0.0.0.0:14555\"\n\
+             mavlink_version = 2\n\n\
+             [[mavlink.endpoints]]\nkind = \"tcp-server\"\nbind = \"0.0.0.0:5760\"\n",
+        )
+        .unwrap();
+        let p: Vec<ClientPolicy> = c.mavlink.endpoints.iter().map(|e| e.policy()).collect();
+        assert_eq!(
+            p.iter().map(|p| p.mavlink1).collect::<Vec<_>>(),
+            [true, false, false]
+        );
+        // A MAVLink 1 radio still requires signed commands by default.
+        assert_eq!(p[0].signing, SigningMode::Require);
+        let err = parse(
+            "[[mavlink.endpoints]]\nkind = \"udp-client\"\naddress = \"127.0.0.1:14550\"\n\
+             mavlink_version = 3\n",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            err.starts_with("test.toml:4:1: key `mavlink.endpoints[0].mavlink_version`")
+                && err.contains("expected MAVLink version 1 or 2, got 3"),
+            "{err}"
+        );
+        let err = parse(
+            "[[mavlink.endpoints]]\nkind = \"tcp-client\"\naddress = \"127.0.0.1:5760\"\n\
+             mavlink_version = 1\nsigning = \"sign\"\n",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            err.contains("mavlink.endpoints[0].signing") && err.contains("cannot be signed"),
+            "{err}"
+        );
+        parse(
+            "[[mavlink.endpoints]]\nkind = \"tcp-client\"\naddress = \"127.0.0.1:5760\"\n\
+             mavlink_version = 1\nsigning = \"require\"\n",
+        )
+        .unwrap();
+    }
+
+    #[test]
     fn signing_policy_per_endpoint_and_key_files() {
         let c = parse(
             "[mavlink.signing]\nkey_file = \"/etc/gw/signing.key\"\n\n\
@@ -955,6 +1075,7 @@ mod tests {
                 secure: true,
                 shaped: false,
                 link_bytes_s: None,
+                mavlink1: false,
             }
         );
         assert!(p[0].shaped, "a radio finalises its own frames");

@@ -425,8 +425,9 @@ impl Finaliser {
         let Some((sys, comp, msg_id, len)) = radio::frame_info(&frame) else {
             return frame;
         };
-        if (sys, comp) != self.own || frame[0] != 0xFD || frame[2] & 0x01 != 0 || len != frame.len()
-        {
+        // The vehicle's frames come unsigned, as MAVLink 2 or (to a MAVLink 1 radio) 1.
+        let v2 = frame[0] == 0xFD;
+        if (sys, comp) != self.own || (v2 && frame[2] & 0x01 != 0) || len != frame.len() {
             return frame;
         }
         use mavlink::Message as _;
@@ -435,7 +436,7 @@ impl Finaliser {
         buf.extend_from_slice(&frame);
         super::set_sequence(&mut buf, self.sequence, extra_crc);
         self.sequence = self.sequence.wrapping_add(1);
-        if self.signing != super::SigningMode::Off {
+        if v2 && self.signing != super::SigningMode::Off {
             if let Some(s) = signing::lock(&self.signer).as_mut() {
                 let now = signing::timestamp_of(std::time::SystemTime::now());
                 s.sign_in_place(&mut buf, 0, extra_crc, self.link_id, now);
@@ -851,5 +852,24 @@ mod tests {
         // Forwarded frames of other systems pass untouched.
         let other = frame(42);
         assert_eq!(f.finalise(other.clone()), other);
+        // A MAVLink 1 radio's frames (the router queues them as MAVLink 1): sequenced with a
+        // good CRC, never signed, even with the key.
+        let v1 = super::super::parser::encode_v1(
+            MavHeader {
+                system_id: 1,
+                component_id: 1,
+                sequence: 200,
+            },
+            &MavMessage::HEARTBEAT(Default::default()),
+        );
+        let d = f.finalise(v1.clone());
+        assert_eq!(d.len(), v1.len(), "unsigned");
+        let mut p = MavParser::new();
+        p.push(&d);
+        let x = p.next_frame().expect("a good MAVLink 1 frame");
+        assert_eq!(
+            (x.version, x.header.sequence),
+            (mavlink::MavlinkVersion::V1, 3)
+        );
     }
 }

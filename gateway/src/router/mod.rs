@@ -55,7 +55,8 @@ use mavlink::dialects::development::{LOG_DATA_DATA, MavMessage};
 use mavlink::{MavHeader, Message as _, MessageData as _};
 
 pub use parser::{
-    MavParser, Parsed, ParserCounters, RawFrame, UndecodedFrame, command_ack_v2, encode_v2,
+    MavParser, Parsed, ParserCounters, RawFrame, UndecodedFrame, command_ack_v1, command_ack_v2,
+    encode_v2,
 };
 
 /// COMMAND_ACK's message id.
@@ -84,6 +85,10 @@ pub struct ClientPolicy {
     /// a plain line); `None` for a network client. Bulk senders pace themselves by it (the
     /// vehicle's log download).
     pub link_bytes_s: Option<u32>,
+    /// The client reads only MAVLink 1 (`mavlink_version = 1`): the vehicle's frames go to it
+    /// as MAVLink 1, unsigned, and what MAVLink 1 cannot carry is left out and counted (the
+    /// vehicle's messages with ids above 255, forwarded MAVLink 2 frames).
+    pub mavlink1: bool,
 }
 
 /// What the endpoint tasks tell the router.
@@ -137,6 +142,7 @@ pub struct ClientStats {
     rx_rejected: AtomicU64,
     rx_own_ids: AtomicU64,
     rx_repeated: AtomicU64,
+    tx_not_v1: AtomicU64,
 }
 
 /// A copy of [`ClientStats`] at one instant.
@@ -165,6 +171,9 @@ pub struct ClientStatsSnapshot {
     /// Frames whose very bytes had arrived already from another client within
     /// [`dedup::DEDUP_WINDOW_US`]: a routing loop, or one sender on two links.
     pub rx_repeated: u64,
+    /// Frames not sent because a MAVLink 1 client cannot read them
+    /// ([`ClientPolicy::mavlink1`]).
+    pub tx_not_v1: u64,
 }
 
 impl ClientStats {
@@ -192,6 +201,7 @@ impl ClientStats {
             rx_rejected: self.rx_rejected.load(Ordering::Relaxed),
             rx_own_ids: self.rx_own_ids.load(Ordering::Relaxed),
             rx_repeated: self.rx_repeated.load(Ordering::Relaxed),
+            tx_not_v1: self.tx_not_v1.load(Ordering::Relaxed),
         }
     }
 }
@@ -211,7 +221,11 @@ impl fmt::Display for ClientStatsSnapshot {
             self.rx_repeated,
             self.tx_frames,
             self.tx_dropped
-        )
+        )?;
+        if self.tx_not_v1 > 0 {
+            write!(f, ", {} not sendable in MAVLink 1", self.tx_not_v1)?;
+        }
+        Ok(())
     }
 }
 
@@ -281,18 +295,39 @@ impl Client {
         }
     }
 
-    /// Appends a frame to forward unchanged.
+    /// Appends a frame to forward unchanged (a MAVLink 2 frame to a MAVLink 1 client is left
+    /// out and counted).
     fn push_forward(&mut self, bytes: &[u8]) {
+        if self.policy.mavlink1 && bytes.first() == Some(&parser::STX_V2) {
+            self.stats.tx_not_v1.fetch_add(1, Ordering::Relaxed);
+            return;
+        }
+        self.push_bytes(bytes);
+    }
+
+    /// Appends whole frames' bytes as they are.
+    fn push_bytes(&mut self, bytes: &[u8]) {
         self.reserve(bytes.len());
         self.batch.extend_from_slice(bytes);
         self.batch_frames += 1;
     }
 
-    /// Appends one of the vehicle's own frames (`raw`, MAVLink 2, unsigned) with this client's
-    /// sequence number, signed if the client's policy says so and `signer` has a key.
-    fn push_own(&mut self, raw: &[u8], extra_crc: u8, signer: Option<&mut Signer>, now: u64) {
+    /// Appends one of the vehicle's own frames (`own`: unsigned, in MAVLink 2 and, if it
+    /// exists there, in MAVLink 1) in this client's version with its sequence number, signed
+    /// if the client's policy says so and `signer` has a key (MAVLink 2 only).
+    fn push_own(&mut self, own: Own<'_>, signer: Option<&mut Signer>, now: u64) {
+        let (raw, signer) = if self.policy.mavlink1 {
+            let Some(v1) = own.v1 else {
+                self.stats.tx_not_v1.fetch_add(1, Ordering::Relaxed);
+                return;
+            };
+            (v1, None)
+        } else {
+            (own.v2, signer)
+        };
+        let extra_crc = own.extra_crc;
         if self.policy.shaped {
-            self.push_forward(raw);
+            self.push_bytes(raw);
             return;
         }
         let signer = signer.filter(|s| s.has_key() && self.policy.signing != SigningMode::Off);
@@ -365,13 +400,27 @@ impl Client {
 /// frames per datagram). A single larger frame is never split. See [`Router::set_max_batch`].
 pub const MAX_BATCH: usize = 1400;
 
-/// Rewrites the sequence number of the MAVLink 2 frame `frame` and its CRC.
+/// One of the vehicle's messages, serialised for the clients: unsigned MAVLink 2, and
+/// MAVLink 1 if the message exists there and a client needs it.
+#[derive(Clone, Copy)]
+struct Own<'a> {
+    v2: &'a [u8],
+    v1: Option<&'a [u8]>,
+    extra_crc: u8,
+}
+
+/// Rewrites the sequence number of the MAVLink 2 or MAVLink 1 frame `frame` and its CRC.
 pub(crate) fn set_sequence(frame: &mut [u8], sequence: u8, extra_crc: u8) {
-    if frame.len() < 12 {
+    let (sequence_at, header_len) = match frame.first() {
+        Some(&parser::STX_V2) => (4, 10),
+        Some(&parser::STX_V1) => (2, 6),
+        _ => return,
+    };
+    if frame.len() < header_len + 2 {
         return;
     }
-    frame[4] = sequence;
-    let crc_at = 10 + usize::from(frame[1]);
+    frame[sequence_at] = sequence;
+    let crc_at = header_len + usize::from(frame[1]);
     if frame.len() < crc_at + 2 {
         return;
     }
@@ -414,6 +463,8 @@ pub struct Router {
     /// Scratch buffer: each of the vehicle's messages is serialised once, then copied into
     /// the batches of the clients it goes to.
     scratch: Box<mavlink::MAVLinkV2MessageRaw>,
+    /// The same in MAVLink 1, for the clients that read only that.
+    scratch_v1: Box<mavlink::MAVLinkV1MessageRaw>,
     max_batch: usize,
     signer: SharedSigner,
     /// tlog hook (issue 6 §5): see [`Router::set_tlog`].
@@ -439,6 +490,7 @@ impl Router {
             routes: HashMap::new(),
             counters: RouterCounters::default(),
             scratch: Box::new(mavlink::MAVLinkV2MessageRaw::new()),
+            scratch_v1: Box::new(mavlink::MAVLinkV1MessageRaw::new()),
             max_batch: MAX_BATCH,
             signer: SharedSigner::default(),
             tlog: None,
@@ -647,23 +699,26 @@ impl Router {
         }
         let routed = self.deliver(from, sender, frame.target, &frame.bytes, now_us);
         if let (true, Some(command)) = (routed.to_vehicle, frame.command) {
+            let unsupported = mavlink::dialects::development::MavResult::MAV_RESULT_UNSUPPORTED;
             let ack = command_ack_v2(
                 self.own_header(),
                 command,
-                mavlink::dialects::development::MavResult::MAV_RESULT_UNSUPPORTED as u8,
+                unsupported as u8,
                 sender.0,
                 sender.1,
             );
-            self.tlog_record_own(&ack, MavMessage::extra_crc(MSG_ID_COMMAND_ACK)); // tlog hook (issue 6 §5)
+            let ack_v1 = command_ack_v1(self.own_header(), command, unsupported as u8);
+            let extra_crc = MavMessage::extra_crc(MSG_ID_COMMAND_ACK);
+            self.tlog_record_own(&ack, extra_crc); // tlog hook (issue 6 §5)
             let now = signing::timestamp_of(std::time::SystemTime::now());
             let mut signer = signing::lock(&self.signer);
             if let Some(c) = self.clients.get_mut(&from) {
-                c.push_own(
-                    &ack,
-                    MavMessage::extra_crc(MSG_ID_COMMAND_ACK),
-                    signer.as_mut(),
-                    now,
-                );
+                let own = Own {
+                    v2: &ack,
+                    v1: Some(&ack_v1),
+                    extra_crc,
+                };
+                c.push_own(own, signer.as_mut(), now);
             }
         }
         routed
@@ -914,6 +969,21 @@ impl Router {
         if msg.message_id() != LOG_DATA_DATA::ID {
             self.tlog_record_own(raw, extra_crc); // tlog hook (issue 6 §5)
         }
+        let wants_v1 = match dest {
+            Dest::All => self.clients.values().any(|c| c.policy.mavlink1),
+            Dest::Only(e) => self.clients.get(&e).is_some_and(|c| c.policy.mavlink1),
+        };
+        let v1 = if wants_v1 && msg.message_id() <= 255 {
+            self.scratch_v1.serialize_message(header, msg);
+            Some(self.scratch_v1.raw_bytes())
+        } else {
+            None
+        };
+        let own = Own {
+            v2: raw,
+            v1,
+            extra_crc,
+        };
         let mut signer = signing::lock(&self.signer);
         let now = if signer.as_ref().is_some_and(Signer::has_key) {
             signing::timestamp_of(std::time::SystemTime::now())
@@ -923,12 +993,12 @@ impl Router {
         match dest {
             Dest::All => {
                 for c in self.clients.values_mut() {
-                    c.push_own(raw, extra_crc, signer.as_mut(), now);
+                    c.push_own(own, signer.as_mut(), now);
                 }
             }
             Dest::Only(e) => {
                 if let Some(c) = self.clients.get_mut(&e) {
-                    c.push_own(raw, extra_crc, signer.as_mut(), now);
+                    c.push_own(own, signer.as_mut(), now);
                 }
             }
         }
@@ -1233,6 +1303,100 @@ mod tests {
         assert_eq!(b.header.sequence, a.header.sequence.wrapping_add(1));
     }
 
+    /// Every frame in what client `rx` was sent since the last call.
+    fn received(rx: &mut mpsc::Receiver<Bytes>) -> Vec<RawFrame> {
+        let mut p = MavParser::new();
+        let mut out = Vec::new();
+        while let Ok(b) = rx.try_recv() {
+            p.push(&b);
+            while let Some(f) = p.next_frame() {
+                out.push(f);
+            }
+        }
+        assert_eq!(p.counters().rejected(), 0);
+        out
+    }
+
+    /// A MAVLink 1 client (`mavlink_version = 1`) beside a MAVLink 2 one: the vehicle's frames
+    /// reach it as MAVLink 1 with its own contiguous sequence, unsigned even on a signing
+    /// endpoint with a key; what MAVLink 1 cannot carry (an id above 255, a forwarded MAVLink
+    /// 2 frame) is left out and counted; its own MAVLink 1 frames are forwarded as they are.
+    #[test]
+    fn a_mavlink1_client_gets_the_vehicle_in_mavlink1_and_nothing_it_cannot_read() {
+        use mavlink::MavlinkVersion::{V1, V2};
+        use mavlink::dialects::development::{ATTITUDE_DATA, CURRENT_MODE_DATA};
+        let mut f = fixture(1, 64);
+        let (t, r) = mpsc::channel(64);
+        let s = Arc::new(ClientStats::default());
+        let v1 = ClientPolicy {
+            signing: SigningMode::Require,
+            mavlink1: true,
+            ..ClientPolicy::default()
+        };
+        f.router
+            .add_with(EndpointId(1), "v1".into(), t, s.clone(), v1);
+        f.rx.push(r);
+        f.stats.push(s);
+        f.router.set_signer(Signer::new(
+            Some(signing::SigningKey::new([7; 32])),
+            signing::SignerFiles {
+                key: None,
+                timestamp: None,
+            },
+            0,
+            signing::timestamp_of(std::time::SystemTime::now()),
+        ));
+        let attitude = MavMessage::ATTITUDE(ATTITUDE_DATA {
+            roll: 0.25,
+            ..Default::default()
+        });
+        let current_mode = MavMessage::CURRENT_MODE(CURRENT_MODE_DATA::default());
+        for m in [&hb(), &attitude, &current_mode, &attitude] {
+            f.router.send(Dest::All, m);
+        }
+        f.router.flush();
+        let v2_frames = received(&mut f.rx[0]);
+        assert_eq!(v2_frames.len(), 4);
+        assert!(v2_frames.iter().all(|x| x.version == V2));
+        let v1_frames = received(&mut f.rx[1]);
+        let ids: Vec<u32> = v1_frames.iter().map(|x| x.msg.message_id()).collect();
+        assert_eq!(ids, [0, 30, 30], "CURRENT_MODE (436) has no MAVLink 1 form");
+        for (i, x) in v1_frames.iter().enumerate() {
+            assert_eq!(x.version, V1);
+            assert_eq!(x.bytes[0], 0xFE);
+            assert_eq!(x.header.sequence, i as u8, "contiguous: no false loss");
+            assert_eq!((x.header.system_id, x.header.component_id), (1, 1));
+        }
+        assert_eq!(v1_frames[1].msg, attitude);
+        assert_eq!(f.stats[1].snapshot().tx_not_v1, 1);
+        // A ground station's MAVLink 2 heartbeat reaches the other client but not this one;
+        // the MAVLink 1 client's own frame is forwarded unchanged.
+        f.router.route(EndpointId(0), &frame(255, 190, hb()), 0);
+        let mut p = MavParser::new();
+        p.push(&parser::encode_v1(
+            MavHeader {
+                system_id: 254,
+                component_id: 190,
+                sequence: 9,
+            },
+            &hb(),
+        ));
+        let from_v1 = p.next_frame().unwrap();
+        f.router.route(EndpointId(1), &from_v1, 0);
+        f.router.flush();
+        assert!(received(&mut f.rx[1]).is_empty());
+        assert_eq!(f.stats[1].snapshot().tx_not_v1, 2);
+        let forwarded = received(&mut f.rx[0]);
+        assert_eq!(forwarded.len(), 1);
+        assert_eq!(forwarded[0].bytes, from_v1.bytes);
+        assert!(
+            f.stats[1]
+                .snapshot()
+                .to_string()
+                .contains("2 not sendable in MAVLink 1")
+        );
+    }
+
     #[test]
     fn heartbeat_tracked_and_lost() {
         let mut f = fixture(1, 8);
@@ -1397,6 +1561,7 @@ mod tests {
                     secure: i == 2,
                     shaped: false,
                     link_bytes_s: None,
+                    mavlink1: false,
                 };
                 f.router
                     .add_with(EndpointId(i as u32), format!("c{i}"), t, s.clone(), policy);
@@ -1526,6 +1691,7 @@ mod tests {
                 secure: false,
                 shaped: true,
                 link_bytes_s: Some(5760),
+                mavlink1: false,
             };
             f.router.add_with(
                 EndpointId(0),
@@ -1560,6 +1726,7 @@ mod tests {
                     secure,
                     shaped: false,
                     link_bytes_s: None,
+                    mavlink1: false,
                 };
                 f.router
                     .add_with(EndpointId(i), format!("c{i}"), t, s.clone(), policy);

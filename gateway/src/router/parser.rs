@@ -13,8 +13,8 @@ use bytes::{Buf, Bytes, BytesMut};
 use mavlink::dialects::development::MavMessage;
 use mavlink::{MavHeader, MavlinkVersion, Message};
 
-const STX_V1: u8 = 0xFE;
-const STX_V2: u8 = 0xFD;
+pub(crate) const STX_V1: u8 = 0xFE;
+pub(crate) const STX_V2: u8 = 0xFD;
 /// Incompatibility flag: the frame is signed (13 trailing bytes).
 const IFLAG_SIGNED: u8 = 0x01;
 const SIGNATURE_LEN: usize = 13;
@@ -109,6 +109,25 @@ pub fn command_ack_v2(
     ]);
     out.extend_from_slice(&MSG_ID_COMMAND_ACK.to_le_bytes()[..3]);
     out.extend_from_slice(&payload[..len]);
+    let crc = mavlink::calculate_crc(&out[1..], MavMessage::extra_crc(MSG_ID_COMMAND_ACK));
+    out.extend_from_slice(&crc.to_le_bytes());
+    Bytes::from(out)
+}
+
+/// The same COMMAND_ACK as MAVLink 1 bytes: `command` and `result` only (the targets are
+/// MAVLink 2 extensions).
+pub fn command_ack_v1(header: MavHeader, command: u16, result: u8) -> Bytes {
+    let mut out = Vec::with_capacity(8 + 3);
+    out.extend_from_slice(&[
+        STX_V1,
+        3,
+        header.sequence,
+        header.system_id as u8,
+        header.component_id,
+        MSG_ID_COMMAND_ACK as u8,
+    ]);
+    out.extend_from_slice(&command.to_le_bytes());
+    out.push(result);
     let crc = mavlink::calculate_crc(&out[1..], MavMessage::extra_crc(MSG_ID_COMMAND_ACK));
     out.extend_from_slice(&crc.to_le_bytes());
     Bytes::from(out)

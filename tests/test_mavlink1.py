@@ -1,0 +1,141 @@
+"""A MAVLink 1 endpoint (`mavlink_version = 1`) for a device that reads nothing else.
+
+A pymavlink MAVLink 1 client (its v1.0 dialect module, on a plain UDP socket so that every
+received byte can be checked) beside an ordinary MAVLink 2 client (mavutil):
+
+- every byte the MAVLink 1 client receives is a MAVLink 1 frame with a good CRC, in one
+  contiguous sequence (no false link loss), carrying the vehicle's telemetry;
+- its MAVLink 1 commands and parameter reads are answered in MAVLink 1, a command the
+  dialect does not know included (the router's own COMMAND_ACK UNSUPPORTED);
+- its frames reach the MAVLink 2 client as they were sent, while the MAVLink 2 client's
+  frames are not forwarded to it and are counted in the gateway's statistics.
+"""
+
+import socket
+import time
+
+from pymavlink import mavutil
+from pymavlink.dialects.v10 import development as v1dialect
+
+from conftest import Gateway, free_port, gcs_heartbeat, recv
+
+V1_SYSTEM = 200
+
+
+def v1_frames(datagram):
+    """The MAVLink 1 frames of one datagram; fails on any byte that is not one."""
+    frames = []
+    at = 0
+    while at < len(datagram):
+        assert datagram[at] == 0xFE, f"not a MAVLink 1 frame at byte {at}: {datagram[at:at + 12].hex()}"
+        end = at + 8 + datagram[at + 1]
+        assert end <= len(datagram), "a frame cut short"
+        frames.append(bytes(datagram[at:end]))
+        at = end
+    return frames
+
+
+class V1Client:
+    """A MAVLink 1 ground station on a UDP socket."""
+
+    def __init__(self, port):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.2)
+        self.addr = ("127.0.0.1", port)
+        self.mav = v1dialect.MAVLink(None, srcSystem=V1_SYSTEM, srcComponent=190)
+        self.sequences = []
+        self.received = []
+
+    def send(self, msg):
+        buf = msg.pack(self.mav)
+        assert buf[0] == 0xFE
+        self.sock.sendto(buf, self.addr)
+
+    def heartbeat(self):
+        self.send(self.mav.heartbeat_encode(6, 8, 0, 0, 0))  # GCS, AUTOPILOT_INVALID
+
+    def read(self, seconds, until=None):
+        """Decodes (CRC checked) everything for `seconds`, or until `until(msg)`; returns
+        the messages read in this call."""
+        got = []
+        deadline = time.time() + seconds
+        while time.time() < deadline:
+            try:
+                data, _ = self.sock.recvfrom(65536)
+            except socket.timeout:
+                continue
+            for frame in v1_frames(data):
+                msg = self.mav.decode(bytearray(frame))  # raises on a bad CRC
+                self.sequences.append(frame[2])
+                got.append(msg)
+                if until is not None and until(msg):
+                    self.received += got
+                    return got
+        self.received += got
+        return got
+
+
+def test_a_mavlink1_device_reads_and_commands_in_mavlink1_only(binaries, tmp_path):
+    v1_port, v2_port = free_port(), free_port()
+    g = Gateway(
+        binaries["gateway"],
+        tmp_path,
+        endpoints=(
+            f'[[mavlink.endpoints]]\nkind = "udp-server"\nbind = "127.0.0.1:{v1_port}"\n'
+            "mavlink_version = 1\n\n"
+            f'[[mavlink.endpoints]]\nkind = "udp-server"\nbind = "127.0.0.1:{v2_port}"\n'
+        ),
+    ).start()
+    try:
+        v2 = mavutil.mavlink_connection(
+            f"udpout:127.0.0.1:{v2_port}", source_system=255, source_component=190, dialect="development"
+        )
+        gcs_heartbeat(v2)
+        v1 = V1Client(v1_port)
+        v1.heartbeat()
+
+        # Telemetry: every byte MAVLink 1, CRCs good, one contiguous sequence.
+        msgs = v1.read(3.0)
+        types = {m.get_type() for m in msgs}
+        for t in ["HEARTBEAT", "SYS_STATUS", "ATTITUDE", "GPS_RAW_INT", "GLOBAL_POSITION_INT",
+                  "VFR_HUD", "RC_CHANNELS", "SERVO_OUTPUT_RAW", "SCALED_PRESSURE"]:
+            assert t in types, (t, sorted(types))
+        assert all((m.get_srcSystem(), m.get_srcComponent()) == (1, 1) for m in msgs)
+        hb = next(m for m in msgs if m.get_type() == "HEARTBEAT")
+        assert hb.autopilot == mavutil.mavlink.MAV_AUTOPILOT_GENERIC
+        hb2 = recv(v2, "HEARTBEAT", cond=lambda m: m.get_srcSystem() == 1)
+        assert hb2 is not None and hb2.get_msgbuf()[0] == 0xFD
+        assert (hb.base_mode, hb.custom_mode) == (hb2.base_mode, hb2.custom_mode)
+
+        # A command in MAVLink 1, answered in MAVLink 1 (and the message it asks for).
+        v1.send(v1.mav.command_long_encode(1, 1, 512, 0, 148, 0, 0, 0, 0, 0, 0))  # REQUEST_MESSAGE AUTOPILOT_VERSION
+        got = v1.read(3.0, until=lambda m: m.get_type() == "AUTOPILOT_VERSION")
+        acks = [m for m in got if m.get_type() == "COMMAND_ACK" and m.command == 512]
+        assert acks and acks[0].result == mavutil.mavlink.MAV_RESULT_ACCEPTED, got
+        assert got[-1].get_type() == "AUTOPILOT_VERSION"
+        # A command number no dialect knows: the router's own UNSUPPORTED, in MAVLink 1.
+        v1.send(v1.mav.command_long_encode(1, 1, 31337, 0, 0, 0, 0, 0, 0, 0, 0))
+        got = v1.read(3.0, until=lambda m: m.get_type() == "COMMAND_ACK" and m.command == 31337)
+        assert got and got[-1].get_type() == "COMMAND_ACK", got
+        assert got[-1].result == mavutil.mavlink.MAV_RESULT_UNSUPPORTED
+        # A parameter read.
+        v1.send(v1.mav.param_request_read_encode(1, 1, b"SR_EST_STAT_HZ", -1))
+        got = v1.read(3.0, until=lambda m: m.get_type() == "PARAM_VALUE")
+        assert got and got[-1].param_id == "SR_EST_STAT_HZ", got
+        assert got[-1].param_value == 1.0
+
+        # Its own frames reach the MAVLink 2 client as sent; the other way is left out.
+        v1.heartbeat()
+        fwd = recv(v2, "HEARTBEAT", cond=lambda m: m.get_srcSystem() == V1_SYSTEM)
+        assert fwd is not None and fwd.get_msgbuf()[0] == 0xFE
+        gcs_heartbeat(v2)
+        v1.read(1.0)
+        seqs = v1.sequences
+        assert len(seqs) > 100
+        gaps = [(a, b) for a, b in zip(seqs, seqs[1:]) if b != (a + 1) % 256]
+        assert not gaps, gaps[:5]
+    finally:
+        log = g.stop()
+    counted = [line for line in log.splitlines() if f"127.0.0.1:{v1_port}" in line and "not sendable in MAVLink 1" in line]
+    assert counted, log[-3000:]
