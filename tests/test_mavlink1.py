@@ -139,3 +139,88 @@ def test_a_mavlink1_device_reads_and_commands_in_mavlink1_only(binaries, tmp_pat
         log = g.stop()
     counted = [line for line in log.splitlines() if f"127.0.0.1:{v1_port}" in line and "not sendable in MAVLink 1" in line]
     assert counted, log[-3000:]
+
+
+def test_a_mavlink1_radio_carries_unsigned_mavlink1_and_refuses_its_unsigned_commands(binaries, tmp_path):
+    """A 57600-baud radio (the serial endpoint's byte budget and finaliser) with
+    `mavlink_version = 1` on a gateway that holds a signing key: the radio carries only
+    MAVLink 1 frames, contiguous and unsigned (MAVLink 1 cannot be signed); the default
+    `signing = "require"` of a serial endpoint still refuses the MAVLink 1 device's unsigned
+    PARAM_SET, so a MAVLink 1 device there reads but does not command."""
+    import os
+    import shutil
+    import subprocess
+
+    import pytest
+
+    if shutil.which("socat") is None:
+        pytest.skip("socat not installed")
+    a, b = tmp_path / "radio-a", tmp_path / "radio-b"
+    socat = subprocess.Popen(
+        ["socat", f"pty,raw,echo=0,link={a}", f"pty,raw,echo=0,link={b}"], stderr=subprocess.DEVNULL
+    )
+    key_file = tmp_path / "signing.key"
+    key_file.write_text(bytes(range(1, 33)).hex() + "\n")
+    g = None
+    try:
+        deadline = time.time() + 5
+        while not (a.exists() and b.exists()):
+            assert time.time() < deadline, "socat did not create the ptys"
+            time.sleep(0.05)
+        fd = os.open(str(b), os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        g = Gateway(
+            binaries["gateway"],
+            tmp_path,
+            extra_toml=f'[mavlink.signing]\nkey_file = "{key_file}"\n',
+            endpoints=f'[[mavlink.endpoints]]\nkind = "serial"\npath = "{a}"\nbaud = 57600\nmavlink_version = 1\n',
+        ).start()
+        mav = v1dialect.MAVLink(None, srcSystem=V1_SYSTEM, srcComponent=190)
+        buf = bytearray()
+        msgs, sequences = [], []
+
+        def read(seconds, until=None):
+            deadline = time.time() + seconds
+            while time.time() < deadline:
+                try:
+                    buf.extend(os.read(fd, 4096))
+                except BlockingIOError:
+                    time.sleep(0.01)
+                while len(buf) >= 2 and len(buf) >= 8 + buf[1]:
+                    assert buf[0] == 0xFE, f"not a MAVLink 1 frame: {bytes(buf[:12]).hex()}"
+                    n = 8 + buf[1]
+                    frame, buf[:] = bytes(buf[:n]), buf[n:]
+                    msg = mav.decode(bytearray(frame))  # raises on a bad CRC
+                    msgs.append(msg)
+                    if msg.get_srcSystem() == 1:
+                        sequences.append(frame[2])
+                    if until is not None and until(msg):
+                        return msg
+            return None
+
+        def send(msg):
+            os.write(fd, msg.pack(mav))
+
+        send(mav.heartbeat_encode(6, 8, 0, 0, 0))
+        read(3.0)
+        types = {m.get_type() for m in msgs}
+        for t in ["HEARTBEAT", "SYS_STATUS", "ATTITUDE", "GPS_RAW_INT", "VFR_HUD"]:
+            assert t in types, (t, sorted(types))
+        # A read is answered; the unsigned write is refused and changes nothing.
+        send(mav.param_request_read_encode(1, 1, b"SR_EST_STAT_HZ", -1))
+        p = read(3.0, until=lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "SR_EST_STAT_HZ")
+        assert p is not None and p.param_value == 1.0
+        send(mav.param_set_encode(1, 1, b"SR_EST_STAT_HZ", 4.0, 9))
+        changed = read(2.0, until=lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "SR_EST_STAT_HZ")
+        assert changed is None, "an unsigned PARAM_SET was answered"
+        send(mav.param_request_read_encode(1, 1, b"SR_EST_STAT_HZ", -1))
+        p = read(3.0, until=lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "SR_EST_STAT_HZ")
+        assert p is not None and p.param_value == 1.0, "the refused PARAM_SET changed the parameter"
+        assert len(sequences) > 50
+        gaps = [(x, y) for x, y in zip(sequences, sequences[1:]) if y != (x + 1) % 256]
+        assert not gaps, gaps[:5]
+        os.close(fd)
+    finally:
+        log = g.stop() if g is not None else ""
+        socat.terminate()
+        socat.wait(timeout=5)
+    assert "1 refused by signing" in log, log[-3000:]

@@ -127,7 +127,9 @@ fn check(config: &Config) -> anyhow::Result<()> {
         config.attitude.filter, config.attitude.source
     );
     for ep in &config.mavlink.endpoints {
-        println!("endpoint: {ep} (signing {:?})", ep.policy().signing);
+        let policy = ep.policy();
+        let version = if policy.mavlink1 { ", MAVLink 1" } else { "" };
+        println!("endpoint: {ep} (signing {:?}{version})", policy.signing);
         if let gateway::config::MavEndpointConfig::Serial(c) = ep {
             devices.push(c.path.clone());
         }

@@ -119,7 +119,9 @@ fn devices_not_present_are_noted_and_a_key_is_reported() {
         format!(
             "[head]\nlink = \"serial:/dev/no-such-head:115200\"\n\
              [mavlink.signing]\nkey_file = \"{}\"\n\
-             [[mavlink.endpoints]]\nkind = \"serial\"\npath = \"/dev/no-such-radio\"\nbaud = 57600\n",
+             [[mavlink.endpoints]]\nkind = \"serial\"\npath = \"/dev/no-such-radio\"\nbaud = 57600\n\
+             [[mavlink.endpoints]]\nkind = \"udp-server\"\nbind = \"127.0.0.1:14600\"\n\
+             mavlink_version = 1\n",
             key.display()
         ),
     )
@@ -132,6 +134,7 @@ fn devices_not_present_are_noted_and_a_key_is_reported() {
         "note: /dev/no-such-head is not present now; the gateway waits for it",
         "note: /dev/no-such-radio is not present now; the gateway waits for it",
         "endpoint: serial /dev/no-such-radio at 57600 baud (signing Require)",
+        "endpoint: udp-server 127.0.0.1:14600 (signing Off, MAVLink 1)",
         &format!("signing: key from {}", key.display()),
         "configuration OK",
     ] {
