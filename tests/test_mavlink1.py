@@ -6,7 +6,8 @@ received byte can be checked) beside an ordinary MAVLink 2 client (mavutil):
 - every byte the MAVLink 1 client receives is a MAVLink 1 frame with a good CRC, in one
   contiguous sequence (no false link loss), carrying the vehicle's telemetry;
 - its MAVLink 1 commands and parameter reads are answered in MAVLink 1, a command the
-  dialect does not know included (the router's own COMMAND_ACK UNSUPPORTED);
+  dialect does not know included (the router's own COMMAND_ACK UNSUPPORTED), and a request
+  for a message MAVLink 1 cannot carry is refused rather than promised;
 - its frames reach the MAVLink 2 client as they were sent, while the MAVLink 2 client's
   frames are not forwarded to it and are counted in the gateway's statistics.
 """
@@ -119,6 +120,10 @@ def test_a_mavlink1_device_reads_and_commands_in_mavlink1_only(binaries, tmp_pat
         got = v1.read(3.0, until=lambda m: m.get_type() == "COMMAND_ACK" and m.command == 31337)
         assert got and got[-1].get_type() == "COMMAND_ACK", got
         assert got[-1].result == mavutil.mavlink.MAV_RESULT_UNSUPPORTED
+        # A message MAVLink 1 cannot carry (CURRENT_MODE, 436) is refused, not promised.
+        v1.send(v1.mav.command_long_encode(1, 1, 512, 0, 436, 0, 0, 0, 0, 0, 0))
+        got = v1.read(3.0, until=lambda m: m.get_type() == "COMMAND_ACK" and m.command == 512)
+        assert got and got[-1].result == mavutil.mavlink.MAV_RESULT_UNSUPPORTED, got
         # A parameter read.
         v1.send(v1.mav.param_request_read_encode(1, 1, b"SR_EST_STAT_HZ", -1))
         got = v1.read(3.0, until=lambda m: m.get_type() == "PARAM_VALUE")
@@ -137,7 +142,10 @@ def test_a_mavlink1_device_reads_and_commands_in_mavlink1_only(binaries, tmp_pat
         assert not gaps, gaps[:5]
     finally:
         log = g.stop()
-    counted = [line for line in log.splitlines() if f"127.0.0.1:{v1_port}" in line and "not sendable in MAVLink 1" in line]
+    counted = [
+        line for line in log.splitlines()
+        if f"127.0.0.1:{v1_port}" in line and "forwarded MAVLink 2 frames left out" in line
+    ]
     assert counted, log[-3000:]
 
 

@@ -193,6 +193,9 @@ pub async fn run(
                         if let Some(bytes_s) = policy.link_bytes_s {
                             vehicle.set_endpoint_link_rate(id, bytes_s);
                         }
+                        if policy.mavlink1 {
+                            vehicle.set_endpoint_mavlink1(id, now_us());
+                        }
                     }
                     RouterEvent::Removed { id } => {
                         vehicle.endpoint_removed(id);

@@ -443,3 +443,65 @@ fn next_poll_stays_near_without_endpoints() {
     assert!(out.is_empty());
     assert_eq!(v.next_poll_us(), 6 * SECOND);
 }
+
+/// A MAVLink 1 endpoint (`mavlink_version = 1`) beside a MAVLink 2 one: the stream whose
+/// message has no MAVLink 1 form (ACTUATOR_OUTPUT_STATUS, 375) is off for it whatever is
+/// asked, and asking for a message above id 255 there is refused instead of accepted and
+/// never delivered; the MAVLink 2 endpoint is unchanged.
+#[test]
+fn a_mavlink1_endpoint_is_neither_streamed_nor_promised_what_mavlink1_cannot_carry() {
+    const ACTUATOR_OUTPUT_STATUS: u32 = 375;
+    let mut v = vehicle();
+    v.endpoint_added(A, 0);
+    v.endpoint_added(B, 0);
+    v.set_endpoint_mavlink1(A, 0);
+    v.update_state(&flying_state(0));
+    let sent = run_with_head(&mut v, 0, 2 * SECOND - 1);
+    assert_eq!(count_for(&sent, A, ACTUATOR_OUTPUT_STATUS), 0);
+    assert_eq!(count_for(&sent, B, ACTUATOR_OUTPUT_STATUS), 10, "5 Hz");
+    assert_eq!(count_for(&sent, A, ATTITUDE), 100, "the rest as before");
+    // Asking for it on A changes nothing; B may.
+    let a = acks(&set_interval(&mut v, A, 375.0, 100_000.0, 2 * SECOND));
+    assert_eq!(a[0].result, MavResult::MAV_RESULT_DENIED);
+    let a = acks(&set_interval(&mut v, B, 375.0, 100_000.0, 2 * SECOND));
+    assert_eq!(a[0].result, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(
+        v.stream_interval_us(A, StreamId::ActuatorOutputStatus),
+        None
+    );
+    // A legacy REQUEST_DATA_STREAM of every stream does not bring it back on A.
+    send(
+        &mut v,
+        A,
+        request_data_stream(dialect::MavDataStream::MAV_DATA_STREAM_ALL, 10, 1),
+        2 * SECOND,
+    );
+    let sent = run_with_head(&mut v, 2 * SECOND, 4 * SECOND - 1);
+    assert_eq!(count_for(&sent, A, ACTUATOR_OUTPUT_STATUS), 0);
+    assert_eq!(count_for(&sent, B, ACTUATOR_OUTPUT_STATUS), 20, "10 Hz now");
+    // One-off requests: above 255 refused on A, answered on B; below 255 answered on A.
+    let request = |id: f32| {
+        command_long(
+            MavCmd::MAV_CMD_REQUEST_MESSAGE,
+            [id, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        )
+    };
+    let protocol = command_long(MavCmd::MAV_CMD_REQUEST_PROTOCOL_VERSION, [0.0; 7]);
+    for (ep, msg, expected, follows) in [
+        (A, request(436.0), MavResult::MAV_RESULT_UNSUPPORTED, false),
+        (A, request(435.0), MavResult::MAV_RESULT_UNSUPPORTED, false),
+        (
+            A,
+            protocol.clone(),
+            MavResult::MAV_RESULT_UNSUPPORTED,
+            false,
+        ),
+        (A, request(148.0), MavResult::MAV_RESULT_ACCEPTED, true),
+        (B, request(436.0), MavResult::MAV_RESULT_ACCEPTED, true),
+        (B, protocol, MavResult::MAV_RESULT_ACCEPTED, true),
+    ] {
+        let out = send(&mut v, ep, msg.clone(), 4 * SECOND);
+        assert_eq!(acks(&out)[0].result, expected, "{ep:?} {msg:?}");
+        assert_eq!(out.len() > 1, follows, "{ep:?} {msg:?}: {out:?}");
+    }
+}

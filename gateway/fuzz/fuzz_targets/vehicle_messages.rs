@@ -56,6 +56,8 @@ fuzz_target!(|data: &[u8]| {
     for id in 1..=3 {
         vehicle.endpoint_added(EndpointId(id), now_us);
     }
+    // Client 3 reads only MAVLink 1 (`mavlink_version = 1`).
+    vehicle.set_endpoint_mavlink1(EndpointId(3), now_us);
     let mut rest = data;
     while let [pick, client, step, len, tail @ ..] = rest {
         let n = usize::from(*len).min(tail.len());

@@ -143,6 +143,7 @@ pub struct ClientStats {
     rx_own_ids: AtomicU64,
     rx_repeated: AtomicU64,
     tx_not_v1: AtomicU64,
+    tx_v2_left_out: AtomicU64,
 }
 
 /// A copy of [`ClientStats`] at one instant.
@@ -171,9 +172,11 @@ pub struct ClientStatsSnapshot {
     /// Frames whose very bytes had arrived already from another client within
     /// [`dedup::DEDUP_WINDOW_US`]: a routing loop, or one sender on two links.
     pub rx_repeated: u64,
-    /// Frames not sent because a MAVLink 1 client cannot read them
-    /// ([`ClientPolicy::mavlink1`]).
+    /// The vehicle's messages not sent to a MAVLink 1 client ([`ClientPolicy::mavlink1`])
+    /// because they have no MAVLink 1 form (an id above 255).
     pub tx_not_v1: u64,
+    /// Forwarded MAVLink 2 frames not sent to a MAVLink 1 client.
+    pub tx_v2_left_out: u64,
 }
 
 impl ClientStats {
@@ -202,6 +205,7 @@ impl ClientStats {
             rx_own_ids: self.rx_own_ids.load(Ordering::Relaxed),
             rx_repeated: self.rx_repeated.load(Ordering::Relaxed),
             tx_not_v1: self.tx_not_v1.load(Ordering::Relaxed),
+            tx_v2_left_out: self.tx_v2_left_out.load(Ordering::Relaxed),
         }
     }
 }
@@ -223,7 +227,18 @@ impl fmt::Display for ClientStatsSnapshot {
             self.tx_dropped
         )?;
         if self.tx_not_v1 > 0 {
-            write!(f, ", {} not sendable in MAVLink 1", self.tx_not_v1)?;
+            write!(
+                f,
+                ", {} of the vehicle's messages with no MAVLink 1 form",
+                self.tx_not_v1
+            )?;
+        }
+        if self.tx_v2_left_out > 0 {
+            write!(
+                f,
+                ", {} forwarded MAVLink 2 frames left out (MAVLink 1 client)",
+                self.tx_v2_left_out
+            )?;
         }
         Ok(())
     }
@@ -295,14 +310,15 @@ impl Client {
         }
     }
 
-    /// Appends a frame to forward unchanged (a MAVLink 2 frame to a MAVLink 1 client is left
-    /// out and counted).
-    fn push_forward(&mut self, bytes: &[u8]) {
+    /// Appends a frame to forward unchanged; `false` if it is left out (a MAVLink 2 frame to
+    /// a MAVLink 1 client, counted).
+    fn push_forward(&mut self, bytes: &[u8]) -> bool {
         if self.policy.mavlink1 && bytes.first() == Some(&parser::STX_V2) {
-            self.stats.tx_not_v1.fetch_add(1, Ordering::Relaxed);
-            return;
+            self.stats.tx_v2_left_out.fetch_add(1, Ordering::Relaxed);
+            return false;
         }
         self.push_bytes(bytes);
+        true
     }
 
     /// Appends whole frames' bytes as they are.
@@ -924,8 +940,9 @@ impl Router {
         };
         for e in targets {
             if let Some(c) = self.clients.get_mut(&e) {
-                c.push_forward(bytes);
-                routed.forwarded_to.push(e);
+                if c.push_forward(bytes) {
+                    routed.forwarded_to.push(e);
+                }
             }
         }
         routed
@@ -1371,7 +1388,8 @@ mod tests {
         assert_eq!(f.stats[1].snapshot().tx_not_v1, 1);
         // A ground station's MAVLink 2 heartbeat reaches the other client but not this one;
         // the MAVLink 1 client's own frame is forwarded unchanged.
-        f.router.route(EndpointId(0), &frame(255, 190, hb()), 0);
+        let r = f.router.route(EndpointId(0), &frame(255, 190, hb()), 0);
+        assert!(r.forwarded_to.is_empty(), "left out, not queued");
         let mut p = MavParser::new();
         p.push(&parser::encode_v1(
             MavHeader {
@@ -1385,15 +1403,16 @@ mod tests {
         f.router.route(EndpointId(1), &from_v1, 0);
         f.router.flush();
         assert!(received(&mut f.rx[1]).is_empty());
-        assert_eq!(f.stats[1].snapshot().tx_not_v1, 2);
+        let snap = f.stats[1].snapshot();
+        assert_eq!((snap.tx_not_v1, snap.tx_v2_left_out), (1, 1));
         let forwarded = received(&mut f.rx[0]);
         assert_eq!(forwarded.len(), 1);
         assert_eq!(forwarded[0].bytes, from_v1.bytes);
+        let shown = snap.to_string();
         assert!(
-            f.stats[1]
-                .snapshot()
-                .to_string()
-                .contains("2 not sendable in MAVLink 1")
+            shown.contains("1 of the vehicle's messages with no MAVLink 1 form")
+                && shown.contains("1 forwarded MAVLink 2 frames left out"),
+            "{shown}"
         );
     }
 
@@ -1707,12 +1726,31 @@ mod tests {
                 0,
                 now(),
             ));
+            // A MAVLink 1 radio beside it.
+            let (t, r) = mpsc::channel(64);
+            let v1_stats = Arc::new(ClientStats::default());
+            let v1 = ClientPolicy {
+                mavlink1: true,
+                ..policy
+            };
+            f.router
+                .add_with(EndpointId(1), "radio v1".into(), t, v1_stats.clone(), v1);
+            f.rx.push(r);
             f.router.send(Dest::All, &hb());
             f.router.send(Dest::All, &hb());
             f.router.flush();
             let got = f.rx[0].try_recv().unwrap();
             let one = encode_v2(f.router.own_header(), &hb());
             assert_eq!(&got[..], [one.clone(), one].concat().as_slice());
+            // Raw (the radio sequences them), unsigned, MAVLink 1.
+            let got = f.rx[1].try_recv().unwrap();
+            let one = parser::encode_v1(f.router.own_header(), &hb());
+            assert_eq!(&got[..], [one.clone(), one].concat().as_slice());
+            let current_mode = MavMessage::CURRENT_MODE(Default::default());
+            f.router.send(Dest::Only(EndpointId(1)), &current_mode);
+            f.router.flush();
+            assert!(f.rx[1].try_recv().is_err());
+            assert_eq!(v1_stats.snapshot().tx_not_v1, 1);
         }
 
         #[test]

@@ -468,6 +468,28 @@ mod tests {
     }
 
     #[test]
+    fn the_mavlink1_ack_is_rust_mavlinks_byte_for_byte() {
+        use mavlink::dialects::development::{COMMAND_ACK_DATA, MavCmd, MavResult};
+        let known = MavCmd::MAV_CMD_DO_SET_SERVO;
+        let ours = command_ack_v1(
+            header(1, 42),
+            known as u16,
+            MavResult::MAV_RESULT_UNSUPPORTED as u8,
+        );
+        let theirs = encode_v1(
+            header(1, 42),
+            &MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+                command: known,
+                result: MavResult::MAV_RESULT_UNSUPPORTED,
+                target_system: 255,
+                target_component: 190,
+                ..Default::default()
+            }),
+        );
+        assert_eq!(ours, theirs, "the targets are MAVLink 2 extensions");
+    }
+
+    #[test]
     fn unknown_command_is_handed_out_in_order_with_its_target() {
         let known = MavMessage::COMMAND_LONG(mavlink::dialects::development::COMMAND_LONG_DATA {
             target_system: 1,

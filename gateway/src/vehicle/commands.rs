@@ -264,6 +264,8 @@ pub(super) fn handle(
                 MavResult::MAV_RESULT_DENIED
             } else {
                 match id as u32 {
+                    // A MAVLink 1 endpoint cannot carry it.
+                    id if !v.carries(from, id) => MavResult::MAV_RESULT_UNSUPPORTED,
                     435 => {
                         // AVAILABLE_MODES: param2 = 0 all, else that 1-based index.
                         let which = p[1] as usize;
@@ -308,6 +310,10 @@ pub(super) fn handle(
                 MavResult::MAV_RESULT_ACCEPTED
             }
         }
+        // A MAVLink 1 endpoint answers as a MAVLink 1 system does (the spec's NACK).
+        MavCmd::MAV_CMD_REQUEST_PROTOCOL_VERSION if !v.carries(from, 300) => {
+            MavResult::MAV_RESULT_UNSUPPORTED
+        }
         MavCmd::MAV_CMD_REQUEST_PROTOCOL_VERSION => {
             follow[0] = Some(protocol_version());
             MavResult::MAV_RESULT_ACCEPTED
@@ -317,7 +323,9 @@ pub(super) fn handle(
             match (StreamId::from_message_id(p[0] as u32), interval) {
                 // -1 disables, 0 restores the default, a positive value is the interval in
                 // µs; anything else (between -1 and 0, below -1, NaN) is no interval.
-                (Some(id), i) if i.is_finite() && (i == -1.0 || i >= 0.0) => {
+                (Some(id), i)
+                    if i.is_finite() && (i == -1.0 || i >= 0.0) && v.carries(from, p[0] as u32) =>
+                {
                     let rate = if i == -1.0 {
                         RateOverride::Disabled
                     } else if i == 0.0 {

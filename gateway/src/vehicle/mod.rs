@@ -279,6 +279,8 @@ const STREAMING_GAP_US: u64 = 40_000;
 
 struct Endpoint {
     schedule: streams::EndpointSchedule,
+    /// It reads only MAVLink 1 ([`Vehicle::set_endpoint_mavlink1`]).
+    mavlink1: bool,
 }
 
 /// The vehicle.
@@ -495,6 +497,7 @@ impl Vehicle {
             id,
             Endpoint {
                 schedule: streams::EndpointSchedule::new(now_us, &self.rates),
+                mavlink1: false,
             },
         );
         self.next_poll_us = self.next_poll_us.min(now_us);
@@ -511,6 +514,21 @@ impl Vehicle {
     /// log downloads to it take [`logs::LINK_SHARE_PERCENT`] of it.
     pub fn set_endpoint_link_rate(&mut self, id: EndpointId, bytes_s: u32) {
         self.logs.set_link_rate(id, bytes_s);
+    }
+
+    /// Endpoint `id` reads only MAVLink 1 (`mavlink_version = 1`): nothing without a MAVLink
+    /// 1 form (a message id above 255) is streamed to it, and asking for one there is refused
+    /// instead of accepted and never delivered.
+    pub fn set_endpoint_mavlink1(&mut self, id: EndpointId, now_us: u64) {
+        if let Some(ep) = self.endpoints.get_mut(&id) {
+            ep.mavlink1 = true;
+            ep.schedule.set_mavlink1(&self.rates, now_us);
+        }
+    }
+
+    /// Whether message `msg_id` can reach endpoint `id` (MAVLink 1 carries ids up to 255).
+    fn carries(&self, id: EndpointId, msg_id: u32) -> bool {
+        msg_id <= 255 || !self.endpoints.get(&id).is_some_and(|e| e.mavlink1)
     }
 
     /// Serves the `*.tlog` files of `dir` to log downloads (`None`, the default: no logs).

@@ -420,6 +420,8 @@ pub struct EndpointSchedule {
     overrides: [RateOverride; StreamId::COUNT],
     next_due_us: [u64; StreamId::COUNT],
     next_heartbeat_us: u64,
+    /// The endpoint reads only MAVLink 1 ([`EndpointSchedule::set_mavlink1`]).
+    mavlink1: bool,
 }
 
 /// The heartbeat interval, µs (1 Hz, fixed).
@@ -438,11 +440,21 @@ impl EndpointSchedule {
             overrides: [RateOverride::Default; StreamId::COUNT],
             next_due_us: [u64::MAX; StreamId::COUNT],
             next_heartbeat_us: now_us,
+            mavlink1: false,
         };
         for id in StreamId::ALL {
             schedule.rephase(id, defaults, now_us);
         }
         schedule
+    }
+
+    /// The endpoint reads only MAVLink 1: the streams whose messages have no MAVLink 1 form
+    /// (ids above 255) are off for it whatever is asked.
+    pub fn set_mavlink1(&mut self, defaults: &StreamRates, now_us: u64) {
+        self.mavlink1 = true;
+        for id in StreamId::ALL {
+            self.rephase(id, defaults, now_us);
+        }
     }
 
     /// This endpoint's override for `id`.
@@ -473,6 +485,9 @@ impl EndpointSchedule {
 
     /// The effective interval of `id` for this endpoint, µs (`None` = off).
     pub fn interval_for(&self, id: StreamId, defaults: &StreamRates) -> Option<u64> {
+        if self.mavlink1 && id.message_id() > 255 {
+            return None;
+        }
         match self.overrides[id.index()] {
             RateOverride::Default => interval_us(defaults.get(id)),
             RateOverride::Disabled => None,
