@@ -43,6 +43,21 @@ def free_port(kind=socket.SOCK_DGRAM):
         return s.getsockname()[1]
 
 
+def pty_pair(tmp_path, name):
+    """A socat pseudo-terminal pair `<name>-a` / `<name>-b` in `tmp_path` (a serial line):
+    (the socat process, path a, path b)."""
+    a, b = tmp_path / f"{name}-a", tmp_path / f"{name}-b"
+    p = subprocess.Popen(
+        ["socat", f"pty,raw,echo=0,link={a}", f"pty,raw,echo=0,link={b}"],
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.time() + 5
+    while not (a.exists() and b.exists()):
+        assert time.time() < deadline, "socat did not create the ptys"
+        time.sleep(0.05)
+    return p, a, b
+
+
 class Gateway:
     """One running gateway process."""
 

@@ -3,29 +3,15 @@ gateway's head link on the other; a pymavlink client on a second pty pair as the
 
 import shutil
 import subprocess
-import time
 
 import pytest
 from pymavlink import mavutil
 
-from conftest import Gateway, gcs_heartbeat, recv
+from conftest import Gateway, gcs_heartbeat, pty_pair, recv
 
 ML = mavutil.mavlink
 
 pytestmark = pytest.mark.skipif(shutil.which("socat") is None, reason="socat not installed")
-
-
-def pty_pair(tmp_path, name):
-    a, b = tmp_path / f"{name}-a", tmp_path / f"{name}-b"
-    p = subprocess.Popen(
-        ["socat", f"pty,raw,echo=0,link={a}", f"pty,raw,echo=0,link={b}"],
-        stderr=subprocess.DEVNULL,
-    )
-    deadline = time.time() + 5
-    while not (a.exists() and b.exists()):
-        assert time.time() < deadline, "socat did not create the ptys"
-        time.sleep(0.05)
-    return p, a, b
 
 
 def test_serial_head_and_serial_radio(binaries, tmp_path):

@@ -13,7 +13,7 @@ import time
 import pytest
 from pymavlink import mavutil
 
-from conftest import Gateway, free_port, recv
+from conftest import Gateway, free_port, pty_pair, recv
 from test_mavsdk import make_stack  # noqa: F401 (the fixture)
 
 ML = mavutil.mavlink
@@ -155,7 +155,6 @@ class RadioSession:
 
 @contextlib.contextmanager
 def mavproxy_on_the_radio(binaries, tmp_path, name, extra_toml=""):
-    from test_gateway_serial import pty_pair
     from test_mavproxy import MavProxy
 
     socat, gw_dev, gcs_dev = pty_pair(tmp_path, "radio")

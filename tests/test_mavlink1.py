@@ -18,7 +18,7 @@ import time
 from pymavlink import mavutil
 from pymavlink.dialects.v10 import development as v1dialect
 
-from conftest import Gateway, free_port, gcs_heartbeat, recv
+from conftest import Gateway, free_port, gcs_heartbeat, pty_pair, recv
 
 V1_SYSTEM = 200
 
@@ -157,24 +157,16 @@ def test_a_mavlink1_radio_carries_unsigned_mavlink1_and_refuses_its_unsigned_com
     PARAM_SET, so a MAVLink 1 device there reads but does not command."""
     import os
     import shutil
-    import subprocess
 
     import pytest
 
     if shutil.which("socat") is None:
         pytest.skip("socat not installed")
-    a, b = tmp_path / "radio-a", tmp_path / "radio-b"
-    socat = subprocess.Popen(
-        ["socat", f"pty,raw,echo=0,link={a}", f"pty,raw,echo=0,link={b}"], stderr=subprocess.DEVNULL
-    )
+    socat, a, b = pty_pair(tmp_path, "radio")
     key_file = tmp_path / "signing.key"
     key_file.write_text(bytes(range(1, 33)).hex() + "\n")
     g = None
     try:
-        deadline = time.time() + 5
-        while not (a.exists() and b.exists()):
-            assert time.time() < deadline, "socat did not create the ptys"
-            time.sleep(0.05)
         fd = os.open(str(b), os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
         g = Gateway(
             binaries["gateway"],

@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
-from conftest import Gateway, free_port
+from conftest import Gateway, free_port, pty_pair
 
 ML = mavutil.mavlink
 MAVPROXY = Path(sys.executable).parent / "mavproxy.py"
@@ -218,7 +218,6 @@ def test_mavproxy_over_udp(binaries, tmp_path):
 
 @pytest.mark.skipif(shutil.which("socat") is None, reason="socat not installed")
 def test_mavproxy_over_the_serial_radio(binaries, tmp_path):
-    from test_gateway_serial import pty_pair
 
     socat, gw_dev, gcs_dev = pty_pair(tmp_path, "radio")
     try:

@@ -9,7 +9,6 @@ the Python wrapper connects to that port (it does not start a server of its own)
 
 import asyncio
 import math
-import os
 import socket
 import subprocess
 import time

@@ -14,7 +14,6 @@ import os
 import queue
 import shutil
 import struct
-import subprocess
 import termios
 import threading
 import time
@@ -23,7 +22,7 @@ from collections import Counter
 import pytest
 from pymavlink import mavutil
 
-from conftest import Gateway, free_port, gcs_heartbeat, recv
+from conftest import Gateway, free_port, gcs_heartbeat, pty_pair, recv
 
 mavutil.set_dialect("development")
 ML = mavutil.mavlink
@@ -31,19 +30,6 @@ ML = mavutil.mavlink
 pytestmark = pytest.mark.skipif(shutil.which("socat") is None, reason="socat not installed")
 
 BUDGET_BYTES_S = 5760  # 57600 baud, 10 bits per byte
-
-
-def pty_pair(tmp_path, name):
-    a, b = tmp_path / f"{name}-a", tmp_path / f"{name}-b"
-    p = subprocess.Popen(
-        ["socat", f"pty,raw,echo=0,link={a}", f"pty,raw,echo=0,link={b}"],
-        stderr=subprocess.DEVNULL,
-    )
-    deadline = time.time() + 5
-    while not (a.exists() and b.exists()):
-        assert time.time() < deadline, "socat did not create the ptys"
-        time.sleep(0.05)
-    return p, a, b
 
 
 class PacedRadio:

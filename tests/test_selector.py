@@ -372,7 +372,7 @@ def test_a_switch_read_from_an_rc_input_keeps_its_reading_inside_the_hysteresis_
     # The fallback may arrive just before the note (they take different paths).
     assert [t for t in c.fallbacks(why) if t < t_1440 - 0.1] == [], texts_and_log(c, g)
     c.pump(0.5)
-    assert c.fallbacks(why), f"no fallback at 1440 us\n" + texts_and_log(c, g)
+    assert c.fallbacks(why), "no fallback at 1440 us\n" + texts_and_log(c, g)
     assert c.fallbacks(why)[0] - t_1440 <= 0.3, texts_and_log(c, g)
     # Manual below the band: Auto refused, and still refused at 1540 (inside the band, coming
     # from Manual), though the head's line says Auto.
