@@ -948,32 +948,6 @@ fn ftp_is_refused_at_once() {
 }
 
 #[test]
-fn unparsable_commands_still_get_an_unsupported_ack() {
-    let v = vehicle();
-    // COMMAND_LONG with command 54321 (not in MAV_CMD), to system 1 component 0.
-    let mut payload = [0u8; 33];
-    payload[28..30].copy_from_slice(&54_321u16.to_le_bytes());
-    payload[30] = 1;
-    let (frame, len) = v
-        .ack_unparsed_command(&GCS, 76, &payload, 7)
-        .expect("for us");
-    let frame = &frame[..len];
-    assert_eq!(frame[0], 0xFD);
-    assert_eq!((frame[4], frame[5], frame[6]), (7, 1, 1)); // seq, from system 1 component 1
-    assert_eq!(&frame[7..10], &[77, 0, 0]); // COMMAND_ACK
-    let payload_len = usize::from(frame[1]);
-    let ack = &frame[10..10 + payload_len];
-    assert_eq!(u16::from_le_bytes([ack[0], ack[1]]), 54_321);
-    assert_eq!(ack[2], MavResult::MAV_RESULT_UNSUPPORTED as u8);
-    assert_eq!((ack[8], ack[9]), (255, 190));
-    let crc = mavlink::calculate_crc(&frame[1..10 + payload_len], 143);
-    assert_eq!(&frame[10 + payload_len..], &crc.to_le_bytes());
-    // Another system's command is not ours to answer.
-    payload[30] = 9;
-    assert!(v.ack_unparsed_command(&GCS, 76, &payload, 7).is_none());
-}
-
-#[test]
 fn request_message_param_value_by_index() {
     let mut v = vehicle();
     let out = send(

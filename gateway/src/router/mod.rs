@@ -1083,7 +1083,7 @@ impl Router {
 mod tests {
     use super::*;
     use mavlink::dialects::development::{
-        COMMAND_LONG_DATA, HEARTBEAT_DATA, MavCmd, PARAM_REQUEST_LIST_DATA,
+        COMMAND_LONG_DATA, HEARTBEAT_DATA, MavCmd, MavResult, PARAM_REQUEST_LIST_DATA,
     };
     use tokio::sync::mpsc;
 
@@ -1413,6 +1413,103 @@ mod tests {
             shown.contains("1 of the vehicle's messages with no MAVLink 1 form")
                 && shown.contains("1 forwarded MAVLink 2 frames left out"),
             "{shown}"
+        );
+    }
+
+    /// A COMMAND_LONG with command number 31337 (no dialect knows it) from `sender` to
+    /// (`target_system`, 1), in MAVLink `version`, as the parser hands it out.
+    fn unknown_command(
+        sender: (u8, u8),
+        target_system: u8,
+        version: mavlink::MavlinkVersion,
+    ) -> UndecodedFrame {
+        let known = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            target_system,
+            target_component: 1,
+            command: MavCmd::MAV_CMD_REQUEST_MESSAGE,
+            ..Default::default()
+        });
+        let header = MavHeader {
+            system_id: u32::from(sender.0),
+            component_id: sender.1,
+            sequence: 0,
+        };
+        let (mut raw, payload_at) = match version {
+            mavlink::MavlinkVersion::V2 => (encode_v2(header, &known).to_vec(), 10),
+            mavlink::MavlinkVersion::V1 => (parser::encode_v1(header, &known).to_vec(), 6),
+        };
+        let len = usize::from(raw[1]);
+        raw[payload_at + 28..payload_at + 30].copy_from_slice(&31337u16.to_le_bytes());
+        let crc = mavlink::calculate_crc(&raw[1..payload_at + len], MavMessage::extra_crc(76));
+        raw[payload_at + len..payload_at + len + 2].copy_from_slice(&crc.to_le_bytes());
+        let mut p = MavParser::new();
+        p.push(&raw);
+        let Some(Parsed::Undecoded(u)) = p.next() else {
+            panic!("not handed out as undecoded")
+        };
+        u
+    }
+
+    /// Every command gets an ACK, also one whose number the dialect does not know: the router
+    /// answers it UNSUPPORTED, in the asker's MAVLink version, when it is for the vehicle.
+    #[test]
+    fn commands_the_dialect_cannot_decode_are_answered_unsupported_in_the_askers_version() {
+        use mavlink::MavlinkVersion::{V1, V2};
+        let mut f = fixture(1, 64);
+        let (t, r) = mpsc::channel(64);
+        let v1 = ClientPolicy {
+            mavlink1: true,
+            ..ClientPolicy::default()
+        };
+        f.router.add_with(
+            EndpointId(1),
+            "v1".into(),
+            t,
+            Arc::new(ClientStats::default()),
+            v1,
+        );
+        f.rx.push(r);
+        for (client, version) in [(0, V2), (1, V1)] {
+            let routed = f.router.route_undecoded(
+                EndpointId(client),
+                &unknown_command((255, 190), 1, version),
+                0,
+            );
+            assert!(routed.to_vehicle);
+            f.router.flush();
+            // The ACK does not decode either (its `command` is the unknown number): read the
+            // parser's undecoded frame, whose CRC checked out.
+            let mut p = MavParser::new();
+            p.push(&f.rx[client as usize].try_recv().unwrap());
+            let Some(Parsed::Undecoded(ack)) = p.next() else {
+                panic!("{version:?}: no ACK")
+            };
+            assert!(p.next().is_none() && f.rx[client as usize].try_recv().is_err());
+            // MAVLink 1's COMMAND_ACK has no target fields (MAVLink 2 extensions).
+            let (stx, payload_at, target) = if version == V2 {
+                (0xFD, 10, (255, 190))
+            } else {
+                (0xFE, 6, (0, 0))
+            };
+            assert_eq!((ack.msg_id, ack.target), (77, Some(target)), "{version:?}");
+            assert_eq!(ack.bytes[0], stx, "{version:?}");
+            let payload = &ack.bytes[payload_at..];
+            assert_eq!(u16::from_le_bytes([payload[0], payload[1]]), 31337);
+            assert_eq!(payload[2], MavResult::MAV_RESULT_UNSUPPORTED as u8);
+        }
+        // Another system's command is routed, not answered.
+        f.router.route(EndpointId(1), &frame(42, 1, hb()), 0);
+        f.router.flush();
+        assert_eq!(received(&mut f.rx[0]).len(), 1, "system 42's heartbeat");
+        let routed =
+            f.router
+                .route_undecoded(EndpointId(0), &unknown_command((255, 190), 42, V2), 0);
+        f.router.flush();
+        assert!(!routed.to_vehicle);
+        assert!(received(&mut f.rx[0]).is_empty());
+        assert!(
+            routed.forwarded_to.is_empty(),
+            "a MAVLink 2 frame to a MAVLink 1 client"
         );
     }
 

@@ -467,26 +467,28 @@ mod tests {
         assert!(c.garbage_bytes >= 7, "{c:?}");
     }
 
+    /// For a command the dialect knows, the hand-built ACKs (which also answer numbers it
+    /// does not know) are rust-mavlink's, byte for byte, in both versions.
     #[test]
-    fn the_mavlink1_ack_is_rust_mavlinks_byte_for_byte() {
+    fn the_hand_built_acks_are_rust_mavlinks_byte_for_byte() {
         use mavlink::dialects::development::{COMMAND_ACK_DATA, MavCmd, MavResult};
         let known = MavCmd::MAV_CMD_DO_SET_SERVO;
-        let ours = command_ack_v1(
-            header(1, 42),
-            known as u16,
-            MavResult::MAV_RESULT_UNSUPPORTED as u8,
+        let unsupported = MavResult::MAV_RESULT_UNSUPPORTED;
+        let ack = MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+            command: known,
+            result: unsupported,
+            target_system: 255,
+            target_component: 190,
+            ..Default::default()
+        });
+        let v2 = command_ack_v2(header(1, 42), known as u16, unsupported as u8, 255, 190);
+        assert_eq!(v2, encode_v2(header(1, 42), &ack));
+        let v1 = command_ack_v1(header(1, 42), known as u16, unsupported as u8);
+        assert_eq!(
+            v1,
+            encode_v1(header(1, 42), &ack),
+            "the targets are MAVLink 2 extensions"
         );
-        let theirs = encode_v1(
-            header(1, 42),
-            &MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
-                command: known,
-                result: MavResult::MAV_RESULT_UNSUPPORTED,
-                target_system: 255,
-                target_component: 190,
-                ..Default::default()
-            }),
-        );
-        assert_eq!(ours, theirs, "the targets are MAVLink 2 extensions");
     }
 
     #[test]
