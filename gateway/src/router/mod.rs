@@ -17,8 +17,9 @@
 //!   also handed to the vehicle ([`Routed::to_vehicle`]).
 //!
 //! Forwarded frames keep the bytes they arrived with (sender's sequence and signature
-//! intact); the vehicle's own messages are always encoded as MAVLink 2, serialised once and
-//! copied to each client with that client's own sequence number. Frames for a client are
+//! intact); the vehicle's own messages are encoded as MAVLink 2 (and as MAVLink 1 too when a
+//! client reads only that, [`ClientPolicy::mavlink1`]), serialised once and copied to each
+//! client with that client's own sequence number. Frames for a client are
 //! collected in a batch and leave together at [`Router::flush`] (the app calls it once per
 //! loop iteration): one datagram or write of up to [`MAX_BATCH`] bytes by default instead of one per
 //! message. Each client's queue is bounded (in batches) and filled with `try_send`: a slow or
@@ -973,9 +974,9 @@ impl Router {
         entry.mav_type = mav_type;
     }
 
-    /// Encodes one of the vehicle's messages as MAVLink 2 (once) and adds it to the batch of
-    /// each client of `dest`, with that client's sequence number. Nothing leaves before
-    /// [`Router::flush`].
+    /// Encodes one of the vehicle's messages as MAVLink 2 (once; and once as MAVLink 1 if a
+    /// MAVLink 1 client of `dest` needs it) and adds it to the batch of each client of
+    /// `dest`, with that client's sequence number. Nothing leaves before [`Router::flush`].
     pub fn send(&mut self, dest: Dest, msg: &MavMessage) {
         let header = self.own_header();
         self.scratch.serialize_message(header, msg);
