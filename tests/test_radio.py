@@ -47,6 +47,7 @@ class PacedRadio:
         self.vehicle_seq = None  # last sequence number from the vehicle (system 1)
         self.vehicle_frames = 0
         self.vehicle_gaps = 0  # frames missing between consecutive sequence numbers
+        self.heartbeat_times = []  # when each of the vehicle's heartbeats was read
         self.bytes_read = 0
         self.backlog = []
         self.lock = threading.Lock()
@@ -87,6 +88,8 @@ class PacedRadio:
                 if m.get_type() == "BATTERY_STATUS":
                     self.counts[f"BATTERY_STATUS{m.id}"] += 1
                 if m.get_srcSystem() == 1 and m.get_srcComponent() == 1:
+                    if m.get_type() == "HEARTBEAT":
+                        self.heartbeat_times.append(now)
                     seq = m.get_seq()
                     if self.vehicle_seq is not None:
                         self.vehicle_gaps += (seq - self.vehicle_seq - 1) % 256
@@ -214,7 +217,12 @@ def test_radio_link_keeps_to_its_budget_while_missions_and_params_flow(binaries,
         assert during["GLOBAL_POSITION_INT"] > 0 and during["SYS_STATUS"] > 0, during
         # Both batteries get through, each in its own slot (neither replaces the other).
         assert during["BATTERY_STATUS0"] > 0 and during["BATTERY_STATUS1"] > 0, during
-        assert during["HEARTBEAT"] / elapsed >= 0.8, during
+        # Heartbeats are never thinned or held back: at 1 Hz, no gap of 1.5 s, up to the end
+        # (a count over the window would depend on the heartbeats' phase in it).
+        t_end = time.time()
+        beats = [t for t in radio.heartbeat_times if t >= t_start - 1.5] + [t_end]
+        gaps = [b - a for a, b in zip(beats, beats[1:])]
+        assert len(beats) >= 4 and max(gaps) <= 1.5, (gaps, during)
         # The budget is used (the reader, paced at the budget itself, cannot measure an
         # excess: that is the backlog's check below). The gateway never exceeded it: the reader
         # never fell behind, so the bytes waiting in the pty stayed a small fraction of a
