@@ -23,16 +23,16 @@ from conftest import Gateway, free_port, gcs_heartbeat, pty_pair, recv
 V1_SYSTEM = 200
 
 
-def v1_frames(datagram):
-    """The MAVLink 1 frames of one datagram; fails on any byte that is not one."""
+def take_v1_frames(buf):
+    """Takes the whole MAVLink 1 frames off the front of `buf` (a bytearray), leaving an
+    incomplete one; fails on any byte that does not start one."""
     frames = []
-    at = 0
-    while at < len(datagram):
-        assert datagram[at] == 0xFE, f"not a MAVLink 1 frame at byte {at}: {datagram[at:at + 12].hex()}"
-        end = at + 8 + datagram[at + 1]
-        assert end <= len(datagram), "a frame cut short"
-        frames.append(bytes(datagram[at:end]))
-        at = end
+    while len(buf) >= 2 and len(buf) >= 8 + buf[1]:
+        assert buf[0] == 0xFE, f"not a MAVLink 1 frame: {bytes(buf[:12]).hex()}"
+        n = 8 + buf[1]
+        frames.append(bytes(buf[:n]))
+        del buf[:n]
+    assert not buf or buf[0] == 0xFE, f"not a MAVLink 1 frame: {bytes(buf[:12]).hex()}"
     return frames
 
 
@@ -46,7 +46,6 @@ class V1Client:
         self.addr = ("127.0.0.1", port)
         self.mav = v1dialect.MAVLink(None, srcSystem=V1_SYSTEM, srcComponent=190)
         self.sequences = []
-        self.received = []
 
     def send(self, msg):
         buf = msg.pack(self.mav)
@@ -66,14 +65,19 @@ class V1Client:
                 data, _ = self.sock.recvfrom(65536)
             except socket.timeout:
                 continue
-            for frame in v1_frames(data):
+            buf = bytearray(data)
+            frames = take_v1_frames(buf)
+            assert not buf, "a frame cut short"
+            # Every frame of the datagram is read (and its sequence kept) before returning.
+            done = False
+            for frame in frames:
                 msg = self.mav.decode(bytearray(frame))  # raises on a bad CRC
                 self.sequences.append(frame[2])
-                got.append(msg)
-                if until is not None and until(msg):
-                    self.received += got
-                    return got
-        self.received += got
+                if not done:
+                    got.append(msg)
+                    done = until is not None and until(msg)
+            if done:
+                return got
         return got
 
 
@@ -185,16 +189,16 @@ def test_a_mavlink1_radio_carries_unsigned_mavlink1_and_refuses_its_unsigned_com
                     buf.extend(os.read(fd, 4096))
                 except BlockingIOError:
                     time.sleep(0.01)
-                while len(buf) >= 2 and len(buf) >= 8 + buf[1]:
-                    assert buf[0] == 0xFE, f"not a MAVLink 1 frame: {bytes(buf[:12]).hex()}"
-                    n = 8 + buf[1]
-                    frame, buf[:] = bytes(buf[:n]), buf[n:]
+                found = None
+                for frame in take_v1_frames(buf):
                     msg = mav.decode(bytearray(frame))  # raises on a bad CRC
                     msgs.append(msg)
                     if msg.get_srcSystem() == 1:
                         sequences.append(frame[2])
-                    if until is not None and until(msg):
-                        return msg
+                    if found is None and until is not None and until(msg):
+                        found = msg
+                if found is not None:
+                    return found
             return None
 
         def send(msg):

@@ -426,7 +426,7 @@ impl Finaliser {
             return frame;
         };
         // The vehicle's frames come unsigned, as MAVLink 2 or (to a MAVLink 1 radio) 1.
-        let v2 = frame[0] == 0xFD;
+        let v2 = frame[0] == super::parser::STX_V2;
         if (sys, comp) != self.own || (v2 && frame[2] & 0x01 != 0) || len != frame.len() {
             return frame;
         }

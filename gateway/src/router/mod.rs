@@ -991,7 +991,7 @@ impl Router {
             Dest::All => self.clients.values().any(|c| c.policy.mavlink1),
             Dest::Only(e) => self.clients.get(&e).is_some_and(|c| c.policy.mavlink1),
         };
-        let v1 = if wants_v1 && msg.message_id() <= 255 {
+        let v1 = if wants_v1 && crate::vehicle::streams::in_mavlink1(msg.message_id()) {
             self.scratch_v1.serialize_message(header, msg);
             Some(self.scratch_v1.raw_bytes())
         } else {

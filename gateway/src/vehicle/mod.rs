@@ -279,8 +279,6 @@ const STREAMING_GAP_US: u64 = 40_000;
 
 struct Endpoint {
     schedule: streams::EndpointSchedule,
-    /// It reads only MAVLink 1 ([`Vehicle::set_endpoint_mavlink1`]).
-    mavlink1: bool,
 }
 
 /// The vehicle.
@@ -497,7 +495,6 @@ impl Vehicle {
             id,
             Endpoint {
                 schedule: streams::EndpointSchedule::new(now_us, &self.rates),
-                mavlink1: false,
             },
         );
         self.next_poll_us = self.next_poll_us.min(now_us);
@@ -521,14 +518,17 @@ impl Vehicle {
     /// instead of accepted and never delivered.
     pub fn set_endpoint_mavlink1(&mut self, id: EndpointId, now_us: u64) {
         if let Some(ep) = self.endpoints.get_mut(&id) {
-            ep.mavlink1 = true;
             ep.schedule.set_mavlink1(&self.rates, now_us);
         }
     }
 
     /// Whether message `msg_id` can reach endpoint `id` (MAVLink 1 carries ids up to 255).
     fn carries(&self, id: EndpointId, msg_id: u32) -> bool {
-        msg_id <= 255 || !self.endpoints.get(&id).is_some_and(|e| e.mavlink1)
+        streams::in_mavlink1(msg_id)
+            || !self
+                .endpoints
+                .get(&id)
+                .is_some_and(|e| e.schedule.is_mavlink1())
     }
 
     /// Serves the `*.tlog` files of `dir` to log downloads (`None`, the default: no logs).

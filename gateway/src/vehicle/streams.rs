@@ -424,6 +424,11 @@ pub struct EndpointSchedule {
     mavlink1: bool,
 }
 
+/// Whether message `msg_id` exists in MAVLink 1, whose message ids are one byte.
+pub const fn in_mavlink1(msg_id: u32) -> bool {
+    msg_id <= 255
+}
+
 /// The heartbeat interval, µs (1 Hz, fixed).
 pub const HEARTBEAT_INTERVAL_US: u64 = 1_000_000;
 
@@ -457,6 +462,11 @@ impl EndpointSchedule {
         }
     }
 
+    /// Whether the endpoint reads only MAVLink 1.
+    pub fn is_mavlink1(&self) -> bool {
+        self.mavlink1
+    }
+
     /// This endpoint's override for `id`.
     pub fn override_for(&self, id: StreamId) -> RateOverride {
         self.overrides[id.index()]
@@ -485,7 +495,7 @@ impl EndpointSchedule {
 
     /// The effective interval of `id` for this endpoint, µs (`None` = off).
     pub fn interval_for(&self, id: StreamId, defaults: &StreamRates) -> Option<u64> {
-        if self.mavlink1 && id.message_id() > 255 {
+        if self.mavlink1 && !in_mavlink1(id.message_id()) {
             return None;
         }
         match self.overrides[id.index()] {
