@@ -89,6 +89,10 @@ pub enum Flight {
     /// A sustained climb from 10 s.
     #[serde(rename = "climb")]
     SustainedClimb,
+    /// Parked on the ground, still, engine off (for pre-flight calibration and arming): see
+    /// [`crate::sim::Simulator::park`]. Any flight after it starts in the air, trimmed.
+    #[serde(rename = "parked")]
+    Parked,
 }
 
 /// Doublet amplitude of flight 2, rad of elevator.
@@ -107,16 +111,18 @@ impl Flight {
     pub const THESIS: [Flight; 3] = [Flight::One, Flight::Two, Flight::Three];
 
     /// Every flight.
-    pub const ALL: [Flight; 6] = [
+    pub const ALL: [Flight; 7] = [
         Flight::One,
         Flight::Two,
         Flight::Three,
         Flight::Circuit,
         Flight::SustainedTurn,
         Flight::SustainedClimb,
+        Flight::Parked,
     ];
 
-    /// Short name (`1`, `2`, `3`, `circuit`, `turn`, `climb`), as tables and file names use.
+    /// Short name (`1`, `2`, `3`, `circuit`, `turn`, `climb`, `parked`), as tables and file
+    /// names use.
     pub fn name(self) -> &'static str {
         match self {
             Flight::One => "1",
@@ -125,6 +131,7 @@ impl Flight {
             Flight::Circuit => "circuit",
             Flight::SustainedTurn => "turn",
             Flight::SustainedClimb => "climb",
+            Flight::Parked => "parked",
         }
     }
 
@@ -139,6 +146,7 @@ impl Flight {
             Flight::One | Flight::Two | Flight::Three => 60.0,
             Flight::Circuit => 240.0,
             Flight::SustainedTurn | Flight::SustainedClimb => 120.0,
+            Flight::Parked => 60.0,
         }
     }
 
@@ -157,7 +165,8 @@ impl Flight {
         };
         let none = ServoOverride::NONE;
         match self {
-            Flight::One => (level, none),
+            // Parked, nothing flies (the head does not step the airframe).
+            Flight::One | Flight::Parked => (level, none),
             Flight::Two => {
                 if t_s < 10.0 {
                     return (level, none);

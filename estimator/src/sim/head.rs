@@ -190,7 +190,10 @@ impl SimulatedHead {
         options: &FlightOptions,
     ) -> Result<Self, FlightError> {
         profile.validate("<profile>")?;
-        let sim = Simulator::new(options.sim.clone())?;
+        let mut sim = Simulator::new(options.sim.clone())?;
+        if flight == Flight::Parked {
+            sim.park();
+        }
         let mut dist_rng = ChaCha8Rng::seed_from_u64(seed);
         dist_rng.set_stream(SensorStream::Disturbance as u64);
         Ok(Self {
@@ -235,7 +238,11 @@ impl SimulatedHead {
         overrides: &ServoOverride,
     ) -> HeadTick {
         if self.ticks > 0 {
-            self.sim.step(targets, overrides);
+            if self.flight == Flight::Parked {
+                self.sim.step_parked();
+            } else {
+                self.sim.step(targets, overrides);
+            }
         }
         self.read()
     }
@@ -259,21 +266,29 @@ impl SimulatedHead {
     /// [`SimError::Diverged`].
     pub fn try_tick_with(&mut self, overrides: &ServoOverride) -> Result<HeadTick, SimError> {
         if self.ticks > 0 {
-            let (targets, scripted) = self.flight.schedule(self.sim.t_s(), &self.sim);
-            let merged = merge(&scripted, overrides);
-            self.sim.try_step(&targets, &merged)?;
+            if self.flight == Flight::Parked {
+                self.sim.step_parked();
+            } else {
+                let (targets, scripted) = self.flight.schedule(self.sim.t_s(), &self.sim);
+                let merged = merge(&scripted, overrides);
+                self.sim.try_step(&targets, &merged)?;
+            }
         }
         Ok(self.read())
     }
 
     fn tick_inner(&mut self, overrides: Option<&ServoOverride>) -> HeadTick {
         if self.ticks > 0 {
-            let (targets, scripted) = self.flight.schedule(self.sim.t_s(), &self.sim);
-            let merged = match overrides {
-                Some(o) => merge(&scripted, o),
-                None => scripted,
-            };
-            self.sim.step(&targets, &merged);
+            if self.flight == Flight::Parked {
+                self.sim.step_parked();
+            } else {
+                let (targets, scripted) = self.flight.schedule(self.sim.t_s(), &self.sim);
+                let merged = match overrides {
+                    Some(o) => merge(&scripted, o),
+                    None => scripted,
+                };
+                self.sim.step(&targets, &merged);
+            }
         }
         self.read()
     }

@@ -46,6 +46,8 @@ use crate::math::{self, Euler};
 pub const TICK_US: u64 = 20_000;
 /// One tick, s.
 pub const TICK_S: f64 = 0.02;
+/// The pitch of the aircraft parked on its wheels ([`Simulator::park`]), rad: 2°, nose up.
+pub const PARKED_PITCH_RAD: f64 = 2.0 * std::f64::consts::PI / 180.0;
 
 /// Errors of the simulator.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -268,6 +270,56 @@ impl Simulator {
     /// [`Simulator::try_step`] to be told.
     pub fn step(&mut self, targets: &AutopilotTargets, overrides: &ServoOverride) -> &TruthState {
         let _ = self.try_step(targets, overrides);
+        &self.truth
+    }
+
+    /// Holds the aircraft parked: on the ground at the site's origin, wings level at
+    /// [`PARKED_PITCH_RAD`] on its initial heading, still, the accelerometer feeling the
+    /// ground's reaction and the pitot the wind along the nose. The flying state is kept
+    /// as it was, so a later [`Simulator::step`] flies on from it (a launch into the flight it
+    /// was set up for). The time does not advance; see [`Simulator::step_parked`].
+    pub fn park(&mut self) {
+        let attitude = Euler::new(0.0, PARKED_PITCH_RAD, self.cfg.heading_rad).to_quaternion();
+        let pos_ned_m = Vector3::zeros();
+        let (lat_deg, lon_deg) = self.cfg.site.lat_lon_deg(&pos_ned_m);
+        // The air moves past the still aircraft at minus the wind.
+        let air_body = attitude.inverse() * -self.cfg.wind_ned_m_s;
+        let airspeed_m_s = air_body.norm();
+        self.truth = TruthState {
+            t_us: self.t_us,
+            pos_ned_m,
+            lat_deg,
+            lon_deg,
+            alt_msl_m: self.cfg.site.alt_msl_m(&pos_ned_m),
+            vel_ned_m_s: Vector3::zeros(),
+            vel_body_m_s: Vector3::zeros(),
+            attitude,
+            euler: math::quaternion_to_euler(&attitude),
+            rate_body_rad_s: Vector3::zeros(),
+            specific_force_body_m_s2: attitude.inverse()
+                * Vector3::new(0.0, 0.0, -math::GRAVITY_M_S2),
+            air: AirState {
+                airspeed_m_s,
+                alpha_rad: if airspeed_m_s > 0.0 {
+                    air_body.z.atan2(air_body.x)
+                } else {
+                    0.0
+                },
+                beta_rad: if airspeed_m_s > 0.0 {
+                    (air_body.y / airspeed_m_s).asin()
+                } else {
+                    0.0
+                },
+            },
+            surfaces: self.surfaces,
+            command: self.command,
+        };
+    }
+
+    /// One tick parked ([`Simulator::park`]): the time advances, nothing moves.
+    pub fn step_parked(&mut self) -> &TruthState {
+        self.t_us += TICK_US;
+        self.park();
         &self.truth
     }
 

@@ -434,3 +434,51 @@ fn the_simulated_head_can_move_to_another_thread() {
     assert_send::<SimulatedHead>();
     assert_send::<flights::FlightData>();
 }
+
+#[test]
+fn parked_aircraft_is_still_reads_plus_g_up_and_launches_into_its_flight() {
+    let options = FlightOptions {
+        sim: SimConfig {
+            wind_ned_m_s: Vector3::new(-3.0, 0.0, 0.0),
+            ..SimConfig::default()
+        },
+        ..FlightOptions::default()
+    };
+    let mut head =
+        SimulatedHead::new(Flight::Parked, 1, &SensorProfile::ideal(), &options).unwrap();
+    let first = head.tick();
+    for _ in 0..500 {
+        let t = head.tick().truth;
+        assert_eq!(t.pos_ned_m, first.truth.pos_ned_m);
+        assert_eq!(t.vel_ned_m_s, Vector3::zeros());
+        assert_eq!(t.rate_body_rad_s, Vector3::zeros());
+        // The ground holds it up: the accelerometer reads 1 g, up, in body axes.
+        assert!((t.specific_force_body_m_s2.norm() - GRAVITY_M_S2).abs() < 1e-9);
+        assert!(
+            (t.attitude * t.specific_force_body_m_s2 - Vector3::new(0.0, 0.0, -GRAVITY_M_S2))
+                .norm()
+                < 1e-9
+        );
+        assert!(
+            (t.euler.pitch_rad - PARKED_PITCH_RAD).abs() < 1e-12 && t.euler.roll_rad.abs() < 1e-12
+        );
+        // A 3 m/s wind from the north, nose north: a 3 m/s head wind on the pitot.
+        assert!((t.air.airspeed_m_s - 3.0).abs() < 1e-9);
+    }
+    assert_eq!(head.simulator().t_s(), 10.0);
+    // On the ground, at the site's origin (the flight was set up 100 m above it).
+    let site = &head.simulator().config().site;
+    assert_eq!(first.truth.alt_msl_m, site.alt_msl_m(&Vector3::zeros()));
+    // Launched: it flies on from its trimmed state, at its airspeed and height.
+    head.set_flight(Flight::One);
+    for _ in 0..250 {
+        head.tick();
+    }
+    let t = head.tick().truth;
+    assert!(
+        (t.air.airspeed_m_s - 25.0).abs() < 2.0,
+        "{}",
+        t.air.airspeed_m_s
+    );
+    assert!((-t.pos_ned_m.z - 100.0).abs() < 10.0, "{}", t.pos_ned_m.z);
+}

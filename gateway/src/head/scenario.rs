@@ -4,7 +4,8 @@
 //! A scenario is TOML; every key is optional and unknown keys are errors:
 //!
 //! ```toml
-//! flight = "3"            # estimator flight: "1", "2", "3", "circuit", "turn", "climb"
+//! flight = "3"            # estimator flight: "1", "2", "3", "circuit", "turn", "climb",
+//!                         # or "parked" (on the ground, still; any flight after it launches)
 //! then = "circuit"        # what to fly once `flight` has run its course (default "circuit")
 //! seed = 1                # sensor noise seed
 //! rc_switch = "manual"    # the safety pilot's switch at start
@@ -20,6 +21,8 @@
 //! [magnet]
 //! hard_iron_ut = [10.0, 0.0, 0.0]
 //! window = { start_s = 30.0, end_s = 40.0 }
+//! [sensors]
+//! diff_pressure_offset_pa = 25.0   # the airspeed sensor's zero offset (default 0)
 //!
 //! [[event]]
 //! at_s = 5.0
@@ -56,6 +59,7 @@ use nalgebra::{Matrix3, Vector3};
 use serde::Deserialize;
 
 use estimator::flights::{Flight, FlightOptions};
+use estimator::sensors::SensorProfile;
 use estimator::sim::head::{Disturbances, MagnetDisturbance, TimeWindow, Vibration};
 
 /// The pulse widths an RC input can carry, µs (`rc_switch_us`).
@@ -236,6 +240,19 @@ pub struct WindConfig {
     pub ned_m_s: [f64; 3],
 }
 
+/// The simulated sensors' errors beyond the thesis's models.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SensorsConfig {
+    /// The differential-pressure (airspeed) sensor's zero offset, Pa: what it reads in still
+    /// air (a Honeywell HSC ±10 mbar may be off by up to 2 % of its span, 40 Pa). The
+    /// gateway's airspeed calibration removes it.
+    pub diff_pressure_offset_pa: f64,
+}
+
+/// The largest |`sensors.diff_pressure_offset_pa`|, Pa: the sensor's whole span.
+pub const DIFF_PRESSURE_OFFSET_MAX_PA: f64 = 1000.0;
+
 /// Simulated battery levels (what the ADC channels read through the adapter's default gains).
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -292,6 +309,8 @@ pub struct Scenario {
     pub magnet: Option<MagnetConfig>,
     /// Batteries.
     pub battery: BatteryConfig,
+    /// Sensor errors.
+    pub sensors: SensorsConfig,
     /// Timed events.
     #[serde(rename = "event")]
     pub events: Vec<Event>,
@@ -311,6 +330,7 @@ impl Default for Scenario {
             vibration: None,
             magnet: None,
             battery: BatteryConfig::default(),
+            sensors: SensorsConfig::default(),
             events: Vec::new(),
         }
     }
@@ -454,9 +474,19 @@ impl Scenario {
             ("battery.act_current_a", b.act_current_a),
             ("battery.drain_v_per_min", b.drain_v_per_min),
         ]);
+        numbers.push((
+            "sensors.diff_pressure_offset_pa",
+            self.sensors.diff_pressure_offset_pa,
+        ));
         if let Some((key, x)) = numbers.into_iter().find(|(_, x)| !x.is_finite()) {
             return Err(ScenarioError::Invalid(format!(
                 "{key}: {x} is not a number"
+            )));
+        }
+        let offset = self.sensors.diff_pressure_offset_pa;
+        if offset.abs() > DIFF_PRESSURE_OFFSET_MAX_PA {
+            return Err(ScenarioError::Invalid(format!(
+                "sensors.diff_pressure_offset_pa = {offset}: expected within ±{DIFF_PRESSURE_OFFSET_MAX_PA} Pa (the sensor's span)"
             )));
         }
         Ok(())
@@ -470,6 +500,13 @@ impl Scenario {
     /// The flight after the first.
     pub fn next_flight(&self) -> Option<Flight> {
         self.then.as_deref().and_then(Flight::from_name)
+    }
+
+    /// The simulated head's sensors: the thesis's, with this scenario's offsets.
+    pub fn sensor_profile(&self) -> SensorProfile {
+        let mut profile = SensorProfile::thesis();
+        profile.diff_pressure.bias += self.sensors.diff_pressure_offset_pa;
+        profile
     }
 
     /// The estimator's flight options for this scenario.
@@ -553,6 +590,32 @@ mod tests {
         let e = Scenario::from_toml("[[event]]\nat_s = 1.0\ntimepulse = \"gone\"", "f.toml")
             .unwrap_err();
         assert!(e.to_string().contains("gone"), "{e}");
+    }
+
+    #[test]
+    fn parked_with_an_airspeed_offset() {
+        let s = Scenario::from_toml(
+            "flight = \"parked\"\nthen = \"parked\"\n[sensors]\ndiff_pressure_offset_pa = 25.0",
+            "f.toml",
+        )
+        .unwrap();
+        assert_eq!(s.first_flight(), Flight::Parked);
+        assert_eq!(s.next_flight(), Some(Flight::Parked));
+        let thesis = SensorProfile::thesis().diff_pressure.bias;
+        assert_eq!(s.sensor_profile().diff_pressure.bias, thesis + 25.0);
+        assert_eq!(
+            Scenario::default().sensor_profile(),
+            SensorProfile::thesis()
+        );
+        let e = Scenario::from_toml("[sensors]\ndiff_pressure_offset_pa = 2000.0", "f.toml")
+            .unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("sensors.diff_pressure_offset_pa = 2000"),
+            "{e}"
+        );
+        let e = Scenario::from_toml("[sensors]\noffset = 1.0", "f.toml").unwrap_err();
+        assert!(e.to_string().contains("offset"), "{e}");
     }
 
     #[test]

@@ -34,7 +34,6 @@ use estimator::filter::{AttitudeFilter, GpsSample, ImuSample};
 use estimator::filters::FilterSettings;
 use estimator::flights::{AccelCalibrationMode, Flight, FlightError};
 use estimator::math::quat_to_wxyz;
-use estimator::sensors::SensorProfile;
 use estimator::sim::head::{HeadTick, SimulatedHead};
 use estimator::sim::{ServoCommand, ServoOverride, TruthState};
 use links::Decoder;
@@ -201,7 +200,7 @@ impl SimHead {
         scenario
             .validate()
             .map_err(|e| FlightError::Options(e.to_string()))?;
-        let profile = SensorProfile::thesis();
+        let profile = scenario.sensor_profile();
         let options = scenario.flight_options();
         let first = scenario.first_flight();
         let head = SimulatedHead::new(first, scenario.seed, &profile, &options)?;
