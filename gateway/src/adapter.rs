@@ -149,6 +149,18 @@ pub struct AdapterConfig {
     pub act_battery: BatteryGains,
 }
 
+/// Zero offsets the gateway takes off the head's samples, as its pre-flight calibration
+/// measured them (the vehicle's `INS_GYROFFS_X/Y/Z` and `ARSPD_OFFSET` parameters).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SensorOffsets {
+    /// The gyro's zero-rate offsets, rad/s: taken off the rate the attitude filter
+    /// integrates (the state's `imu.gyro_rad_s` stays as measured, as RAW_IMU reports it).
+    pub gyro_rad_s: Vector3<f64>,
+    /// The airspeed sensor's zero offset, Pa: taken off the differential pressure before
+    /// the airspeed is computed from it.
+    pub diff_pressure_pa: f64,
+}
+
 /// Unwraps a mod-256 counter into a total.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Unwrap8 {
@@ -382,6 +394,7 @@ pub struct Adapter {
     compass: CompassWatch,
     mag_ratio: RecentMax,
     gps_ratio: RecentMax,
+    offsets: SensorOffsets,
     state: VehicleState,
 }
 
@@ -432,8 +445,19 @@ impl Adapter {
             compass: CompassWatch::default(),
             mag_ratio: RecentMax::default(),
             gps_ratio: RecentMax::default(),
+            offsets: SensorOffsets::default(),
             state: VehicleState::default(),
         })
+    }
+
+    /// Takes `offsets` off the head's samples from the next frame on.
+    pub fn set_sensor_offsets(&mut self, offsets: SensorOffsets) {
+        self.offsets = offsets;
+    }
+
+    /// The offsets in force.
+    pub fn sensor_offsets(&self) -> SensorOffsets {
+        self.offsets
     }
 
     /// The filter's name.
@@ -492,7 +516,7 @@ impl Adapter {
 
         // Air data (eqs. 2.25, 2.26).
         let static_pa = frame.air.pressure_pa();
-        let diff_pa = frame.air.diff_pressure_pa();
+        let diff_pa = frame.air.diff_pressure_pa() - self.offsets.diff_pressure_pa;
         s.air = AirData {
             static_pressure_pa: static_pa,
             temperature_c: frame.air.temperature_c(),
@@ -594,7 +618,7 @@ impl Adapter {
         if let Some(gyro) = gyro {
             let imu = ImuSample {
                 t_us: head_t_us,
-                gyro_rad_s: gyro,
+                gyro_rad_s: gyro - self.offsets.gyro_rad_s,
                 accel_m_s2: self
                     .config
                     .attitude
@@ -626,7 +650,9 @@ impl Adapter {
             estimator::filter::TestRatios::default()
         };
         let fq = self.filter.attitude();
-        let fbias = self.filter.gyro_bias_rad_s();
+        // The bias of the rate as measured: the calibrated offset and what the filter still
+        // finds on top of it.
+        let fbias = self.filter.gyro_bias_rad_s() + self.offsets.gyro_rad_s;
         let gateway = Attitude {
             quaternion: fq,
             euler: quaternion_to_euler(&fq),
@@ -1018,5 +1044,60 @@ mod tests {
         };
         let calibrated = pitch_after(Some(calibration));
         assert!(calibrated.abs() < 0.05, "{calibrated}");
+    }
+
+    #[test]
+    fn sensor_offsets_come_off_the_filters_gyro_and_the_airspeed() {
+        // At rest, level, the gyro reading 3 counts (0.21 °/s) on x and the airspeed sensor
+        // 30 Pa: the calibration's offsets. The filter integrates nothing, the rate reads 0,
+        // the airspeed 0; the IMU stays as measured.
+        let cfg = AdapterConfig {
+            attitude: AttitudeConfig {
+                filter: "nlcf".into(),
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        let mut f = Uplink::default();
+        f.imu.accel_counts = [0, 0, -256];
+        f.imu.gyro_counts = [3, 0, 0];
+        f.air.diff_pressure_counts = links::frame::AirData::diff_pressure_counts_for(30.0);
+        let gyro_x = f.imu.gyro_rad_s().unwrap()[0];
+        let diff_pa = f.air.diff_pressure_pa();
+        let run = |offsets: SensorOffsets| {
+            let mut a = Adapter::new(&cfg).unwrap();
+            a.set_sensor_offsets(offsets);
+            assert_eq!(a.sensor_offsets(), offsets);
+            let mut f = f;
+            let mut last = VehicleState::default();
+            for k in 0..1500u32 {
+                f.timing.cycle = k;
+                last = *a.process(&f, u64::from(k) * CYCLE_US);
+                assert_eq!(last.imu.gyro_rad_s.x, gyro_x);
+            }
+            last
+        };
+        let raw = run(SensorOffsets::default());
+        assert!((raw.air.diff_pressure_pa - diff_pa).abs() < 1e-12);
+        assert!(raw.air.airspeed_m_s > 6.0, "{}", raw.air.airspeed_m_s);
+        let offsets = SensorOffsets {
+            gyro_rad_s: Vector3::new(gyro_x, 0.0, 0.0),
+            diff_pressure_pa: diff_pa,
+        };
+        let calibrated = run(offsets);
+        assert!(calibrated.air.diff_pressure_pa.abs() < 1e-12);
+        assert_eq!(calibrated.air.airspeed_m_s, 0.0);
+        assert!(calibrated.attitude.rate_body_rad_s.x.abs() < 1e-12);
+        assert!(calibrated.attitude.euler.roll_rad.abs() < 1e-9);
+        // Reported against the rate as measured: the offset is part of the bias.
+        let b = calibrated.attitude.gyro_bias_rad_s.x;
+        assert!((b - gyro_x).abs() < 1e-12, "{b}");
+        // Uncalibrated, the filter has to find the bias itself; until it has, the attitude
+        // drifts (NLCF: a standing roll error that its integral slowly removes).
+        assert!(
+            raw.attitude.euler.roll_rad.abs() > 1e-6,
+            "{}",
+            raw.attitude.euler.roll_rad
+        );
     }
 }

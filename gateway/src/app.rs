@@ -277,6 +277,9 @@ pub async fn run(
                 }
             }
         }
+        if let Some(update) = vehicle.take_sensor_update() {
+            head.apply_sensor_update(update);
+        }
         for o in out.drain(..) {
             router.send(o.dest, &o.msg);
         }

@@ -184,6 +184,16 @@ impl HeadLink {
         }
     }
 
+    /// Takes the vehicle's new sensor offsets from the next frame on, restarting the attitude
+    /// filter if asked (after a gyro calibration).
+    pub fn apply_sensor_update(&mut self, update: crate::vehicle::SensorUpdate) {
+        self.adapter.set_sensor_offsets(update.offsets);
+        if update.reset_filter {
+            tracing::info!("attitude filter restarted with the new gyro offsets");
+            self.adapter.reset_filter();
+        }
+    }
+
     /// The latest state if it changed since the last call (a new frame, or the link lost).
     pub fn take_state(&mut self) -> Option<VehicleState> {
         std::mem::take(&mut self.fresh).then_some(self.state)

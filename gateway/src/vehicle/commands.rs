@@ -361,6 +361,16 @@ pub(super) fn handle(
                 ));
                 MavResult::MAV_RESULT_TEMPORARILY_REJECTED
             }
+            1 if !v.armed && v.calibration.running().is_some() => {
+                // Not even forced: the calibration would take the engine's shaking, or the
+                // take-off, for the sensor's offsets.
+                text = Some((
+                    dialect::MavSeverity::MAV_SEVERITY_WARNING,
+                    ARM_REFUSED_CALIBRATING.into(),
+                    reply,
+                ));
+                MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+            }
             1 if !v.armed && !FORCE_ARM.contains(&p[1]) && v.prearm_failure().is_some() => {
                 // As ArduPilot: a failed pre-arm check refuses, naming the check; the
                 // force code arms anyway.
@@ -451,6 +461,11 @@ pub(super) fn handle(
             }
             _ => MavResult::MAV_RESULT_UNSUPPORTED,
         },
+        MavCmd::MAV_CMD_PREFLIGHT_CALIBRATION => {
+            let (result, why) = v.calibration_request(&p, reply, now_us);
+            text = why;
+            result
+        }
         MavCmd::MAV_CMD_RUN_PREARM_CHECKS => {
             // MAVProxy's `arm prearms`: the result as a text to the asker (and in SYS_STATUS
             // while disarmed).
@@ -691,5 +706,7 @@ pub const PREARM_PASS: &str = "Pre-arm checks pass";
 /// COMPONENT_ARM_DISARM's param2 values that arm although a pre-arm check fails: ArduPilot's
 /// 2989 (MAVProxy's `arm throttle force`) and MAVLink's 21196.
 pub const FORCE_ARM: [f32; 2] = [2989.0, FORCE_DISARM];
+/// The STATUSTEXT that answers an arming refused while a calibration runs.
+pub const ARM_REFUSED_CALIBRATING: &str = "Arming refused: calibration running";
 /// The STATUSTEXT that answers a disarm refused in flight (one text: within 50 characters).
 pub const DISARM_REFUSED_IN_FLIGHT: &str = "Disarm refused: in flight (force: param2 21196)";

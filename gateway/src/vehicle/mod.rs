@@ -43,6 +43,7 @@
 #![allow(deprecated)]
 
 pub mod actuators;
+pub mod calibration;
 pub mod commands;
 pub mod control;
 pub mod logs;
@@ -313,6 +314,24 @@ pub struct Vehicle {
     control: control::Control,
     /// The pre-arm failure last announced, and when (µs), while disarmed.
     prearm_told: Option<(&'static str, u64)>,
+    /// The pre-flight calibration under way.
+    calibration: calibration::Calibration,
+    /// New sensor offsets for the head side, until it takes them.
+    sensor_update: Option<SensorUpdate>,
+    /// Parameters changed outside a PARAM_SET (by a calibration), to announce on the next
+    /// poll.
+    pending_params: Vec<usize>,
+}
+
+/// What the head side must change in its adapter: the sensor offsets in force, and whether
+/// to restart the attitude filter (the gyro's offsets changed, so the bias it has learnt is
+/// off by the change).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorUpdate {
+    /// The offsets to take off the head's samples.
+    pub offsets: crate::adapter::SensorOffsets,
+    /// Restart the filter.
+    pub reset_filter: bool,
 }
 
 /// While disarmed, a failing pre-arm check is announced when it changes, and again this often
@@ -430,7 +449,15 @@ impl Vehicle {
             fresh_state: false,
             last_state_us: None,
             prearm_told: None,
+            calibration: calibration::Calibration::default(),
+            sensor_update: None,
+            pending_params: Vec::new(),
         };
+        // The stored offsets, for the head side from the first frame on.
+        vehicle.sensor_update = Some(SensorUpdate {
+            offsets: params::sensor_offsets(&vehicle.params),
+            reset_filter: false,
+        });
         vehicle.apply_arming();
         Ok(vehicle)
     }
@@ -456,6 +483,12 @@ impl Vehicle {
     /// The parameter store.
     pub fn params(&self) -> &params::Params {
         &self.params
+    }
+
+    /// New sensor offsets for the head side's adapter, once per change (the stored ones
+    /// after start-up).
+    pub fn take_sensor_update(&mut self) -> Option<SensorUpdate> {
+        self.sensor_update.take()
     }
 
     /// The attitude filter settings the `ATT_*` parameters describe (for the head side at
@@ -734,6 +767,7 @@ impl Vehicle {
     /// timeouts run on it).
     pub fn update_state_at(&mut self, state: &VehicleState, now_us: u64) {
         self.control_on_state(state, now_us);
+        self.calibration_on_state(state);
         if self.home.is_none()
             && matches!(
                 state.gps.fix,
@@ -826,6 +860,7 @@ impl Vehicle {
     /// texts, and mission upload retries.
     pub fn poll(&mut self, now_us: u64, out: &mut Vec<Outgoing>) {
         self.announce_prearm(now_us);
+        self.calibration_poll(now_us, out);
         let mut pending = std::mem::take(&mut self.pending_text);
         for (severity, text) in pending.drain(..) {
             out.extend(self.statustext_to(Dest::All, severity, &text));
@@ -1129,6 +1164,12 @@ impl Vehicle {
             // Armed, the throttle stays where it is: moving it would leave the motor's output
             // unheld at the next disarm and hand a surface the throttle's treatment.
             Some(THR_CHAN_ARMED.to_owned())
+        } else if params::is_calibration(name)
+            && (self.armed || self.state.as_ref().is_some_and(telemetry::in_air))
+        {
+            // A new gyro offset restarts the attitude filter, a new airspeed offset moves the
+            // airspeed at once: on the ground, disarmed.
+            Some(format!("{name} not changed: armed or flying"))
         } else if locked_in_auto && auto {
             Some(not_changed_in_auto(name))
         } else {
@@ -1151,6 +1192,9 @@ impl Vehicle {
         }
         match self.params.set(name, s.param_value) {
             Ok(index) => {
+                if params::is_calibration(name) {
+                    self.sensor_offsets_changed(params::INS_GYROFFS.contains(&name), out);
+                }
                 self.derived = Derived::from_params(&self.params);
                 self.control_params_changed();
                 self.apply_arming();

@@ -128,6 +128,13 @@ pub const ARMING_CHECK: &str = "ARMING_CHECK";
 /// Battery voltage counted as full, V.
 pub const BATT_V_FULL: &str = "BATT_V_FULL";
 
+/// The gyro's zero-rate offsets, rad/s, ArduPilot's names: what the pre-flight gyro
+/// calibration measured (or a client set), taken off the rate the attitude filter integrates.
+pub const INS_GYROFFS: [&str; 3] = ["INS_GYROFFS_X", "INS_GYROFFS_Y", "INS_GYROFFS_Z"];
+/// The airspeed sensor's zero offset, Pa, ArduPilot's name: what the pre-flight airspeed
+/// calibration measured, taken off the differential pressure.
+pub const ARSPD_OFFSET: &str = "ARSPD_OFFSET";
+
 /// The names of output `channel`'s (1-based) `ACTn_MIN` and `ACTn_MAX`; out-of-range
 /// channels give channel 1's.
 pub fn actuator_range_names(channel: usize) -> (&'static str, &'static str) {
@@ -201,7 +208,27 @@ pub fn table(rates: &StreamRates, selector: &crate::selector::SelectorConfig) ->
     // Up to MAVProxy's full mask, 25 bits with bit 0 clear (a REAL32 holds every integer to
     // 2^24 and the even ones to 2^25).
     t.push(p(ARMING_CHECK, 1.0, 0.0, 33_554_430.0));
+    let gyro_max = super::calibration::GYRO_OFFSET_MAX_RAD_S as f32;
+    for name in INS_GYROFFS {
+        t.push(p(name, 0.0, -gyro_max, gyro_max));
+    }
+    // The HSC ±10 mbar's whole span (the calibration itself accepts at most 100 Pa).
+    t.push(p(ARSPD_OFFSET, 0.0, -1000.0, 1000.0));
     t
+}
+
+/// The sensor offsets the `INS_GYROFFS_*` and `ARSPD_OFFSET` parameters hold.
+pub fn sensor_offsets(p: &Params) -> crate::adapter::SensorOffsets {
+    let value = |name| f64::from(p.value(name).unwrap_or(0.0));
+    crate::adapter::SensorOffsets {
+        gyro_rad_s: nalgebra::Vector3::from(INS_GYROFFS.map(value)),
+        diff_pressure_pa: value(ARSPD_OFFSET),
+    }
+}
+
+/// Whether `name` is one of the calibration's parameters.
+pub fn is_calibration(name: &str) -> bool {
+    INS_GYROFFS.contains(&name) || name == ARSPD_OFFSET
 }
 
 /// The parameter store.

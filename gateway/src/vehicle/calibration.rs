@@ -1,0 +1,571 @@
+//! Pre-flight calibration (MAV_CMD_PREFLIGHT_CALIBRATION) of what the gateway itself can
+//! calibrate from the head's samples at rest: the gyro's zero-rate offsets and the airspeed
+//! sensor's zero offset. Each averages [`SAMPLES`] head frames (2 s at 50 Hz) of an aircraft
+//! standing still and fails, changing nothing, if it moved, if the samples stop coming or if
+//! the offset is beyond what the sensor can have.
+//!
+//! This module only measures; the vehicle stores the results as ArduPilot's parameters
+//! (`INS_GYROFFS_X/Y/Z`, rad/s, and `ARSPD_OFFSET`, Pa), which the adapter subtracts from
+//! the head's samples ([`crate::adapter::SensorOffsets`]), and tells the progress in PX4's
+//! `[cal]` texts, which MAVSDK's calibration plugin and QGroundControl parse
+//! ([`started_text`] and the others).
+
+use nalgebra::Vector3;
+
+use mavlink::dialects::development::{MavResult, MavSeverity};
+
+use super::{Dest, Outgoing, params};
+use crate::state::{GpsFixType, VehicleState};
+use links::frame::SensorBits;
+
+/// Head frames averaged by one calibration (2 s at 50 Hz).
+pub const SAMPLES: u32 = 100;
+/// A calibration without [`SAMPLES`] usable frames by this long after its start fails, µs.
+pub const DEADLINE_US: u64 = 5_000_000;
+/// Still means each gyro axis's standard deviation over the samples under this, rad/s
+/// (0.5 °/s; a MEMS gyro at rest is a few hundredths).
+pub const STILL_GYRO_STD_RAD_S: f64 = 0.5 * std::f64::consts::PI / 180.0;
+/// ... and each accelerometer axis's under this, m/s² (a running engine shakes more).
+pub const STILL_ACCEL_STD_M_S2: f64 = 0.3;
+/// ... and, with a 3-D fix, the ground speed under this on every sample, m/s.
+pub const STILL_GROUND_SPEED_M_S: f64 = 1.0;
+/// The largest gyro offset accepted, rad/s (40.1 °/s: the ITG-3200's zero-rate tolerance is
+/// ±40 °/s).
+pub const GYRO_OFFSET_MAX_RAD_S: f64 = 0.7;
+/// The largest airspeed offset accepted, Pa: 100 Pa reads 12.8 m/s, more than an HSC ±10 mbar
+/// is off by (2 % of its span, 40 Pa); more is wind on an uncovered pitot, or flight.
+pub const AIRSPEED_OFFSET_MAX_PA: f64 = 100.0;
+
+/// What is calibrated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kind {
+    /// The gyro's zero-rate offsets.
+    Gyro,
+    /// The airspeed (differential-pressure) sensor's zero offset.
+    Airspeed,
+}
+
+impl Kind {
+    /// The sensor's name in the `[cal]` texts.
+    pub fn name(self) -> &'static str {
+        match self {
+            Kind::Gyro => "gyro",
+            Kind::Airspeed => "airspeed",
+        }
+    }
+}
+
+/// Why a calibration failed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Failure {
+    /// The aircraft moved (or its engine shook it) during the samples.
+    Moving,
+    /// The head's samples stopped (link lost, sensor unread) before enough came.
+    NoData,
+    /// The offset is beyond what the sensor can have.
+    OutOfRange,
+}
+
+impl Failure {
+    /// The reason in the `[cal] calibration failed: …` text.
+    pub fn reason(self) -> &'static str {
+        match self {
+            Failure::Moving => "moving, keep it still",
+            Failure::NoData => "no sensor data",
+            Failure::OutOfRange => "offset out of range",
+        }
+    }
+}
+
+/// What a head frame or a poll made of a running calibration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Outcome {
+    /// Half of the samples are in: progress, percent.
+    Progress(u8),
+    /// Done: the gyro's zero-rate offsets, rad/s.
+    Gyro(Vector3<f64>),
+    /// Done: the airspeed sensor's zero offset, Pa.
+    Airspeed(f64),
+    /// Failed; nothing is to change.
+    Failed(Kind, Failure),
+}
+
+/// Running mean and spread (Welford's).
+#[derive(Debug, Clone, Copy, Default)]
+struct Spread {
+    n: u32,
+    mean: Vector3<f64>,
+    m2: Vector3<f64>,
+}
+
+impl Spread {
+    fn add(&mut self, x: &Vector3<f64>) {
+        self.n += 1;
+        let d = x - self.mean;
+        self.mean += d / f64::from(self.n);
+        self.m2 += d.component_mul(&(x - self.mean));
+    }
+
+    /// The largest per-axis standard deviation.
+    fn max_std(&self) -> f64 {
+        if self.n < 2 {
+            return 0.0;
+        }
+        (self.m2 / f64::from(self.n - 1)).max().max(0.0).sqrt()
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Run {
+    kind: Kind,
+    started_us: u64,
+    gyro: Spread,
+    accel: Spread,
+    diff_pressure: Spread,
+    moved: bool,
+}
+
+/// The calibration under way, if any.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Calibration {
+    run: Option<Run>,
+}
+
+impl Calibration {
+    /// What is being calibrated now.
+    pub fn running(&self) -> Option<Kind> {
+        self.run.map(|r| r.kind)
+    }
+
+    /// Starts calibrating `kind` at `now_us`; false (and nothing changes) while another runs.
+    pub fn start(&mut self, kind: Kind, now_us: u64) -> bool {
+        if self.run.is_some() {
+            return false;
+        }
+        self.run = Some(Run {
+            kind,
+            started_us: now_us,
+            gyro: Spread::default(),
+            accel: Spread::default(),
+            diff_pressure: Spread::default(),
+            moved: false,
+        });
+        true
+    }
+
+    /// Stops the calibration under way (nothing changes); what it was.
+    pub fn cancel(&mut self) -> Option<Kind> {
+        self.run.take().map(|r| r.kind)
+    }
+
+    /// One head frame. `diff_pressure_offset_pa` is the offset already taken off the state's
+    /// differential pressure (the new one is that plus what it still reads); the state's gyro
+    /// is as measured.
+    pub fn on_state(&mut self, s: &VehicleState, diff_pressure_offset_pa: f64) -> Option<Outcome> {
+        let run = self.run.as_mut()?;
+        let usable = match run.kind {
+            Kind::Gyro => s.imu.gyro_read,
+            Kind::Airspeed => s.sensors_ok.has(SensorBits::DIFF_PRESSURE),
+        };
+        if !usable {
+            return None;
+        }
+        let fix = matches!(s.gps.fix, GpsFixType::Fix3d | GpsFixType::Dgps);
+        run.moved |= fix && s.gps.speed_over_ground_m_s > STILL_GROUND_SPEED_M_S;
+        run.accel.add(&s.imu.accel_m_s2);
+        if s.imu.gyro_read {
+            run.gyro.add(&s.imu.gyro_rad_s);
+        }
+        run.diff_pressure
+            .add(&Vector3::new(s.air.diff_pressure_pa, 0.0, 0.0));
+        let n = run.accel.n;
+        if n == SAMPLES / 2 {
+            return Some(Outcome::Progress(50));
+        }
+        if n < SAMPLES {
+            return None;
+        }
+        let run = self.run.take()?;
+        let moved = run.moved
+            || run.gyro.max_std() > STILL_GYRO_STD_RAD_S
+            || run.accel.max_std() > STILL_ACCEL_STD_M_S2;
+        if moved {
+            return Some(Outcome::Failed(run.kind, Failure::Moving));
+        }
+        Some(match run.kind {
+            Kind::Gyro if run.gyro.mean.amax() <= GYRO_OFFSET_MAX_RAD_S => {
+                Outcome::Gyro(run.gyro.mean)
+            }
+            Kind::Airspeed => {
+                let offset = diff_pressure_offset_pa + run.diff_pressure.mean.x;
+                if offset.abs() <= AIRSPEED_OFFSET_MAX_PA {
+                    Outcome::Airspeed(offset)
+                } else {
+                    Outcome::Failed(run.kind, Failure::OutOfRange)
+                }
+            }
+            Kind::Gyro => Outcome::Failed(run.kind, Failure::OutOfRange),
+        })
+    }
+
+    /// The clock: a calibration still short of its samples [`DEADLINE_US`] after its start
+    /// fails.
+    pub fn poll(&mut self, now_us: u64) -> Option<Outcome> {
+        let run = self.run?;
+        if now_us.saturating_sub(run.started_us) < DEADLINE_US {
+            return None;
+        }
+        self.run = None;
+        Some(Outcome::Failed(run.kind, Failure::NoData))
+    }
+}
+
+/// PX4's start text (version stamp 2), which MAVSDK and QGroundControl wait for.
+pub fn started_text(kind: Kind) -> String {
+    format!("[cal] calibration started: 2 {}", kind.name())
+}
+
+/// PX4's progress text.
+pub fn progress_text(percent: u8) -> String {
+    format!("[cal] progress <{percent}>")
+}
+
+/// PX4's success text.
+pub fn done_text(kind: Kind) -> String {
+    format!("[cal] calibration done: {}", kind.name())
+}
+
+/// PX4's failure text.
+pub fn failed_text(failure: Failure) -> String {
+    format!("[cal] calibration failed: {}", failure.reason())
+}
+
+/// PX4's cancellation text.
+pub const CANCELLED_TEXT: &str = "[cal] calibration cancelled";
+
+/// The vehicle's side: the command, the samples, the results stored and told.
+impl super::Vehicle {
+    /// MAV_CMD_PREFLIGHT_CALIBRATION's `params`: the ACK's result and a text for it (the
+    /// start goes to every client, a refusal to the asker `reply`).
+    pub(super) fn calibration_request(
+        &mut self,
+        params: &[f32; 7],
+        reply: Dest,
+        now_us: u64,
+    ) -> (MavResult, Option<(MavSeverity, String, Dest)>) {
+        let set: Vec<usize> = (0..7).filter(|&i| params[i] != 0.0).collect();
+        let kind = match set.as_slice() {
+            // All zero: PX4's (and MAVSDK's) cancellation.
+            [] => {
+                let text = self.calibration.cancel().map(|_| {
+                    (
+                        MavSeverity::MAV_SEVERITY_INFO,
+                        CANCELLED_TEXT.to_owned(),
+                        Dest::All,
+                    )
+                });
+                return (MavResult::MAV_RESULT_ACCEPTED, text);
+            }
+            [0] if params[0] == 1.0 => Kind::Gyro,
+            // The airspeed calibration, and the ground-pressure one: ArduPilot's also zeroes
+            // its airspeed sensor (MAVProxy's `calpress`); the barometer needs no ground
+            // reference here (the altitudes come from the GPS).
+            [5] if params[5] == 2.0 => Kind::Airspeed,
+            [2] if params[2] == 1.0 => Kind::Airspeed,
+            _ => {
+                return (
+                    MavResult::MAV_RESULT_UNSUPPORTED,
+                    Some((
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        UNSUPPORTED_TEXT.to_owned(),
+                        reply,
+                    )),
+                );
+            }
+        };
+        let refused = |why: &str| {
+            (
+                MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
+                Some((
+                    MavSeverity::MAV_SEVERITY_WARNING,
+                    format!("Calibration refused: {why}"),
+                    reply,
+                )),
+            )
+        };
+        let Some(s) = &self.state else {
+            return refused("no sensor data");
+        };
+        let fix = matches!(s.gps.fix, GpsFixType::Fix3d | GpsFixType::Dgps);
+        if self.armed {
+            return refused("armed");
+        } else if fix && s.gps.speed_over_ground_m_s > STILL_GROUND_SPEED_M_S {
+            return refused("moving");
+        } else if kind == Kind::Airspeed && !s.sensors_ok.has(SensorBits::DIFF_PRESSURE) {
+            return refused("no airspeed sensor");
+        } else if !self.calibration.start(kind, now_us) {
+            return refused("one is running");
+        }
+        tracing::info!(sensor = kind.name(), "calibration started");
+        (
+            MavResult::MAV_RESULT_ACCEPTED,
+            Some((
+                MavSeverity::MAV_SEVERITY_INFO,
+                started_text(kind),
+                Dest::All,
+            )),
+        )
+    }
+
+    /// One head frame for the calibration under way.
+    pub(super) fn calibration_on_state(&mut self, state: &VehicleState) {
+        let offset_pa = f64::from(self.params.value(params::ARSPD_OFFSET).unwrap_or(0.0));
+        if let Some(outcome) = self.calibration.on_state(state, offset_pa) {
+            self.calibration_outcome(outcome);
+        }
+    }
+
+    /// The clock for the calibration, and the parameters it changed, told to every client.
+    pub(super) fn calibration_poll(&mut self, now_us: u64, out: &mut Vec<Outgoing>) {
+        if let Some(outcome) = self.calibration.poll(now_us) {
+            self.calibration_outcome(outcome);
+        }
+        for index in std::mem::take(&mut self.pending_params) {
+            out.push(Outgoing {
+                dest: Dest::All,
+                msg: self.param_value(index),
+            });
+        }
+    }
+
+    /// The offsets in the parameters changed (by a calibration or a PARAM_SET): the head side
+    /// takes them, and restarts its filter if the gyro's changed. A calibration under way
+    /// would mix samples taken with the old and the new offsets: it is cancelled.
+    pub(super) fn sensor_offsets_changed(&mut self, gyro: bool, out: &mut Vec<Outgoing>) {
+        let reset_filter = gyro || self.sensor_update.is_some_and(|u| u.reset_filter);
+        self.sensor_update = Some(super::SensorUpdate {
+            offsets: params::sensor_offsets(&self.params),
+            reset_filter,
+        });
+        if self.calibration.cancel().is_some() {
+            out.extend(self.statustext_to(
+                Dest::All,
+                MavSeverity::MAV_SEVERITY_INFO,
+                CANCELLED_TEXT,
+            ));
+        }
+    }
+
+    fn calibration_outcome(&mut self, outcome: Outcome) {
+        let info = MavSeverity::MAV_SEVERITY_INFO;
+        match outcome {
+            Outcome::Progress(percent) => self.pending_text.push((info, progress_text(percent))),
+            Outcome::Gyro(offsets) => {
+                let values = [0, 1, 2].map(|i| (params::INS_GYROFFS[i], offsets[i] as f32));
+                self.store_calibration(&values);
+                let deg = offsets.map(f64::to_degrees);
+                tracing::info!(
+                    x_deg_s = deg.x,
+                    y_deg_s = deg.y,
+                    z_deg_s = deg.z,
+                    "gyro calibrated"
+                );
+                self.pending_text.push((info, done_text(Kind::Gyro)));
+                self.pending_text.push((
+                    info,
+                    format!("Gyro offsets {:.2} {:.2} {:.2} deg/s", deg.x, deg.y, deg.z),
+                ));
+            }
+            Outcome::Airspeed(offset_pa) => {
+                self.store_calibration(&[(params::ARSPD_OFFSET, offset_pa as f32)]);
+                tracing::info!(offset_pa, "airspeed sensor calibrated");
+                self.pending_text.push((info, done_text(Kind::Airspeed)));
+                self.pending_text
+                    .push((info, format!("Airspeed offset {offset_pa:.1} Pa")));
+            }
+            Outcome::Failed(kind, failure) => {
+                tracing::warn!(
+                    sensor = kind.name(),
+                    reason = failure.reason(),
+                    "calibration failed"
+                );
+                self.pending_text
+                    .push((MavSeverity::MAV_SEVERITY_WARNING, failed_text(failure)));
+            }
+        }
+        self.next_poll_us = 0;
+    }
+
+    /// A calibration's results into the parameters (stored, told on the next poll) and the
+    /// head side.
+    fn store_calibration(&mut self, values: &[(&'static str, f32)]) {
+        for &(name, value) in values {
+            match self.params.set(name, value) {
+                Ok(index) => self.pending_params.push(index),
+                Err(e) => tracing::error!("{e}"),
+            }
+        }
+        if let Err(e) = self.params.save() {
+            tracing::error!("{e}");
+            self.pending_text.push((
+                MavSeverity::MAV_SEVERITY_ERROR,
+                "Parameter file write failed".to_owned(),
+            ));
+        }
+        let gyro = values
+            .iter()
+            .any(|(name, _)| params::INS_GYROFFS.contains(name));
+        self.sensor_update = Some(super::SensorUpdate {
+            offsets: params::sensor_offsets(&self.params),
+            reset_filter: gyro || self.sensor_update.is_some_and(|u| u.reset_filter),
+        });
+    }
+}
+
+/// The answer to a calibration this gateway does not do.
+pub const UNSUPPORTED_TEXT: &str = "Calibration: gyro and airspeed only";
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::state::VehicleState;
+
+    /// A still aircraft on the ground: 1 g up, the gyro at `gyro`, the airspeed sensor at
+    /// `diff_pa`, a 3-D fix at `sog` m/s.
+    fn still(gyro: [f64; 3], diff_pa: f64, sog: f64) -> VehicleState {
+        let mut s = VehicleState::default();
+        s.imu.accel_m_s2 = Vector3::new(0.0, 0.0, -9.81);
+        s.imu.gyro_rad_s = Vector3::from(gyro);
+        s.imu.gyro_read = true;
+        s.air.diff_pressure_pa = diff_pa;
+        s.sensors_ok = SensorBits(SensorBits::DIFF_PRESSURE | SensorBits::GPS);
+        s.gps.fix = GpsFixType::Fix3d;
+        s.gps.speed_over_ground_m_s = sog;
+        s
+    }
+
+    fn run(c: &mut Calibration, states: impl Iterator<Item = VehicleState>) -> Vec<Outcome> {
+        states.filter_map(|s| c.on_state(&s, 0.0)).collect()
+    }
+
+    #[test]
+    fn gyro_offsets_are_the_mean_of_two_seconds_at_rest() {
+        let mut c = Calibration::default();
+        assert!(c.start(Kind::Gyro, 0));
+        assert!(!c.start(Kind::Airspeed, 0), "one at a time");
+        let bias = [-0.0495, 0.0758, -0.0127];
+        // Noise of ±0.002 rad/s around the bias.
+        let states = (0..SAMPLES).map(|i| {
+            let e = if i % 2 == 0 { 0.002 } else { -0.002 };
+            still([bias[0] + e, bias[1] - e, bias[2] + e], 0.0, 0.1)
+        });
+        let outcomes = run(&mut c, states);
+        assert_eq!(outcomes[0], Outcome::Progress(50));
+        let Outcome::Gyro(offsets) = outcomes[1] else {
+            panic!("{outcomes:?}")
+        };
+        assert!((offsets - Vector3::from(bias)).amax() < 1e-12, "{offsets}");
+        assert_eq!(outcomes.len(), 2);
+        assert_eq!(c.running(), None);
+    }
+
+    #[test]
+    fn a_moving_aircraft_fails_and_changes_nothing() {
+        // Turned by hand: 2 °/s on one axis for a quarter of the samples.
+        let mut c = Calibration::default();
+        c.start(Kind::Gyro, 0);
+        let states = (0..SAMPLES).map(|i| {
+            let r = if i > 70 && i < 95 { 0.035 } else { 0.0 };
+            still([0.0, 0.0, r], 0.0, 0.0)
+        });
+        assert_eq!(
+            run(&mut c, states).last(),
+            Some(&Outcome::Failed(Kind::Gyro, Failure::Moving))
+        );
+        // Shaken (an engine running): the accelerometer's spread.
+        c.start(Kind::Airspeed, 0);
+        let states = (0..SAMPLES).map(|i| {
+            let mut s = still([0.0; 3], 3.0, 0.0);
+            s.imu.accel_m_s2.x = if i % 2 == 0 { 0.5 } else { -0.5 };
+            s
+        });
+        assert_eq!(
+            run(&mut c, states).last(),
+            Some(&Outcome::Failed(Kind::Airspeed, Failure::Moving))
+        );
+        // Taxiing at 2 m/s, however smoothly.
+        c.start(Kind::Gyro, 0);
+        let states = (0..SAMPLES).map(|_| still([0.0; 3], 0.0, 2.0));
+        assert_eq!(
+            run(&mut c, states).last(),
+            Some(&Outcome::Failed(Kind::Gyro, Failure::Moving))
+        );
+        // Still again: it passes (the thresholds are not what failed a still aircraft).
+        c.start(Kind::Gyro, 0);
+        let states = (0..SAMPLES).map(|_| still([0.0; 3], 0.0, 0.9));
+        assert!(matches!(run(&mut c, states).last(), Some(Outcome::Gyro(_))));
+    }
+
+    #[test]
+    fn the_airspeed_offset_adds_to_the_one_already_applied() {
+        let mut c = Calibration::default();
+        c.start(Kind::Airspeed, 0);
+        let mut last = None;
+        for _ in 0..SAMPLES {
+            // 20 Pa already taken off, 5 Pa still read: the sensor is 25 Pa off.
+            last = c.on_state(&still([0.0; 3], 5.0, 0.0), 20.0).or(last);
+        }
+        assert_eq!(last, Some(Outcome::Airspeed(25.0)));
+        // 383 Pa is 25 m/s: flying, or wind in the pitot. Refused.
+        c.start(Kind::Airspeed, 0);
+        let states = (0..SAMPLES).map(|_| still([0.0; 3], 383.0, 0.0));
+        assert_eq!(
+            run(&mut c, states).last(),
+            Some(&Outcome::Failed(Kind::Airspeed, Failure::OutOfRange))
+        );
+        // A gyro 50 °/s off is no gyro to fly on.
+        c.start(Kind::Gyro, 0);
+        let states = (0..SAMPLES).map(|_| still([0.0, 0.873, 0.0], 0.0, 0.0));
+        assert_eq!(
+            run(&mut c, states).last(),
+            Some(&Outcome::Failed(Kind::Gyro, Failure::OutOfRange))
+        );
+    }
+
+    #[test]
+    fn unusable_frames_do_not_count_and_the_deadline_ends_it() {
+        let mut c = Calibration::default();
+        c.start(Kind::Airspeed, 1_000);
+        let mut s = still([0.0; 3], 0.0, 0.0);
+        s.sensors_ok = SensorBits(0);
+        for _ in 0..2 * SAMPLES {
+            assert_eq!(c.on_state(&s, 0.0), None);
+        }
+        assert_eq!(c.poll(1_000 + DEADLINE_US - 1), None);
+        assert_eq!(c.running(), Some(Kind::Airspeed));
+        assert_eq!(
+            c.poll(1_000 + DEADLINE_US),
+            Some(Outcome::Failed(Kind::Airspeed, Failure::NoData))
+        );
+        assert_eq!(c.running(), None);
+        assert_eq!(c.poll(1_000 + 2 * DEADLINE_US), None);
+        // Cancelled: nothing more comes of it.
+        c.start(Kind::Gyro, 0);
+        assert_eq!(c.cancel(), Some(Kind::Gyro));
+        assert_eq!(c.on_state(&still([0.0; 3], 0.0, 0.0), 0.0), None);
+        assert_eq!(c.cancel(), None);
+    }
+
+    #[test]
+    fn the_texts_are_px4s_and_fit_a_statustext() {
+        for kind in [Kind::Gyro, Kind::Airspeed] {
+            assert!(started_text(kind).starts_with("[cal] calibration started: 2 "));
+            assert!(done_text(kind).starts_with("[cal] calibration done: "));
+            assert!(started_text(kind).len() <= 50);
+        }
+        for f in [Failure::Moving, Failure::NoData, Failure::OutOfRange] {
+            assert!(failed_text(f).len() <= 50, "{}", failed_text(f));
+        }
+        assert_eq!(progress_text(50), "[cal] progress <50>");
+    }
+}
