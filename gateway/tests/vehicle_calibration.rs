@@ -274,7 +274,8 @@ fn refused_when_armed_moving_without_data_or_not_done_here() {
         [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0],
         [3.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
         [1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0],
-        [f32::NAN, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        [1.0, f32::NAN, 1.0, f32::NAN, 0.0, 0.0, 0.0],
+        [f32::INFINITY, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
     ];
     for params in unsupported {
         assert_eq!(
@@ -286,6 +287,18 @@ fn refused_when_armed_moving_without_data_or_not_done_here() {
             "{params:?}"
         );
     }
+    // NaN is a parameter left unset (MAVSDK sends its unused ones so): the gyro alone.
+    let out = send(
+        &mut v,
+        A,
+        calibrate([1.0, 0.0, 0.0, 0.0, 0.0, f32::NAN, f32::NAN]),
+        0,
+    );
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(
+        texts(&out),
+        vec![(Dest::All, "[cal] calibration started: 2 gyro".to_owned())]
+    );
     assert_eq!(v.take_sensor_update().map(|u| u.reset_filter), Some(false));
     assert_eq!(v.take_sensor_update(), None, "no refusal changed anything");
 }

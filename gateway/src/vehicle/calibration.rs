@@ -253,7 +253,11 @@ impl super::Vehicle {
         reply: Dest,
         now_us: u64,
     ) -> (MavResult, Option<(MavSeverity, String, Dest)>) {
-        let set: Vec<usize> = (0..7).filter(|&i| params[i] != 0.0).collect();
+        // NaN is a parameter left unset (the command protocol's rule; MAVSDK sends its
+        // unused parameters so).
+        let set: Vec<usize> = (0..7)
+            .filter(|&i| params[i] != 0.0 && !params[i].is_nan())
+            .collect();
         let kind = match set.as_slice() {
             // All zero: PX4's (and MAVSDK's) cancellation.
             [] => {
@@ -370,18 +374,19 @@ impl super::Vehicle {
                     z_deg_s = deg.z,
                     "gyro calibrated"
                 );
-                self.pending_text.push((info, done_text(Kind::Gyro)));
+                // The figures first: the done text ends MAVSDK's and QGroundControl's wait.
                 self.pending_text.push((
                     info,
                     format!("Gyro offsets {:.2} {:.2} {:.2} deg/s", deg.x, deg.y, deg.z),
                 ));
+                self.pending_text.push((info, done_text(Kind::Gyro)));
             }
             Outcome::Airspeed(offset_pa) => {
                 self.store_calibration(&[(params::ARSPD_OFFSET, offset_pa as f32)]);
                 tracing::info!(offset_pa, "airspeed sensor calibrated");
-                self.pending_text.push((info, done_text(Kind::Airspeed)));
                 self.pending_text
                     .push((info, format!("Airspeed offset {offset_pa:.1} Pa")));
+                self.pending_text.push((info, done_text(Kind::Airspeed)));
             }
             Outcome::Failed(kind, failure) => {
                 tracing::warn!(
