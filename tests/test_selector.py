@@ -941,6 +941,7 @@ def test_bad_scenarios_and_sim_options_are_refused_by_name(binaries, tmp_path):
         ("[wind]\nned_m_s = [nan, 0.0, 0.0]\n", "wind.ned_m_s"),
         ("[vibration]\naccel_rms_m_s2 = inf\n", "vibration"),
         ("[battery]\nact_voltage_v = nan\n", "battery.act_voltage_v"),
+        ("[sensors]\ndiff_pressure_offset_pa = 5000.0\n", "sensors.diff_pressure_offset_pa"),
     ]
     for i, (text, key) in enumerate(cases):
         path = tmp_path / f"bad-{i}.toml"

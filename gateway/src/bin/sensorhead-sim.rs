@@ -28,7 +28,8 @@ struct Args {
     /// A scenario file (TOML; see the gateway's `head::scenario` docs).
     #[arg(long)]
     scenario: Option<PathBuf>,
-    /// Override the scenario's first flight (`1`, `2`, `3`, `circuit`, `turn`, `climb`).
+    /// Override the scenario's first flight (`1`, `2`, `3`, `circuit`, `turn`, `climb`,
+    /// `parked`).
     #[arg(long)]
     flight: Option<String>,
     /// Override the scenario's sensor noise seed.
