@@ -1,8 +1,9 @@
 """Pre-flight calibration (MAV_CMD_PREFLIGHT_CALIBRATION) from real clients, with the
 simulated head parked on the ground (`flight = "parked"`) and its airspeed sensor 25 Pa off
-(6.4 m/s standing still): pymavlink's command and MAVProxy's `calpress` and `gyrocal`. The
-thesis's gyro is off by −2.835, 4.345 and −0.728 °/s (its sensor model); the calibration must
-find that, store it, take it off the filter's input and keep it across a restart.
+(6.4 m/s standing still), 2° nose up on its wheels: pymavlink's command and MAVProxy's
+`calpress`, `gyrocal` and `ahrstrim`. The thesis's gyro is off by −2.835, 4.345 and −0.728 °/s
+(its sensor model); the calibration must find that, store it, take it off the filter's input
+and keep it across a restart; the level calibration makes the parked attitude read level.
 
 MAVSDK's calibration plugin is not tested: MAVSDK 4 answers Unsupported for any autopilot
 but PX4 without sending the command (checked with MAVSDK_COMMAND_DEBUGGING), and this vehicle
@@ -121,6 +122,15 @@ def test_pymavlink_calibrates_the_airspeed_and_the_gyro_at_rest_and_it_is_kept(b
         assert settled, a
         for rate in (a.rollspeed, a.pitchspeed, a.yawspeed):
             assert abs(math.degrees(rate)) < 0.2, a
+
+        # The level (param5 = 2): the aircraft as it stands is level from now on.
+        calibrate(m, 0, 0, 0, 0, 2, 0, 0)
+        assert ack(m).result == 0
+        texts, values = await_texts(m, "[cal] calibration done: level")
+        assert abs(math.degrees(values["AHRS_TRIM_Y"]) - 2.0) < 0.5, values
+        assert abs(math.degrees(values["AHRS_TRIM_X"])) < 0.5, values
+        a = recv(m, "ATTITUDE")
+        assert abs(math.degrees(a.pitch)) < 0.3 and abs(math.degrees(a.roll)) < 0.3, a
         log = g.stop()
         assert "gyro calibrated" in log and "attitude filter restarted" in log, log
     finally:
@@ -134,6 +144,8 @@ def test_pymavlink_calibrates_the_airspeed_and_the_gyro_at_rest_and_it_is_kept(b
         assert abs(math.degrees(read_param(m, "INS_GYROFFS_Y")) - 4.345) < 0.1
         after = airspeeds(m, 1.5)
         assert sum(after) / len(after) < 1.5, after
+        a = recv(m, "ATTITUDE", cond=lambda a: a.time_boot_ms > 3000, timeout=6)
+        assert abs(math.degrees(a.pitch)) < 0.5, a
     finally:
         g.stop()
 
@@ -166,9 +178,9 @@ def test_a_calibration_fails_when_the_aircraft_moves_and_changes_nothing(binarie
         g.stop()
 
 
-def test_mavproxy_calpress_and_gyrocal(binaries, tmp_path):
+def test_mavproxy_calpress_gyrocal_and_ahrstrim(binaries, tmp_path):
     """MAVProxy's own commands: `calpress` (ArduPilot's ground-pressure calibration, which
-    zeroes the airspeed sensor too) and `gyrocal`."""
+    zeroes the airspeed sensor too), `gyrocal` and `ahrstrim` (the level)."""
     port = free_port()
     g = Gateway(
         binaries["gateway"], tmp_path, head_toml=PARKED,
@@ -182,20 +194,25 @@ def test_mavproxy_calpress_and_gyrocal(binaries, tmp_path):
         mp.wait_for_all(["PREFLIGHT_CALIBRATION: ACCEPTED", "[cal] calibration done: airspeed"], timeout=15)
         mp.command("gyrocal")
         mp.wait_for_all(["PREFLIGHT_CALIBRATION: ACCEPTED", "[cal] calibration done: gyro"], timeout=15)
+        mp.command("ahrstrim")
+        mp.wait_for_all(["PREFLIGHT_CALIBRATION: ACCEPTED", "[cal] calibration done: level"], timeout=15)
         # MAVProxy's copy of the parameters follows the vehicle's PARAM_VALUEs.
         deadline = time.time() + 10
         while True:
             seen = len(mp.all)
             mp.command("param show ARSPD_OFFSET")
             mp.command("param show INS_GYROFFS_Z")
+            mp.command("param show AHRS_TRIM_Y")
             time.sleep(0.5)
+            names = ("ARSPD_OFFSET", "INS_GYROFFS_Z", "AHRS_TRIM_Y")
             shown = {l.split()[-2]: float(l.split()[-1]) for _, l in mp.all[seen:]
-                     if len(l.split()) >= 2 and l.split()[-2] in ("ARSPD_OFFSET", "INS_GYROFFS_Z")}
-            if len(shown) == 2 and shown["ARSPD_OFFSET"] != 0:
+                     if len(l.split()) >= 2 and l.split()[-2] in names}
+            if len(shown) == 3 and all(shown.values()):
                 break
             assert time.time() < deadline, mp.output()
         assert abs(shown["ARSPD_OFFSET"] - OFFSET_PA) < 1.0, shown
         assert abs(math.degrees(shown["INS_GYROFFS_Z"]) - GYRO_BIAS_DEG_S[2]) < 0.1, shown
+        assert abs(math.degrees(shown["AHRS_TRIM_Y"]) - 2.0) < 0.5, shown
     finally:
         mp.stop()
         g.stop()

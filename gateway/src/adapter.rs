@@ -22,7 +22,7 @@ use crate::state::{
 };
 use estimator::filter::{AirSample, AttitudeFilter, GpsSample, ImuSample};
 use estimator::filters::{BuildError, FilterSettings};
-use estimator::math::{quat_from_wxyz, quaternion_to_euler};
+use estimator::math::{Euler, quat_from_wxyz, quaternion_to_euler};
 use links::frame::{ADC_V_PER_COUNT, SensorBits, Uplink};
 
 /// Sea-level standard pressure of eq. 2.25, Pa.
@@ -149,8 +149,9 @@ pub struct AdapterConfig {
     pub act_battery: BatteryGains,
 }
 
-/// Zero offsets the gateway takes off the head's samples, as its pre-flight calibration
-/// measured them (the vehicle's `INS_GYROFFS_X/Y/Z` and `ARSPD_OFFSET` parameters).
+/// Zero offsets the gateway takes off the head's samples, and the board's mounting trim, as
+/// its pre-flight calibration measured them (the vehicle's `INS_GYROFFS_X/Y/Z`,
+/// `ARSPD_OFFSET` and `AHRS_TRIM_X/Y` parameters).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct SensorOffsets {
     /// The gyro's zero-rate offsets, rad/s: taken off the rate the attitude filter
@@ -159,6 +160,25 @@ pub struct SensorOffsets {
     /// The airspeed sensor's zero offset, Pa: taken off the differential pressure before
     /// the airspeed is computed from it.
     pub diff_pressure_pa: f64,
+    /// The board's roll on a level aircraft, rad: the reported attitude and body rates are
+    /// the aircraft's, turned from the board's by this trim (the sensors and the filter stay
+    /// in the board's axes).
+    pub trim_roll_rad: f64,
+    /// The board's pitch on a level aircraft, rad.
+    pub trim_pitch_rad: f64,
+}
+
+impl SensorOffsets {
+    /// The board's attitude in the aircraft's axes (`v_aircraft = q * v_board`), from the
+    /// trim.
+    pub fn board_in_aircraft(&self) -> UnitQuaternion<f64> {
+        Euler::new(self.trim_roll_rad, self.trim_pitch_rad, 0.0).to_quaternion()
+    }
+
+    /// Whether a trim is set.
+    pub fn has_trim(&self) -> bool {
+        self.trim_roll_rad != 0.0 || self.trim_pitch_rad != 0.0
+    }
 }
 
 /// Unwraps a mod-256 counter into a total.
@@ -670,6 +690,14 @@ impl Adapter {
             AttitudeSource::Gateway => gateway,
             AttitudeSource::Head => s.head_attitude,
         };
+        if self.offsets.has_trim() {
+            // The aircraft's attitude: the board's, less its mounting (q_NV = q_NB ⊗ q_VB⁻¹).
+            let board = self.offsets.board_in_aircraft();
+            let a = &mut s.attitude;
+            a.quaternion *= board.inverse();
+            a.euler = quaternion_to_euler(&a.quaternion);
+            a.rate_body_rad_s = board * a.rate_body_rad_s;
+        }
         s.attitude.compass_rejected = self.compass.update(
             head_t_us,
             s.imu.mag_ut.is_some() && s.attitude.healthy,
@@ -1083,6 +1111,7 @@ mod tests {
         let offsets = SensorOffsets {
             gyro_rad_s: Vector3::new(gyro_x, 0.0, 0.0),
             diff_pressure_pa: diff_pa,
+            ..SensorOffsets::default()
         };
         let calibrated = run(offsets);
         assert!(calibrated.air.diff_pressure_pa.abs() < 1e-12);
@@ -1099,5 +1128,63 @@ mod tests {
             "{}",
             raw.attitude.euler.roll_rad
         );
+    }
+
+    #[test]
+    fn the_level_trim_turns_the_reported_attitude_and_rates_into_the_aircrafts() {
+        // A board mounted 3° nose up and 1° right wing down on a level aircraft: with the trim
+        // the attitude reads level, and a turn about the aircraft's vertical reads as yaw; the
+        // sensors, the filter and the head's estimate stay the board's.
+        let cfg = AdapterConfig {
+            attitude: AttitudeConfig {
+                filter: "nlcf".into(),
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        let board = Euler::from_degrees(1.0, 3.0, 0.0).to_quaternion();
+        let g_board = board.inverse() * Vector3::new(0.0, 0.0, -estimator::math::GRAVITY_M_S2);
+        let lsb = links::frame::Ranges::default().accel_m_s2_per_lsb();
+        let mut f = Uplink::default();
+        f.imu.accel_counts = [0, 1, 2].map(|i| (g_board[i] / lsb).round() as i16);
+        let trim = SensorOffsets {
+            trim_roll_rad: 1f64.to_radians(),
+            trim_pitch_rad: 3f64.to_radians(),
+            ..SensorOffsets::default()
+        };
+        let run = |offsets: SensorOffsets| {
+            let mut a = Adapter::new(&cfg).unwrap();
+            a.set_sensor_offsets(offsets);
+            let mut f = f;
+            let mut last = VehicleState::default();
+            for k in 0..3000u32 {
+                f.timing.cycle = k;
+                last = *a.process(&f, u64::from(k) * CYCLE_US);
+            }
+            last
+        };
+        let untrimmed = run(SensorOffsets::default());
+        let e = untrimmed.attitude.euler;
+        assert!((e.pitch_rad.to_degrees() - 3.0).abs() < 0.3, "{e:?}");
+        assert!((e.roll_rad.to_degrees() - 1.0).abs() < 0.3, "{e:?}");
+        let trimmed = run(trim);
+        let e = trimmed.attitude.euler;
+        assert!(e.pitch_rad.to_degrees().abs() < 0.3, "{e:?}");
+        assert!(e.roll_rad.to_degrees().abs() < 0.3, "{e:?}");
+        // The same estimate turned: the yaw barely moves, the head's attitude is untouched.
+        let dyaw = (e.yaw_rad - untrimmed.attitude.euler.yaw_rad).to_degrees();
+        assert!(dyaw.abs() < 0.2, "{dyaw}");
+        assert_eq!(trimmed.head_attitude, untrimmed.head_attitude);
+        // 2 °/s about the aircraft's vertical, as the board's gyro sees it, reads as yaw.
+        let mut a = Adapter::new(&cfg).unwrap();
+        a.set_sensor_offsets(trim);
+        let yaw_rate = Vector3::new(0.0, 0.0, 2f64.to_radians());
+        let scale = f.imu.ranges.gyro_rad_s_per_lsb().unwrap();
+        let w_board = board.inverse() * yaw_rate;
+        let mut f = f;
+        f.imu.gyro_counts = [0, 1, 2].map(|i| (w_board[i] / scale).round() as i16);
+        let s = *a.process(&f, 0);
+        let r = s.attitude.rate_body_rad_s - yaw_rate;
+        assert!(r.amax() < 2.0 * scale, "{r}");
     }
 }

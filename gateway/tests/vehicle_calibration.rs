@@ -20,6 +20,7 @@ fn calibrate(params: [f32; 7]) -> MavMessage {
 const GYRO: [f32; 7] = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
 const AIRSPEED: [f32; 7] = [0.0, 0.0, 0.0, 0.0, 0.0, 2.0, 0.0];
 const GROUND_PRESSURE: [f32; 7] = [0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0];
+const LEVEL: [f32; 7] = [0.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0];
 const CANCEL: [f32; 7] = [0.0; 7];
 
 fn texts(out: &[Outgoing]) -> Vec<(Dest, String)> {
@@ -252,7 +253,7 @@ fn refused_when_armed_moving_without_data_or_not_done_here() {
         result(&mut v, arm_disarm(1.0, 0.0)),
         MavResult::MAV_RESULT_ACCEPTED
     );
-    for params in [GYRO, AIRSPEED, GROUND_PRESSURE] {
+    for params in [GYRO, AIRSPEED, GROUND_PRESSURE, LEVEL] {
         assert_eq!(
             refusal(&mut v, params),
             (rejected, "Calibration refused: armed".into())
@@ -263,11 +264,10 @@ fn refused_when_armed_moving_without_data_or_not_done_here() {
         MavResult::MAV_RESULT_ACCEPTED
     );
     // What the gateway cannot calibrate: the compass, the accelerometer (calibrated offline,
-    // `estimator calibrate`), the level, RC, ESCs, temperatures, two sensors at once.
+    // `estimator calibrate`), RC, ESCs, temperatures, two sensors at once.
     let unsupported = [
         [0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
         [0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0],
-        [0.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0],
         [0.0, 0.0, 0.0, 0.0, 4.0, 0.0, 0.0],
         [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
         [0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0],
@@ -420,4 +420,58 @@ fn the_offsets_are_parameters_set_only_disarmed_on_the_ground_and_stored() {
     assert_eq!(u.offsets.gyro_rad_s.y, f64::from(0.07f32));
     assert!(!u.reset_filter);
     let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn the_level_calibration_trims_the_attitude_the_aircraft_stands_at() {
+    let mut v = vehicle();
+    v.take_sensor_update();
+    let standing = |t| {
+        let mut s = at_rest(t, [0.0; 3], 0.0);
+        s.attitude.euler = gateway::state::Attitude::default().euler;
+        s.attitude.euler.roll_rad = (-1.5f64).to_radians();
+        s.attitude.euler.pitch_rad = 2f64.to_radians();
+        s
+    };
+    // Not before the attitude is healthy.
+    let mut unready = standing(0);
+    unready.attitude.healthy = false;
+    v.update_state(&unready);
+    let out = send(&mut v, A, calibrate(LEVEL), 0);
+    assert_eq!(
+        acks(&out)[0].result,
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+    );
+    assert_eq!(
+        texts(&out),
+        vec![(
+            Dest::Only(A),
+            "Calibration refused: attitude not ready".to_owned()
+        )]
+    );
+    v.update_state(&standing(0));
+    let out = send(&mut v, A, calibrate(LEVEL), 0);
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(
+        texts(&out),
+        vec![(Dest::All, "[cal] calibration started: 2 level".to_owned())]
+    );
+    let out = frames(&mut v, FRAME_US, SAMPLES, standing);
+    let said: Vec<String> = texts(&out).into_iter().map(|(_, t)| t).collect();
+    assert!(
+        said.ends_with(&[
+            "Level trim roll -1.50 pitch 2.00 deg".to_owned(),
+            "[cal] calibration done: level".to_owned()
+        ]),
+        "{said:?}"
+    );
+    let (x, y) = (value(&v, "AHRS_TRIM_X"), value(&v, "AHRS_TRIM_Y"));
+    assert!((f64::from(x).to_degrees() + 1.5).abs() < 1e-4, "{x}");
+    assert!((f64::from(y).to_degrees() - 2.0).abs() < 1e-4, "{y}");
+    let names: Vec<String> = param_values(&out).into_iter().map(|(_, n, _)| n).collect();
+    assert_eq!(names, ["AHRS_TRIM_X", "AHRS_TRIM_Y"]);
+    let u = v.take_sensor_update().unwrap();
+    assert!(!u.reset_filter, "a trim turns the output only");
+    assert_eq!(u.offsets.trim_pitch_rad, f64::from(y));
+    assert_eq!(u.offsets.gyro_rad_s, Vector3::zeros());
 }

@@ -1,12 +1,13 @@
 //! Pre-flight calibration (MAV_CMD_PREFLIGHT_CALIBRATION) of what the gateway itself can
-//! calibrate from the head's samples at rest: the gyro's zero-rate offsets and the airspeed
-//! sensor's zero offset. Each averages [`SAMPLES`] head frames (2 s at 50 Hz) of an aircraft
-//! standing still and fails, changing nothing, if it moved, if the samples stop coming or if
-//! the offset is beyond what the sensor can have.
+//! calibrate from the head's samples at rest: the gyro's zero-rate offsets, the airspeed
+//! sensor's zero offset and the board's level (its mounting trim). Each averages [`SAMPLES`]
+//! head frames (2 s at 50 Hz) of an aircraft standing still and fails, changing nothing, if it
+//! moved, if the samples stop coming or if the offset is beyond what the sensor can have.
 //!
 //! This module only measures; the vehicle stores the results as ArduPilot's parameters
-//! (`INS_GYROFFS_X/Y/Z`, rad/s, and `ARSPD_OFFSET`, Pa), which the adapter subtracts from
-//! the head's samples ([`crate::adapter::SensorOffsets`]), and tells the progress in PX4's
+//! (`INS_GYROFFS_X/Y/Z`, rad/s, `ARSPD_OFFSET`, Pa, `AHRS_TRIM_X/Y`, rad), which the adapter
+//! applies to the head's samples and the attitude ([`crate::adapter::SensorOffsets`]), and
+//! tells the progress in PX4's
 //! `[cal]` texts, which MAVSDK's calibration plugin and QGroundControl parse
 //! ([`started_text`] and the others).
 
@@ -15,7 +16,9 @@ use nalgebra::Vector3;
 use mavlink::dialects::development::{MavResult, MavSeverity};
 
 use super::{Dest, Outgoing, params};
+use crate::adapter::SensorOffsets;
 use crate::state::{GpsFixType, VehicleState};
+use estimator::math::{Euler, quaternion_to_euler};
 use links::frame::SensorBits;
 
 /// Head frames averaged by one calibration (2 s at 50 Hz).
@@ -35,6 +38,9 @@ pub const GYRO_OFFSET_MAX_RAD_S: f64 = 0.7;
 /// The largest airspeed offset accepted, Pa: 100 Pa reads 12.8 m/s, more than an HSC ±10 mbar
 /// is off by (2 % of its span, 40 Pa); more is wind on an uncovered pitot, or flight.
 pub const AIRSPEED_OFFSET_MAX_PA: f64 = 100.0;
+/// The largest level trim accepted on either axis, rad (10°, ArduPilot's `AHRS_TRIM` range):
+/// more is a board mounted crooked, or an aircraft not standing level.
+pub const LEVEL_TRIM_MAX_RAD: f64 = 0.1745;
 
 /// What is calibrated.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -43,6 +49,8 @@ pub enum Kind {
     Gyro,
     /// The airspeed (differential-pressure) sensor's zero offset.
     Airspeed,
+    /// The board's roll and pitch on the aircraft standing level (its mounting trim).
+    Level,
 }
 
 impl Kind {
@@ -51,6 +59,7 @@ impl Kind {
         match self {
             Kind::Gyro => "gyro",
             Kind::Airspeed => "airspeed",
+            Kind::Level => "level",
         }
     }
 }
@@ -86,6 +95,13 @@ pub enum Outcome {
     Gyro(Vector3<f64>),
     /// Done: the airspeed sensor's zero offset, Pa.
     Airspeed(f64),
+    /// Done: the board's level trim, roll and pitch, rad.
+    Level {
+        /// Roll, rad.
+        roll_rad: f64,
+        /// Pitch, rad.
+        pitch_rad: f64,
+    },
     /// Failed; nothing is to change.
     Failed(Kind, Failure),
 }
@@ -122,6 +138,8 @@ struct Run {
     gyro: Spread,
     accel: Spread,
     diff_pressure: Spread,
+    /// The reported roll and pitch (x, y).
+    attitude: Spread,
     moved: bool,
 }
 
@@ -148,6 +166,7 @@ impl Calibration {
             gyro: Spread::default(),
             accel: Spread::default(),
             diff_pressure: Spread::default(),
+            attitude: Spread::default(),
             moved: false,
         });
         true
@@ -158,14 +177,16 @@ impl Calibration {
         self.run.take().map(|r| r.kind)
     }
 
-    /// One head frame. `diff_pressure_offset_pa` is the offset already taken off the state's
-    /// differential pressure (the new one is that plus what it still reads); the state's gyro
-    /// is as measured.
-    pub fn on_state(&mut self, s: &VehicleState, diff_pressure_offset_pa: f64) -> Option<Outcome> {
+    /// One head frame. `applied` is what the state already has taken off or turned: the
+    /// new airspeed offset is the applied one plus what the sensor still reads, the new trim
+    /// the applied one turned by the attitude still reported; the state's gyro is as
+    /// measured.
+    pub fn on_state(&mut self, s: &VehicleState, applied: &SensorOffsets) -> Option<Outcome> {
         let run = self.run.as_mut()?;
         let usable = match run.kind {
             Kind::Gyro => s.imu.gyro_read,
             Kind::Airspeed => s.sensors_ok.has(SensorBits::DIFF_PRESSURE),
+            Kind::Level => s.attitude.healthy,
         };
         if !usable {
             return None;
@@ -178,6 +199,9 @@ impl Calibration {
         }
         run.diff_pressure
             .add(&Vector3::new(s.air.diff_pressure_pa, 0.0, 0.0));
+        let e = &s.attitude.euler;
+        run.attitude
+            .add(&Vector3::new(e.roll_rad, e.pitch_rad, 0.0));
         let n = run.accel.n;
         if n == SAMPLES / 2 {
             return Some(Outcome::Progress(50));
@@ -196,8 +220,23 @@ impl Calibration {
             Kind::Gyro if run.gyro.mean.amax() <= GYRO_OFFSET_MAX_RAD_S => {
                 Outcome::Gyro(run.gyro.mean)
             }
+            Kind::Level => {
+                // Reported q_NV = q_NB ⊗ q_VB⁻¹ reads (r, p) at rest: the board's attitude on
+                // the aircraft is Euler(r, p, 0) ⊗ q_VB (the small yaw it gains is dropped).
+                let left = Euler::new(run.attitude.mean.x, run.attitude.mean.y, 0.0);
+                let trim =
+                    quaternion_to_euler(&(left.to_quaternion() * applied.board_in_aircraft()));
+                if trim.roll_rad.abs().max(trim.pitch_rad.abs()) <= LEVEL_TRIM_MAX_RAD {
+                    Outcome::Level {
+                        roll_rad: trim.roll_rad,
+                        pitch_rad: trim.pitch_rad,
+                    }
+                } else {
+                    Outcome::Failed(run.kind, Failure::OutOfRange)
+                }
+            }
             Kind::Airspeed => {
-                let offset = diff_pressure_offset_pa + run.diff_pressure.mean.x;
+                let offset = applied.diff_pressure_pa + run.diff_pressure.mean.x;
                 if offset.abs() <= AIRSPEED_OFFSET_MAX_PA {
                     Outcome::Airspeed(offset)
                 } else {
@@ -276,6 +315,8 @@ impl super::Vehicle {
             // reference here (the altitudes come from the GPS).
             [5] if params[5] == 2.0 => Kind::Airspeed,
             [2] if params[2] == 1.0 => Kind::Airspeed,
+            // Board level (MAVProxy's `ahrstrim`).
+            [4] if params[4] == 2.0 => Kind::Level,
             _ => {
                 return (
                     MavResult::MAV_RESULT_UNSUPPORTED,
@@ -307,6 +348,8 @@ impl super::Vehicle {
             return refused("moving");
         } else if kind == Kind::Airspeed && !s.sensors_ok.has(SensorBits::DIFF_PRESSURE) {
             return refused("no airspeed sensor");
+        } else if kind == Kind::Level && !s.attitude.healthy {
+            return refused("attitude not ready");
         } else if !self.calibration.start(kind, now_us) {
             return refused("one is running");
         }
@@ -323,8 +366,8 @@ impl super::Vehicle {
 
     /// One head frame for the calibration under way.
     pub(super) fn calibration_on_state(&mut self, state: &VehicleState) {
-        let offset_pa = f64::from(self.params.value(params::ARSPD_OFFSET).unwrap_or(0.0));
-        if let Some(outcome) = self.calibration.on_state(state, offset_pa) {
+        let applied = params::sensor_offsets(&self.params);
+        if let Some(outcome) = self.calibration.on_state(state, &applied) {
             self.calibration_outcome(outcome);
         }
     }
@@ -388,6 +431,22 @@ impl super::Vehicle {
                     .push((info, format!("Airspeed offset {offset_pa:.1} Pa")));
                 self.pending_text.push((info, done_text(Kind::Airspeed)));
             }
+            Outcome::Level {
+                roll_rad,
+                pitch_rad,
+            } => {
+                self.store_calibration(&[
+                    (params::AHRS_TRIM[0], roll_rad as f32),
+                    (params::AHRS_TRIM[1], pitch_rad as f32),
+                ]);
+                let (roll, pitch) = (roll_rad.to_degrees(), pitch_rad.to_degrees());
+                tracing::info!(roll_deg = roll, pitch_deg = pitch, "level calibrated");
+                self.pending_text.push((
+                    info,
+                    format!("Level trim roll {roll:.2} pitch {pitch:.2} deg"),
+                ));
+                self.pending_text.push((info, done_text(Kind::Level)));
+            }
             Outcome::Failed(kind, failure) => {
                 tracing::warn!(
                     sensor = kind.name(),
@@ -428,7 +487,7 @@ impl super::Vehicle {
 }
 
 /// The answer to a calibration this gateway does not do.
-pub const UNSUPPORTED_TEXT: &str = "Calibration: gyro and airspeed only";
+pub const UNSUPPORTED_TEXT: &str = "Calibration: gyro, airspeed and level only";
 
 #[cfg(test)]
 mod tests {
@@ -450,7 +509,9 @@ mod tests {
     }
 
     fn run(c: &mut Calibration, states: impl Iterator<Item = VehicleState>) -> Vec<Outcome> {
-        states.filter_map(|s| c.on_state(&s, 0.0)).collect()
+        states
+            .filter_map(|s| c.on_state(&s, &SensorOffsets::default()))
+            .collect()
     }
 
     #[test]
@@ -518,7 +579,11 @@ mod tests {
         let mut last = None;
         for _ in 0..SAMPLES {
             // 20 Pa already taken off, 5 Pa still read: the sensor is 25 Pa off.
-            last = c.on_state(&still([0.0; 3], 5.0, 0.0), 20.0).or(last);
+            let applied = SensorOffsets {
+                diff_pressure_pa: 20.0,
+                ..SensorOffsets::default()
+            };
+            last = c.on_state(&still([0.0; 3], 5.0, 0.0), &applied).or(last);
         }
         assert_eq!(last, Some(Outcome::Airspeed(25.0)));
         // 383 Pa is 25 m/s: flying, or wind in the pitot. Refused.
@@ -544,7 +609,7 @@ mod tests {
         let mut s = still([0.0; 3], 0.0, 0.0);
         s.sensors_ok = SensorBits(0);
         for _ in 0..2 * SAMPLES {
-            assert_eq!(c.on_state(&s, 0.0), None);
+            assert_eq!(c.on_state(&s, &SensorOffsets::default()), None);
         }
         assert_eq!(c.poll(1_000 + DEADLINE_US - 1), None);
         assert_eq!(c.running(), Some(Kind::Airspeed));
@@ -557,13 +622,16 @@ mod tests {
         // Cancelled: nothing more comes of it.
         c.start(Kind::Gyro, 0);
         assert_eq!(c.cancel(), Some(Kind::Gyro));
-        assert_eq!(c.on_state(&still([0.0; 3], 0.0, 0.0), 0.0), None);
+        assert_eq!(
+            c.on_state(&still([0.0; 3], 0.0, 0.0), &SensorOffsets::default()),
+            None
+        );
         assert_eq!(c.cancel(), None);
     }
 
     #[test]
     fn the_texts_are_px4s_and_fit_a_statustext() {
-        for kind in [Kind::Gyro, Kind::Airspeed] {
+        for kind in [Kind::Gyro, Kind::Airspeed, Kind::Level] {
             assert!(started_text(kind).starts_with("[cal] calibration started: 2 "));
             assert!(done_text(kind).starts_with("[cal] calibration done: "));
             assert!(started_text(kind).len() <= 50);
@@ -572,5 +640,57 @@ mod tests {
             assert!(failed_text(f).len() <= 50, "{}", failed_text(f));
         }
         assert_eq!(progress_text(50), "[cal] progress <50>");
+        assert!(UNSUPPORTED_TEXT.len() <= 50);
+    }
+
+    #[test]
+    fn the_level_trim_is_the_reported_attitude_at_rest_added_to_the_trim_in_force() {
+        let reporting = |roll_deg: f64, pitch_deg: f64| {
+            let mut s = still([0.0; 3], 0.0, 0.0);
+            s.attitude.healthy = true;
+            s.attitude.euler = Euler::from_degrees(roll_deg, pitch_deg, 120.0);
+            s
+        };
+        let level = |c: &mut Calibration, s: &VehicleState, applied: &SensorOffsets| {
+            c.start(Kind::Level, 0);
+            let mut last = None;
+            for _ in 0..SAMPLES {
+                last = c.on_state(s, applied).or(last);
+            }
+            last
+        };
+        let mut c = Calibration::default();
+        // No trim yet, the aircraft reads 2° nose up, 1° right: that is the board's mounting.
+        let Some(Outcome::Level {
+            roll_rad,
+            pitch_rad,
+        }) = level(&mut c, &reporting(1.0, 2.0), &SensorOffsets::default())
+        else {
+            panic!()
+        };
+        assert!((roll_rad.to_degrees() - 1.0).abs() < 1e-9, "{roll_rad}");
+        assert!((pitch_rad.to_degrees() - 2.0).abs() < 1e-9, "{pitch_rad}");
+        // With a 2° pitch trim in force it reads 0.5° more: 2.5° in all.
+        let applied = SensorOffsets {
+            trim_pitch_rad: 2f64.to_radians(),
+            ..SensorOffsets::default()
+        };
+        let Some(Outcome::Level { pitch_rad, .. }) = level(&mut c, &reporting(0.0, 0.5), &applied)
+        else {
+            panic!()
+        };
+        assert!((pitch_rad.to_degrees() - 2.5).abs() < 1e-9, "{pitch_rad}");
+        // 12°: no board is mounted so, or the aircraft is not standing level.
+        assert_eq!(
+            level(&mut c, &reporting(0.0, 12.0), &SensorOffsets::default()),
+            Some(Outcome::Failed(Kind::Level, Failure::OutOfRange))
+        );
+        // Without a healthy attitude nothing counts.
+        let mut unhealthy = reporting(0.0, 1.0);
+        unhealthy.attitude.healthy = false;
+        c.start(Kind::Level, 0);
+        for _ in 0..SAMPLES {
+            assert_eq!(c.on_state(&unhealthy, &SensorOffsets::default()), None);
+        }
     }
 }

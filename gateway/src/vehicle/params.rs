@@ -135,6 +135,10 @@ pub const INS_GYROFFS: [&str; 3] = ["INS_GYROFFS_X", "INS_GYROFFS_Y", "INS_GYROF
 /// calibration measured, taken off the differential pressure.
 pub const ARSPD_OFFSET: &str = "ARSPD_OFFSET";
 
+/// The board's mounting trim, roll (X) and pitch (Y), rad, ArduPilot's names: what the level
+/// calibration measured, the reported attitude turned by it.
+pub const AHRS_TRIM: [&str; 2] = ["AHRS_TRIM_X", "AHRS_TRIM_Y"];
+
 /// The names of output `channel`'s (1-based) `ACTn_MIN` and `ACTn_MAX`; out-of-range
 /// channels give channel 1's.
 pub fn actuator_range_names(channel: usize) -> (&'static str, &'static str) {
@@ -214,21 +218,28 @@ pub fn table(rates: &StreamRates, selector: &crate::selector::SelectorConfig) ->
     }
     // The HSC ±10 mbar's whole span (the calibration itself accepts at most 100 Pa).
     t.push(p(ARSPD_OFFSET, 0.0, -1000.0, 1000.0));
+    let trim_max = super::calibration::LEVEL_TRIM_MAX_RAD as f32;
+    for name in AHRS_TRIM {
+        t.push(p(name, 0.0, -trim_max, trim_max));
+    }
     t
 }
 
-/// The sensor offsets the `INS_GYROFFS_*` and `ARSPD_OFFSET` parameters hold.
+/// The sensor offsets and trim the `INS_GYROFFS_*`, `ARSPD_OFFSET` and `AHRS_TRIM_*`
+/// parameters hold.
 pub fn sensor_offsets(p: &Params) -> crate::adapter::SensorOffsets {
     let value = |name| f64::from(p.value(name).unwrap_or(0.0));
     crate::adapter::SensorOffsets {
         gyro_rad_s: nalgebra::Vector3::from(INS_GYROFFS.map(value)),
         diff_pressure_pa: value(ARSPD_OFFSET),
+        trim_roll_rad: value(AHRS_TRIM[0]),
+        trim_pitch_rad: value(AHRS_TRIM[1]),
     }
 }
 
 /// Whether `name` is one of the calibration's parameters.
 pub fn is_calibration(name: &str) -> bool {
-    INS_GYROFFS.contains(&name) || name == ARSPD_OFFSET
+    INS_GYROFFS.contains(&name) || name == ARSPD_OFFSET || AHRS_TRIM.contains(&name)
 }
 
 /// The parameter store.
