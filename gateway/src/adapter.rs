@@ -1181,7 +1181,6 @@ mod tests {
         let yaw_rate = Vector3::new(0.0, 0.0, 2f64.to_radians());
         let scale = f.imu.ranges.gyro_rad_s_per_lsb().unwrap();
         let w_board = board.inverse() * yaw_rate;
-        let mut f = f;
         f.imu.gyro_counts = [0, 1, 2].map(|i| (w_board[i] / scale).round() as i16);
         let s = *a.process(&f, 0);
         let r = s.attitude.rate_body_rad_s - yaw_rate;
