@@ -46,7 +46,8 @@ def await_texts(m, want, timeout=8.0):
             continue
         texts.append(x.text)
         if x.text.startswith(want):
-            # The parameters follow their texts on the same poll.
+            # The parameters go out on the same poll as the texts (just before them); read
+            # what else is under way.
             end = time.time() + 0.5
             while time.time() < end:
                 p = m.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.1)
@@ -111,8 +112,9 @@ def test_pymavlink_calibrates_the_airspeed_and_the_gyro_at_rest_and_it_is_kept(b
         assert any(t.startswith("Gyro offsets ") and t.endswith(" deg/s") for t in texts), texts
         for name, bias in zip(GYRO_AXES, GYRO_BIAS_DEG_S):
             assert abs(math.degrees(values[name]) - bias) < 0.1, (name, values)
-        # The filter restarted on the calibrated rate: the body rates read zero, the
-        # attitude is the parked one (2° nose up, wings level).
+        # The filter restarted (see the log below): the body rates, the gyro less the offsets
+        # and the filter's bias, read zero, the attitude is the parked one (2° nose up, wings
+        # level). That the filter integrates the calibrated rate is adapter.rs's test.
         deadline = time.time() + 10
         while True:
             a = recv(m, "ATTITUDE")

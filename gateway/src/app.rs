@@ -138,6 +138,10 @@ pub async fn run(
 
     let mut out: Vec<Outgoing> = Vec::new();
     let mut request = head_request(&vehicle);
+    // The stored calibration, before the first frame.
+    if let Some(update) = vehicle.take_sensor_update() {
+        head.apply_sensor_update(update);
+    }
     // Once a second: forget stale routes, log statistics. Checked on every turn of the loop
     // (head frames come 50 times a second), so it needs no timer of its own while they do;
     // its deadline below is only the fallback without frames.

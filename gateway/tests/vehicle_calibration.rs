@@ -48,6 +48,7 @@ fn param_values(out: &[Outgoing]) -> Vec<(Dest, String, f32)> {
 /// Standing still, the gyro reading `gyro` rad/s and the airspeed sensor `diff_pa`.
 fn at_rest(t_us: u64, gyro: [f64; 3], diff_pa: f64) -> VehicleState {
     let mut s = parked_state(t_us);
+    s.cycle = (t_us / FRAME_US) as u32;
     s.imu.accel_m_s2 = Vector3::new(0.3, 0.0, -9.8);
     s.imu.gyro_rad_s = Vector3::from(gyro);
     s.air.diff_pressure_pa = diff_pa;
@@ -227,6 +228,7 @@ fn the_airspeed_sensor_is_zeroed_by_param6_and_by_mavproxys_calpress() {
 #[test]
 fn refused_when_armed_moving_without_data_or_not_done_here() {
     let mut v = vehicle();
+    assert_eq!(v.take_sensor_update().map(|u| u.reset_filter), Some(false));
     let refusal = |v: &mut Vehicle, params| {
         let out = send(v, A, calibrate(params), 0);
         let ack = acks(&out)[0].result;
@@ -287,6 +289,19 @@ fn refused_when_armed_moving_without_data_or_not_done_here() {
             "{params:?}"
         );
     }
+    assert_eq!(v.take_sensor_update(), None, "no refusal changed anything");
+    // Disarmed but flying without a fix to tell (a gateway restarted in the air): no gyro or
+    // level calibration.
+    let mut no_fix = flying_state(0);
+    no_fix.gps.fix = gateway::state::GpsFixType::NoFix;
+    v.update_state(&no_fix);
+    for params in [GYRO, LEVEL] {
+        assert_eq!(
+            refusal(&mut v, params),
+            (rejected, "Calibration refused: flying".into())
+        );
+    }
+    v.update_state(&at_rest(0, [0.0; 3], 0.0));
     // NaN is a parameter left unset (MAVSDK sends its unused ones so): the gyro alone.
     let out = send(
         &mut v,
@@ -299,8 +314,11 @@ fn refused_when_armed_moving_without_data_or_not_done_here() {
         texts(&out),
         vec![(Dest::All, "[cal] calibration started: 2 gyro".to_owned())]
     );
-    assert_eq!(v.take_sensor_update().map(|u| u.reset_filter), Some(false));
-    assert_eq!(v.take_sensor_update(), None, "no refusal changed anything");
+    // Asked again (its ACK lost): it runs on, nothing said again.
+    let out = send(&mut v, A, calibrate(GYRO), 0);
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
+    assert!(texts(&out).is_empty());
+    assert_eq!(v.take_sensor_update(), None);
 }
 
 #[test]
@@ -345,10 +363,14 @@ fn moving_cancelled_or_starved_it_fails_and_changes_nothing() {
     let t1 = 20_000_000;
     send(&mut v, A, calibrate(AIRSPEED), t1);
     frames(&mut v, t1, 20, |t| at_rest(t, [0.0; 3], 10.0));
-    let out: Vec<Outgoing> = run(&mut v, t1 + 20 * FRAME_US, t1 + 6_000_000)
-        .into_iter()
-        .map(|(_, o)| o)
-        .collect();
+    let sent = run(&mut v, t1 + 20 * FRAME_US, t1 + 6_000_000);
+    let failed_at = sent
+        .iter()
+        .find(|(_, o)| !outcome(std::slice::from_ref(o)).is_empty())
+        .map(|(t, _)| *t);
+    // At its deadline: the vehicle wakes for it.
+    assert_eq!(failed_at, Some(t1 + calibration::DEADLINE_US));
+    let out: Vec<Outgoing> = sent.into_iter().map(|(_, o)| o).collect();
     assert_eq!(
         outcome(&out),
         vec!["[cal] calibration failed: no sensor data".to_owned()]
@@ -387,6 +409,9 @@ fn the_offsets_are_parameters_set_only_disarmed_on_the_ground_and_stored() {
         )]
     );
     assert_eq!(value(&v, "INS_GYROFFS_Y"), 0.0);
+    // The value it has, written again (a script re-sending what it read): no restart.
+    send(&mut v, A, param_set("INS_GYROFFS_Y", 0.0), 0);
+    assert_eq!(v.take_sensor_update(), None);
     assert_eq!(
         result(&mut v, arm_disarm(0.0, 0.0)),
         MavResult::MAV_RESULT_ACCEPTED
@@ -410,8 +435,8 @@ fn the_offsets_are_parameters_set_only_disarmed_on_the_ground_and_stored() {
     let u = v.take_sensor_update().unwrap();
     assert!(!u.reset_filter);
     assert_eq!(u.offsets.diff_pressure_pa, 12.0);
-    // Out of range (the sensor's span): refused.
-    send(&mut v, A, param_set("ARSPD_OFFSET", 1500.0), 0);
+    // Beyond what the calibration accepts: refused.
+    send(&mut v, A, param_set("ARSPD_OFFSET", 150.0), 0);
     assert_eq!(value(&v, "ARSPD_OFFSET"), 12.0);
     // A new vehicle from the same file hands them to its head side at start.
     let mut again = Vehicle::new(config).unwrap();

@@ -220,8 +220,15 @@ impl SimulatedHead {
     }
 
     /// Switches to another scripted flight from the next tick on (its script is read at the
-    /// current simulated time; the aircraft is not re-trimmed).
+    /// current simulated time; the aircraft is not re-trimmed). Into [`Flight::Parked`] the
+    /// aircraft is on the ground at once; out of it, it is launched
+    /// ([`crate::sim::Simulator::launch`]).
     pub fn set_flight(&mut self, flight: Flight) {
+        match (self.flight == Flight::Parked, flight == Flight::Parked) {
+            (false, true) => self.sim.park(),
+            (true, false) => self.sim.launch(),
+            _ => {}
+        }
         self.flight = flight;
     }
 

@@ -191,6 +191,25 @@ impl Simulator {
             .try_inverse()
             .ok_or(SimError::Config("singular inertia matrix"))?;
         let trim = aircraft::trim_level(&cfg.aircraft, cfg.airspeed_m_s)?;
+        let mut sim = Self {
+            j_inv,
+            x: SVector::zeros(),
+            surfaces: Surfaces::default(),
+            autopilot: Autopilot::new(cfg.gains, trim, cfg.limits),
+            command: ServoCommand::default(),
+            t_us: 0,
+            truth: placeholder_truth(),
+            cfg,
+        };
+        sim.set_trimmed();
+        Ok(sim)
+    }
+
+    /// The trimmed straight and level state at the configured airspeed, height above the
+    /// origin and heading, at the current time, with a fresh autopilot.
+    fn set_trimmed(&mut self) {
+        let cfg = &self.cfg;
+        let trim = *self.autopilot.trim();
         let attitude = Euler::new(0.0, trim.alpha_rad, cfg.heading_rad).to_quaternion();
         let air_body =
             Vector3::new(trim.alpha_rad.cos(), 0.0, trim.alpha_rad.sin()) * cfg.airspeed_m_s;
@@ -200,27 +219,23 @@ impl Simulator {
             attitude,
             rate_body_rad_s: Vector3::zeros(),
         };
-        let surfaces = Surfaces {
+        self.surfaces = Surfaces {
             elevator_rad: trim.elevator_rad,
             aileron_rad: 0.0,
             rudder_rad: 0.0,
             throttle: trim.throttle,
         };
-        let command = cfg.limits.command_of(&surfaces);
-        let autopilot = Autopilot::new(cfg.gains, trim, cfg.limits);
-        let x = aircraft::pack(&state);
-        let mut sim = Self {
-            j_inv,
-            x,
-            surfaces,
-            autopilot,
-            command,
-            t_us: 0,
-            truth: placeholder_truth(),
-            cfg,
-        };
-        sim.truth = sim.make_truth();
-        Ok(sim)
+        self.command = cfg.limits.command_of(&self.surfaces);
+        self.autopilot = Autopilot::new(cfg.gains, trim, cfg.limits);
+        self.x = aircraft::pack(&state);
+        self.truth = self.make_truth();
+    }
+
+    /// Launches a parked aircraft ([`Simulator::park`]): from now on it flies from the
+    /// trimmed state it was set up in (its airspeed, its height above the origin, its
+    /// heading), with a fresh autopilot, as if thrown into the air there; the time goes on.
+    pub fn launch(&mut self) {
+        self.set_trimmed();
     }
 
     /// The configuration.
@@ -274,17 +289,18 @@ impl Simulator {
     }
 
     /// Holds the aircraft parked: on the ground at the site's origin, wings level at
-    /// [`PARKED_PITCH_RAD`] on its initial heading, still, the accelerometer feeling the
-    /// ground's reaction and the pitot the wind along the nose. The flying state is kept
-    /// as it was, so a later [`Simulator::step`] flies on from it (a launch into the flight it
-    /// was set up for). The time does not advance; see [`Simulator::step_parked`].
+    /// [`PARKED_PITCH_RAD`] on its initial heading, still, engine off (neutral surfaces, no
+    /// throttle), the accelerometer feeling the ground's reaction and the pitot the wind
+    /// along the nose. [`Simulator::launch`] puts it back in the air. The time does not
+    /// advance; see [`Simulator::step_parked`].
     pub fn park(&mut self) {
         let attitude = Euler::new(0.0, PARKED_PITCH_RAD, self.cfg.heading_rad).to_quaternion();
         let pos_ned_m = Vector3::zeros();
         let (lat_deg, lon_deg) = self.cfg.site.lat_lon_deg(&pos_ned_m);
-        // The air moves past the still aircraft at minus the wind.
+        // The air moves past the still aircraft at minus the wind; a pitot reads only what
+        // comes at the nose (a tail wind reads nothing).
         let air_body = attitude.inverse() * -self.cfg.wind_ned_m_s;
-        let airspeed_m_s = air_body.norm();
+        let airspeed_m_s = air_body.x.max(0.0);
         self.truth = TruthState {
             t_us: self.t_us,
             pos_ned_m,
@@ -300,19 +316,11 @@ impl Simulator {
                 * Vector3::new(0.0, 0.0, -math::GRAVITY_M_S2),
             air: AirState {
                 airspeed_m_s,
-                alpha_rad: if airspeed_m_s > 0.0 {
-                    air_body.z.atan2(air_body.x)
-                } else {
-                    0.0
-                },
-                beta_rad: if airspeed_m_s > 0.0 {
-                    (air_body.y / airspeed_m_s).asin()
-                } else {
-                    0.0
-                },
+                alpha_rad: 0.0,
+                beta_rad: 0.0,
             },
-            surfaces: self.surfaces,
-            command: self.command,
+            surfaces: Surfaces::default(),
+            command: ServoCommand::default(),
         };
     }
 

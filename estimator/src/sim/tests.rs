@@ -462,8 +462,12 @@ fn parked_aircraft_is_still_reads_plus_g_up_and_launches_into_its_flight() {
         assert!(
             (t.euler.pitch_rad - PARKED_PITCH_RAD).abs() < 1e-12 && t.euler.roll_rad.abs() < 1e-12
         );
-        // A 3 m/s wind from the north, nose north: a 3 m/s head wind on the pitot.
-        assert!((t.air.airspeed_m_s - 3.0).abs() < 1e-9);
+        // A 3 m/s wind from the north, nose north (2° up): a head wind on the pitot.
+        let along_nose = 3.0 * PARKED_PITCH_RAD.cos();
+        assert!((t.air.airspeed_m_s - along_nose).abs() < 1e-9);
+        // Engine off, surfaces neutral.
+        assert_eq!(t.command, ServoCommand::default());
+        assert_eq!(t.surfaces, Surfaces::default());
     }
     assert_eq!(head.simulator().t_s(), 10.0);
     // On the ground, at the site's origin (the flight was set up 100 m above it).
@@ -481,4 +485,39 @@ fn parked_aircraft_is_still_reads_plus_g_up_and_launches_into_its_flight() {
         t.air.airspeed_m_s
     );
     assert!((-t.pos_ned_m.z - 100.0).abs() < 10.0, "{}", t.pos_ned_m.z);
+    // Parked again in the middle of a flight: on the ground at once; launched again, it
+    // starts afresh from its trim 100 m up, not from where it was parked.
+    for _ in 0..500 {
+        head.tick();
+    }
+    head.set_flight(Flight::Parked);
+    let t = head.tick().truth;
+    assert_eq!(t.pos_ned_m, Vector3::zeros());
+    head.set_flight(Flight::One);
+    let t = head.tick().truth;
+    assert!((-t.pos_ned_m.z - 100.0).abs() < 1.0, "{}", t.pos_ned_m.z);
+    assert!(t.pos_ned_m.x.abs() < 1.0, "{}", t.pos_ned_m.x);
+    assert!(
+        (t.air.airspeed_m_s - 25.0).abs() < 0.5,
+        "{}",
+        t.air.airspeed_m_s
+    );
+}
+
+#[test]
+fn a_parked_pitot_reads_only_the_wind_at_the_nose() {
+    for wind in [[3.0, 0.0, 0.0], [0.0, 4.0, 0.0]] {
+        let options = FlightOptions {
+            sim: SimConfig {
+                wind_ned_m_s: Vector3::from(wind),
+                ..SimConfig::default()
+            },
+            ..FlightOptions::default()
+        };
+        let mut head =
+            SimulatedHead::new(Flight::Parked, 1, &SensorProfile::ideal(), &options).unwrap();
+        // A tail wind or a cross wind: nothing in the pitot.
+        let airspeed = head.tick().truth.air.airspeed_m_s;
+        assert!(airspeed.abs() < 0.2, "{wind:?}: {airspeed}");
+    }
 }

@@ -289,7 +289,9 @@ pub enum HeadError {
     Endpoint(#[from] links::transport::EndpointError),
 }
 
-/// The running head side.
+/// The running head side. It takes no sensor offsets (the vehicle's calibration reaches the
+/// adapter only through [`link::HeadLink::apply_sensor_update`], which the gateway's own loop
+/// calls); its adapter runs with none.
 #[derive(Debug)]
 pub struct HeadHandle {
     /// The aircraft; updated once per uplink frame.

@@ -440,7 +440,12 @@ impl SimHead {
         // RC receiver: the safety pilot flies what the script's autopilot would.
         let sim = self.head.simulator();
         let (targets, scripted) = self.head.flight().schedule(sim.t_s(), sim);
-        let pilot = scripted.apply(sim.autopilot_command(&targets));
+        // Parked, the pilot's sticks are neutral and the throttle closed.
+        let pilot = if self.head.flight() == Flight::Parked {
+            ServoCommand::default()
+        } else {
+            scripted.apply(sim.autopilot_command(&targets))
+        };
         let sticks_us = if self.rc_present {
             command_to_us(&pilot)
         } else {

@@ -135,6 +135,9 @@ impl Spread {
 struct Run {
     kind: Kind,
     started_us: u64,
+    /// The head cycle of the last sample (a state delivered again, as on a lost link, is no
+    /// new sample).
+    last_cycle: Option<u32>,
     gyro: Spread,
     accel: Spread,
     diff_pressure: Spread,
@@ -163,6 +166,7 @@ impl Calibration {
         self.run = Some(Run {
             kind,
             started_us: now_us,
+            last_cycle: None,
             gyro: Spread::default(),
             accel: Spread::default(),
             diff_pressure: Spread::default(),
@@ -170,6 +174,11 @@ impl Calibration {
             moved: false,
         });
         true
+    }
+
+    /// When the calibration under way fails for want of samples, µs.
+    pub fn deadline_us(&self) -> Option<u64> {
+        self.run.map(|r| r.started_us.saturating_add(DEADLINE_US))
     }
 
     /// Stops the calibration under way (nothing changes); what it was.
@@ -183,16 +192,33 @@ impl Calibration {
     /// measured.
     pub fn on_state(&mut self, s: &VehicleState, applied: &SensorOffsets) -> Option<Outcome> {
         let run = self.run.as_mut()?;
-        let usable = match run.kind {
-            Kind::Gyro => s.imu.gyro_read,
-            Kind::Airspeed => s.sensors_ok.has(SensorBits::DIFF_PRESSURE),
-            Kind::Level => s.attitude.healthy,
-        };
+        let fresh = |bits: u8| s.sensors_ok.has(bits) && s.sensors_stale.0 & bits == 0;
+        let e = &s.attitude.euler;
+        let finite = s.imu.accel_m_s2.iter().all(|x| x.is_finite())
+            && s.imu.gyro_rad_s.iter().all(|x| x.is_finite())
+            && s.air.diff_pressure_pa.is_finite()
+            && e.roll_rad.is_finite()
+            && e.pitch_rad.is_finite();
+        // The accelerometer tells stillness for all three; each needs its own sensor too,
+        // read afresh this cycle.
+        let usable = s.link.connected
+            && finite
+            && run.last_cycle != Some(s.cycle)
+            && fresh(SensorBits::ACCEL)
+            && match run.kind {
+                Kind::Gyro => s.imu.gyro_read && fresh(SensorBits::GYRO),
+                Kind::Airspeed => fresh(SensorBits::DIFF_PRESSURE),
+                Kind::Level => s.attitude.healthy,
+            };
         if !usable {
             return None;
         }
+        run.last_cycle = Some(s.cycle);
         let fix = matches!(s.gps.fix, GpsFixType::Fix3d | GpsFixType::Dgps);
         run.moved |= fix && s.gps.speed_over_ground_m_s > STILL_GROUND_SPEED_M_S;
+        // Flying through the air (no fix to tell): moving, but for the airspeed sensor, whose
+        // very reading is what is being calibrated.
+        run.moved |= run.kind != Kind::Airspeed && super::telemetry::in_air(s);
         run.accel.add(&s.imu.accel_m_s2);
         if s.imu.gyro_read {
             run.gyro.add(&s.imu.gyro_rad_s);
@@ -341,11 +367,11 @@ impl super::Vehicle {
         let Some(s) = &self.state else {
             return refused("no sensor data");
         };
-        let fix = matches!(s.gps.fix, GpsFixType::Fix3d | GpsFixType::Dgps);
-        if self.armed {
-            return refused("armed");
-        } else if fix && s.gps.speed_over_ground_m_s > STILL_GROUND_SPEED_M_S {
-            return refused("moving");
+        if let Some(why) = self.calibration_blocked(kind == Kind::Airspeed) {
+            return refused(why);
+        } else if self.calibration.running() == Some(kind) {
+            // The same request again (its ACK lost): it runs on.
+            return (MavResult::MAV_RESULT_ACCEPTED, None);
         } else if kind == Kind::Airspeed && !s.sensors_ok.has(SensorBits::DIFF_PRESSURE) {
             return refused("no airspeed sensor");
         } else if kind == Kind::Level && !s.attitude.healthy {
@@ -362,6 +388,23 @@ impl super::Vehicle {
                 Dest::All,
             )),
         )
+    }
+
+    /// Why nothing may be calibrated now, if so: armed, or moving (over 1 m/s over the ground
+    /// with a fix), or flying by [`super::telemetry::in_air`]. For the airspeed sensor
+    /// (`airspeed`) its own reading does not count, since an offset is what is being set.
+    pub(super) fn calibration_blocked(&self, airspeed: bool) -> Option<&'static str> {
+        let s = self.state.as_ref();
+        let fix = s.is_some_and(|s| matches!(s.gps.fix, GpsFixType::Fix3d | GpsFixType::Dgps));
+        if self.armed {
+            Some("armed")
+        } else if fix && s.is_some_and(|s| s.gps.speed_over_ground_m_s > STILL_GROUND_SPEED_M_S) {
+            Some("moving")
+        } else if !airspeed && s.is_some_and(super::telemetry::in_air) {
+            Some("flying")
+        } else {
+            None
+        }
     }
 
     /// One head frame for the calibration under way.
@@ -409,7 +452,9 @@ impl super::Vehicle {
             Outcome::Progress(percent) => self.pending_text.push((info, progress_text(percent))),
             Outcome::Gyro(offsets) => {
                 let values = [0, 1, 2].map(|i| (params::INS_GYROFFS[i], offsets[i] as f32));
-                self.store_calibration(&values);
+                if !self.store_calibration(&values) {
+                    return;
+                }
                 let deg = offsets.map(f64::to_degrees);
                 tracing::info!(
                     x_deg_s = deg.x,
@@ -425,7 +470,9 @@ impl super::Vehicle {
                 self.pending_text.push((info, done_text(Kind::Gyro)));
             }
             Outcome::Airspeed(offset_pa) => {
-                self.store_calibration(&[(params::ARSPD_OFFSET, offset_pa as f32)]);
+                if !self.store_calibration(&[(params::ARSPD_OFFSET, offset_pa as f32)]) {
+                    return;
+                }
                 tracing::info!(offset_pa, "airspeed sensor calibrated");
                 self.pending_text
                     .push((info, format!("Airspeed offset {offset_pa:.1} Pa")));
@@ -435,10 +482,13 @@ impl super::Vehicle {
                 roll_rad,
                 pitch_rad,
             } => {
-                self.store_calibration(&[
+                let values = [
                     (params::AHRS_TRIM[0], roll_rad as f32),
                     (params::AHRS_TRIM[1], pitch_rad as f32),
-                ]);
+                ];
+                if !self.store_calibration(&values) {
+                    return;
+                }
                 let (roll, pitch) = (roll_rad.to_degrees(), pitch_rad.to_degrees());
                 tracing::info!(roll_deg = roll, pitch_deg = pitch, "level calibrated");
                 self.pending_text.push((
@@ -461,8 +511,23 @@ impl super::Vehicle {
     }
 
     /// A calibration's results into the parameters (stored, told on the next poll) and the
-    /// head side.
-    fn store_calibration(&mut self, values: &[(&'static str, f32)]) {
+    /// head side; false, and nothing stored, if one is outside its parameter's range (an f32
+    /// rounded past the limit).
+    fn store_calibration(&mut self, values: &[(&'static str, f32)]) -> bool {
+        let in_range = |&(name, value): &(&str, f32)| {
+            self.params
+                .index_of(name)
+                .and_then(|i| self.params.get(i))
+                .is_some_and(|p| value >= p.min && value <= p.max)
+        };
+        if !values.iter().all(in_range) {
+            tracing::warn!(?values, "calibration result outside its parameters' ranges");
+            self.pending_text.push((
+                MavSeverity::MAV_SEVERITY_WARNING,
+                failed_text(Failure::OutOfRange),
+            ));
+            return false;
+        }
         for &(name, value) in values {
             match self.params.set(name, value) {
                 Ok(index) => self.pending_params.push(index),
@@ -483,6 +548,7 @@ impl super::Vehicle {
             offsets: params::sensor_offsets(&self.params),
             reset_filter: gyro || self.sensor_update.is_some_and(|u| u.reset_filter),
         });
+        true
     }
 }
 
@@ -497,15 +563,72 @@ mod tests {
     /// A still aircraft on the ground: 1 g up, the gyro at `gyro`, the airspeed sensor at
     /// `diff_pa`, a 3-D fix at `sog` m/s.
     fn still(gyro: [f64; 3], diff_pa: f64, sog: f64) -> VehicleState {
-        let mut s = VehicleState::default();
+        let mut s = VehicleState {
+            cycle: next_cycle(),
+            ..VehicleState::default()
+        };
+        s.link.connected = true;
         s.imu.accel_m_s2 = Vector3::new(0.0, 0.0, -9.81);
         s.imu.gyro_rad_s = Vector3::from(gyro);
         s.imu.gyro_read = true;
         s.air.diff_pressure_pa = diff_pa;
-        s.sensors_ok = SensorBits(SensorBits::DIFF_PRESSURE | SensorBits::GPS);
+        s.sensors_ok = SensorBits::ALL;
         s.gps.fix = GpsFixType::Fix3d;
         s.gps.speed_over_ground_m_s = sog;
         s
+    }
+
+    /// A head cycle no earlier state had.
+    fn next_cycle() -> u32 {
+        static CYCLE: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+        CYCLE.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
+    }
+
+    #[test]
+    fn only_fresh_healthy_finite_samples_of_a_connected_head_count() {
+        let mut c = Calibration::default();
+        c.start(Kind::Gyro, 0);
+        let applied = SensorOffsets::default();
+        let mut counted = 0;
+        let mut feed = |c: &mut Calibration, s: &VehicleState| {
+            let before = c.run.map(|r| r.accel.n);
+            let out = c.on_state(s, &applied);
+            let after = c.run.map(|r| r.accel.n);
+            if after != before || out.is_some() {
+                counted += 1;
+            }
+        };
+        let good = still([0.01; 3], 0.0, 0.0);
+        feed(&mut c, &good);
+        // The same state again (a lost link delivers the last frame once more).
+        feed(&mut c, &good);
+        let mut stale = still([0.01; 3], 0.0, 0.0);
+        stale.sensors_stale = SensorBits(SensorBits::GYRO);
+        feed(&mut c, &stale);
+        let mut unhealthy = still([0.01; 3], 0.0, 0.0);
+        unhealthy.sensors_ok = SensorBits(SensorBits::ALL.0 & !SensorBits::ACCEL);
+        feed(&mut c, &unhealthy);
+        let mut lost = still([0.01; 3], 0.0, 0.0);
+        lost.link.connected = false;
+        feed(&mut c, &lost);
+        let mut nan = still([0.01; 3], 0.0, 0.0);
+        nan.imu.gyro_rad_s.y = f64::NAN;
+        feed(&mut c, &nan);
+        let mut unread = still([0.01; 3], 0.0, 0.0);
+        unread.imu.gyro_read = false;
+        feed(&mut c, &unread);
+        assert_eq!(counted, 1, "only the first state counted");
+        // Flying through the air without a fix to tell: moving, for the gyro.
+        let mut flying = still([0.01; 3], 0.0, 0.0);
+        flying.gps.fix = GpsFixType::NoFix;
+        flying.air.airspeed_m_s = 17.0;
+        let mut last = None;
+        for _ in 0..SAMPLES {
+            let mut s = flying;
+            s.cycle = next_cycle();
+            last = c.on_state(&s, &applied).or(last);
+        }
+        assert_eq!(last, Some(Outcome::Failed(Kind::Gyro, Failure::Moving)));
     }
 
     fn run(c: &mut Calibration, states: impl Iterator<Item = VehicleState>) -> Vec<Outcome> {
@@ -606,11 +729,12 @@ mod tests {
     fn unusable_frames_do_not_count_and_the_deadline_ends_it() {
         let mut c = Calibration::default();
         c.start(Kind::Airspeed, 1_000);
-        let mut s = still([0.0; 3], 0.0, 0.0);
-        s.sensors_ok = SensorBits(0);
         for _ in 0..2 * SAMPLES {
+            let mut s = still([0.0; 3], 0.0, 0.0);
+            s.sensors_ok = SensorBits(SensorBits::ALL.0 & !SensorBits::DIFF_PRESSURE);
             assert_eq!(c.on_state(&s, &SensorOffsets::default()), None);
         }
+        assert_eq!(c.deadline_us(), Some(1_000 + DEADLINE_US));
         assert_eq!(c.poll(1_000 + DEADLINE_US - 1), None);
         assert_eq!(c.running(), Some(Kind::Airspeed));
         assert_eq!(
@@ -655,7 +779,9 @@ mod tests {
             c.start(Kind::Level, 0);
             let mut last = None;
             for _ in 0..SAMPLES {
-                last = c.on_state(s, applied).or(last);
+                let mut s = *s;
+                s.cycle = next_cycle();
+                last = c.on_state(&s, applied).or(last);
             }
             last
         };
@@ -690,6 +816,7 @@ mod tests {
         unhealthy.attitude.healthy = false;
         c.start(Kind::Level, 0);
         for _ in 0..SAMPLES {
+            unhealthy.cycle = next_cycle();
             assert_eq!(c.on_state(&unhealthy, &SensorOffsets::default()), None);
         }
     }

@@ -944,6 +944,7 @@ impl Vehicle {
             .min(self.missions.next_deadline_us())
             .min(self.logs.next_deadline_us())
             .min(control.selector_us)
+            .min(self.calibration.deadline_us().unwrap_or(u64::MAX))
             // Never further than a second ahead (no endpoints: nothing scheduled), so the
             // caller's timer stays in range.
             .min(now_us.saturating_add(streams::HEARTBEAT_INTERVAL_US));
@@ -1165,10 +1166,12 @@ impl Vehicle {
             // unheld at the next disarm and hand a surface the throttle's treatment.
             Some(THR_CHAN_ARMED.to_owned())
         } else if params::is_calibration(name)
-            && (self.armed || self.state.as_ref().is_some_and(telemetry::in_air))
+            && self
+                .calibration_blocked(name == params::ARSPD_OFFSET)
+                .is_some()
         {
-            // A new gyro offset restarts the attitude filter, a new airspeed offset moves the
-            // airspeed at once: on the ground, disarmed.
+            // A new gyro offset restarts the attitude filter, a new airspeed offset or trim
+            // moves what the ground stations see at once: on the ground, disarmed.
             Some(format!("{name} not changed: armed or flying"))
         } else if locked_in_auto && auto {
             Some(not_changed_in_auto(name))
@@ -1190,9 +1193,12 @@ impl Vehicle {
             );
             return;
         }
+        let before = self.params.value(name).map(f32::to_bits);
         match self.params.set(name, s.param_value) {
             Ok(index) => {
-                if params::is_calibration(name) {
+                // Only a change: the same value written again (a script re-sending what it
+                // read) restarts nothing and cancels nothing.
+                if params::is_calibration(name) && before != Some(s.param_value.to_bits()) {
                     self.sensor_offsets_changed(params::INS_GYROFFS.contains(&name), out);
                 }
                 self.derived = Derived::from_params(&self.params);

@@ -216,8 +216,10 @@ pub fn table(rates: &StreamRates, selector: &crate::selector::SelectorConfig) ->
     for name in INS_GYROFFS {
         t.push(p(name, 0.0, -gyro_max, gyro_max));
     }
-    // The HSC ±10 mbar's whole span (the calibration itself accepts at most 100 Pa).
-    t.push(p(ARSPD_OFFSET, 0.0, -1000.0, 1000.0));
+    // What the calibration accepts: more is no sensor's offset, and a wrong offset moves the
+    // airspeed that tells the vehicle it is flying.
+    let aspd_max = super::calibration::AIRSPEED_OFFSET_MAX_PA as f32;
+    t.push(p(ARSPD_OFFSET, 0.0, -aspd_max, aspd_max));
     let trim_max = super::calibration::LEVEL_TRIM_MAX_RAD as f32;
     for name in AHRS_TRIM {
         t.push(p(name, 0.0, -trim_max, trim_max));
