@@ -23,6 +23,17 @@ const GROUND_PRESSURE: [f32; 7] = [0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0];
 const LEVEL: [f32; 7] = [0.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0];
 const CANCEL: [f32; 7] = [0.0; 7];
 
+/// The ACK's result and the texts that answer calibration `params` from `from`.
+fn answer(
+    v: &mut Vehicle,
+    from: gateway::vehicle::EndpointId,
+    params: [f32; 7],
+    now_us: u64,
+) -> (MavResult, Vec<(Dest, String)>) {
+    let out = send(v, from, calibrate(params), now_us);
+    (acks(&out)[0].result, texts(&out))
+}
+
 fn texts(out: &[Outgoing]) -> Vec<(Dest, String)> {
     out.iter()
         .filter_map(|o| match &o.msg {
@@ -88,24 +99,23 @@ fn a_gyro_calibration_at_rest_stores_the_offsets_tells_everyone_and_restarts_the
     );
     let bias = [0.05, -0.02, 0.01];
     v.update_state(&at_rest(0, bias, 0.0));
-    let out = send(&mut v, A, calibrate(GYRO), 0);
-    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
     assert_eq!(
-        texts(&out),
-        vec![(Dest::All, "[cal] calibration started: 2 gyro".to_owned())]
+        answer(&mut v, A, GYRO, 0),
+        (
+            MavResult::MAV_RESULT_ACCEPTED,
+            vec![(Dest::All, "[cal] calibration started: 2 gyro".to_owned())]
+        )
     );
     // Meanwhile: no second calibration, no arming (not even forced).
-    let out = send(&mut v, A, calibrate(AIRSPEED), 0);
     assert_eq!(
-        acks(&out)[0].result,
-        MavResult::MAV_RESULT_TEMPORARILY_REJECTED
-    );
-    assert_eq!(
-        texts(&out),
-        vec![(
-            Dest::Only(A),
-            "Calibration refused: one is running".to_owned()
-        )]
+        answer(&mut v, A, AIRSPEED, 0),
+        (
+            MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
+            vec![(
+                Dest::Only(A),
+                "Calibration refused: one is running".to_owned()
+            )]
+        )
     );
     for force in [0.0, 2989.0, 21196.0] {
         let out = send(&mut v, A, arm_disarm(1.0, force), 0);
@@ -173,14 +183,15 @@ fn the_airspeed_sensor_is_zeroed_by_param6_and_by_mavproxys_calpress() {
     let mut v = vehicle();
     v.take_sensor_update();
     v.update_state(&at_rest(0, [0.0; 3], 30.0));
-    let out = send(&mut v, A, calibrate(AIRSPEED), 0);
-    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
     assert_eq!(
-        texts(&out),
-        vec![(
-            Dest::All,
-            "[cal] calibration started: 2 airspeed".to_owned()
-        )]
+        answer(&mut v, A, AIRSPEED, 0),
+        (
+            MavResult::MAV_RESULT_ACCEPTED,
+            vec![(
+                Dest::All,
+                "[cal] calibration started: 2 airspeed".to_owned()
+            )]
+        )
     );
     let out = frames(&mut v, FRAME_US, SAMPLES, |t| at_rest(t, [0.0; 3], 30.0));
     let said: Vec<String> = texts(&out).into_iter().map(|(_, t)| t).collect();
@@ -211,17 +222,15 @@ fn the_airspeed_sensor_is_zeroed_by_param6_and_by_mavproxys_calpress() {
     let mut no_pitot = at_rest(t0 + 3_000_000, [0.0; 3], 0.0);
     no_pitot.sensors_ok.0 &= !links::frame::SensorBits::DIFF_PRESSURE;
     v.update_state(&no_pitot);
-    let out = send(&mut v, A, calibrate(AIRSPEED), t0 + 3_000_000);
     assert_eq!(
-        acks(&out)[0].result,
-        MavResult::MAV_RESULT_TEMPORARILY_REJECTED
-    );
-    assert_eq!(
-        texts(&out),
-        vec![(
-            Dest::Only(A),
-            "Calibration refused: no airspeed sensor".to_owned()
-        )]
+        answer(&mut v, A, AIRSPEED, t0 + 3_000_000),
+        (
+            MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
+            vec![(
+                Dest::Only(A),
+                "Calibration refused: no airspeed sensor".to_owned()
+            )]
+        )
     );
 }
 
@@ -347,11 +356,12 @@ fn moving_cancelled_or_starved_it_fails_and_changes_nothing() {
     let t0 = 5_000_000;
     send(&mut v, A, calibrate(GYRO), t0);
     frames(&mut v, t0, 10, |t| at_rest(t, [0.1; 3], 0.0));
-    let out = send(&mut v, B, calibrate(CANCEL), t0 + 300_000);
-    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
     assert_eq!(
-        texts(&out),
-        vec![(Dest::All, "[cal] calibration cancelled".to_owned())]
+        answer(&mut v, B, CANCEL, t0 + 300_000),
+        (
+            MavResult::MAV_RESULT_ACCEPTED,
+            vec![(Dest::All, "[cal] calibration cancelled".to_owned())]
+        )
     );
     let out = frames(&mut v, t0 + 320_000, SAMPLES, |t| at_rest(t, [0.1; 3], 0.0));
     assert!(outcome(&out).is_empty(), "{:?}", outcome(&out));
@@ -462,24 +472,23 @@ fn the_level_calibration_trims_the_attitude_the_aircraft_stands_at() {
     let mut unready = standing(0);
     unready.attitude.healthy = false;
     v.update_state(&unready);
-    let out = send(&mut v, A, calibrate(LEVEL), 0);
     assert_eq!(
-        acks(&out)[0].result,
-        MavResult::MAV_RESULT_TEMPORARILY_REJECTED
-    );
-    assert_eq!(
-        texts(&out),
-        vec![(
-            Dest::Only(A),
-            "Calibration refused: attitude not ready".to_owned()
-        )]
+        answer(&mut v, A, LEVEL, 0),
+        (
+            MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
+            vec![(
+                Dest::Only(A),
+                "Calibration refused: attitude not ready".to_owned()
+            )]
+        )
     );
     v.update_state(&standing(0));
-    let out = send(&mut v, A, calibrate(LEVEL), 0);
-    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
     assert_eq!(
-        texts(&out),
-        vec![(Dest::All, "[cal] calibration started: 2 level".to_owned())]
+        answer(&mut v, A, LEVEL, 0),
+        (
+            MavResult::MAV_RESULT_ACCEPTED,
+            vec![(Dest::All, "[cal] calibration started: 2 level".to_owned())]
+        )
     );
     let out = frames(&mut v, FRAME_US, SAMPLES, standing);
     let said: Vec<String> = texts(&out).into_iter().map(|(_, t)| t).collect();
