@@ -1175,10 +1175,11 @@ mod tests {
         let dyaw = (e.yaw_rad - untrimmed.attitude.euler.yaw_rad).to_degrees();
         assert!(dyaw.abs() < 0.2, "{dyaw}");
         assert_eq!(trimmed.head_attitude, untrimmed.head_attitude);
-        // 2 °/s about the aircraft's vertical, as the board's gyro sees it, reads as yaw.
+        // 20 °/s about the aircraft's vertical, as the board's gyro sees it, reads as yaw
+        // (untransformed it would be 1 °/s off on x, 14 LSB).
         let mut a = Adapter::new(&cfg).unwrap();
         a.set_sensor_offsets(trim);
-        let yaw_rate = Vector3::new(0.0, 0.0, 2f64.to_radians());
+        let yaw_rate = Vector3::new(0.0, 0.0, 20f64.to_radians());
         let scale = f.imu.ranges.gyro_rad_s_per_lsb().unwrap();
         let w_board = board.inverse() * yaw_rate;
         f.imu.gyro_counts = [0, 1, 2].map(|i| (w_board[i] / scale).round() as i16);

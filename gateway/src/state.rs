@@ -26,9 +26,11 @@ pub struct Attitude {
     pub quaternion: UnitQuaternion<f64>,
     /// The same as ZYX Euler angles.
     pub euler: Euler,
-    /// Body rates with the estimated gyro bias removed, rad/s.
+    /// Body rates with the estimated gyro bias removed, rad/s, in the aircraft's axes (the
+    /// board's turned by the level trim, `AHRS_TRIM_X/Y`, as the attitude is).
     pub rate_body_rad_s: Vector3<f64>,
-    /// Estimated gyro bias, rad/s.
+    /// Estimated gyro bias, rad/s, of the gyro as measured (the calibrated offsets and what the
+    /// filter finds on top), in the board's axes.
     pub gyro_bias_rad_s: Vector3<f64>,
     /// The estimate is usable (filter initialised and healthy).
     pub healthy: bool,

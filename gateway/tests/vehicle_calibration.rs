@@ -413,10 +413,7 @@ fn the_offsets_are_parameters_set_only_disarmed_on_the_ground_and_stored() {
     let out = send(&mut v, A, param_set("INS_GYROFFS_Y", 0.07), 0);
     assert_eq!(
         texts(&out),
-        vec![(
-            Dest::Only(A),
-            "INS_GYROFFS_Y not changed: armed or flying".to_owned()
-        )]
+        vec![(Dest::Only(A), "INS_GYROFFS_Y not changed: armed".to_owned())]
     );
     assert_eq!(value(&v, "INS_GYROFFS_Y"), 0.0);
     // The value it has, written again (a script re-sending what it read): no restart.
@@ -426,11 +423,25 @@ fn the_offsets_are_parameters_set_only_disarmed_on_the_ground_and_stored() {
         result(&mut v, arm_disarm(0.0, 0.0)),
         MavResult::MAV_RESULT_ACCEPTED
     );
-    // Disarmed but flying (a forced disarm): still refused.
+    // Disarmed but flying (a forced disarm): still refused, -0 is no new value either.
     v.update_state(&flying_state(0));
     send(&mut v, A, param_set("ARSPD_OFFSET", 12.0), 0);
     assert_eq!(value(&v, "ARSPD_OFFSET"), 0.0);
+    send(&mut v, A, param_set("INS_GYROFFS_X", -0.0), 0);
     assert_eq!(v.take_sensor_update(), None);
+    // Flying with no fix to tell, by the airspeed: the gyro's and the trim's refused, the
+    // airspeed sensor's offset, whose reading that is, can be put right.
+    let mut no_fix = flying_state(0);
+    no_fix.gps.fix = gateway::state::GpsFixType::NoFix;
+    v.update_state(&no_fix);
+    let out = send(&mut v, A, param_set("AHRS_TRIM_X", 0.01), 0);
+    assert_eq!(
+        texts(&out),
+        vec![(Dest::Only(A), "AHRS_TRIM_X not changed: flying".to_owned())]
+    );
+    send(&mut v, A, param_set("ARSPD_OFFSET", 3.0), 0);
+    assert_eq!(value(&v, "ARSPD_OFFSET"), 3.0);
+    assert!(v.take_sensor_update().is_some());
     // On the ground, disarmed: set, handed to the head side, stored.
     v.update_state(&at_rest(0, [0.0; 3], 0.0));
     let out = send(&mut v, A, param_set("INS_GYROFFS_Y", 0.07), 0);

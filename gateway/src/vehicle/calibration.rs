@@ -30,6 +30,8 @@ pub const DEADLINE_US: u64 = 5_000_000;
 pub const STILL_GYRO_STD_RAD_S: f64 = 0.5 * std::f64::consts::PI / 180.0;
 /// ... and each accelerometer axis's under this, m/s² (a running engine shakes more).
 pub const STILL_ACCEL_STD_M_S2: f64 = 0.3;
+/// ... and, for the level, each reported angle's under this, rad (0.5°).
+pub const STILL_ATTITUDE_STD_RAD: f64 = 0.5 * std::f64::consts::PI / 180.0;
 /// ... and, with a 3-D fix, the ground speed under this on every sample, m/s.
 pub const STILL_GROUND_SPEED_M_S: f64 = 1.0;
 /// The largest gyro offset accepted, rad/s (40.1 °/s: the ITG-3200's zero-rate tolerance is
@@ -236,9 +238,12 @@ impl Calibration {
             return None;
         }
         let run = self.run.take()?;
+        // For the level, the attitude it averages must hold still too (a roll that wraps at
+        // ±180° on an aircraft on its back would average to level).
         let moved = run.moved
             || run.gyro.max_std() > STILL_GYRO_STD_RAD_S
-            || run.accel.max_std() > STILL_ACCEL_STD_M_S2;
+            || run.accel.max_std() > STILL_ACCEL_STD_M_S2
+            || (run.kind == Kind::Level && run.attitude.max_std() > STILL_ATTITUDE_STD_RAD);
         if moved {
             return Some(Outcome::Failed(run.kind, Failure::Moving));
         }
@@ -367,11 +372,12 @@ impl super::Vehicle {
         let Some(s) = &self.state else {
             return refused("no sensor data");
         };
-        if let Some(why) = self.calibration_blocked(kind == Kind::Airspeed) {
-            return refused(why);
-        } else if self.calibration.running() == Some(kind) {
-            // The same request again (its ACK lost): it runs on.
+        if self.calibration.running() == Some(kind) {
+            // The same request again (its ACK lost): it runs on (and fails by itself if the
+            // aircraft has started moving).
             return (MavResult::MAV_RESULT_ACCEPTED, None);
+        } else if let Some(why) = self.calibration_blocked(kind == Kind::Airspeed) {
+            return refused(why);
         } else if kind == Kind::Airspeed && !s.sensors_ok.has(SensorBits::DIFF_PRESSURE) {
             return refused("no airspeed sensor");
         } else if kind == Kind::Level && !s.attitude.healthy {
@@ -811,6 +817,16 @@ mod tests {
             level(&mut c, &reporting(0.0, 12.0), &SensorOffsets::default()),
             Some(Outcome::Failed(Kind::Level, Failure::OutOfRange))
         );
+        // On its back, the roll flipping between +179.9° and −179.9°: not still, not level.
+        c.start(Kind::Level, 0);
+        let mut last = None;
+        for i in 0..SAMPLES {
+            let roll = if i % 2 == 0 { 179.9 } else { -179.9 };
+            last = c
+                .on_state(&reporting(roll, 0.0), &SensorOffsets::default())
+                .or(last);
+        }
+        assert_eq!(last, Some(Outcome::Failed(Kind::Level, Failure::Moving)));
         // Without a healthy attitude nothing counts.
         let mut unhealthy = reporting(0.0, 1.0);
         unhealthy.attitude.healthy = false;

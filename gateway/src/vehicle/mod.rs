@@ -1165,14 +1165,13 @@ impl Vehicle {
             // Armed, the throttle stays where it is: moving it would leave the motor's output
             // unheld at the next disarm and hand a surface the throttle's treatment.
             Some(THR_CHAN_ARMED.to_owned())
-        } else if params::is_calibration(name)
-            && self
-                .calibration_blocked(name == params::ARSPD_OFFSET)
-                .is_some()
+        } else if let Some(why) = params::is_calibration(name)
+            .then(|| self.calibration_blocked(name == params::ARSPD_OFFSET))
+            .flatten()
         {
             // A new gyro offset restarts the attitude filter, a new airspeed offset or trim
-            // moves what the ground stations see at once: on the ground, disarmed.
-            Some(format!("{name} not changed: armed or flying"))
+            // moves what the ground stations see at once: disarmed, still, not flying.
+            Some(format!("{name} not changed: {why}"))
         } else if locked_in_auto && auto {
             Some(not_changed_in_auto(name))
         } else {
@@ -1193,12 +1192,13 @@ impl Vehicle {
             );
             return;
         }
-        let before = self.params.value(name).map(f32::to_bits);
+        // Compared as numbers, as the lock above compares them (-0 is 0).
+        let before = self.params.value(name);
         match self.params.set(name, s.param_value) {
             Ok(index) => {
                 // Only a change: the same value written again (a script re-sending what it
                 // read) restarts nothing and cancels nothing.
-                if params::is_calibration(name) && before != Some(s.param_value.to_bits()) {
+                if params::is_calibration(name) && before != Some(s.param_value) {
                     self.sensor_offsets_changed(params::INS_GYROFFS.contains(&name), out);
                 }
                 self.derived = Derived::from_params(&self.params);
