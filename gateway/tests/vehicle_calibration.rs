@@ -520,3 +520,35 @@ fn the_level_calibration_trims_the_attitude_the_aircraft_stands_at() {
     assert_eq!(u.offsets.trim_pitch_rad, f64::from(y));
     assert_eq!(u.offsets.gyro_rad_s, Vector3::zeros());
 }
+
+#[test]
+fn a_reset_to_defaults_while_taxiing_holds_the_offsets_and_counts_only_what_changed() {
+    let mut v = vehicle();
+    v.update_state(&at_rest(0, [0.0; 3], 0.0));
+    send(&mut v, A, param_set("INS_GYROFFS_X", 0.02), 0);
+    send(&mut v, A, param_set("ACT2_MIN", 1100.0), 0);
+    v.take_sensor_update();
+    // Taxiing at 3 m/s: on the ground for the reset (QGroundControl's "Reset all to
+    // firmware's defaults"), moving for the calibration's parameters.
+    let mut taxiing = at_rest(FRAME_US, [0.0; 3], 0.0);
+    taxiing.gps.speed_over_ground_m_s = 3.0;
+    v.update_state(&taxiing);
+    let storage = command_long(
+        MavCmd::MAV_CMD_PREFLIGHT_STORAGE,
+        [2.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    let out = send(&mut v, A, storage, 0);
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_ACCEPTED);
+    let said: Vec<String> = texts(&out).into_iter().map(|(_, t)| t).collect();
+    assert!(
+        said.contains(&"INS_GYROFFS_X not changed: moving".to_owned()),
+        "{said:?}"
+    );
+    assert!(
+        said.contains(&"Parameters reset to defaults (1 changed)".to_owned()),
+        "{said:?}"
+    );
+    assert_eq!(value(&v, "ACT2_MIN"), 1000.0);
+    assert_eq!(value(&v, "INS_GYROFFS_X"), 0.02);
+    assert_eq!(v.take_sensor_update(), None);
+}

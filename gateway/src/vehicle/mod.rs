@@ -1114,7 +1114,10 @@ impl Vehicle {
                 param_type: dialect::MavParamType::MAV_PARAM_TYPE_REAL32,
             };
             self.handle_param_set(&set, Dest::All, None, now_us, out);
-            changed += 1;
+            // Counted only if it took (a calibration parameter is held while moving).
+            if self.params.value(p.name).map(f32::to_bits) == Some(p.default.to_bits()) {
+                changed += 1;
+            }
         }
         changed
     }
