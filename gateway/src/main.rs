@@ -93,7 +93,13 @@ fn replay(
 fn check(config: &Config) -> anyhow::Result<()> {
     use gateway::head::HeadConfig;
     use links::transport::EndpointConfig;
-    gateway::vehicle::Vehicle::with_selector(config.vehicle.clone(), config.selector.clone())?;
+    let vehicle =
+        gateway::vehicle::Vehicle::with_selector(config.vehicle.clone(), config.selector.clone())?;
+    let offsets = gateway::vehicle::params::sensor_offsets(vehicle.params());
+    println!(
+        "calibration: {}",
+        gateway::vehicle::calibration::describe(&offsets)
+    );
     let has_key = match config.mavlink.signing.files() {
         Some(files) => gateway::router::Signer::load(files.clone())?.has_key(),
         None => false,

@@ -130,6 +130,7 @@ fn devices_not_present_are_noted_and_a_key_is_reported() {
     assert!(out.status.success(), "{}", text(&out));
     let stdout = String::from_utf8_lossy(&out.stdout);
     for line in [
+        "calibration: none stored",
         "head: serial:/dev/no-such-head:115200",
         "note: /dev/no-such-head is not present now; the gateway waits for it",
         "note: /dev/no-such-radio is not present now; the gateway waits for it",
@@ -140,5 +141,29 @@ fn devices_not_present_are_noted_and_a_key_is_reported() {
     ] {
         assert!(stdout.contains(line), "{line}: {stdout}");
     }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn the_stored_calibration_is_shown() {
+    let dir = temp_dir("calibration");
+    let params = dir.join("params.txt");
+    std::fs::write(
+        &params,
+        "INS_GYROFFS_X 0.05\nARSPD_OFFSET 25\nAHRS_TRIM_Y 0.0349\n",
+    )
+    .unwrap();
+    let config = dir.join("g.toml");
+    std::fs::write(
+        &config,
+        format!("[vehicle]\nparams_path = \"{}\"\n", params.display()),
+    )
+    .unwrap();
+    let out = check(Some(&config));
+    assert!(out.status.success(), "{}", text(&out));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let line = "calibration: gyro offsets 2.86 0.00 0.00 deg/s, airspeed offset 25.0 Pa, \
+                level trim roll 0.00 pitch 2.00 deg";
+    assert!(stdout.contains(line), "{stdout}");
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -290,6 +290,34 @@ impl Calibration {
     }
 }
 
+/// The stored calibration in words, for `gateway check`: each part that is set, or `none
+/// stored`.
+pub fn describe(o: &SensorOffsets) -> String {
+    let mut parts = Vec::new();
+    if o.gyro_rad_s != Vector3::zeros() {
+        let d = o.gyro_rad_s.map(f64::to_degrees);
+        parts.push(format!(
+            "gyro offsets {:.2} {:.2} {:.2} deg/s",
+            d.x, d.y, d.z
+        ));
+    }
+    if o.diff_pressure_pa != 0.0 {
+        parts.push(format!("airspeed offset {:.1} Pa", o.diff_pressure_pa));
+    }
+    if o.has_trim() {
+        parts.push(format!(
+            "level trim roll {:.2} pitch {:.2} deg",
+            o.trim_roll_rad.to_degrees(),
+            o.trim_pitch_rad.to_degrees()
+        ));
+    }
+    if parts.is_empty() {
+        "none stored".to_owned()
+    } else {
+        parts.join(", ")
+    }
+}
+
 /// PX4's start text (version stamp 2), which MAVSDK and QGroundControl wait for.
 pub fn started_text(kind: Kind) -> String {
     format!("[cal] calibration started: 2 {}", kind.name())
