@@ -371,7 +371,8 @@ impl super::Vehicle {
             [0] if params[0] == 1.0 => Kind::Gyro,
             // The airspeed calibration, and the ground-pressure one: ArduPilot's also zeroes
             // its airspeed sensor (MAVProxy's `calpress`); the barometer needs no ground
-            // reference here (the altitudes come from the GPS).
+            // reference here (its altitudes are pressure altitudes of the standard
+            // atmosphere, the position's come from the GPS).
             [5] if params[5] == 2.0 => Kind::Airspeed,
             [2] if params[2] == 1.0 => Kind::Airspeed,
             // Board level (MAVProxy's `ahrstrim`).
@@ -466,11 +467,7 @@ impl super::Vehicle {
     /// takes them, and restarts its filter if the gyro's changed. A calibration under way
     /// would mix samples taken with the old and the new offsets: it is cancelled.
     pub(super) fn sensor_offsets_changed(&mut self, gyro: bool, out: &mut Vec<Outgoing>) {
-        let reset_filter = gyro || self.sensor_update.is_some_and(|u| u.reset_filter);
-        self.sensor_update = Some(super::SensorUpdate {
-            offsets: params::sensor_offsets(&self.params),
-            reset_filter,
-        });
+        self.queue_sensor_update(gyro);
         if self.calibration.cancel().is_some() {
             out.extend(self.statustext_to(
                 Dest::All,
@@ -578,11 +575,17 @@ impl super::Vehicle {
         let gyro = values
             .iter()
             .any(|(name, _)| params::INS_GYROFFS.contains(name));
+        self.queue_sensor_update(gyro);
+        true
+    }
+
+    /// The offsets in the parameters, for the head side to take (with a filter restart if
+    /// `reset_filter`, or if one not yet taken asked for it).
+    pub(super) fn queue_sensor_update(&mut self, reset_filter: bool) {
         self.sensor_update = Some(super::SensorUpdate {
             offsets: params::sensor_offsets(&self.params),
-            reset_filter: gyro || self.sensor_update.is_some_and(|u| u.reset_filter),
+            reset_filter: reset_filter || self.sensor_update.is_some_and(|u| u.reset_filter),
         });
-        true
     }
 }
 

@@ -454,10 +454,7 @@ impl Vehicle {
             pending_params: Vec::new(),
         };
         // The stored offsets, for the head side from the first frame on.
-        vehicle.sensor_update = Some(SensorUpdate {
-            offsets: params::sensor_offsets(&vehicle.params),
-            reset_filter: false,
-        });
+        vehicle.queue_sensor_update(false);
         vehicle.apply_arming();
         Ok(vehicle)
     }
