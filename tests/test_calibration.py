@@ -84,6 +84,10 @@ def test_pymavlink_calibrates_the_airspeed_and_the_gyro_at_rest_and_it_is_kept(b
         still = math.sqrt(2 * OFFSET_PA / 1.225)
         assert abs(sum(before) / len(before) - still) < 0.6, before
         assert recv(m, "VFR_HUD").groundspeed < 1.0
+        # The gyro as measured, in SCALED_IMU (mrad/s) and RAW_IMU (counts, 14.375 per °/s).
+        raw_before = recv(m, "RAW_IMU")
+        scaled = recv(m, "SCALED_IMU")
+        assert abs(math.degrees(scaled.ygyro / 1000) - GYRO_BIAS_DEG_S[1]) < 0.2, scaled
 
         # Armed: refused, nothing starts (forced arming: the pre-arm checks do not matter here).
         m.mav.command_long_send(1, 1, 400, 0, 1, 2989, 0, 0, 0, 0, 0)
@@ -112,6 +116,17 @@ def test_pymavlink_calibrates_the_airspeed_and_the_gyro_at_rest_and_it_is_kept(b
         assert any(t.startswith("Gyro offsets ") and t.endswith(" deg/s") for t in texts), texts
         for name, bias in zip(GYRO_AXES, GYRO_BIAS_DEG_S):
             assert abs(math.degrees(values[name]) - bias) < 0.1, (name, values)
+        # SCALED_IMU and HIGHRES_IMU now read the still aircraft's rate (zero, within the
+        # 0.07 °/s of a count); RAW_IMU's counts are the sensor's, as before.
+        time.sleep(0.3)
+        scaled = recv(m, "SCALED_IMU")
+        highres = recv(m, "HIGHRES_IMU")
+        raw = recv(m, "RAW_IMU")
+        for w in (scaled.xgyro / 1000, scaled.ygyro / 1000, scaled.zgyro / 1000,
+                  highres.xgyro, highres.ygyro, highres.zgyro):
+            assert abs(math.degrees(w)) < 0.15, (scaled, highres)
+        assert abs(raw.ygyro - raw_before.ygyro) <= 2, (raw, raw_before)
+        assert abs(raw.ygyro / 14.375 - GYRO_BIAS_DEG_S[1]) < 0.2, raw
         # The filter restarted (see the log below): the body rates, the gyro less the offsets
         # and the filter's bias, read zero, the attitude is the parked one (2° nose up, wings
         # level). That the filter integrates the calibrated rate is adapter.rs's test.

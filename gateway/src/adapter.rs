@@ -154,8 +154,9 @@ pub struct AdapterConfig {
 /// `ARSPD_OFFSET` and `AHRS_TRIM_X/Y` parameters).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct SensorOffsets {
-    /// The gyro's zero-rate offsets, rad/s: taken off the rate the attitude filter
-    /// integrates (the state's `imu.gyro_rad_s` stays as measured, as RAW_IMU reports it).
+    /// The gyro's zero-rate offsets, rad/s: taken off the state's `imu.gyro_rad_s` (SCALED_IMU,
+    /// HIGHRES_IMU) and the rate the attitude filter integrates (RAW_IMU's counts stay as
+    /// measured).
     pub gyro_rad_s: Vector3<f64>,
     /// The airspeed sensor's zero offset, Pa: taken off the differential pressure before
     /// the airspeed is computed from it.
@@ -518,7 +519,10 @@ impl Adapter {
 
         // IMU.
         let accel = Vector3::from(frame.imu.accel_m_s2());
-        let gyro = frame.imu.gyro_rad_s().map(Vector3::from);
+        // As measured (the head's own estimate is of this), and less the calibrated offsets
+        // (the state, the gateway's filter).
+        let gyro_measured = frame.imu.gyro_rad_s().map(Vector3::from);
+        let gyro = gyro_measured.map(|g| g - self.offsets.gyro_rad_s);
         let mag_ok = frame.health.sensor_ok.has(SensorBits::MAG);
         let mag = frame.imu.mag_ut().map(Vector3::from).filter(|_| mag_ok);
         s.imu = Imu {
@@ -623,7 +627,7 @@ impl Adapter {
         s.head_attitude = Attitude {
             quaternion: head_q,
             euler: quaternion_to_euler(&head_q),
-            rate_body_rad_s: s.imu.gyro_rad_s - head_bias,
+            rate_body_rad_s: gyro_measured.unwrap_or_else(Vector3::zeros) - head_bias,
             gyro_bias_rad_s: head_bias,
             healthy: frame.attitude.status.initialised && frame.attitude.status.healthy,
             source: AttitudeSource::Head,
@@ -638,7 +642,7 @@ impl Adapter {
         if let Some(gyro) = gyro {
             let imu = ImuSample {
                 t_us: head_t_us,
-                gyro_rad_s: gyro - self.offsets.gyro_rad_s,
+                gyro_rad_s: gyro,
                 accel_m_s2: self
                     .config
                     .attitude
@@ -670,14 +674,14 @@ impl Adapter {
             estimator::filter::TestRatios::default()
         };
         let fq = self.filter.attitude();
-        // The bias of the rate as measured: the calibrated offset and what the filter still
-        // finds on top of it.
-        let fbias = self.filter.gyro_bias_rad_s() + self.offsets.gyro_rad_s;
+        let fbias = self.filter.gyro_bias_rad_s();
         let gateway = Attitude {
             quaternion: fq,
             euler: quaternion_to_euler(&fq),
             rate_body_rad_s: s.imu.gyro_rad_s - fbias,
-            gyro_bias_rad_s: fbias,
+            // The bias of the rate as measured: the calibrated offset and what the filter
+            // still finds on top of it.
+            gyro_bias_rad_s: fbias + self.offsets.gyro_rad_s,
             healthy: status.initialised && status.healthy && gyro.is_some(),
             source: AttitudeSource::Gateway,
             filter_name: self.filter_name,
@@ -1101,7 +1105,9 @@ mod tests {
             for k in 0..1500u32 {
                 f.timing.cycle = k;
                 last = *a.process(&f, u64::from(k) * CYCLE_US);
-                assert_eq!(last.imu.gyro_rad_s.x, gyro_x);
+                // SCALED_IMU's rate has the offset off; RAW_IMU's counts stay.
+                assert_eq!(last.imu.gyro_rad_s.x, gyro_x - offsets.gyro_rad_s.x);
+                assert_eq!(last.imu.gyro_counts, f.imu.gyro_counts);
             }
             last
         };

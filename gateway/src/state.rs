@@ -74,7 +74,8 @@ impl Default for Attitude {
 pub struct Imu {
     /// Specific force, m/s² (level at rest: `[0, 0, −g]`).
     pub accel_m_s2: Vector3<f64>,
-    /// Angular rate as measured (bias included), rad/s; zero without a reading.
+    /// Angular rate as measured less the calibrated zero-rate offsets (`INS_GYROFFS_*`; the
+    /// filter's own bias estimate included), rad/s; zero without a reading.
     pub gyro_rad_s: Vector3<f64>,
     /// The gyro gave a reading this frame (its range readable).
     pub gyro_read: bool,

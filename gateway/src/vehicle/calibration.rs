@@ -189,9 +189,8 @@ impl Calibration {
     }
 
     /// One head frame. `applied` is what the state already has taken off or turned: the
-    /// new airspeed offset is the applied one plus what the sensor still reads, the new trim
-    /// the applied one turned by the attitude still reported; the state's gyro is as
-    /// measured.
+    /// new offsets are the applied ones plus what the sensors still read, the new trim the
+    /// applied one turned by the attitude still reported.
     pub fn on_state(&mut self, s: &VehicleState, applied: &SensorOffsets) -> Option<Outcome> {
         let run = self.run.as_mut()?;
         let fresh = |bits: u8| s.sensors_ok.has(bits) && s.sensors_stale.0 & bits == 0;
@@ -248,8 +247,8 @@ impl Calibration {
             return Some(Outcome::Failed(run.kind, Failure::Moving));
         }
         Some(match run.kind {
-            Kind::Gyro if run.gyro.mean.amax() <= GYRO_OFFSET_MAX_RAD_S => {
-                Outcome::Gyro(run.gyro.mean)
+            Kind::Gyro if (applied.gyro_rad_s + run.gyro.mean).amax() <= GYRO_OFFSET_MAX_RAD_S => {
+                Outcome::Gyro(applied.gyro_rad_s + run.gyro.mean)
             }
             Kind::Level => {
                 // Reported q_NV = q_NB ⊗ q_VB⁻¹ reads (r, p) at rest: the board's attitude on
@@ -693,6 +692,25 @@ mod tests {
         assert!((offsets - Vector3::from(bias)).amax() < 1e-12, "{offsets}");
         assert_eq!(outcomes.len(), 2);
         assert_eq!(c.running(), None);
+        // Again, with those offsets already off the state's gyro: what it still reads adds.
+        let applied = SensorOffsets {
+            gyro_rad_s: offsets,
+            ..SensorOffsets::default()
+        };
+        c.start(Kind::Gyro, 0);
+        let mut last = None;
+        for _ in 0..SAMPLES {
+            last = c
+                .on_state(&still([0.001, 0.0, 0.0], 0.0, 0.0), &applied)
+                .or(last);
+        }
+        let Some(Outcome::Gyro(again)) = last else {
+            panic!("{last:?}")
+        };
+        assert!(
+            (again - offsets - Vector3::new(0.001, 0.0, 0.0)).amax() < 1e-12,
+            "{again}"
+        );
     }
 
     #[test]
