@@ -239,9 +239,7 @@ fn refused_when_armed_moving_without_data_or_not_done_here() {
     let mut v = vehicle();
     assert_eq!(v.take_sensor_update().map(|u| u.reset_filter), Some(false));
     let refusal = |v: &mut Vehicle, params| {
-        let out = send(v, A, calibrate(params), 0);
-        let ack = acks(&out)[0].result;
-        let said = texts(&out);
+        let (ack, said) = answer(v, A, params, 0);
         assert_eq!(said.len(), 1, "{said:?}");
         assert_eq!(said[0].0, Dest::Only(A), "only the asker hears it");
         (ack, said[0].1.clone())

@@ -215,8 +215,7 @@ impl Calibration {
             return None;
         }
         run.last_cycle = Some(s.cycle);
-        let fix = matches!(s.gps.fix, GpsFixType::Fix3d | GpsFixType::Dgps);
-        run.moved |= fix && s.gps.speed_over_ground_m_s > STILL_GROUND_SPEED_M_S;
+        run.moved |= moving_over_ground(s);
         // Flying through the air (no fix to tell): moving, but for the airspeed sensor, whose
         // very reading is what is being calibrated.
         run.moved |= run.kind != Kind::Airspeed && super::telemetry::in_air(s);
@@ -315,6 +314,12 @@ pub fn describe(o: &SensorOffsets) -> String {
     } else {
         parts.join(", ")
     }
+}
+
+/// Over [`STILL_GROUND_SPEED_M_S`] over the ground, by a 3-D fix.
+fn moving_over_ground(s: &VehicleState) -> bool {
+    matches!(s.gps.fix, GpsFixType::Fix3d | GpsFixType::Dgps)
+        && s.gps.speed_over_ground_m_s > STILL_GROUND_SPEED_M_S
 }
 
 /// PX4's start text (version stamp 2), which MAVSDK and QGroundControl wait for.
@@ -429,10 +434,9 @@ impl super::Vehicle {
     /// (`airspeed`) its own reading does not count, since an offset is what is being set.
     pub(super) fn calibration_blocked(&self, airspeed: bool) -> Option<&'static str> {
         let s = self.state.as_ref();
-        let fix = s.is_some_and(|s| matches!(s.gps.fix, GpsFixType::Fix3d | GpsFixType::Dgps));
         if self.armed {
             Some("armed")
-        } else if fix && s.is_some_and(|s| s.gps.speed_over_ground_m_s > STILL_GROUND_SPEED_M_S) {
+        } else if s.is_some_and(moving_over_ground) {
             Some("moving")
         } else if !airspeed && s.is_some_and(super::telemetry::in_air) {
             Some("flying")
@@ -443,6 +447,10 @@ impl super::Vehicle {
 
     /// One head frame for the calibration under way.
     pub(super) fn calibration_on_state(&mut self, state: &VehicleState) {
+        // Every head frame comes here: nothing to look up unless one runs.
+        if self.calibration.running().is_none() {
+            return;
+        }
         let applied = params::sensor_offsets(&self.params);
         if let Some(outcome) = self.calibration.on_state(state, &applied) {
             self.calibration_outcome(outcome);
@@ -658,19 +666,35 @@ mod tests {
         let mut flying = still([0.01; 3], 0.0, 0.0);
         flying.gps.fix = GpsFixType::NoFix;
         flying.air.airspeed_m_s = 17.0;
-        let mut last = None;
-        for _ in 0..SAMPLES {
-            let mut s = flying;
-            s.cycle = next_cycle();
-            last = c.on_state(&s, &applied).or(last);
-        }
-        assert_eq!(last, Some(Outcome::Failed(Kind::Gyro, Failure::Moving)));
+        c.cancel();
+        let states = std::iter::repeat_n(flying, SAMPLES as usize);
+        assert_eq!(
+            outcome_of(&mut c, Kind::Gyro, &applied, states),
+            Some(Outcome::Failed(Kind::Gyro, Failure::Moving))
+        );
     }
 
     fn run(c: &mut Calibration, states: impl Iterator<Item = VehicleState>) -> Vec<Outcome> {
         states
             .filter_map(|s| c.on_state(&s, &SensorOffsets::default()))
             .collect()
+    }
+
+    /// Starts `kind`, feeds it `states` (each a new cycle) with `applied` in force, and
+    /// returns the last outcome.
+    fn outcome_of(
+        c: &mut Calibration,
+        kind: Kind,
+        applied: &SensorOffsets,
+        states: impl Iterator<Item = VehicleState>,
+    ) -> Option<Outcome> {
+        assert!(c.start(kind, 0));
+        states
+            .filter_map(|mut s| {
+                s.cycle = next_cycle();
+                c.on_state(&s, applied)
+            })
+            .last()
     }
 
     #[test]
@@ -697,13 +721,8 @@ mod tests {
             gyro_rad_s: offsets,
             ..SensorOffsets::default()
         };
-        c.start(Kind::Gyro, 0);
-        let mut last = None;
-        for _ in 0..SAMPLES {
-            last = c
-                .on_state(&still([0.001, 0.0, 0.0], 0.0, 0.0), &applied)
-                .or(last);
-        }
+        let states = (0..SAMPLES).map(|_| still([0.001, 0.0, 0.0], 0.0, 0.0));
+        let last = outcome_of(&mut c, Kind::Gyro, &applied, states);
         let Some(Outcome::Gyro(again)) = last else {
             panic!("{last:?}")
         };
@@ -753,17 +772,16 @@ mod tests {
     #[test]
     fn the_airspeed_offset_adds_to_the_one_already_applied() {
         let mut c = Calibration::default();
-        c.start(Kind::Airspeed, 0);
-        let mut last = None;
-        for _ in 0..SAMPLES {
-            // 20 Pa already taken off, 5 Pa still read: the sensor is 25 Pa off.
-            let applied = SensorOffsets {
-                diff_pressure_pa: 20.0,
-                ..SensorOffsets::default()
-            };
-            last = c.on_state(&still([0.0; 3], 5.0, 0.0), &applied).or(last);
-        }
-        assert_eq!(last, Some(Outcome::Airspeed(25.0)));
+        // 20 Pa already taken off, 5 Pa still read: the sensor is 25 Pa off.
+        let applied = SensorOffsets {
+            diff_pressure_pa: 20.0,
+            ..SensorOffsets::default()
+        };
+        let states = (0..SAMPLES).map(|_| still([0.0; 3], 5.0, 0.0));
+        assert_eq!(
+            outcome_of(&mut c, Kind::Airspeed, &applied, states),
+            Some(Outcome::Airspeed(25.0))
+        );
         // 383 Pa is 25 m/s: flying, or wind in the pitot. Refused.
         c.start(Kind::Airspeed, 0);
         let states = (0..SAMPLES).map(|_| still([0.0; 3], 383.0, 0.0));
@@ -831,14 +849,8 @@ mod tests {
             s
         };
         let level = |c: &mut Calibration, s: &VehicleState, applied: &SensorOffsets| {
-            c.start(Kind::Level, 0);
-            let mut last = None;
-            for _ in 0..SAMPLES {
-                let mut s = *s;
-                s.cycle = next_cycle();
-                last = c.on_state(&s, applied).or(last);
-            }
-            last
+            let states = std::iter::repeat_n(*s, SAMPLES as usize);
+            outcome_of(c, Kind::Level, applied, states)
         };
         let mut c = Calibration::default();
         // No trim yet, the aircraft reads 2° nose up, 1° right: that is the board's mounting.
@@ -867,15 +879,11 @@ mod tests {
             Some(Outcome::Failed(Kind::Level, Failure::OutOfRange))
         );
         // On its back, the roll flipping between +179.9° and −179.9°: not still, not level.
-        c.start(Kind::Level, 0);
-        let mut last = None;
-        for i in 0..SAMPLES {
-            let roll = if i % 2 == 0 { 179.9 } else { -179.9 };
-            last = c
-                .on_state(&reporting(roll, 0.0), &SensorOffsets::default())
-                .or(last);
-        }
-        assert_eq!(last, Some(Outcome::Failed(Kind::Level, Failure::Moving)));
+        let states = (0..SAMPLES).map(|i| reporting(if i % 2 == 0 { 179.9 } else { -179.9 }, 0.0));
+        assert_eq!(
+            outcome_of(&mut c, Kind::Level, &SensorOffsets::default(), states),
+            Some(Outcome::Failed(Kind::Level, Failure::Moving))
+        );
         // Without a healthy attitude nothing counts.
         let mut unhealthy = reporting(0.0, 1.0);
         unhealthy.attitude.healthy = false;
