@@ -12,6 +12,7 @@
 //! | (b) [`Gate::RcSignal`] | the RC receiver's signal is present |
 //! | (c) [`Gate::ControllerHeartbeat`] | the controlling client (ground station or companion) sent a HEARTBEAT within `controller_timeout_ms` |
 //! | (d) [`Gate::Attitude`] | the attitude estimate is healthy |
+//! | (f) [`Gate::Fence`] | the geofence, when enabled, is not breached and has a position to check |
 //!
 //! In Auto two more checks run: [`Gate::ActuatorCommands`], an actuator command within
 //! `actuator_timeout_ms`; when it times out the configured failsafe applies
@@ -193,6 +194,9 @@ pub enum Gate {
     /// mismatch): the safety pilot has the aircraft, and Auto must not come back by itself
     /// when the downlink does.
     HeadAuto,
+    /// (f) The geofence (when enabled, and set to act) is not breached, and there is a
+    /// position to check it with ([`crate::vehicle::fence`]).
+    Fence,
 }
 
 /// The head frames in a row that may report Manual while Auto is asked for before
@@ -202,12 +206,13 @@ pub const HEAD_AUTO_FRAMES: u32 = 3;
 impl Gate {
     /// The gates an Auto request needs open (not [`Gate::ActuatorCommands`], which only
     /// runs once Auto is in effect).
-    pub const ENTRY: [Gate; 5] = [
+    pub const ENTRY: [Gate; 6] = [
         Gate::HeadHeartbeat,
         Gate::RcSwitch,
         Gate::RcSignal,
         Gate::ControllerHeartbeat,
         Gate::Attitude,
+        Gate::Fence,
     ];
 
     /// A short name for STATUSTEXT (with the reason, at most 50 characters).
@@ -220,6 +225,7 @@ impl Gate {
             Gate::Attitude => "attitude unhealthy",
             Gate::ActuatorCommands => "actuator commands timed out",
             Gate::HeadAuto => "head not in AUTO",
+            Gate::Fence => "geofence (breach or no position)",
         }
     }
 
@@ -267,6 +273,7 @@ impl GateSet {
             Gate::Attitude,
             Gate::ActuatorCommands,
             Gate::HeadAuto,
+            Gate::Fence,
         ]
         .into_iter()
         .filter(move |g| self.contains(*g))
@@ -382,6 +389,9 @@ pub struct Selector {
     frames_not_auto: u32,
     /// When Auto was last asked for (from Manual), µs.
     auto_since_us: u64,
+    /// Gate (f): the geofence allows Auto (open until the vehicle says otherwise: with no
+    /// fence there is nothing to breach).
+    fence_allows: bool,
 }
 
 impl Selector {
@@ -402,6 +412,7 @@ impl Selector {
             request: Request::Manual,
             frames_not_auto: 0,
             auto_since_us: 0,
+            fence_allows: true,
         })
     }
 
@@ -481,6 +492,12 @@ impl Selector {
         }
     }
 
+    /// Gate (f): whether the geofence allows Auto (the vehicle checks it on every head frame
+    /// and whenever the fence or its parameters change).
+    pub fn set_fence(&mut self, allows: bool) {
+        self.fence_allows = allows;
+    }
+
     /// The controlling client's HEARTBEAT arrived at `now_us`.
     pub fn on_controller_heartbeat(&mut self, now_us: u64) {
         self.controller_heartbeat_us = Some(now_us);
@@ -528,6 +545,9 @@ impl Selector {
         }
         if !self.head.attitude_healthy {
             closed.insert(Gate::Attitude);
+        }
+        if !self.fence_allows {
+            closed.insert(Gate::Fence);
         }
         if self.request.is_auto() && self.actuators_timed_out(now_us) {
             closed.insert(Gate::ActuatorCommands);

@@ -18,14 +18,15 @@ const TYPES: [MavMissionType; 3] = [
 
 fn item(seq: u16, mission_type: MavMissionType) -> dialect::MISSION_ITEM_INT_DATA {
     let command = match mission_type {
-        MavMissionType::MAV_MISSION_TYPE_FENCE => {
-            MavCmd::MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
-        }
+        // Circles (each a zone of its own: a polygon's vertices must come whole), of
+        // inclusion group 2.
+        MavMissionType::MAV_MISSION_TYPE_FENCE => MavCmd::MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
         MavMissionType::MAV_MISSION_TYPE_RALLY => MavCmd::MAV_CMD_NAV_RALLY_POINT,
         _ => MavCmd::MAV_CMD_NAV_WAYPOINT,
     };
     dialect::MISSION_ITEM_INT_DATA {
-        param1: f32::from(seq) * 0.5,
+        // (A fence circle's radius, m, must be positive.)
+        param1: 10.0 + f32::from(seq) * 0.5,
         param2: 2.0,
         param3: 0.0,
         param4: f32::NAN,
@@ -298,7 +299,7 @@ fn the_mission_file_holds_what_an_upload_would_accept_and_keeps_the_current_item
     assert_eq!(download(&mut v, TYPES[0]).len(), 3);
 
     // A hand-edited file is held to what an upload accepts, naming the line and the field.
-    let good = "mission 3 16 0 1 0 0 0 0 1 2 3\nfence 3 5001 0 1 0 0 0 0 1 2 3\nrally 3 5100 0 1 0 0 0 0 1 2 3\n";
+    let good = "mission 3 16 0 1 0 0 0 0 1 2 3\nfence 3 5003 0 1 50 0 0 0 1 2 3\nrally 3 5100 0 1 0 0 0 0 1 2 3\n";
     std::fs::write(&path, good).unwrap();
     assert!(Vehicle::new(config.clone()).is_ok());
     // (A flag above 1, as an earlier version saved it, reads as 1.)
@@ -314,6 +315,10 @@ fn the_mission_file_holds_what_an_upload_would_accept_and_keeps_the_current_item
         ("mission 3 16 x 1 0 0 0 0 1 2 3", "CURRENT = 0 or 1"),
         ("mission 3 16 0 -1 0 0 0 0 1 2 3", "AUTOCONTINUE = 0 or 1"),
         ("fence 3 16 0 1 0 0 0 0 1 2 3", "a fence command"),
+        (
+            "fence 3 5001 0 1 4 0 0 0 1 2 3",
+            "a fence that can be checked (fence item 1: 1 of 4 vertices)",
+        ),
         ("rally 3 5001 0 1 0 0 0 0 1 2 3", "MAV_CMD_NAV_RALLY_POINT"),
     ] {
         std::fs::write(&path, format!("{good}{bad}\n")).unwrap();

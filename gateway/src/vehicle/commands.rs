@@ -543,12 +543,27 @@ pub(super) fn handle(
                     Dest::All,
                 ));
                 v.home = Some(home);
+                // The ceiling and the radius are from home.
+                v.fence_check(now_us);
                 follow[0] = v.home_position(now_us);
                 follow_to = Dest::All;
                 MavResult::MAV_RESULT_ACCEPTED
             }
             Err(result) => result,
         },
+        MavCmd::MAV_CMD_DO_FENCE_ENABLE => {
+            let (result, told) = v.fence_enable_command(p[0], now_us);
+            if let Some((param_value, said)) = told {
+                follow[0] = Some(param_value);
+                follow_to = Dest::All;
+                text = Some((
+                    dialect::MavSeverity::MAV_SEVERITY_INFO,
+                    said.to_owned(),
+                    Dest::All,
+                ));
+            }
+            result
+        }
         MavCmd::MAV_CMD_MISSION_START => {
             // pymavlink's `set_mode_auto()`, ArduPilot's way into AUTO: an Auto request like
             // DO_SET_MODE's, through the same gates. A first item other than 0 must be a

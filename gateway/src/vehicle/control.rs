@@ -60,7 +60,7 @@ pub(super) struct Control {
     /// Send HEARTBEAT and SYS_STATUS on the next poll: what they report changed (the head's
     /// mode, a timing switch), not merely a request arrived; a client repeating a mode request
     /// must not multiply the heartbeats on a radio link.
-    status_now: bool,
+    pub(super) status_now: bool,
 }
 
 impl Control {
@@ -355,6 +355,12 @@ impl Vehicle {
                 msg: self.heartbeat(),
             });
             if let Some(msg) = self.stream_message(super::StreamId::SysStatus, now_us) {
+                out.push(Outgoing {
+                    dest: Dest::All,
+                    msg,
+                });
+            }
+            if let Some(msg) = self.fence_status() {
                 out.push(Outgoing {
                     dest: Dest::All,
                     msg,

@@ -25,6 +25,7 @@ use mavlink::dialects::development::{
 };
 use num_traits::FromPrimitive;
 
+use super::fence::Fence;
 use super::{Dest, EndpointId, Outgoing, VehicleConfig};
 
 /// The most items one list may hold.
@@ -302,6 +303,10 @@ pub struct Missions {
     /// Uploaders (endpoint, system, component) that answered only the legacy
     /// MISSION_REQUEST: their next uploads are asked for in that form from the start.
     legacy_uploaders: Vec<(EndpointId, (u8, u8))>,
+    /// The fence list's zones, checked.
+    fence: Fence,
+    /// Counts the changes of the fence list.
+    fence_generation: u64,
 }
 
 /// The most uploaders remembered as legacy (the oldest is forgotten).
@@ -329,11 +334,24 @@ impl Missions {
             item_timeout_us: item_timeout_us.max(1),
             retries,
             legacy_uploaders: Vec::new(),
+            fence: Fence::default(),
+            fence_generation: 0,
         };
         if let Some(path) = m.path.clone() {
             match std::fs::read_to_string(&path) {
                 Ok(text) => {
-                    m.lists = parse_file(&path, &text)?;
+                    let (lists, fence_lines) = parse_file(&path, &text)?;
+                    // Held to what an upload accepts: the fence must be one the vehicle can
+                    // check.
+                    m.fence = Fence::from_items(&lists[MissionKind::Fence.index()]).map_err(
+                        |e| MissionError::Parse {
+                            path: path.clone(),
+                            line: fence_lines[e.seq].0,
+                            expected: format!("a fence that can be checked ({e})"),
+                            found: fence_lines[e.seq].1.clone(),
+                        },
+                    )?;
+                    m.lists = lists;
                     m.current = current_of(&m.lists[MissionKind::Mission.index()]);
                 }
                 Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
@@ -341,6 +359,16 @@ impl Missions {
             }
         }
         Ok(m)
+    }
+
+    /// The fence list's zones.
+    pub fn fence(&self) -> &Fence {
+        &self.fence
+    }
+
+    /// Changes with every change of the fence list (an upload, a clear).
+    pub fn fence_generation(&self) -> u64 {
+        self.fence_generation
     }
 
     /// The items of one list.
@@ -422,9 +450,15 @@ impl Missions {
             .map_err(|(path, source)| MissionError::Write { path, source })
     }
 
+    /// Stores `items` as the `kind` list (a fence list checked by the caller: `fence`).
     fn commit(&mut self, kind: MissionKind, items: Vec<MissionItem>, out: &mut Vec<Outgoing>) {
         if kind == MissionKind::Mission {
             self.current = current_of(&items);
+        }
+        if kind == MissionKind::Fence {
+            // Only a checked list reaches here; an empty one has no zones.
+            self.fence = Fence::from_items(&items).unwrap_or_default();
+            self.fence_generation += 1;
         }
         self.lists[kind.index()] = items;
         if let Err(e) = self.save() {
@@ -747,7 +781,7 @@ impl Missions {
         let Some(up) = self.upload.take() else {
             return;
         };
-        if up.partial {
+        let items = if up.partial {
             let old = &self.lists[up.kind.index()];
             let start = usize::from(up.start).min(old.len());
             let end = (start + up.items.len()).min(old.len());
@@ -755,15 +789,33 @@ impl Missions {
             items.extend_from_slice(&old[..start]);
             items.extend(up.items);
             items.extend_from_slice(&old[end..]);
-            let current = self.current;
-            self.commit(up.kind, items, out);
-            // A partial write edits items; it does not move the mission on (the list does
-            // not shrink, so the item is still there).
-            if up.kind == MissionKind::Mission {
-                self.set_current(current);
-            }
+            items
         } else {
-            self.commit(up.kind, up.items, out);
+            up.items
+        };
+        if up.kind == MissionKind::Fence
+            && let Err(e) = Fence::from_items(&items)
+        {
+            // A fence the vehicle cannot check is refused whole; the old one stays.
+            tracing::warn!(endpoint = ?from, "fence upload refused: {e}");
+            // (Cut to one STATUSTEXT: the item and the start of the reason.)
+            let text = format!("Fence refused, item {}: {}", e.seq, e.problem);
+            out.push(Outgoing {
+                dest: Dest::Only(from),
+                msg: super::telemetry::statustext(dialect::MavSeverity::MAV_SEVERITY_ERROR, &text),
+            });
+            out.push(Outgoing {
+                dest: Dest::Only(from),
+                msg: ack(partner, up.kind.to_mav(), e.problem.result()),
+            });
+            return;
+        }
+        let current = self.current;
+        self.commit(up.kind, items, out);
+        // A partial write edits items; it does not move the mission on (the list does not
+        // shrink, so the item is still there).
+        if up.partial && up.kind == MissionKind::Mission {
+            self.set_current(current);
         }
         out.push(Outgoing {
             dest: Dest::Only(from),
@@ -957,8 +1009,12 @@ fn current_of(items: &[MissionItem]) -> u16 {
         .min(usize::from(u16::MAX)) as u16
 }
 
-fn parse_file(path: &Path, text: &str) -> Result<[Vec<MissionItem>; 3], MissionError> {
+/// The three lists of a mission file, and each fence item's line (number and text).
+type ParsedFile = ([Vec<MissionItem>; 3], Vec<(usize, String)>);
+
+fn parse_file(path: &Path, text: &str) -> Result<ParsedFile, MissionError> {
     let mut lists = [Vec::new(), Vec::new(), Vec::new()];
+    let mut fence_lines = Vec::new();
     for (n, raw) in text.lines().enumerate() {
         let line = raw.split('#').next().unwrap_or("").trim();
         if line.is_empty() {
@@ -1030,6 +1086,9 @@ fn parse_file(path: &Path, text: &str) -> Result<[Vec<MissionItem>; 3], MissionE
             y,
             z,
         });
+        if kind == MissionKind::Fence {
+            fence_lines.push((n + 1, raw.to_string()));
+        }
     }
-    Ok(lists)
+    Ok((lists, fence_lines))
 }

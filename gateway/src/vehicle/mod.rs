@@ -46,6 +46,7 @@ pub mod actuators;
 pub mod calibration;
 pub mod commands;
 pub mod control;
+pub mod fence;
 pub mod logs;
 pub mod mission;
 pub mod modes;
@@ -321,6 +322,8 @@ pub struct Vehicle {
     /// Parameters changed outside a PARAM_SET (by a calibration), to announce on the next
     /// poll.
     pending_params: Vec<usize>,
+    /// The geofence's breach state.
+    fence: fence::Monitor,
 }
 
 /// What the head side must change in its adapter: the sensor offsets in force, and whether
@@ -345,6 +348,7 @@ struct Derived {
     batt_v_full: f32,
     throttle_channel: usize,
     throttle_range_us: (f32, f32),
+    fence: fence::Limits,
 }
 
 impl Derived {
@@ -358,6 +362,7 @@ impl Derived {
             batt_v_full: p.value(params::BATT_V_FULL).unwrap_or(0.0),
             throttle_channel,
             throttle_range_us: (p.value(lo).unwrap_or(1000.0), p.value(hi).unwrap_or(2000.0)),
+            fence: fence::Limits::from_params(p),
         }
     }
 }
@@ -452,6 +457,7 @@ impl Vehicle {
             calibration: calibration::Calibration::default(),
             sensor_update: None,
             pending_params: Vec::new(),
+            fence: fence::Monitor::default(),
         };
         // The stored offsets, for the head side from the first frame on.
         vehicle.queue_sensor_update(false);
@@ -743,8 +749,12 @@ impl Vehicle {
             other if self.logs.handle(from, other, self.armed, now_us, out) => {}
             other if self.handle_control_message(origin, header, other, now_us, out) => {}
             other => {
+                let fence_before = self.missions.fence_generation();
                 self.missions
                     .handle(from, header, other, now_us, out, &self.config);
+                if self.missions.fence_generation() != fence_before {
+                    self.fence_check(now_us);
+                }
             }
         }
         self.next_poll_us = self
@@ -763,6 +773,7 @@ impl Vehicle {
     /// [`Vehicle::update_state`] at `now_us` on the vehicle's own clock (the selector's
     /// timeouts run on it).
     pub fn update_state_at(&mut self, state: &VehicleState, now_us: u64) {
+        self.fence_on_state(state, now_us);
         self.control_on_state(state, now_us);
         self.calibration_on_state(state);
         if self.home.is_none()
@@ -909,6 +920,8 @@ impl Vehicle {
             // BATTERY_STATUS reports the actuation battery beside the processing one.
             let second = match id {
                 StreamId::BatteryStatus => self.actuation_battery_status(now_us),
+                // FENCE_STATUS beside SYS_STATUS, as ArduPilot sends it.
+                StreamId::SysStatus => self.fence_status(),
                 _ => None,
             };
             let rates = self.rates;
@@ -1065,6 +1078,7 @@ impl Vehicle {
             mission_count: self.missions.items(mission::MissionKind::Mission).len() as u16,
             control: self.control_status(now_us),
             act_battery_seen: self.act_battery_seen,
+            fence: self.fence_bits(),
         }
     }
 
@@ -1202,6 +1216,10 @@ impl Vehicle {
                     self.sensor_offsets_changed(params::INS_GYROFFS.contains(&name), out);
                 }
                 self.derived = Derived::from_params(&self.params);
+                if name.starts_with("FENCE_") {
+                    // Checked now: an Auto request that follows sees the new limits.
+                    self.fence_check(now_us);
+                }
                 self.control_params_changed();
                 self.apply_arming();
                 // Each changes its own bound only: the other keeps its value, whether it came

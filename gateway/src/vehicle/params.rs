@@ -139,6 +139,17 @@ pub const ARSPD_OFFSET: &str = "ARSPD_OFFSET";
 /// calibration measured, the reported attitude turned by it.
 pub const AHRS_TRIM: [&str; 2] = ["AHRS_TRIM_X", "AHRS_TRIM_Y"];
 
+/// The geofence is checked (0/1, [`super::fence`]); MAVProxy's `fence enable` /
+/// `fence disable` and MAV_CMD_DO_FENCE_ENABLE set it.
+pub const FENCE_ENABLE: &str = "FENCE_ENABLE";
+/// What a breach does: 1 = Auto falls back to Manual (the safety pilot flies), 0 = it is only
+/// reported.
+pub const FENCE_ACTION: &str = "FENCE_ACTION";
+/// The ceiling above home, m (0 = none).
+pub const FENCE_ALT_MAX: &str = "FENCE_ALT_MAX";
+/// The largest distance from home, m (0 = none).
+pub const FENCE_RADIUS: &str = "FENCE_RADIUS";
+
 /// The names of output `channel`'s (1-based) `ACTn_MIN` and `ACTn_MAX`; out-of-range
 /// channels give channel 1's.
 pub fn actuator_range_names(channel: usize) -> (&'static str, &'static str) {
@@ -158,7 +169,7 @@ pub fn table(rates: &StreamRates, selector: &crate::selector::SelectorConfig) ->
             max,
         }
     }
-    let mut t = Vec::with_capacity(StreamId::COUNT + 28);
+    let mut t = Vec::with_capacity(StreamId::COUNT + 48);
     for id in StreamId::ALL {
         t.push(p(
             id.param_name(),
@@ -224,6 +235,12 @@ pub fn table(rates: &StreamRates, selector: &crate::selector::SelectorConfig) ->
     for name in AHRS_TRIM {
         t.push(p(name, 0.0, -trim_max, trim_max));
     }
+    // A fence that is uploaded is enforced: nothing is checked until there is one (or a
+    // ceiling or radius is set).
+    t.push(p(FENCE_ENABLE, 1.0, 0.0, 1.0));
+    t.push(p(FENCE_ACTION, 1.0, 0.0, 1.0));
+    t.push(p(FENCE_ALT_MAX, 0.0, 0.0, 10_000.0));
+    t.push(p(FENCE_RADIUS, 0.0, 0.0, 100_000.0));
     t
 }
 

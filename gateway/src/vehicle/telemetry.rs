@@ -74,6 +74,19 @@ pub struct Context<'a> {
     pub control: ControlStatus,
     /// The actuation battery has read a voltage since the start (BATTERY_STATUS id 1).
     pub act_battery_seen: bool,
+    /// The geofence, for SYS_STATUS.
+    pub fence: FenceBits,
+}
+
+/// SYS_STATUS's geofence bits.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct FenceBits {
+    /// There is a fence (zones, a ceiling or a radius).
+    pub present: bool,
+    /// ... and it is enabled.
+    pub enabled: bool,
+    /// It is not breached.
+    pub healthy: bool,
 }
 
 /// What SYS_STATUS reports of the selector and the head's timing, in its autopilot-specific
@@ -280,7 +293,7 @@ pub fn drop_rate_comm(state: &VehicleState) -> u16 {
 }
 
 fn sys_status(ctx: &Context<'_>) -> MavMessage {
-    let present = head_sensors() | Sensor::MAV_SYS_STATUS_PREARM_CHECK;
+    let mut present = head_sensors() | Sensor::MAV_SYS_STATUS_PREARM_CHECK;
     // Subsystems the vehicle does not have read healthy (MAVProxy prints "fence breach"
     // while the geofence health bit is clear); present ones only when they are.
     // With the head link down the last snapshot is stale: its sensors count as unhealthy.
@@ -288,6 +301,17 @@ fn sys_status(ctx: &Context<'_>) -> MavMessage {
         Some(s) if ctx.head_link_up => Sensor::all().difference(present) | healthy_sensors(s),
         _ => Sensor::all().difference(present),
     };
+    // The geofence, once there is one: present, enabled as `FENCE_ENABLE` says, unhealthy
+    // while breached (whatever the head link: the fence's state is the gateway's own).
+    let fence = Sensor::MAV_SYS_STATUS_GEOFENCE;
+    let mut enabled = present;
+    if ctx.fence.present {
+        present |= fence;
+        if ctx.fence.enabled {
+            enabled |= fence;
+        }
+        health.set(fence, ctx.fence.healthy);
+    }
     // Armed, the pre-arm checks are behind us and read as passed, as ArduPilot reports them
     // (MAVSDK's `is_armable` stays true in flight); a sensor failing then shows in its own bit.
     if ctx.armed
@@ -320,7 +344,7 @@ fn sys_status(ctx: &Context<'_>) -> MavMessage {
     };
     MavMessage::SYS_STATUS(dialect::SYS_STATUS_DATA {
         onboard_control_sensors_present: present,
-        onboard_control_sensors_enabled: present,
+        onboard_control_sensors_enabled: enabled,
         onboard_control_sensors_health: health,
         load: 0,
         voltage_battery,
