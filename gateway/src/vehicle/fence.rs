@@ -105,7 +105,8 @@ impl Shape {
                 for v in vertices {
                     let cur = p.east_north_m(*v);
                     if (cur.1 > 0.0) != (prev.1 > 0.0) {
-                        let east_at_crossing = cur.0 + (prev.0 - cur.0) * (0.0 - cur.1) / (prev.1 - cur.1);
+                        let east_at_crossing =
+                            cur.0 + (prev.0 - cur.0) * (0.0 - cur.1) / (prev.1 - cur.1);
                         if east_at_crossing > 0.0 {
                             inside = !inside;
                         }
@@ -255,7 +256,8 @@ impl Fence {
             let item = &items[i];
             let inclusion = matches!(
                 item.command,
-                C::MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION | C::MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION
+                C::MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
+                    | C::MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION
             );
             let group = if inclusion { group_of(i, item)? } else { 0 };
             match item.command {
@@ -515,12 +517,7 @@ pub struct Monitor {
 impl Monitor {
     /// A GPS solution at `now_us`: `None` without a usable 3-D fix; `new` when it is a new
     /// solution (an old one repeated in every head frame keeps its time).
-    pub fn on_gps(
-        &mut self,
-        fix: Option<(Position, Vector3<f64>)>,
-        new: bool,
-        now_us: u64,
-    ) {
+    pub fn on_gps(&mut self, fix: Option<(Position, Vector3<f64>)>, new: bool, now_us: u64) {
         match fix {
             None => self.fix = None,
             Some((position, vel_ned_m_s)) => {
@@ -685,18 +682,16 @@ impl super::Vehicle {
             && gps.lon_deg.is_finite()
             && gps.alt_msl_m.is_finite()
             && gps.vel_ned_m_s.iter().all(|v| v.is_finite());
-        let fix = usable.then(|| {
-            (
-                Position {
-                    at: LatLon {
-                        lat_deg: gps.lat_deg,
-                        lon_deg: gps.lon_deg,
-                    },
-                    alt_msl_m: gps.alt_msl_m,
+        let fix = usable.then_some((
+            Position {
+                at: LatLon {
+                    lat_deg: gps.lat_deg,
+                    lon_deg: gps.lon_deg,
                 },
-                gps.vel_ned_m_s,
-            )
-        });
+                alt_msl_m: gps.alt_msl_m,
+            },
+            gps.vel_ned_m_s,
+        ));
         self.fence.on_gps(fix, gps.new_this_frame, now_us);
         self.fence_check(now_us);
     }
@@ -751,9 +746,8 @@ impl super::Vehicle {
     /// sends it beside SYS_STATUS).
     pub(super) fn fence_status(&self) -> Option<dialect::MavMessage> {
         let limits = &self.derived.fence;
-        (limits.enabled && limits.defined(self.missions.fence())).then(|| {
-            dialect::MavMessage::FENCE_STATUS(self.fence.fence_status(limits))
-        })
+        (limits.enabled && limits.defined(self.missions.fence()))
+            .then(|| dialect::MavMessage::FENCE_STATUS(self.fence.fence_status(limits)))
     }
 
     /// MAV_CMD_DO_FENCE_ENABLE: param1 0 disables the fence, 1 enables it (`FENCE_ENABLE`,
@@ -764,11 +758,14 @@ impl super::Vehicle {
         &mut self,
         param1: f32,
         now_us: u64,
-    ) -> (dialect::MavResult, Option<(dialect::MavMessage, &'static str)>) {
+    ) -> (
+        dialect::MavResult,
+        Option<(dialect::MavMessage, &'static str)>,
+    ) {
         let value = match param1 {
-            v if v == 0.0 => 0.0,
-            v if v == 1.0 => 1.0,
-            v if v == 2.0 => return (dialect::MavResult::MAV_RESULT_UNSUPPORTED, None),
+            0.0 => 0.0,
+            1.0 => 1.0,
+            2.0 => return (dialect::MavResult::MAV_RESULT_UNSUPPORTED, None),
             _ => return (dialect::MavResult::MAV_RESULT_DENIED, None),
         };
         match self.params.set(params::FENCE_ENABLE, value) {
@@ -844,7 +841,10 @@ mod tests {
     fn geometry_round_trips_and_measures() {
         let p = at(300.0, -400.0);
         let (e, n) = ORIGIN.east_north_m(p);
-        assert!((e - 300.0).abs() < 0.01 && (n + 400.0).abs() < 0.01, "{e} {n}");
+        assert!(
+            (e - 300.0).abs() < 0.01 && (n + 400.0).abs() < 0.01,
+            "{e} {n}"
+        );
         assert!((ORIGIN.distance_m(p) - 500.0).abs() < 0.5);
         // Across the antimeridian.
         let west = LatLon {
@@ -859,8 +859,18 @@ mod tests {
     #[test]
     fn inclusion_polygon_and_exclusion_circle() {
         use MavCmd as C;
-        let mut items = square(C::MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, ORIGIN, 500.0, 0.0);
-        let mut hole = vertex(C::MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION, 50.0, 0.0, at(200.0, 0.0));
+        let mut items = square(
+            C::MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+            ORIGIN,
+            500.0,
+            0.0,
+        );
+        let mut hole = vertex(
+            C::MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION,
+            50.0,
+            0.0,
+            at(200.0, 0.0),
+        );
         hole.frame = MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT;
         items.push(hole);
         items.push(vertex(C::MAV_CMD_NAV_FENCE_RETURN_POINT, 0.0, 0.0, ORIGIN));
@@ -882,7 +892,12 @@ mod tests {
         // circle far east.
         let mut items = square(incl, at(-100.0, 0.0), 200.0, 0.0);
         items.extend(square(incl, at(100.0, 0.0), 200.0, 0.0));
-        items.push(vertex(C::MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, 100.0, 1.0, at(2000.0, 0.0)));
+        items.push(vertex(
+            C::MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
+            100.0,
+            1.0,
+            at(2000.0, 0.0),
+        ));
         let f = Fence::from_items(&items).unwrap();
         assert_eq!(f.counts(), (3, 0));
         assert_eq!(f.check(ORIGIN), Ok(()));
@@ -906,28 +921,51 @@ mod tests {
         let e = with(&|v| v.truncate(3));
         assert_eq!(e.seq, 0);
         assert_eq!(e.problem, Problem::PolygonCut { count: 4, found: 3 });
-        assert_eq!(e.problem.result(), MavMissionResult::MAV_MISSION_INVALID_PARAM1);
+        assert_eq!(
+            e.problem.result(),
+            MavMissionResult::MAV_MISSION_INVALID_PARAM1
+        );
         let e = with(&|v| v[2].params[0] = 3.0);
         assert_eq!(e.problem, Problem::PolygonCut { count: 4, found: 2 });
         let e = with(&|v| v.iter_mut().for_each(|i| i.params[0] = 2.0));
         assert_eq!(e.problem, Problem::VertexCount(2.0));
         let e = with(&|v| v[3].params[1] = 1.0);
         assert_eq!((e.seq, e.problem.clone()), (3, Problem::GroupChanged));
-        assert_eq!(e.problem.result(), MavMissionResult::MAV_MISSION_INVALID_PARAM2);
+        assert_eq!(
+            e.problem.result(),
+            MavMissionResult::MAV_MISSION_INVALID_PARAM2
+        );
         let e = with(&|v| v[1].frame = MavFrame::MAV_FRAME_LOCAL_NED);
         assert_eq!(e.seq, 1);
-        assert_eq!(e.problem.result(), MavMissionResult::MAV_MISSION_UNSUPPORTED_FRAME);
+        assert_eq!(
+            e.problem.result(),
+            MavMissionResult::MAV_MISSION_UNSUPPORTED_FRAME
+        );
         let e = with(&|v| v[2].x = 910_000_000);
-        assert_eq!(e.problem.result(), MavMissionResult::MAV_MISSION_INVALID_PARAM5_X);
+        assert_eq!(
+            e.problem.result(),
+            MavMissionResult::MAV_MISSION_INVALID_PARAM5_X
+        );
         let e = with(&|v| v[2].y = 1_810_000_000);
-        assert_eq!(e.problem.result(), MavMissionResult::MAV_MISSION_INVALID_PARAM6_Y);
+        assert_eq!(
+            e.problem.result(),
+            MavMissionResult::MAV_MISSION_INVALID_PARAM6_Y
+        );
         let e = with(&|v| {
-            v.push(vertex(C::MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION, f32::NAN, 0.0, ORIGIN))
+            v.push(vertex(
+                C::MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION,
+                f32::NAN,
+                0.0,
+                ORIGIN,
+            ))
         });
         assert_eq!(e.seq, 4);
         assert!(matches!(e.problem, Problem::Radius(r) if r.is_nan()));
         let e = with(&|v| v.push(vertex(C::MAV_CMD_NAV_WAYPOINT, 1.0, 0.0, ORIGIN)));
-        assert_eq!(e.problem.result(), MavMissionResult::MAV_MISSION_UNSUPPORTED);
+        assert_eq!(
+            e.problem.result(),
+            MavMissionResult::MAV_MISSION_UNSUPPORTED
+        );
         assert!(Fence::from_items(&[]).unwrap().is_empty());
     }
 
@@ -956,16 +994,22 @@ mod tests {
         let l = limits();
         let mut m = Monitor::default();
         let mut t = 0;
-        let mut step = |m: &mut Monitor, alt: f64, t: &mut u64| {
+        let step = |m: &mut Monitor, alt: f64, t: &mut u64| {
             *t += 20_000;
-            m.on_gps(Some((pos(ORIGIN, HOME_ALT_M + alt), Vector3::zeros())), true, *t);
+            m.on_gps(
+                Some((pos(ORIGIN, HOME_ALT_M + alt), Vector3::zeros())),
+                true,
+                *t,
+            );
             m.update(&fence, &l, home(), *t)
         };
         assert_eq!(step(&mut m, 100.0, &mut t), None);
         assert_eq!(m.status(), Status::Inside);
         assert!(m.allows_auto(&l));
         let e = step(&mut m, 125.0, &mut t);
-        assert!(matches!(e, Some(Event::Breached(Breach::MaxAltitude(a))) if (a - 125.0).abs() < 1e-9));
+        assert!(
+            matches!(e, Some(Event::Breached(Breach::MaxAltitude(a))) if (a - 125.0).abs() < 1e-9)
+        );
         assert!(!m.allows_auto(&l));
         assert_eq!(step(&mut m, 130.0, &mut t), None, "told once");
         // Back inside: still a breach for 2 s, and a dip out again restarts the wait.
@@ -981,13 +1025,20 @@ mod tests {
                 break;
             }
         }
-        assert_eq!(cleared_after, Some(101), "2 s of 20 ms frames after the first inside");
+        assert_eq!(
+            cleared_after,
+            Some(101),
+            "2 s of 20 ms frames after the first inside"
+        );
         assert!(m.allows_auto(&l));
         let s = m.fence_status(&l);
         assert_eq!((s.breach_status, s.breach_count), (0, 1));
         assert_eq!(s.breach_type, FenceBreach::FENCE_BREACH_MAXALT);
         // A new breach counts.
-        assert!(matches!(step(&mut m, 200.0, &mut t), Some(Event::Breached(_))));
+        assert!(matches!(
+            step(&mut m, 200.0, &mut t),
+            Some(Event::Breached(_))
+        ));
         let s = m.fence_status(&l);
         assert_eq!((s.breach_status, s.breach_count), (1, 2));
         assert_eq!(s.breach_time, (t / 1000) as u32);
@@ -1029,11 +1080,21 @@ mod tests {
         // Reporting only, the gate stays open.
         l.report_only = true;
         assert!(m.allows_auto(&l));
-        assert_eq!(m.fence_status(&l).breach_mitigation, FenceMitigate::FENCE_MITIGATE_NONE);
+        assert_eq!(
+            m.fence_status(&l).breach_mitigation,
+            FenceMitigate::FENCE_MITIGATE_NONE
+        );
         // A breach with the position lost stays a breach.
         l.report_only = false;
-        m.on_gps(Some((pos(ORIGIN, HOME_ALT_M + 500.0), Vector3::zeros())), true, 4_000_000);
-        assert!(matches!(m.update(&fence, &l, home(), 4_000_000), Some(Event::Breached(_))));
+        m.on_gps(
+            Some((pos(ORIGIN, HOME_ALT_M + 500.0), Vector3::zeros())),
+            true,
+            4_000_000,
+        );
+        assert!(matches!(
+            m.update(&fence, &l, home(), 4_000_000),
+            Some(Event::Breached(_))
+        ));
         m.on_gps(None, false, 4_020_000);
         assert_eq!(m.update(&fence, &l, home(), 4_020_000), None);
         assert!(matches!(m.status(), Status::Breached(_)));
@@ -1075,6 +1136,9 @@ mod tests {
         m.on_gps(Some((pos(at(60.0, 0.0), 900.0), Vector3::zeros())), true, 0);
         let e = m.update(&Fence::default(), &l, home(), 0);
         assert!(matches!(e, Some(Event::Breached(Breach::Radius(d))) if (d - 60.0).abs() < 0.1));
-        assert_eq!(Breach::Radius(60.0).text(&l), "Geofence breach: 60 m from home > 50 m");
+        assert_eq!(
+            Breach::Radius(60.0).text(&l),
+            "Geofence breach: 60 m from home > 50 m"
+        );
     }
 }

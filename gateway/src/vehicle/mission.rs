@@ -343,14 +343,15 @@ impl Missions {
                     let (lists, fence_lines) = parse_file(&path, &text)?;
                     // Held to what an upload accepts: the fence must be one the vehicle can
                     // check.
-                    m.fence = Fence::from_items(&lists[MissionKind::Fence.index()]).map_err(
-                        |e| MissionError::Parse {
-                            path: path.clone(),
-                            line: fence_lines[e.seq].0,
-                            expected: format!("a fence that can be checked ({e})"),
-                            found: fence_lines[e.seq].1.clone(),
-                        },
-                    )?;
+                    m.fence =
+                        Fence::from_items(&lists[MissionKind::Fence.index()]).map_err(|e| {
+                            MissionError::Parse {
+                                path: path.clone(),
+                                line: fence_lines[e.seq].0,
+                                expected: format!("a fence that can be checked ({e})"),
+                                found: fence_lines[e.seq].1.clone(),
+                            }
+                        })?;
                     m.lists = lists;
                     m.current = current_of(&m.lists[MissionKind::Mission.index()]);
                 }
