@@ -677,7 +677,6 @@ impl super::Vehicle {
         let gps = &state.gps;
         let usable = matches!(gps.fix, GpsFixType::Fix3d | GpsFixType::Dgps)
             && state.sensors_ok.has(SensorBits::GPS)
-            && !state.sensors_stale.has(SensorBits::GPS)
             && gps.lat_deg.is_finite()
             && gps.lon_deg.is_finite()
             && gps.alt_msl_m.is_finite()
@@ -692,6 +691,8 @@ impl super::Vehicle {
             },
             gps.vel_ned_m_s,
         ));
+        // The GPS reads stale between its solutions (a few a second): a solution's age is
+        // what counts, and the monitor keeps it.
         self.fence.on_gps(fix, gps.new_this_frame, now_us);
         self.fence_check(now_us);
     }
