@@ -14,8 +14,14 @@ from pymavlink import mavutil
 
 from conftest import Gateway, free_port, recv
 from test_mavproxy import MavProxy
-from test_mavsdk import connect, make_stack, run  # noqa: F401 (make_stack is a fixture)
-from test_selector import AUTO, MANUAL, client, engage_auto, scenario_gateway  # noqa: F401
+import test_mavsdk
+import test_selector
+from test_mavsdk import connect, run
+from test_selector import AUTO, MANUAL, client, engage_auto
+
+# Their fixtures, for the tests here.
+make_stack = test_mavsdk.make_stack
+scenario_gateway = test_selector.scenario_gateway
 
 ML = mavutil.mavlink
 EARTH_RADIUS_M = 6_371_000.0

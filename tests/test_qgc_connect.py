@@ -131,7 +131,8 @@ def upload(m, mission_type, commands):
         cmd, p1 = commands[msg.seq]
         m.mav.mission_item_int_send(
             1, 1, msg.seq, ML.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, cmd, 0, 1, p1, 0, 0, 0,
-            -198500000 + 10000 * msg.seq, -439500000, 100.0, mission_type,
+            # (A zig-zag: the fence's three vertices make a triangle, not a line.)
+            -198500000 + 10000 * msg.seq, -439500000 + 10000 * (msg.seq % 2), 100.0, mission_type,
         )
 
 

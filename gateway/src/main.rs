@@ -100,6 +100,7 @@ fn check(config: &Config) -> anyhow::Result<()> {
         "calibration: {}",
         gateway::vehicle::calibration::describe(&offsets)
     );
+    println!("geofence: {}", vehicle.fence_description());
     let has_key = match config.mavlink.signing.files() {
         Some(files) => gateway::router::Signer::load(files.clone())?.has_key(),
         None => false,

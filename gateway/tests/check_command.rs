@@ -131,6 +131,7 @@ fn devices_not_present_are_noted_and_a_key_is_reported() {
     let stdout = String::from_utf8_lossy(&out.stdout);
     for line in [
         "calibration: none stored",
+        "geofence: none",
         "head: serial:/dev/no-such-head:115200",
         "note: /dev/no-such-head is not present now; the gateway waits for it",
         "note: /dev/no-such-radio is not present now; the gateway waits for it",
@@ -141,6 +142,50 @@ fn devices_not_present_are_noted_and_a_key_is_reported() {
     ] {
         assert!(stdout.contains(line), "{line}: {stdout}");
     }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn the_stored_fence_and_its_limits_are_shown() {
+    let dir = temp_dir("fence");
+    let params = dir.join("params.txt");
+    std::fs::write(&params, "FENCE_ALT_MAX 120\nFENCE_ACTION 0\n").unwrap();
+    let missions = dir.join("missions.txt");
+    std::fs::write(
+        &missions,
+        "fence 0 5003 0 1 50 0 0 0 387369000 -91427000 0\n\
+         fence 0 5004 0 1 20 0 0 0 387369000 -91427000 0\n",
+    )
+    .unwrap();
+    let config = dir.join("g.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[vehicle]\nparams_path = \"{}\"\nmissions_path = \"{}\"\n",
+            params.display(),
+            missions.display()
+        ),
+    )
+    .unwrap();
+    let out = check(Some(&config));
+    assert!(out.status.success(), "{}", text(&out));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let line = "geofence: 1 inclusion and 1 exclusion zones, ceiling 120 m above home; \
+                enabled, breaches only reported (FENCE_ACTION = 0)";
+    assert!(stdout.contains(line), "{stdout}");
+    // A fence that cannot be checked stops the check, naming the line.
+    std::fs::write(
+        &missions,
+        "fence 0 5003 0 1 0 0 0 0 387369000 -91427000 0\n",
+    )
+    .unwrap();
+    let out = check(Some(&config));
+    assert!(!out.status.success());
+    let err = text(&out);
+    assert!(
+        err.contains("line 1") && err.contains("fence item 0: bad radius 0 (param1)"),
+        "{err}"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -159,6 +159,12 @@ pub enum Problem {
     /// A circle's radius is not a positive number.
     #[error("bad radius {0} (param1)")]
     Radius(f32),
+    /// The polygon encloses (almost) nothing: its vertices on a line, or repeated.
+    #[error("polygon has no area")]
+    NoArea,
+    /// Two edges of the polygon cross: inside and outside are not defined.
+    #[error("polygon edges {0} and {1} cross")]
+    SelfIntersecting(usize, usize),
     /// Not a global frame: the fence is in latitude and longitude.
     #[error("not a global frame ({0:?})")]
     Frame(MavFrame),
@@ -187,6 +193,9 @@ impl Problem {
             Problem::Latitude(_) => MavMissionResult::MAV_MISSION_INVALID_PARAM5_X,
             Problem::Longitude(_) => MavMissionResult::MAV_MISSION_INVALID_PARAM6_Y,
             Problem::Command(_) => MavMissionResult::MAV_MISSION_UNSUPPORTED,
+            Problem::NoArea | Problem::SelfIntersecting(..) => {
+                MavMissionResult::MAV_MISSION_INVALID
+            }
         }
     }
 }
@@ -228,6 +237,48 @@ fn point_of(seq: usize, item: &MissionItem) -> Result<LatLon, FenceError> {
         return Err(err(Problem::Longitude(lon_deg)));
     }
     Ok(LatLon { lat_deg, lon_deg })
+}
+
+/// Whether a polygon (its vertices in order) encloses an area and has no crossing edges
+/// (MAVLink's vertices "must not be self-intersecting"); edge k joins vertex k to the next.
+fn polygon_shape_problem(vertices: &[LatLon]) -> Option<Problem> {
+    let origin = vertices[0];
+    let p: Vec<(f64, f64)> = vertices.iter().map(|v| origin.east_north_m(*v)).collect();
+    let n = p.len();
+    // How far `b` is to the left of the line o→a, m (negative: to the right).
+    let side = |o: (f64, f64), a: (f64, f64), b: (f64, f64)| {
+        let len = (a.0 - o.0).hypot(a.1 - o.1).max(1e-9);
+        ((a.0 - o.0) * (b.1 - o.1) - (a.1 - o.1) * (b.0 - o.0)) / len
+    };
+    // On opposite sides by more than the 1e-7° rounding of the items (about a centimetre):
+    // vertices on a line are not a crossing.
+    const TOLERANCE_M: f64 = 0.05;
+    let opposite = |x: f64, y: f64| {
+        (x > TOLERANCE_M && y < -TOLERANCE_M) || (x < -TOLERANCE_M && y > TOLERANCE_M)
+    };
+    for j in 0..n {
+        for k in j + 1..n {
+            // Neighbouring edges share a vertex; they do not cross.
+            if k == j + 1 || (j == 0 && k == n - 1) {
+                continue;
+            }
+            let (a, b) = (p[j], p[(j + 1) % n]);
+            let (c, d) = (p[k], p[(k + 1) % n]);
+            if opposite(side(a, b, c), side(a, b, d)) && opposite(side(c, d, a), side(c, d, b)) {
+                return Some(Problem::SelfIntersecting(j, k));
+            }
+        }
+    }
+    let twice_area: f64 = (0..n)
+        .map(|k| {
+            let (a, b) = (p[k], p[(k + 1) % n]);
+            a.0 * b.1 - b.0 * a.1
+        })
+        .sum();
+    if twice_area.abs() < 2.0 {
+        return Some(Problem::NoArea);
+    }
+    None
 }
 
 fn group_of(seq: usize, item: &MissionItem) -> Result<i64, FenceError> {
@@ -312,6 +363,9 @@ impl Fence {
                                 found: vertices.len(),
                             },
                         });
+                    }
+                    if let Some(problem) = polygon_shape_problem(&vertices) {
+                        return Err(FenceError { seq: i, problem });
                     }
                     zones.push(Zone {
                         shape: Shape::Polygon(vertices),
@@ -659,6 +713,34 @@ fn breach_of(
     fence.check(p.at).err().map(Breach::Zone)
 }
 
+/// What `gateway check` says of the fence: its zones and limits, and what a breach does.
+pub fn describe(fence: &Fence, limits: &Limits) -> String {
+    if !limits.defined(fence) {
+        return "none".to_owned();
+    }
+    let mut parts = Vec::new();
+    let (inclusion, exclusion) = fence.counts();
+    if inclusion + exclusion > 0 {
+        parts.push(format!(
+            "{inclusion} inclusion and {exclusion} exclusion zones"
+        ));
+    }
+    if limits.alt_max_m > 0.0 {
+        parts.push(format!("ceiling {} m above home", limits.alt_max_m));
+    }
+    if limits.radius_m > 0.0 {
+        parts.push(format!("radius {} m from home", limits.radius_m));
+    }
+    let what = if !limits.enabled {
+        "disabled (FENCE_ENABLE = 0)"
+    } else if limits.report_only {
+        "enabled, breaches only reported (FENCE_ACTION = 0)"
+    } else {
+        "enabled, a breach hands Auto to the pilot"
+    };
+    format!("{}; {what}", parts.join(", "))
+}
+
 /// The warning when the fence cannot be checked.
 pub const NO_POSITION_TEXT: &str = "Geofence: no GPS position, AUTO not allowed";
 /// The same when the fence only reports.
@@ -730,6 +812,11 @@ impl super::Vehicle {
         }
         let allows = self.fence.allows_auto(&limits);
         self.control.selector.set_fence(allows);
+    }
+
+    /// The fence and its limits, in words ([`describe`]).
+    pub fn fence_description(&self) -> String {
+        describe(self.missions.fence(), &self.derived.fence)
     }
 
     /// SYS_STATUS's geofence bits.
@@ -962,6 +1049,23 @@ mod tests {
         });
         assert_eq!(e.seq, 4);
         assert!(matches!(e.problem, Problem::Radius(r) if r.is_nan()));
+        // Vertices on a line; a bow tie (the square with two corners swapped).
+        let e = with(&|v| {
+            for (k, i) in v.iter_mut().enumerate() {
+                let p = at(100.0 * k as f64, 50.0 * k as f64);
+                (i.x, i.y) = (
+                    (p.lat_deg * 1e7).round() as i32,
+                    (p.lon_deg * 1e7).round() as i32,
+                );
+            }
+        });
+        assert_eq!(e.problem, Problem::NoArea);
+        assert_eq!(e.problem.result(), MavMissionResult::MAV_MISSION_INVALID);
+        let e = with(&|v| v.swap(1, 2));
+        assert_eq!(
+            (e.seq, e.problem.clone()),
+            (0, Problem::SelfIntersecting(0, 2))
+        );
         let e = with(&|v| v.push(vertex(C::MAV_CMD_NAV_WAYPOINT, 1.0, 0.0, ORIGIN)));
         assert_eq!(
             e.problem.result(),
