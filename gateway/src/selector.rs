@@ -498,6 +498,11 @@ impl Selector {
         self.fence_allows = allows;
     }
 
+    /// Whether gate (f) is open (what [`Selector::set_fence`] last said).
+    pub fn fence_allows(&self) -> bool {
+        self.fence_allows
+    }
+
     /// The controlling client's HEARTBEAT arrived at `now_us`.
     pub fn on_controller_heartbeat(&mut self, now_us: u64) {
         self.controller_heartbeat_us = Some(now_us);

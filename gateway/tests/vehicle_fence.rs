@@ -301,10 +301,15 @@ fn report_only_tells_the_breach_and_keeps_auto() {
         dialect::FenceMitigate::FENCE_MITIGATE_NONE
     );
     assert!(has(&sky.texts(), "Geofence breach: altitude 51 m > 50 m"));
-    // Set to act, the breach drops Auto at once.
+    // The fence's parameters change only in Manual.
     sky.send(&mut v, param_set("FENCE_ACTION", 1.0));
+    assert!(has(
+        &sky.texts(),
+        "FENCE_ACTION not changed in Auto: set in Manual"
+    ));
+    assert_eq!(v.params().value("FENCE_ACTION"), Some(0.0));
     sky.run(&mut v, 20);
-    assert_eq!(v.head_request().mode, RequestedMode::Manual);
+    assert_eq!(v.head_request().mode, RequestedMode::Auto);
 }
 
 #[test]
@@ -376,11 +381,32 @@ fn do_fence_enable_switches_the_fence_and_tells_every_client() {
     assert_eq!(sky.set_auto(&mut v), MavResult::MAV_RESULT_ACCEPTED);
     sky.run(&mut v, 100);
     assert_eq!(v.reported_mode(), FlightMode::Auto);
-    // Enabled again outside: Manual at the next evaluation.
+    sky.texts();
+    // In Auto the fence is not switched (nor its list changed, nor home moved).
+    assert_eq!(
+        sky.command(&mut v, MavCmd::MAV_CMD_DO_FENCE_ENABLE, 1.0),
+        MavResult::MAV_RESULT_DENIED
+    );
+    assert!(has(
+        &sky.texts(),
+        "FENCE_ENABLE not changed in Auto: set in Manual"
+    ));
+    assert_eq!(v.params().value("FENCE_ENABLE"), Some(0.0));
+    // In Manual, enabled again outside: Auto refused.
+    assert_eq!(
+        sky.command(
+            &mut v,
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            1.0 // param2 0: MANUAL
+        ),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    sky.run(&mut v, 100);
     assert_eq!(
         sky.command(&mut v, MavCmd::MAV_CMD_DO_FENCE_ENABLE, 1.0),
         MavResult::MAV_RESULT_ACCEPTED
     );
+    assert_eq!(sky.set_auto(&mut v), MavResult::MAV_RESULT_DENIED);
     sky.run(&mut v, 20);
     assert_eq!(v.head_request().mode, RequestedMode::Manual);
     // No floor to disable; anything else is no request.
@@ -393,6 +419,105 @@ fn do_fence_enable_switches_the_fence_and_tells_every_client() {
         MavResult::MAV_RESULT_DENIED
     );
     assert_eq!(v.params().value("FENCE_ENABLE"), Some(1.0));
+}
+
+#[test]
+fn in_auto_the_fence_list_and_home_stay_as_they_are() {
+    let (mut v, mut sky) = vehicle_in(VehicleConfig::default());
+    sky.send(&mut v, param_set("FENCE_RADIUS", 500.0));
+    assert_eq!(
+        upload_fence(&mut v, &mut sky, &circle(300.0)),
+        MavMissionResult::MAV_MISSION_ACCEPTED
+    );
+    // An upload begun in Manual and ended in Auto.
+    let mut out = sky.send(
+        &mut v,
+        MavMessage::MISSION_COUNT(dialect::MISSION_COUNT_DATA {
+            count: 1,
+            target_system: 1,
+            target_component: 1,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_FENCE,
+            opaque_id: 0,
+        }),
+    );
+    assert!(
+        matches!(&out[0].msg, MavMessage::MISSION_REQUEST_INT(_)),
+        "{out:?}"
+    );
+    assert_eq!(sky.set_auto(&mut v), MavResult::MAV_RESULT_ACCEPTED);
+    sky.texts();
+    out = sky.send(
+        &mut v,
+        MavMessage::MISSION_ITEM_INT(circle(5000.0)[0].clone()),
+    );
+    let ack = out.iter().find_map(|o| match &o.msg {
+        MavMessage::MISSION_ACK(a) => Some(a.mavtype),
+        _ => None,
+    });
+    assert_eq!(ack, Some(MavMissionResult::MAV_MISSION_DENIED));
+    assert!(has(
+        &sky.texts(),
+        "Fence not changed in Auto: set in Manual"
+    ));
+    // A new upload, a clear (of the fence or of everything): denied.
+    assert_eq!(
+        upload_fence(&mut v, &mut sky, &circle(5000.0)),
+        MavMissionResult::MAV_MISSION_DENIED
+    );
+    for mission_type in [
+        MavMissionType::MAV_MISSION_TYPE_FENCE,
+        MavMissionType::MAV_MISSION_TYPE_ALL,
+    ] {
+        let out = sky.send(
+            &mut v,
+            MavMessage::MISSION_CLEAR_ALL(dialect::MISSION_CLEAR_ALL_DATA {
+                target_system: 1,
+                target_component: 1,
+                mission_type,
+            }),
+        );
+        assert!(
+            out.iter().any(|o| matches!(&o.msg, MavMessage::MISSION_ACK(a) if a.mavtype == MavMissionResult::MAV_MISSION_DENIED)),
+            "{out:?}"
+        );
+    }
+    let stored = v.mission_items(MissionKind::Fence);
+    assert_eq!((stored.len(), stored[0].params[0]), (1, 300.0));
+    // Home does not move while the radius is from it.
+    let out = sky.send(
+        &mut v,
+        command_long(
+            MavCmd::MAV_CMD_DO_SET_HOME,
+            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        ),
+    );
+    assert_eq!(acks(&out)[0].result, MavResult::MAV_RESULT_DENIED);
+    assert!(has(
+        &sky.texts(),
+        "Home not moved in Auto: the geofence is from it"
+    ));
+    // The mission itself may change in Auto.
+    let out = sky.send(
+        &mut v,
+        MavMessage::MISSION_CLEAR_ALL(dialect::MISSION_CLEAR_ALL_DATA {
+            target_system: 1,
+            target_component: 1,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+        }),
+    );
+    assert!(
+        matches!(&out[0].msg, MavMessage::MISSION_ACK(a) if a.mavtype == MavMissionResult::MAV_MISSION_ACCEPTED)
+    );
+    // Back in Manual, it all may change.
+    assert_eq!(
+        sky.command(&mut v, MavCmd::MAV_CMD_DO_SET_MODE, 1.0),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    sky.run(&mut v, 100);
+    assert_eq!(
+        upload_fence(&mut v, &mut sky, &circle(5000.0)),
+        MavMissionResult::MAV_MISSION_ACCEPTED
+    );
 }
 
 #[test]

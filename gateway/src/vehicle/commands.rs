@@ -185,6 +185,10 @@ pub fn ftp_nak(
     })
 }
 
+/// The answer to MAV_CMD_DO_SET_HOME in Auto while the geofence has a ceiling or radius:
+/// they are from home, and the client flying the aircraft must not move them.
+pub const HOME_LOCKED_TEXT: &str = "Home not moved in Auto: the geofence is from it";
+
 /// The home MAV_CMD_DO_SET_HOME asks for: param1 = 1 the current GPS position (a 3-D fix
 /// needed: TEMPORARILY_REJECTED without), else latitude, longitude (param5/6, degrees; x/y in
 /// 1e7 degrees for COMMAND_INT, whose frame must then be a global one) and altitude (param7,
@@ -256,6 +260,8 @@ pub(super) fn handle(
     // Where `follow` goes: the asker, unless every client must learn it.
     let mut follow_to = reply;
     let mut text: Option<(dialect::MavSeverity, String, Dest)> = None;
+    // What the command's doing sends, after the ACK.
+    let mut later = Vec::new();
     let p = cmd.params;
     let result = match cmd.command {
         MavCmd::MAV_CMD_REQUEST_MESSAGE => {
@@ -533,6 +539,14 @@ pub(super) fn handle(
                 MavResult::MAV_RESULT_DENIED
             }
         }
+        MavCmd::MAV_CMD_DO_SET_HOME if v.home_locked() => {
+            text = Some((
+                dialect::MavSeverity::MAV_SEVERITY_WARNING,
+                HOME_LOCKED_TEXT.to_owned(),
+                reply,
+            ));
+            MavResult::MAV_RESULT_DENIED
+        }
         MavCmd::MAV_CMD_DO_SET_HOME => match home_of(v, cmd) {
             Ok(home) => {
                 // Every client learns the new home (HOME_POSITION and a text), as from the
@@ -552,16 +566,8 @@ pub(super) fn handle(
             Err(result) => result,
         },
         MavCmd::MAV_CMD_DO_FENCE_ENABLE => {
-            let (result, told) = v.fence_enable_command(p[0], now_us);
-            if let Some((param_value, said)) = told {
-                follow[0] = Some(param_value);
-                follow_to = Dest::All;
-                text = Some((
-                    dialect::MavSeverity::MAV_SEVERITY_INFO,
-                    said.to_owned(),
-                    Dest::All,
-                ));
-            }
+            let (result, said) = v.fence_enable_command(p[0], reply, now_us, &mut later);
+            text = Some(said);
             result
         }
         MavCmd::MAV_CMD_MISSION_START => {
@@ -614,6 +620,7 @@ pub(super) fn handle(
             msg,
         });
     }
+    out.append(&mut later);
     if let Some((severity, text, dest)) = text {
         out.extend(v.statustext_to(dest, severity, &text));
     }

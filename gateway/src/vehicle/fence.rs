@@ -26,7 +26,7 @@ use mavlink::dialects::development::{
 use nalgebra::Vector3;
 
 use super::mission::MissionItem;
-use super::params;
+use super::{Dest, Outgoing, params};
 use crate::state::{GpsFixType, VehicleState};
 use links::frame::SensorBits;
 
@@ -35,6 +35,9 @@ pub const EARTH_RADIUS_M: f64 = 6_371_000.0;
 /// A breach clears once the aircraft has been inside this long without a break, µs: GPS noise
 /// on the boundary does not make it come and go.
 pub const CLEAR_US: u64 = 2_000_000;
+/// The fastest GPS velocity the position is carried on by, m/s (a small aircraft flies
+/// far slower; more is a receiver's glitch).
+pub const MAX_SPEED_M_S: f64 = 100.0;
 /// A GPS solution older than this is no position, µs (the receiver sends 1–10 a second;
 /// between them the position is carried on by the GPS velocity).
 pub const POSITION_TIMEOUT_US: u64 = 2_000_000;
@@ -347,7 +350,7 @@ impl Fence {
                         if v.command != item.command || v.params[0] != count {
                             break;
                         }
-                        if inclusion && group_of(i + k, v)? != group {
+                        if inclusion && k > 0 && group_of(i + k, v)? != group {
                             return Err(FenceError {
                                 seq: i + k,
                                 problem: Problem::GroupChanged,
@@ -467,7 +470,7 @@ impl Limits {
         }
     }
 
-    fn needs_home(&self) -> bool {
+    pub(super) fn needs_home(&self) -> bool {
         self.alt_max_m > 0.0 || self.radius_m > 0.0
     }
 
@@ -538,6 +541,8 @@ pub enum Event {
     /// The fence cannot be checked: no position (no 3-D fix, GPS unhealthy or silent, or no
     /// home for a ceiling or radius).
     NoPosition,
+    /// It can be checked again, and the aircraft is inside.
+    PositionBack,
 }
 
 /// The aircraft's position, m above mean sea level.
@@ -570,12 +575,13 @@ pub struct Monitor {
 
 impl Monitor {
     /// A GPS solution at `now_us`: `None` without a usable 3-D fix; `new` when it is a new
-    /// solution (an old one repeated in every head frame keeps its time).
+    /// solution. Only a new one is taken (an old one, repeated in every head frame until the
+    /// next, keeps the time it came: one repeated after the fix came and went is not new).
     pub fn on_gps(&mut self, fix: Option<(Position, Vector3<f64>)>, new: bool, now_us: u64) {
         match fix {
             None => self.fix = None,
             Some((position, vel_ned_m_s)) => {
-                if new || self.fix.is_none() {
+                if new {
                     self.fix = Some(Fix {
                         position,
                         vel_ned_m_s,
@@ -646,6 +652,10 @@ impl Monitor {
                     None
                 }
             }
+            (Status::NoPosition, Some(None)) => {
+                self.status = Status::Inside;
+                Some(Event::PositionBack)
+            }
             (_, Some(None)) => {
                 self.status = Status::Inside;
                 None
@@ -700,13 +710,14 @@ fn breach_of(
     p: Position,
     home: Option<Position>,
 ) -> Option<Breach> {
+    // (Written so that a NaN is a breach, not a pass.)
     if let Some(home) = home {
         let above_home_m = p.alt_msl_m - home.alt_msl_m;
-        if limits.alt_max_m > 0.0 && above_home_m > limits.alt_max_m {
+        if limits.alt_max_m > 0.0 && (above_home_m > limits.alt_max_m || above_home_m.is_nan()) {
             return Some(Breach::MaxAltitude(above_home_m));
         }
         let from_home_m = home.at.distance_m(p.at);
-        if limits.radius_m > 0.0 && from_home_m > limits.radius_m {
+        if limits.radius_m > 0.0 && (from_home_m > limits.radius_m || from_home_m.is_nan()) {
             return Some(Breach::Radius(from_home_m));
         }
     }
@@ -745,6 +756,8 @@ pub fn describe(fence: &Fence, limits: &Limits) -> String {
 pub const NO_POSITION_TEXT: &str = "Geofence: no GPS position, AUTO not allowed";
 /// The same when the fence only reports.
 pub const NO_POSITION_REPORT_TEXT: &str = "Geofence: no GPS position";
+/// The notice when the fence can be checked again (and the aircraft is inside).
+pub const POSITION_BACK_TEXT: &str = "Geofence: GPS position back";
 /// The notice when a breach clears.
 pub const CLEARED_TEXT: &str = "Geofence breach cleared";
 
@@ -759,10 +772,16 @@ impl super::Vehicle {
         let gps = &state.gps;
         let usable = matches!(gps.fix, GpsFixType::Fix3d | GpsFixType::Dgps)
             && state.sensors_ok.has(SensorBits::GPS)
-            && gps.lat_deg.is_finite()
-            && gps.lon_deg.is_finite()
-            && gps.alt_msl_m.is_finite()
-            && gps.vel_ned_m_s.iter().all(|v| v.is_finite());
+            && gps.lat_deg.abs() <= 90.0
+            && gps.lon_deg.abs() <= 180.0
+            && gps.alt_msl_m.is_finite();
+        // A velocity no small aircraft flies at carries nothing on (the position is the
+        // solution's, as it came).
+        let velocity = if gps.vel_ned_m_s.norm() <= MAX_SPEED_M_S {
+            gps.vel_ned_m_s
+        } else {
+            Vector3::zeros()
+        };
         let fix = usable.then_some((
             Position {
                 at: LatLon {
@@ -771,7 +790,7 @@ impl super::Vehicle {
                 },
                 alt_msl_m: gps.alt_msl_m,
             },
-            gps.vel_ned_m_s,
+            velocity,
         ));
         // The GPS reads stale between its solutions (a few a second): a solution's age is
         // what counts, and the monitor keeps it.
@@ -782,13 +801,20 @@ impl super::Vehicle {
     /// Checks the fence at `now_us` and tells what changed.
     pub(super) fn fence_check(&mut self, now_us: u64) {
         let limits = self.derived.fence;
-        let home = self.home.as_ref().map(|h| Position {
-            at: LatLon {
-                lat_deg: h.lat_deg,
-                lon_deg: h.lon_deg,
-            },
-            alt_msl_m: h.alt_msl_m,
-        });
+        // A home that is not a place is no home (the ceiling and radius cannot be checked).
+        let home = self
+            .home
+            .as_ref()
+            .filter(|h| {
+                h.lat_deg.abs() <= 90.0 && h.lon_deg.abs() <= 180.0 && h.alt_msl_m.is_finite()
+            })
+            .map(|h| Position {
+                at: LatLon {
+                    lat_deg: h.lat_deg,
+                    lon_deg: h.lon_deg,
+                },
+                alt_msl_m: h.alt_msl_m,
+            });
         let event = self
             .fence
             .update(self.missions.fence(), &limits, home, now_us);
@@ -805,18 +831,33 @@ impl super::Vehicle {
                     }
                     .to_owned(),
                 ),
+                Event::PositionBack => (
+                    MavSeverity::MAV_SEVERITY_INFO,
+                    POSITION_BACK_TEXT.to_owned(),
+                ),
             };
             tracing::warn!(?event, "{text}");
             self.pending_text.push((severity, text));
             self.control.status_now = true;
         }
         let allows = self.fence.allows_auto(&limits);
-        self.control.selector.set_fence(allows);
+        if allows != self.control.selector.fence_allows() {
+            self.control.selector.set_fence(allows);
+            // Evaluated at once (not at the next frame: this may be a command's doing).
+            self.next_poll_us = 0;
+        }
     }
 
     /// The fence and its limits, in words ([`describe`]).
     pub fn fence_description(&self) -> String {
         describe(self.missions.fence(), &self.derived.fence)
+    }
+
+    /// Home may not move: in Auto, with the fence enabled and a ceiling or radius (from
+    /// home) in force.
+    pub(super) fn home_locked(&self) -> bool {
+        let limits = &self.derived.fence;
+        self.control.selector.request().is_auto() && limits.enabled && limits.needs_home()
     }
 
     /// SYS_STATUS's geofence bits.
@@ -838,56 +879,69 @@ impl super::Vehicle {
             .then(|| dialect::MavMessage::FENCE_STATUS(self.fence.fence_status(limits)))
     }
 
-    /// MAV_CMD_DO_FENCE_ENABLE: param1 0 disables the fence, 1 enables it (`FENCE_ENABLE`,
-    /// stored); 2 (disable the floor only) is unsupported, as there is no floor. Gives the
-    /// result and, when accepted, the PARAM_VALUE and the text every client is to hear
-    /// (after the ACK).
+    /// MAV_CMD_DO_FENCE_ENABLE: param1 0 disables the fence, 1 enables it: `FENCE_ENABLE`
+    /// set as a PARAM_SET sets it (stored, told to every client in `later`, after the ACK);
+    /// in Auto DENIED, as the parameter is; 2 (disable the floor only) is unsupported, as
+    /// there is no floor. Gives the result and the text to tell.
     pub(super) fn fence_enable_command(
         &mut self,
         param1: f32,
+        reply: Dest,
         now_us: u64,
-    ) -> (
-        dialect::MavResult,
-        Option<(dialect::MavMessage, &'static str)>,
-    ) {
+        later: &mut Vec<Outgoing>,
+    ) -> (dialect::MavResult, (MavSeverity, String, Dest)) {
+        let warn = |result, why: &str| {
+            (
+                result,
+                (MavSeverity::MAV_SEVERITY_WARNING, why.to_owned(), reply),
+            )
+        };
         let value = match param1 {
             0.0 => 0.0,
             1.0 => 1.0,
-            2.0 => return (dialect::MavResult::MAV_RESULT_UNSUPPORTED, None),
-            _ => return (dialect::MavResult::MAV_RESULT_DENIED, None),
+            2.0 => {
+                return warn(
+                    dialect::MavResult::MAV_RESULT_UNSUPPORTED,
+                    "Geofence: there is no floor to disable",
+                );
+            }
+            _ => {
+                return warn(
+                    dialect::MavResult::MAV_RESULT_DENIED,
+                    "Geofence: param1 0 disables, 1 enables",
+                );
+            }
         };
-        match self.params.set(params::FENCE_ENABLE, value) {
-            Ok(index) => {
-                if let Err(e) = self.params.save() {
-                    tracing::error!("{e}");
-                    self.pending_text.push((
-                        MavSeverity::MAV_SEVERITY_ERROR,
-                        "Parameter file write failed".to_owned(),
-                    ));
-                }
-                self.fence_params_changed(now_us);
-                let text = if value == 1.0 {
-                    "Geofence enabled"
-                } else {
-                    "Geofence disabled"
-                };
-                (
-                    dialect::MavResult::MAV_RESULT_ACCEPTED,
-                    Some((self.param_value(index), text)),
-                )
-            }
-            Err(e) => {
-                tracing::error!("{e}");
-                (dialect::MavResult::MAV_RESULT_FAILED, None)
-            }
+        let said = if value == 1.0 {
+            "Geofence enabled"
+        } else {
+            "Geofence disabled"
+        };
+        if self.params.value(params::FENCE_ENABLE) == Some(value) {
+            // Nothing changes: the asker hears how it stands.
+            return (
+                dialect::MavResult::MAV_RESULT_ACCEPTED,
+                (MavSeverity::MAV_SEVERITY_INFO, said.to_owned(), reply),
+            );
         }
-    }
-
-    /// The fence's parameters or zones changed: check again now (not at the next frame), so
-    /// that the answer to an Auto request that follows reflects them.
-    pub(super) fn fence_params_changed(&mut self, now_us: u64) {
-        self.derived = super::Derived::from_params(&self.params);
-        self.fence_check(now_us);
+        if self.control.selector.request().is_auto() {
+            return warn(
+                dialect::MavResult::MAV_RESULT_DENIED,
+                &super::not_changed_in_auto(params::FENCE_ENABLE),
+            );
+        }
+        let set = dialect::PARAM_SET_DATA {
+            param_value: value,
+            target_system: 0,
+            target_component: 0,
+            param_id: params::FENCE_ENABLE.into(),
+            param_type: dialect::MavParamType::MAV_PARAM_TYPE_REAL32,
+        };
+        self.handle_param_set(&set, reply, None, now_us, later);
+        (
+            dialect::MavResult::MAV_RESULT_ACCEPTED,
+            (MavSeverity::MAV_SEVERITY_INFO, said.to_owned(), Dest::All),
+        )
     }
 }
 
@@ -1168,8 +1222,15 @@ mod tests {
         assert_eq!(m.update(&fence, &l, home(), 20_000), None, "told once");
         // A fix: inside. Repeated (not new) it keeps its time and runs out after 2 s.
         let fix = Some((pos(ORIGIN, HOME_ALT_M), Vector3::zeros()));
+        // (Not a new solution: nothing to take, still no position.)
+        m.on_gps(fix, false, 50_000);
+        assert_eq!(m.update(&fence, &l, home(), 50_000), None);
+        assert_eq!(m.status(), Status::NoPosition);
         m.on_gps(fix, true, 100_000);
-        assert_eq!(m.update(&fence, &l, home(), 100_000), None);
+        assert_eq!(
+            m.update(&fence, &l, home(), 100_000),
+            Some(Event::PositionBack)
+        );
         assert_eq!(m.status(), Status::Inside);
         m.on_gps(fix, false, 2_100_000);
         assert_eq!(m.update(&fence, &l, home(), 2_100_000), None);
@@ -1178,6 +1239,12 @@ mod tests {
             m.update(&fence, &l, home(), 2_100_001),
             Some(Event::NoPosition)
         );
+        // The fix lost and back with the old solution repeated: still no position (its age
+        // is not restarted).
+        m.on_gps(None, false, 2_120_000);
+        m.on_gps(fix, false, 2_140_000);
+        assert_eq!(m.update(&fence, &l, home(), 2_140_000), None);
+        assert_eq!(m.status(), Status::NoPosition);
         // A ceiling needs home.
         m.on_gps(fix, true, 3_000_000);
         assert_eq!(m.update(&fence, &l, None, 3_000_000), None);

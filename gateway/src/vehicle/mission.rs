@@ -307,7 +307,13 @@ pub struct Missions {
     fence: Fence,
     /// Counts the changes of the fence list.
     fence_generation: u64,
+    /// The fence list may not change (the vehicle is in Auto: the fence is what hands the
+    /// aircraft back to the pilot, and the client flying it must not lift it).
+    fence_locked: bool,
 }
+
+/// The text that refuses a fence change in Auto.
+pub const FENCE_LOCKED_TEXT: &str = "Fence not changed in Auto: set in Manual";
 
 /// The most uploaders remembered as legacy (the oldest is forgotten).
 const MAX_LEGACY_UPLOADERS: usize = 16;
@@ -336,6 +342,7 @@ impl Missions {
             legacy_uploaders: Vec::new(),
             fence: Fence::default(),
             fence_generation: 0,
+            fence_locked: false,
         };
         if let Some(path) = m.path.clone() {
             match std::fs::read_to_string(&path) {
@@ -370,6 +377,34 @@ impl Missions {
     /// Changes with every change of the fence list (an upload, a clear).
     pub fn fence_generation(&self) -> u64 {
         self.fence_generation
+    }
+
+    /// Locks the fence list (in Auto) or unlocks it: uploads, partial writes and clears of it
+    /// are refused (MISSION_ACK DENIED and [`FENCE_LOCKED_TEXT`]) while locked, also one
+    /// that began before.
+    pub fn set_fence_locked(&mut self, locked: bool) {
+        self.fence_locked = locked;
+    }
+
+    /// MISSION_ACK DENIED and the reason, to a client changing the fence while it is locked.
+    fn refuse_locked_fence(
+        from: EndpointId,
+        partner: (u8, u8),
+        mission_type: MavMissionType,
+        out: &mut Vec<Outgoing>,
+    ) {
+        tracing::info!(endpoint = ?from, "{FENCE_LOCKED_TEXT}");
+        out.push(Outgoing {
+            dest: Dest::Only(from),
+            msg: super::telemetry::statustext(
+                dialect::MavSeverity::MAV_SEVERITY_WARNING,
+                FENCE_LOCKED_TEXT,
+            ),
+        });
+        out.push(Outgoing {
+            dest: Dest::Only(from),
+            msg: ack(partner, mission_type, MavMissionResult::MAV_MISSION_DENIED),
+        });
     }
 
     /// The items of one list.
@@ -451,15 +486,25 @@ impl Missions {
             .map_err(|(path, source)| MissionError::Write { path, source })
     }
 
-    /// Stores `items` as the `kind` list (a fence list checked by the caller: `fence`).
-    fn commit(&mut self, kind: MissionKind, items: Vec<MissionItem>, out: &mut Vec<Outgoing>) {
+    /// Empties the `kind` list (an empty fence is always one that can be checked).
+    fn clear(&mut self, kind: MissionKind, out: &mut Vec<Outgoing>) {
+        let _ = self.commit(kind, Vec::new(), out);
+    }
+
+    /// Stores `items` as the `kind` list; a fence list only if the vehicle can check it
+    /// (else nothing changes).
+    fn commit(
+        &mut self,
+        kind: MissionKind,
+        items: Vec<MissionItem>,
+        out: &mut Vec<Outgoing>,
+    ) -> Result<(), super::fence::FenceError> {
+        if kind == MissionKind::Fence {
+            self.fence = Fence::from_items(&items)?;
+            self.fence_generation += 1;
+        }
         if kind == MissionKind::Mission {
             self.current = current_of(&items);
-        }
-        if kind == MissionKind::Fence {
-            // Only a checked list reaches here; an empty one has no zones.
-            self.fence = Fence::from_items(&items).unwrap_or_default();
-            self.fence_generation += 1;
         }
         self.lists[kind.index()] = items;
         if let Err(e) = self.save() {
@@ -472,6 +517,7 @@ impl Missions {
                 ),
             });
         }
+        Ok(())
     }
 
     /// Ask again for the item an upload waits for, or give up after the last retry.
@@ -535,7 +581,7 @@ impl Missions {
                 }
                 if c.count == 0 {
                     self.upload = None;
-                    self.commit(kind, Vec::new(), out);
+                    self.clear(kind, out);
                     out.push(Outgoing {
                         dest: reply,
                         msg: ack(
@@ -564,12 +610,20 @@ impl Missions {
                 );
             }
             MavMessage::MISSION_ITEM(m) => {
+                let mut item = MissionItem::from_float(m);
+                if m.mission_type == MavMissionType::MAV_MISSION_TYPE_FENCE
+                    && !(m.x.is_finite() && m.y.is_finite())
+                {
+                    // A fence vertex needs a place: off the globe (refused), not (0, 0).
+                    item.x = i32::MAX;
+                    item.y = i32::MAX;
+                }
                 self.upload_item(
                     from,
                     partner,
                     m.seq,
                     m.mission_type,
-                    MissionItem::from_float(m),
+                    item,
                     true,
                     now_us,
                     out,
@@ -620,8 +674,12 @@ impl Missions {
                         out.push(up.cancelled());
                     }
                 }
+                if self.fence_locked && kinds.contains(&MissionKind::Fence) {
+                    Self::refuse_locked_fence(from, partner, c.mission_type, out);
+                    return;
+                }
                 for &kind in kinds {
-                    self.commit(kind, Vec::new(), out);
+                    self.clear(kind, out);
                 }
                 out.push(Outgoing {
                     dest: reply,
@@ -794,9 +852,13 @@ impl Missions {
         } else {
             up.items
         };
-        if up.kind == MissionKind::Fence
-            && let Err(e) = Fence::from_items(&items)
-        {
+        if up.kind == MissionKind::Fence && self.fence_locked {
+            // Begun in Manual, ended in Auto: the fence stays as it was.
+            Self::refuse_locked_fence(from, partner, up.kind.to_mav(), out);
+            return;
+        }
+        let current = self.current;
+        if let Err(e) = self.commit(up.kind, items, out) {
             // A fence the vehicle cannot check is refused whole; the old one stays.
             tracing::warn!(endpoint = ?from, "fence upload refused: {e}");
             // (Cut to one STATUSTEXT: the item and the start of the reason.)
@@ -811,8 +873,6 @@ impl Missions {
             });
             return;
         }
-        let current = self.current;
-        self.commit(up.kind, items, out);
         // A partial write edits items; it does not move the mission on (the list does not
         // shrink, so the item is still there).
         if up.partial && up.kind == MissionKind::Mission {
@@ -830,7 +890,7 @@ impl Missions {
 
     /// The list an upload (whole or partial) from `from` may write, or `None` after
     /// answering it: UNSUPPORTED for MAV_MISSION_TYPE_ALL, DENIED while another client's
-    /// upload is in progress.
+    /// upload is in progress, and for the fence while it is locked.
     fn upload_kind(
         &self,
         from: EndpointId,
@@ -858,6 +918,10 @@ impl Missions {
                 dest: Dest::Only(from),
                 msg: ack(partner, mission_type, MavMissionResult::MAV_MISSION_DENIED),
             });
+            return None;
+        }
+        if kind == MissionKind::Fence && self.fence_locked {
+            Self::refuse_locked_fence(from, partner, mission_type, out);
             return None;
         }
         Some(kind)

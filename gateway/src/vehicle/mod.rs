@@ -751,6 +751,8 @@ impl Vehicle {
             other => {
                 let fence_before = self.missions.fence_generation();
                 self.missions
+                    .set_fence_locked(self.control.selector.request().is_auto());
+                self.missions
                     .handle(from, header, other, now_us, out, &self.config);
                 if self.missions.fence_generation() != fence_before {
                     self.fence_check(now_us);
@@ -773,7 +775,6 @@ impl Vehicle {
     /// [`Vehicle::update_state`] at `now_us` on the vehicle's own clock (the selector's
     /// timeouts run on it).
     pub fn update_state_at(&mut self, state: &VehicleState, now_us: u64) {
-        self.fence_on_state(state, now_us);
         self.control_on_state(state, now_us);
         self.calibration_on_state(state);
         if self.home.is_none()
@@ -789,6 +790,9 @@ impl Vehicle {
             // Send the text on the very next poll.
             self.next_poll_us = 0;
         }
+        // After home (the first fix sets it): the ceiling and radius are from it. The
+        // selector evaluates on the poll that follows.
+        self.fence_on_state(state, now_us);
         self.head_link_up = state.link.connected;
         self.act_battery_seen |= state.act_battery.voltage_v > 0.0;
         let was_rejected = self
@@ -1163,6 +1167,9 @@ impl Vehicle {
         // - The selector's bounds: they hand the aircraft back to the pilot when a link dies
         //   (a 60 s client timeout set in flight would keep a dead script in control for a
         //   minute).
+        // - The geofence's: in Auto it is what hands the aircraft back to the pilot, and the
+        //   client flying it must not lift it (nor its fence list, nor home: see
+        //   `Missions::set_fence_locked` and MAV_CMD_DO_SET_HOME).
         // All take effect from Manual (where the pilot's receiver drives outputs 1-4), for the
         // next Auto.
         let (thr_min, thr_max) = params::actuator_range_names(self.derived.throttle_channel);
@@ -1173,6 +1180,10 @@ impl Vehicle {
             control::ACT_SLEW,
             params::SEL_HB_CYCLES,
             params::SEL_GCS_TMO_S,
+            params::FENCE_ENABLE,
+            params::FENCE_ACTION,
+            params::FENCE_ALT_MAX,
+            params::FENCE_RADIUS,
         ]
         .contains(&name);
         let locked = if name == params::THR_CHAN && self.armed {
