@@ -539,6 +539,37 @@ fn a_fence_that_cannot_be_checked_is_refused_and_the_old_one_stays() {
     );
     assert!(has(&sky.texts(), "Fence refused, item 0: 3 of 4 vertices"));
     assert_eq!(v.mission_items(MissionKind::Fence).len(), 1);
+    // A legacy MISSION_ITEM (float degrees) with no latitude is no vertex at (0, 0).
+    sky.send(
+        &mut v,
+        MavMessage::MISSION_COUNT(dialect::MISSION_COUNT_DATA {
+            count: 1,
+            target_system: 1,
+            target_component: 1,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_FENCE,
+            opaque_id: 0,
+        }),
+    );
+    let out = sky.send(
+        &mut v,
+        MavMessage::MISSION_ITEM(dialect::MISSION_ITEM_DATA {
+            param1: 100.0,
+            x: f32::NAN,
+            y: ORIGIN.lon_deg as f32,
+            command: MavCmd::MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
+            target_system: 1,
+            target_component: 1,
+            frame: MavFrame::MAV_FRAME_GLOBAL,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_FENCE,
+            ..Default::default()
+        }),
+    );
+    let ack = out.iter().find_map(|o| match &o.msg {
+        MavMessage::MISSION_ACK(a) => Some(a.mavtype),
+        _ => None,
+    });
+    assert_eq!(ack, Some(MavMissionResult::MAV_MISSION_INVALID_PARAM5_X));
+    assert_eq!(v.mission_items(MissionKind::Fence)[0].params[0], 100.0);
     // The old fence still holds.
     sky.east_m = 150.0;
     sky.run(&mut v, 20);
