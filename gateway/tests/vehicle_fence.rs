@@ -109,13 +109,7 @@ impl Sky {
 
     /// Takes the STATUSTEXTs sent so far (and drops the rest).
     fn texts(&mut self) -> Vec<String> {
-        self.out
-            .drain(..)
-            .filter_map(|o| match o.msg {
-                MavMessage::STATUSTEXT(t) => Some(t.text.to_str().unwrap_or("").to_owned()),
-                _ => None,
-            })
-            .collect()
+        drain_texts(&mut self.out)
     }
 
     /// The last FENCE_STATUS and SYS_STATUS sent so far.
@@ -177,16 +171,7 @@ fn upload_fence(
     sky: &mut Sky,
     items: &[dialect::MISSION_ITEM_INT_DATA],
 ) -> MavMissionResult {
-    let mut out = sky.send(
-        v,
-        MavMessage::MISSION_COUNT(dialect::MISSION_COUNT_DATA {
-            count: items.len() as u16,
-            target_system: 1,
-            target_component: 1,
-            mission_type: MavMissionType::MAV_MISSION_TYPE_FENCE,
-            opaque_id: 0,
-        }),
-    );
+    let mut out = sky.send(v, fence_count(items.len() as u16));
     loop {
         let next = out.iter().find_map(|o| match &o.msg {
             MavMessage::MISSION_REQUEST_INT(r) => Some(Err(r.seq)),
@@ -203,6 +188,34 @@ fn upload_fence(
             }
         }
     }
+}
+
+/// MISSION_COUNT of `count` fence items.
+fn fence_count(count: u16) -> MavMessage {
+    MavMessage::MISSION_COUNT(dialect::MISSION_COUNT_DATA {
+        count,
+        target_system: 1,
+        target_component: 1,
+        mission_type: MavMissionType::MAV_MISSION_TYPE_FENCE,
+        opaque_id: 0,
+    })
+}
+
+/// MISSION_CLEAR_ALL of `mission_type`.
+fn clear_all(mission_type: MavMissionType) -> MavMessage {
+    MavMessage::MISSION_CLEAR_ALL(dialect::MISSION_CLEAR_ALL_DATA {
+        target_system: 1,
+        target_component: 1,
+        mission_type,
+    })
+}
+
+/// The result of the MISSION_ACK in `out`, if there is one.
+fn mission_ack(out: &[Outgoing]) -> Option<MavMissionResult> {
+    out.iter().find_map(|o| match &o.msg {
+        MavMessage::MISSION_ACK(a) => Some(a.mavtype),
+        _ => None,
+    })
 }
 
 /// A circle of `radius_m` about [`ORIGIN`] the aircraft must stay in.
@@ -430,16 +443,7 @@ fn in_auto_the_fence_list_and_home_stay_as_they_are() {
         MavMissionResult::MAV_MISSION_ACCEPTED
     );
     // An upload begun in Manual and ended in Auto.
-    let mut out = sky.send(
-        &mut v,
-        MavMessage::MISSION_COUNT(dialect::MISSION_COUNT_DATA {
-            count: 1,
-            target_system: 1,
-            target_component: 1,
-            mission_type: MavMissionType::MAV_MISSION_TYPE_FENCE,
-            opaque_id: 0,
-        }),
-    );
+    let mut out = sky.send(&mut v, fence_count(1));
     assert!(
         matches!(&out[0].msg, MavMessage::MISSION_REQUEST_INT(_)),
         "{out:?}"
@@ -450,10 +454,7 @@ fn in_auto_the_fence_list_and_home_stay_as_they_are() {
         &mut v,
         MavMessage::MISSION_ITEM_INT(circle(5000.0)[0].clone()),
     );
-    let ack = out.iter().find_map(|o| match &o.msg {
-        MavMessage::MISSION_ACK(a) => Some(a.mavtype),
-        _ => None,
-    });
+    let ack = mission_ack(&out);
     assert_eq!(ack, Some(MavMissionResult::MAV_MISSION_DENIED));
     assert!(has(
         &sky.texts(),
@@ -468,14 +469,7 @@ fn in_auto_the_fence_list_and_home_stay_as_they_are() {
         MavMissionType::MAV_MISSION_TYPE_FENCE,
         MavMissionType::MAV_MISSION_TYPE_ALL,
     ] {
-        let out = sky.send(
-            &mut v,
-            MavMessage::MISSION_CLEAR_ALL(dialect::MISSION_CLEAR_ALL_DATA {
-                target_system: 1,
-                target_component: 1,
-                mission_type,
-            }),
-        );
+        let out = sky.send(&mut v, clear_all(mission_type));
         assert!(
             out.iter().any(|o| matches!(&o.msg, MavMessage::MISSION_ACK(a) if a.mavtype == MavMissionResult::MAV_MISSION_DENIED)),
             "{out:?}"
@@ -497,14 +491,7 @@ fn in_auto_the_fence_list_and_home_stay_as_they_are() {
         "Home not moved in Auto: the geofence is from it"
     ));
     // The mission itself may change in Auto.
-    let out = sky.send(
-        &mut v,
-        MavMessage::MISSION_CLEAR_ALL(dialect::MISSION_CLEAR_ALL_DATA {
-            target_system: 1,
-            target_component: 1,
-            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
-        }),
-    );
+    let out = sky.send(&mut v, clear_all(MavMissionType::MAV_MISSION_TYPE_MISSION));
     assert!(
         matches!(&out[0].msg, MavMessage::MISSION_ACK(a) if a.mavtype == MavMissionResult::MAV_MISSION_ACCEPTED)
     );
@@ -540,16 +527,7 @@ fn a_fence_that_cannot_be_checked_is_refused_and_the_old_one_stays() {
     assert!(has(&sky.texts(), "Fence refused, item 0: 3 of 4 vertices"));
     assert_eq!(v.mission_items(MissionKind::Fence).len(), 1);
     // A legacy MISSION_ITEM (float degrees) with no latitude is no vertex at (0, 0).
-    sky.send(
-        &mut v,
-        MavMessage::MISSION_COUNT(dialect::MISSION_COUNT_DATA {
-            count: 1,
-            target_system: 1,
-            target_component: 1,
-            mission_type: MavMissionType::MAV_MISSION_TYPE_FENCE,
-            opaque_id: 0,
-        }),
-    );
+    sky.send(&mut v, fence_count(1));
     let out = sky.send(
         &mut v,
         MavMessage::MISSION_ITEM(dialect::MISSION_ITEM_DATA {
@@ -564,10 +542,7 @@ fn a_fence_that_cannot_be_checked_is_refused_and_the_old_one_stays() {
             ..Default::default()
         }),
     );
-    let ack = out.iter().find_map(|o| match &o.msg {
-        MavMessage::MISSION_ACK(a) => Some(a.mavtype),
-        _ => None,
-    });
+    let ack = mission_ack(&out);
     assert_eq!(ack, Some(MavMissionResult::MAV_MISSION_INVALID_PARAM5_X));
     assert_eq!(v.mission_items(MissionKind::Fence)[0].params[0], 100.0);
     // The old fence still holds.
@@ -599,14 +574,7 @@ fn a_stored_fence_holds_after_a_restart_and_a_clear_lifts_it() {
     }
     let (mut v, mut sky) = vehicle_in(config);
     assert_eq!(sky.set_auto(&mut v), MavResult::MAV_RESULT_DENIED);
-    let out = sky.send(
-        &mut v,
-        MavMessage::MISSION_CLEAR_ALL(dialect::MISSION_CLEAR_ALL_DATA {
-            target_system: 1,
-            target_component: 1,
-            mission_type: MavMissionType::MAV_MISSION_TYPE_FENCE,
-        }),
-    );
+    let out = sky.send(&mut v, clear_all(MavMissionType::MAV_MISSION_TYPE_FENCE));
     assert!(
         matches!(&out[0].msg, MavMessage::MISSION_ACK(a) if a.mavtype == MavMissionResult::MAV_MISSION_ACCEPTED)
     );

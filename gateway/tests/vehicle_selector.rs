@@ -102,13 +102,7 @@ impl World {
     }
 
     fn texts(&mut self) -> Vec<String> {
-        self.out
-            .drain(..)
-            .filter_map(|o| match o.msg {
-                MavMessage::STATUSTEXT(t) => Some(t.text.to_str().unwrap_or("").to_owned()),
-                _ => None,
-            })
-            .collect()
+        drain_texts(&mut self.out)
     }
 
     /// Where the GCS's messages come from.

@@ -205,3 +205,13 @@ pub(crate) fn arm_disarm(param1: f32, param2: f32) -> MavMessage {
 pub(crate) fn result(v: &mut Vehicle, command: MavMessage) -> dialect::MavResult {
     acks(&send(v, A, command, 0))[0].result
 }
+
+/// Takes the STATUSTEXTs out of `out` (and drops the rest), as text.
+pub(crate) fn drain_texts(out: &mut Vec<Outgoing>) -> Vec<String> {
+    out.drain(..)
+        .filter_map(|o| match o.msg {
+            MavMessage::STATUSTEXT(t) => Some(t.text.to_str().unwrap_or("").to_owned()),
+            _ => None,
+        })
+        .collect()
+}
