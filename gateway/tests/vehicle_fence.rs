@@ -465,18 +465,39 @@ fn in_auto_the_fence_list_and_home_stay_as_they_are() {
         upload_fence(&mut v, &mut sky, &circle(5000.0)),
         MavMissionResult::MAV_MISSION_DENIED
     );
+    // (A mission upload under way meanwhile is not touched by the refused clears.)
+    let out = sky.send(
+        &mut v,
+        MavMessage::MISSION_COUNT(dialect::MISSION_COUNT_DATA {
+            count: 2,
+            target_system: 1,
+            target_component: 1,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+            opaque_id: 0,
+        }),
+    );
+    assert!(matches!(&out[0].msg, MavMessage::MISSION_REQUEST_INT(r) if r.seq == 0));
     for mission_type in [
         MavMissionType::MAV_MISSION_TYPE_FENCE,
         MavMissionType::MAV_MISSION_TYPE_ALL,
     ] {
         let out = sky.send(&mut v, clear_all(mission_type));
-        assert!(
-            out.iter().any(|o| matches!(&o.msg, MavMessage::MISSION_ACK(a) if a.mavtype == MavMissionResult::MAV_MISSION_DENIED)),
+        assert_eq!(
+            mission_ack(&out),
+            Some(MavMissionResult::MAV_MISSION_DENIED),
             "{out:?}"
         );
+        assert_eq!(out.len(), 2, "the text and the ACK only: {out:?}");
     }
     let stored = v.mission_items(MissionKind::Fence);
     assert_eq!((stored.len(), stored[0].params[0]), (1, 300.0));
+    let mut waypoint = fence_item(0, MavCmd::MAV_CMD_NAV_WAYPOINT, 0.0, ORIGIN);
+    waypoint.mission_type = MavMissionType::MAV_MISSION_TYPE_MISSION;
+    let out = sky.send(&mut v, MavMessage::MISSION_ITEM_INT(waypoint));
+    assert!(
+        matches!(&out[0].msg, MavMessage::MISSION_REQUEST_INT(r) if r.seq == 1),
+        "the mission upload goes on: {out:?}"
+    );
     // Home does not move while the radius is from it.
     let out = sky.send(
         &mut v,

@@ -853,11 +853,14 @@ impl super::Vehicle {
         describe(self.missions.fence(), &self.derived.fence)
     }
 
-    /// Home may not move: in Auto, with the fence enabled and a ceiling or radius (from
-    /// home) in force.
+    /// Home may not move: in Auto, with the fence enabled, set to act, and a ceiling or
+    /// radius (from home) in force.
     pub(super) fn home_locked(&self) -> bool {
         let limits = &self.derived.fence;
-        self.control.selector.request().is_auto() && limits.enabled && limits.needs_home()
+        self.control.selector.request().is_auto()
+            && limits.enabled
+            && !limits.report_only
+            && limits.needs_home()
     }
 
     /// SYS_STATUS's geofence bits.
@@ -917,7 +920,8 @@ impl super::Vehicle {
         } else {
             "Geofence disabled"
         };
-        if self.params.value(params::FENCE_ENABLE) == Some(value) {
+        // (As the vehicle reads the parameter: rounded.)
+        if self.derived.fence.enabled == (value == 1.0) {
             // Nothing changes: the asker hears how it stands.
             return (
                 dialect::MavResult::MAV_RESULT_ACCEPTED,

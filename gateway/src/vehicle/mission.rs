@@ -374,7 +374,7 @@ impl Missions {
         &self.fence
     }
 
-    /// Changes with every change of the fence list (an upload, a clear).
+    /// Changes with every change of the fence's zones (an upload, a clear).
     pub fn fence_generation(&self) -> u64 {
         self.fence_generation
     }
@@ -500,8 +500,11 @@ impl Missions {
         out: &mut Vec<Outgoing>,
     ) -> Result<(), super::fence::FenceError> {
         if kind == MissionKind::Fence {
-            self.fence = Fence::from_items(&items)?;
-            self.fence_generation += 1;
+            let fence = Fence::from_items(&items)?;
+            if fence != self.fence {
+                self.fence = fence;
+                self.fence_generation += 1;
+            }
         }
         if kind == MissionKind::Mission {
             self.current = current_of(&items);
@@ -667,16 +670,18 @@ impl Missions {
                     Some(MissionKind::Rally) => &[MissionKind::Rally],
                     None => &MissionKind::ALL,
                 };
+                if self.fence_locked && kinds.contains(&MissionKind::Fence) {
+                    // Refused whole (a clear of everything too): nothing is touched, an
+                    // upload under way goes on.
+                    Self::refuse_locked_fence(from, partner, c.mission_type, out);
+                    return;
+                }
                 if let Some(up) = self.upload.take_if(|u| kinds.contains(&u.kind)) {
                     // The uploader hears that its upload ended, rather than waiting out
                     // its own timeout.
                     if up.endpoint != from || up.partner != partner {
                         out.push(up.cancelled());
                     }
-                }
-                if self.fence_locked && kinds.contains(&MissionKind::Fence) {
-                    Self::refuse_locked_fence(from, partner, c.mission_type, out);
-                    return;
                 }
                 for &kind in kinds {
                     self.clear(kind, out);

@@ -782,7 +782,13 @@ impl Vehicle {
                 state.gps.fix,
                 crate::state::GpsFixType::Fix3d | crate::state::GpsFixType::Dgps
             )
+            && state.sensors_ok.has(links::frame::SensorBits::GPS)
+            && state.gps.lat_deg.abs() <= 90.0
+            && state.gps.lon_deg.abs() <= 180.0
+            && state.gps.alt_msl_m.is_finite()
         {
+            // (A working receiver's fix on the globe: home is what the geofence's ceiling and
+            // radius are from.)
             let home = telemetry::Home::from_state(state);
             self.pending_text
                 .push((dialect::MavSeverity::MAV_SEVERITY_INFO, home.announcement()));

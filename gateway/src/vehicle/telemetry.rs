@@ -92,7 +92,7 @@ pub struct FenceBits {
 /// What SYS_STATUS reports of the selector and the head's timing, in its autopilot-specific
 /// error counters: `errors_count1` = the selector's closed gates (bit 0 head heartbeat, 1 RC
 /// switch, 2 RC signal, 3 controller heartbeat, 4 attitude, 5 actuator commands, 6 head not in
-/// Auto; 0 = all open),
+/// Auto, 7 geofence; 0 = all open),
 /// `errors_count2` = time-source switches, `errors_count3` = missed head cycles, `errors_count4`
 /// = the current time source (0 TIMEPULSE2, 1 TIMER).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
