@@ -171,7 +171,10 @@ fn upload_fence(
     sky: &mut Sky,
     items: &[dialect::MISSION_ITEM_INT_DATA],
 ) -> MavMissionResult {
-    let mut out = sky.send(v, fence_count(items.len() as u16));
+    let mut out = sky.send(
+        v,
+        mission_count(MavMissionType::MAV_MISSION_TYPE_FENCE, items.len() as u16),
+    );
     loop {
         let next = out.iter().find_map(|o| match &o.msg {
             MavMessage::MISSION_REQUEST_INT(r) => Some(Err(r.seq)),
@@ -188,17 +191,6 @@ fn upload_fence(
             }
         }
     }
-}
-
-/// MISSION_COUNT of `count` fence items.
-fn fence_count(count: u16) -> MavMessage {
-    MavMessage::MISSION_COUNT(dialect::MISSION_COUNT_DATA {
-        count,
-        target_system: 1,
-        target_component: 1,
-        mission_type: MavMissionType::MAV_MISSION_TYPE_FENCE,
-        opaque_id: 0,
-    })
 }
 
 /// MISSION_CLEAR_ALL of `mission_type`.
@@ -443,7 +435,10 @@ fn in_auto_the_fence_list_and_home_stay_as_they_are() {
         MavMissionResult::MAV_MISSION_ACCEPTED
     );
     // An upload begun in Manual and ended in Auto.
-    let mut out = sky.send(&mut v, fence_count(1));
+    let mut out = sky.send(
+        &mut v,
+        mission_count(MavMissionType::MAV_MISSION_TYPE_FENCE, 1),
+    );
     assert!(
         matches!(&out[0].msg, MavMessage::MISSION_REQUEST_INT(_)),
         "{out:?}"
@@ -468,13 +463,7 @@ fn in_auto_the_fence_list_and_home_stay_as_they_are() {
     // (A mission upload under way meanwhile is not touched by the refused clears.)
     let out = sky.send(
         &mut v,
-        MavMessage::MISSION_COUNT(dialect::MISSION_COUNT_DATA {
-            count: 2,
-            target_system: 1,
-            target_component: 1,
-            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
-            opaque_id: 0,
-        }),
+        mission_count(MavMissionType::MAV_MISSION_TYPE_MISSION, 2),
     );
     assert!(matches!(&out[0].msg, MavMessage::MISSION_REQUEST_INT(r) if r.seq == 0));
     for mission_type in [
@@ -548,7 +537,10 @@ fn a_fence_that_cannot_be_checked_is_refused_and_the_old_one_stays() {
     assert!(has(&sky.texts(), "Fence refused, item 0: 3 of 4 vertices"));
     assert_eq!(v.mission_items(MissionKind::Fence).len(), 1);
     // A legacy MISSION_ITEM (float degrees) with no latitude is no vertex at (0, 0).
-    sky.send(&mut v, fence_count(1));
+    sky.send(
+        &mut v,
+        mission_count(MavMissionType::MAV_MISSION_TYPE_FENCE, 1),
+    );
     let out = sky.send(
         &mut v,
         MavMessage::MISSION_ITEM(dialect::MISSION_ITEM_DATA {

@@ -63,18 +63,7 @@ fn upload(
     n: u16,
     now_us: u64,
 ) -> dialect::MISSION_ACK_DATA {
-    let mut out = send(
-        v,
-        A,
-        MavMessage::MISSION_COUNT(dialect::MISSION_COUNT_DATA {
-            count: n,
-            target_system: 1,
-            target_component: 1,
-            mission_type,
-            opaque_id: 0,
-        }),
-        now_us,
-    );
+    let mut out = send(v, A, mission_count(mission_type, n), now_us);
     for expected in 0..n {
         let MavMessage::MISSION_REQUEST_INT(r) = only(&out) else {
             panic!("expected MISSION_REQUEST_INT, got {out:?}")
@@ -337,13 +326,7 @@ fn upload_asks_again_after_the_timeout_then_gives_up() {
     let out = send(
         &mut v,
         A,
-        MavMessage::MISSION_COUNT(dialect::MISSION_COUNT_DATA {
-            count: 2,
-            target_system: 1,
-            target_component: 1,
-            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
-            opaque_id: 0,
-        }),
+        mission_count(MavMissionType::MAV_MISSION_TYPE_MISSION, 2),
         0,
     );
     assert!(matches!(only(&out), MavMessage::MISSION_REQUEST_INT(r) if r.seq == 0));
@@ -900,13 +883,7 @@ fn a_partial_write_during_another_upload_is_denied_and_a_lost_item_cancels_it() 
 fn a_refused_partial_write_leaves_the_upload_running_and_a_clear_tells_the_uploader() {
     let t = TYPES[0];
     let mut v = vehicle();
-    let count = MavMessage::MISSION_COUNT(dialect::MISSION_COUNT_DATA {
-        count: 3,
-        target_system: 1,
-        target_component: 1,
-        mission_type: t,
-        opaque_id: 0,
-    });
+    let count = mission_count(t, 3);
     send(&mut v, A, count, 0);
     let out = send(&mut v, A, MavMessage::MISSION_ITEM_INT(item(0, t)), 0);
     assert!(matches!(only(&out), MavMessage::MISSION_REQUEST_INT(r) if r.seq == 1));

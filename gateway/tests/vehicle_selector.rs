@@ -1481,13 +1481,7 @@ fn a_disarmed_vehicle_holds_its_throttle_at_the_minimum() {
 /// Stores `n` waypoints from the GCS (the items sent as the vehicle asks for them, in order).
 fn store_mission(v: &mut Vehicle, w: &mut World, n: u16) {
     let kind = dialect::MavMissionType::MAV_MISSION_TYPE_MISSION;
-    let count = MavMessage::MISSION_COUNT(dialect::MISSION_COUNT_DATA {
-        count: n,
-        target_system: 1,
-        target_component: 1,
-        mission_type: kind,
-        opaque_id: 0,
-    });
+    let count = mission_count(kind, n);
     let mut out = send(v, w.origin(), count, w.t_us);
     for seq in 0..n {
         let item = dialect::MISSION_ITEM_INT_DATA {

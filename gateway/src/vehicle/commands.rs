@@ -221,8 +221,9 @@ fn home_of(v: &Vehicle, cmd: &Command) -> Result<super::telemetry::Home, MavResu
         None => (f64::from(p[4]), f64::from(p[5]), 0.0),
     };
     let alt_msl_m = alt_base_m + f64::from(p[6]);
-    let on_globe = lat_deg.abs() <= 90.0 && lon_deg.abs() <= 180.0 && alt_msl_m.is_finite();
-    if !on_globe || (lat_deg == 0.0 && lon_deg == 0.0) {
+    if !super::telemetry::on_globe(lat_deg, lon_deg, alt_msl_m)
+        || (lat_deg == 0.0 && lon_deg == 0.0)
+    {
         return Err(MavResult::MAV_RESULT_DENIED);
     }
     Ok(super::telemetry::Home {

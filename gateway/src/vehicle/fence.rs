@@ -55,13 +55,19 @@ impl LatLon {
     /// `other` in metres east and north of `self` (an equirectangular projection about
     /// `self`, good to well under a metre over a few kilometres).
     pub fn east_north_m(self, other: LatLon) -> (f64, f64) {
+        self.east_north_with(self.lat_deg.to_radians().cos(), other)
+    }
+
+    /// [`LatLon::east_north_m`] with the cosine of `self`'s latitude given (computed once
+    /// for many points).
+    fn east_north_with(self, cos_lat: f64, other: LatLon) -> (f64, f64) {
         let mut dlon = other.lon_deg - self.lon_deg;
         if dlon > 180.0 {
             dlon -= 360.0;
         } else if dlon < -180.0 {
             dlon += 360.0;
         }
-        let east = dlon.to_radians() * EARTH_RADIUS_M * self.lat_deg.to_radians().cos();
+        let east = dlon.to_radians() * EARTH_RADIUS_M * cos_lat;
         let north = (other.lat_deg - self.lat_deg).to_radians() * EARTH_RADIUS_M;
         (east, north)
     }
@@ -103,10 +109,11 @@ impl Shape {
             Shape::Polygon(vertices) => {
                 // A ray from `p` towards the east crosses the boundary an odd number of times
                 // from inside.
+                let cos_lat = p.lat_deg.to_radians().cos();
                 let mut inside = false;
-                let mut prev = p.east_north_m(vertices[vertices.len() - 1]);
+                let mut prev = p.east_north_with(cos_lat, vertices[vertices.len() - 1]);
                 for v in vertices {
-                    let cur = p.east_north_m(*v);
+                    let cur = p.east_north_with(cos_lat, *v);
                     if (cur.1 > 0.0) != (prev.1 > 0.0) {
                         let east_at_crossing =
                             cur.0 + (prev.0 - cur.0) * (0.0 - cur.1) / (prev.1 - cur.1);
@@ -772,9 +779,7 @@ impl super::Vehicle {
         let gps = &state.gps;
         let usable = matches!(gps.fix, GpsFixType::Fix3d | GpsFixType::Dgps)
             && state.sensors_ok.has(SensorBits::GPS)
-            && gps.lat_deg.abs() <= 90.0
-            && gps.lon_deg.abs() <= 180.0
-            && gps.alt_msl_m.is_finite();
+            && super::telemetry::on_globe(gps.lat_deg, gps.lon_deg, gps.alt_msl_m);
         // A velocity no small aircraft flies at carries nothing on (the position is the
         // solution's, as it came).
         let velocity = if gps.vel_ned_m_s.norm() <= MAX_SPEED_M_S {
@@ -805,9 +810,7 @@ impl super::Vehicle {
         let home = self
             .home
             .as_ref()
-            .filter(|h| {
-                h.lat_deg.abs() <= 90.0 && h.lon_deg.abs() <= 180.0 && h.alt_msl_m.is_finite()
-            })
+            .filter(|h| super::telemetry::on_globe(h.lat_deg, h.lon_deg, h.alt_msl_m))
             .map(|h| Position {
                 at: LatLon {
                     lat_deg: h.lat_deg,

@@ -783,9 +783,7 @@ impl Vehicle {
                 crate::state::GpsFixType::Fix3d | crate::state::GpsFixType::Dgps
             )
             && state.sensors_ok.has(links::frame::SensorBits::GPS)
-            && state.gps.lat_deg.abs() <= 90.0
-            && state.gps.lon_deg.abs() <= 180.0
-            && state.gps.alt_msl_m.is_finite()
+            && telemetry::on_globe(state.gps.lat_deg, state.gps.lon_deg, state.gps.alt_msl_m)
         {
             // (A working receiver's fix on the globe: home is what the geofence's ceiling and
             // radius are from.)

@@ -23,6 +23,12 @@ pub struct Home {
     pub unix_time_us: Option<u64>,
 }
 
+/// Whether a latitude, longitude (degrees) and altitude are a place: on the globe and
+/// finite (a NaN, or a receiver's glitch, is not).
+pub fn on_globe(lat_deg: f64, lon_deg: f64, alt_m: f64) -> bool {
+    lat_deg.abs() <= 90.0 && lon_deg.abs() <= 180.0 && alt_m.is_finite()
+}
+
 impl Home {
     /// The STATUSTEXT that tells a new home.
     pub fn announcement(&self) -> String {

@@ -215,3 +215,14 @@ pub(crate) fn drain_texts(out: &mut Vec<Outgoing>) -> Vec<String> {
         })
         .collect()
 }
+
+/// MISSION_COUNT of `count` items of `mission_type`, for the vehicle.
+pub(crate) fn mission_count(mission_type: dialect::MavMissionType, count: u16) -> MavMessage {
+    MavMessage::MISSION_COUNT(dialect::MISSION_COUNT_DATA {
+        count,
+        target_system: 1,
+        target_component: 1,
+        mission_type,
+        opaque_id: 0,
+    })
+}
